@@ -1,0 +1,97 @@
+"""The gated GNN in PyTorch; agent/model.py mirrors it step for step in numpy.
+
+    h_v(0)   = initial_state(deg_v)            [1, deg, 0, ..., 0]  (local information only)
+    msg      = message(h)                      W_m h + b_m          (linear transform of sender)
+    m_v      = aggregate(adj, msg)             sum over neighbours  (adj @ msg)
+    h_v(t+1) = update(m_v, h_v(t))             torch.nn.GRUCell, gates (r, z, n)
+    local:   y_v = readout_local(h_v(T))       Linear -> ReLU -> Linear, one value per robot
+    global:  y   = readout_global(h(T))        mean over robots, then the same MLP
+
+Batches hold graphs of one size, so ``adj`` is dense [B, n, n] and needs no mask.
+The message matrix is tied across the T steps, as in the reference GGNN code.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from agent.weights import ModelConfig
+
+
+class GatedGNN(nn.Module):
+    """Gated graph neural network estimating lambda_2 (local or global readout)."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        h, r = config.hidden_size, config.readout_hidden
+        self.message_fn = nn.Linear(h, h)
+        self.gru = nn.GRUCell(h, h)
+        self.readout_hidden = nn.Linear(h, r)
+        self.readout_out = nn.Linear(r, 1)
+
+    def initial_state(self, degree: torch.Tensor) -> torch.Tensor:
+        feats = {"one": torch.ones_like(degree), "degree": degree}
+        cols = [feats[name] for name in self.config.features]
+        pad = self.config.hidden_size - len(cols)
+        h = torch.stack(cols, dim=-1)
+        return torch.nn.functional.pad(h, (0, pad))
+
+    def message(self, h: torch.Tensor) -> torch.Tensor:
+        return self.message_fn(h)
+
+    @staticmethod
+    def aggregate(adj: torch.Tensor, msg: torch.Tensor) -> torch.Tensor:
+        return torch.bmm(adj, msg)
+
+    def update(self, m: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        shape = h.shape
+        return self.gru(m.reshape(-1, shape[-1]), h.reshape(-1, shape[-1])).reshape(shape)
+
+    def _mlp(self, x: torch.Tensor) -> torch.Tensor:
+        return self.readout_out(torch.relu(self.readout_hidden(x))).squeeze(-1)
+
+    def readout_local(self, h: torch.Tensor) -> torch.Tensor:
+        return self._mlp(h)
+
+    def readout_global(self, h: torch.Tensor) -> torch.Tensor:
+        return self._mlp(h.mean(dim=-2))
+
+    def forward(self, adj: torch.Tensor) -> torch.Tensor:
+        """adj [B, n, n] -> estimates [B, n] (local) or [B] (global)."""
+        h = self.initial_state(adj.sum(dim=-1))
+        for _ in range(self.config.steps):
+            h = self.update(self.aggregate(adj, self.message(h)), h)
+        if self.config.readout == "global":
+            return self.readout_global(h)
+        return self.readout_local(h)
+
+    def export_tensors(self) -> dict[str, torch.Tensor]:
+        """The tensors under the names of the weights file (agent/weights.py)."""
+        return {
+            "message.weight": self.message_fn.weight,
+            "message.bias": self.message_fn.bias,
+            "gru.weight_ih": self.gru.weight_ih,
+            "gru.weight_hh": self.gru.weight_hh,
+            "gru.bias_ih": self.gru.bias_ih,
+            "gru.bias_hh": self.gru.bias_hh,
+            "readout.hidden.weight": self.readout_hidden.weight,
+            "readout.hidden.bias": self.readout_hidden.bias,
+            "readout.out.weight": self.readout_out.weight,
+            "readout.out.bias": self.readout_out.bias,
+        }
+
+
+def errors(pred: torch.Tensor, lam2: torch.Tensor) -> torch.Tensor:
+    """Per-graph mean absolute error over robots; the paper's L1 is half of it."""
+    if pred.dim() == 1:
+        return (pred - lam2).abs()
+    return (pred - lam2[:, None]).abs().mean(dim=-1)
+
+
+def l2_loss(pred: torch.Tensor, lam2: torch.Tensor) -> torch.Tensor:
+    """The paper's L2 = 1/(2|V|) sum_i (y_i - lambda_2)^2, averaged over graphs."""
+    if pred.dim() == 1:
+        return 0.5 * ((pred - lam2) ** 2).mean()
+    return 0.5 * ((pred - lam2[:, None]) ** 2).mean()
