@@ -132,9 +132,7 @@ def write_weights(
     path = Path(path)
     shapes = config.tensor_shapes()
     if set(tensors) != set(shapes):
-        raise WeightsError(
-            f"tensors {sorted(tensors)} do not match the model's {sorted(shapes)}"
-        )
+        raise WeightsError(f"tensors {sorted(tensors)} do not match the model's {sorted(shapes)}")
     entries, blobs, offset = [], [], 0
     for name, shape in shapes.items():
         arr = np.ascontiguousarray(np.asarray(tensors[name], dtype="<f4"))

@@ -1,1 +1,21 @@
-"""orchestrator package."""
+"""Run a team of gnn-agent processes from a topology file, inject faults, report lambda_2."""
+
+from orchestrator.faults import Delay, Drop, Kill, Partition, Stall
+from orchestrator.formats import load_topology
+from orchestrator.summary import Summary
+from orchestrator.team import Team
+from orchestrator.topology import Robot, Topology, TopologyError
+
+__all__ = [
+    "Delay",
+    "Drop",
+    "Kill",
+    "Partition",
+    "Robot",
+    "Stall",
+    "Summary",
+    "Team",
+    "Topology",
+    "TopologyError",
+    "load_topology",
+]

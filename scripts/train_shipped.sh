@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # Train the six shipped models (local/global x T=2,4,8) on the paper's data setting
-# and export them to weights/. Usage: scripts/train_shipped.sh [EPOCHS_T8_LOCAL] [EPOCHS_OTHERS]
-# Defaults are the paper's 100 epochs. Each run resumes from runs/<name>/checkpoint.pt.
+# (100,000 random geometric graphs, |V| in {9,10,11}) and export them to weights/.
+#   scripts/train_shipped.sh [EPOCHS] [DECAY_EPOCHS]
+# EPOCHS defaults to the paper's 100; DECAY_EPOCHS (default 0, the paper's constant
+# learning rate) decays the learning rate linearly to 0 over the last epochs.
+# Each run resumes from runs/<name>/checkpoint.pt, so rerunning continues a stopped queue.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-E8=${1:-100}
-E=${2:-$E8}
-for spec in "local 8 $E8" "global 8 $E" "local 4 $E" "global 4 $E" "local 2 $E" "global 2 $E"; do
+EPOCHS=${1:-100}
+DECAY=${2:-0}
+for spec in "local 8" "global 8" "local 4" "global 4" "local 2" "global 2"; do
   set -- $spec
-  "$PY" -m trainer train --readout "$1" --steps "$2" --epochs "$3" \
-    --out "weights/$1-T$2.l2w" --no-progress
+  "$PY" -m trainer train --readout "$1" --steps "$2" --epochs "$EPOCHS" \
+    --decay-epochs "$DECAY" --out "weights/$1-T$2.l2w" --no-progress
 done

@@ -1,9 +1,9 @@
 """Trainer command line: data, train, evaluate, figures, bench.
 
-    python -m trainer --help
-    python -m trainer train --readout local --steps 8
-    python -m trainer evaluate weights/local-T8.l2w --sizes 4 20
-    python -m trainer figures
+python -m trainer --help
+python -m trainer train --readout local --steps 8
+python -m trainer evaluate weights/local-T8.l2w --sizes 4 20
+python -m trainer figures
 """
 
 from __future__ import annotations
@@ -56,10 +56,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_dataclass_args(p, TrainConfig)
     p.set_defaults(fn=_cmd_train)
 
-    for name, mod in (("evaluate", "trainer.evaluate"), ("figures", "trainer.figures")):
+    import importlib
+
+    for mod in ("trainer.evaluate", "trainer.figures"):
         try:
-            module = __import__(mod, fromlist=["add_parser"])
-        except ImportError:
+            module = importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
             continue
         module.add_parser(sub)
 

@@ -128,6 +128,6 @@ def load_or_generate(spec: GraphSpec, cache_dir: str | Path = "data/cache") -> G
     for n in gs.adj:
         arrays[f"adj{n}"], arrays[f"lam{n}"], arrays[f"pos{n}"] = gs.adj[n], gs.lam2[n], gs.pos[n]
     tmp = path.with_name(path.stem + ".tmp.npz")
-    np.savez(tmp, **arrays)
+    np.savez(tmp, **arrays)  # type: ignore[arg-type]  # numpy stubs read **kw as allow_pickle
     tmp.replace(path)
     return gs

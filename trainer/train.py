@@ -36,6 +36,9 @@ class TrainConfig:
     hidden_size: int = 100  # GRU state size
     epochs: int = 100  # passes over the training set
     lr: float = 1e-3  # Adam learning rate
+    decay_epochs: int = (
+        0  # decay lr linearly to 0 over the last N epochs (0 = constant, as the paper)
+    )
     batch_size: int = 128  # graphs per step
     clip: float = 1.0  # gradient-norm clip (0 disables)
     seed: int = 0  # model init and batch order
@@ -107,6 +110,22 @@ def evaluate(model: GatedGNN, data: TorchGraphs, batch_size: int = 1000) -> tupl
     return 0.5 * mae, mae
 
 
+def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
+    """Learning rate of a (0-based) epoch: constant, then a linear decay if asked."""
+    left = cfg.epochs - epoch
+    if cfg.decay_epochs <= 0 or left > cfg.decay_epochs:
+        return cfg.lr
+    return cfg.lr * left / (cfg.decay_epochs + 1)
+
+
+def _same_run(saved: dict, cfg: TrainConfig) -> bool:
+    """A checkpoint resumes a run whose options match, except the epoch budget and schedule."""
+    now = asdict(cfg)
+    defaults = asdict(TrainConfig())
+    keys = (set(saved) | set(now)) - {"epochs", "decay_epochs", "progress", "threads"}
+    return all(saved.get(k, defaults.get(k)) == now.get(k) for k in keys)
+
+
 def train_epoch(
     model: GatedGNN,
     opt: torch.optim.Optimizer,
@@ -117,6 +136,8 @@ def train_epoch(
 ) -> float:
     """One pass over the training set; returns the mean training loss."""
     model.train()
+    for group in opt.param_groups:
+        group["lr"] = epoch_lr(cfg, epoch)
     rng = np.random.default_rng([cfg.seed, epoch])
     bar = tqdm(
         data.batches(cfg.batch_size, rng),
@@ -163,7 +184,7 @@ def train(cfg: TrainConfig) -> Path:
     start, history = 0, []
     if ckpt_path.exists():
         ck = torch.load(ckpt_path, weights_only=False)
-        if ck["config"] != asdict(cfg) | {"epochs": ck["config"]["epochs"]}:
+        if not _same_run(ck["config"], cfg):
             raise SystemExit(f"{ckpt_path}: checkpoint is from a different configuration")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])

@@ -1,0 +1,53 @@
+"""Run one robot: ``python -m agent --help`` (entry point ``gnn-agent``).
+
+Example, two robots on one machine with no orchestrator::
+
+    python -m agent --id a --neighbors b --weights weights/local_T4.l2w --run-id demo \\
+        -l tcp/127.0.0.1:7501 --autostart --log a.jsonl
+    python -m agent --id b --neighbors a --weights weights/local_T4.l2w --run-id demo \\
+        -l tcp/127.0.0.1:7502 -e tcp/127.0.0.1:7501 --autostart --log b.jsonl
+
+Exit status: 0 done, 1 internal error, 2 bad flags / weights / log path (one line on stderr,
+before joining Zenoh), 3 not ready or not started in time, 128+N after signal N.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+from collections.abc import Sequence
+
+# one robot, one core: BLAS worker threads only cost memory and contend with the other robots
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+# hashlib's OpenSSL backend maps libcrypto (3.5 MB of RSS) for the one sha256 of the weights
+# file; CPython's builtin sha256 gives the same digest. The agent uses no TLS from Python.
+if "hashlib" not in sys.modules and any(importlib.util.find_spec(m) for m in ("_sha256", "_sha2")):
+    sys.modules.setdefault("_hashlib", None)  # type: ignore[arg-type]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse flags, load and check everything, then run the robot; returns the exit status."""
+    from agent.config import ConfigError, parse_args
+    from agent.log import JsonLog, LogError
+    from agent.weights import WeightsError, load_weights
+
+    try:
+        cfg = parse_args(argv)
+        weights = load_weights(cfg.weights)
+        cfg.check_steps(weights.config.steps)
+        from agent.transport import zenoh_config
+
+        zconf = zenoh_config(cfg)
+        log = JsonLog(cfg.log)
+    except (ConfigError, WeightsError, LogError) as exc:
+        print(f"gnn-agent: error: {exc}", file=sys.stderr)
+        return 2
+    from agent.runtime import Robot
+
+    return Robot(cfg, weights, log, zconf).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,105 @@
+"""Zenoh key expressions of a run: the only place they are built (see docs/protocol.md).
+
+Every key of a run lives under ``gnnl2/<run>``::
+
+    gnnl2/<run>/state/<robot>      put    a robot's state for one round (wire.State)
+    gnnl2/<run>/alive/<robot>      token  session open, subscribers declared
+    gnnl2/<run>/ready/<robot>      token  the robot sees every neighbour's alive token
+    gnnl2/<run>/done/<robot>       token  the robot has finished its last round
+    gnnl2/<run>/start              token  the orchestrator's start signal
+    gnnl2/<run>/progress/<robot>   put    round reached (wire.Progress)
+    gnnl2/<run>/result/<robot>     put    final estimate and state (wire.Result)
+
+Robot ids and run ids match ``ID_PATTERN`` so no id can contain a separator or a wildcard.
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "gnnl2"
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+#: kinds of per-robot keys, in the order of the table above
+ROBOT_KINDS = ("state", "alive", "ready", "done", "progress", "result")
+START = "start"
+
+
+def check_id(value: str, what: str = "robot id") -> str:
+    """Return ``value`` if it is a valid robot or run id, else raise ValueError naming it."""
+    if not isinstance(value, str) or not ID_PATTERN.match(value):
+        raise ValueError(f"bad {what} {value!r}: must match {ID_PATTERN.pattern}")
+    return value
+
+
+def prefix(run: str) -> str:
+    """``gnnl2/<run>``: the root of every key of one run."""
+    return f"{ROOT}/{check_id(run, 'run id')}"
+
+
+def _robot_key(kind: str, run: str, robot: str) -> str:
+    return f"{prefix(run)}/{kind}/{check_id(robot)}"
+
+
+def state(run: str, robot: str) -> str:
+    """Where ``robot`` puts its state for each round."""
+    return _robot_key("state", run, robot)
+
+
+def alive(run: str, robot: str) -> str:
+    """``robot``'s alive liveliness token (declared after its subscribers)."""
+    return _robot_key("alive", run, robot)
+
+
+def ready(run: str, robot: str) -> str:
+    """``robot``'s ready liveliness token (it sees all its neighbours' alive tokens)."""
+    return _robot_key("ready", run, robot)
+
+
+def done(run: str, robot: str) -> str:
+    """``robot``'s done liveliness token (declared after its last round)."""
+    return _robot_key("done", run, robot)
+
+
+def progress(run: str, robot: str) -> str:
+    """Where ``robot`` puts the round it has reached."""
+    return _robot_key("progress", run, robot)
+
+
+def result(run: str, robot: str) -> str:
+    """Where ``robot`` puts its final result."""
+    return _robot_key("result", run, robot)
+
+
+def start(run: str) -> str:
+    """The orchestrator's start liveliness token."""
+    return f"{prefix(run)}/{START}"
+
+
+def all_of(run: str, kind: str) -> str:
+    """Wildcard over every robot's key of one kind, e.g. ``gnnl2/<run>/state/*``."""
+    if kind not in ROBOT_KINDS:
+        raise ValueError(f"unknown key kind {kind!r}; known: {ROBOT_KINDS}")
+    return f"{prefix(run)}/{kind}/*"
+
+
+def everything(run: str) -> str:
+    """Wildcard over every key of one run, ``gnnl2/<run>/**`` (one liveliness subscriber)."""
+    return f"{prefix(run)}/**"
+
+
+def parse(run: str, key: str) -> tuple[str, str | None] | None:
+    """Split a key of ``run`` into ``(kind, robot)``; ``("start", None)`` for the start token.
+
+    Returns None for a key of another run, an unknown kind or a bad robot id.
+    """
+    head = prefix(run) + "/"
+    if not key.startswith(head):
+        return None
+    rest = key[len(head) :]
+    if rest == START:
+        return (START, None)
+    kind, sep, robot = rest.partition("/")
+    if not sep or kind not in ROBOT_KINDS or not ID_PATTERN.match(robot):
+        return None
+    return (kind, robot)

@@ -1,0 +1,394 @@
+"""One robot's life: join Zenoh, barrier on liveliness, T synchronous rounds, result, close.
+
+Zenoh callbacks only enqueue what arrived; the main thread does everything else, so the
+robot's state needs no locks. Phases (docs/protocol.md):
+
+1. declare the state subscriber and the liveliness subscriber, then the ``alive`` token;
+2. ready once every neighbour's ``alive`` token is visible: declare ``ready``;
+3. wait for the ``start`` token (or, with ``--autostart``, every live neighbour's ``ready``);
+4. round t: put h(t); wait until every live neighbour's h(t) is in or the deadline passes;
+   h(t+1) = update(sum of message(h_w(t)) over the neighbours heard, h(t));
+5. declare ``done``; linger until every live neighbour is done too (bounded by the round
+   timeout), so that my last state is never lost in my session's close;
+6. put the result, write the final record, close the session (bounded: see `Robot._close`).
+
+A neighbour whose alive token disappears once the rounds have begun is dead for the rest of the
+run: it is not waited for and its later states are dropped (``dead``). One that is alive but
+not heard by the deadline contributes a zero message for that round and is logged as ``late``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import queue
+import resource
+import signal
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from agent import faults, keys, wire
+from agent.config import AgentConfig
+from agent.log import JsonLog
+from agent.model import NumpyGNN
+from agent.transport import one_line
+from agent.weights import Weights
+
+EXIT_DONE, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_NOT_READY = 0, 1, 2, 3
+_STATE, _LIVE = 0, 1
+_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+CLOSE_TIMEOUT_S = 2.0
+
+
+def step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
+    """One round: h(t+1) = update(sum of message(h_w) over the neighbours heard, h(t))."""
+    if heard:
+        msgs = model.message(np.stack([heard[n] for n in sorted(heard)]))
+    else:
+        msgs = np.zeros((0, model.hidden_size))
+    return model.update(NumpyGNN.aggregate(msgs, model.hidden_size), h)
+
+
+class Terminated(BaseException):
+    """Raised in the main thread by SIGTERM or SIGINT (once), so the session gets closed."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class Robot:
+    """A robot with its config, model and log; `run` returns the process exit status."""
+
+    def __init__(
+        self, cfg: AgentConfig, weights: Weights, log: JsonLog, zconf: zenoh.Config
+    ) -> None:
+        self.cfg, self.log, self.zconf = cfg, log, zconf
+        self.model = NumpyGNN(weights)
+        self.steps = weights.config.steps
+        self.readout = weights.config.readout
+        self.neighbors = frozenset(cfg.neighbors)
+        self.inbox = wire.Inbox(
+            run=cfg.run_id,
+            neighbors=self.neighbors,
+            hidden_size=self.model.hidden_size,
+            steps=self.steps,
+            drop=faults.drop_predicate(cfg.drop, cfg.seed),
+        )
+        self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
+        self.alive: set[str] = set()
+        self.ready: set[str] = set()
+        self.done: set[str] = set()
+        self.started = False
+        self.going = False  # rounds have begun
+        self.outbox: list[tuple[float, int, bytes]] = []  # heap of (due, round, state)
+        self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed)
+        self.h = self.model.initial_state(float(len(self.neighbors)))
+        self.rounds_completed = 0
+        self.status = "error"
+        self._terminating = False
+        self._t0 = time.monotonic()
+        self._session: zenoh.Session | None = None
+        self._state_pub: zenoh.Publisher | None = None
+        self._declared: list[object] = []  # subscribers and tokens live as long as this list
+
+    # -- zenoh threads: enqueue only -------------------------------------------------------
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        self.events.put((_STATE, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_live(self, sample: zenoh.Sample) -> None:
+        self.events.put((_LIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+
+    # -- main thread -----------------------------------------------------------------------
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if not self._terminating:  # a second signal must not break the cleanup of the first
+            self._terminating = True
+            raise Terminated(signum)
+
+    def run(self) -> int:
+        """Live the whole run; every path closes the session and writes a final record."""
+        cfg = self.cfg
+        self.log.write(
+            {
+                "type": "start",
+                "robot": cfg.id,
+                "run": cfg.run_id,
+                "neighbors": sorted(self.neighbors),
+                "weights": cfg.weights,
+                "readout": self.readout,
+                "steps": self.steps,
+                "hidden_size": self.model.hidden_size,
+            }
+        )
+        code, error = EXIT_ERROR, None
+        session: zenoh.Session | None = None
+        # signals wait until the session is held, so no path leaves it open
+        signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        previous = {s: signal.signal(s, self._on_signal) for s in _SIGNALS}
+        try:
+            self._t0 = time.monotonic()
+            session = self._session = zenoh.open(self.zconf)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+            try:
+                code = self._live(session)
+            except Terminated as exc:
+                self.status, code = "terminated", 128 + exc.signum
+            self._publish_result()
+        except Terminated as exc:
+            self.status, code = "terminated", 128 + exc.signum
+        except Exception as exc:
+            self.status, error = "error", f"{exc.__class__.__name__}: {one_line(exc)}"
+        finally:
+            self._terminating = True  # from here on a signal must not cut the cleanup short
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
+            self._final(code, error)  # before closing: the log is complete whatever close does
+            if session is not None:
+                self._close(session, code)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        return code
+
+    def _close(self, session: zenoh.Session, code: int) -> None:
+        """Close the session, or exit with ``code`` if zenoh fails or takes over CLOSE_TIMEOUT_S.
+
+        Closing can block while zenoh re-dials a frozen (SIGSTOPped) neighbour: the kernel
+        accepts the TCP connection, the handshake never answers, and close waits for it.
+        The log is already complete, so exiting is safe and the process never hangs.
+        """
+        self._session = self._state_pub = None
+        self._declared.clear()
+        watchdog = threading.Timer(CLOSE_TIMEOUT_S, os._exit, (code,))
+        watchdog.daemon = True
+        watchdog.start()
+        try:
+            session.close()
+        except Exception:  # e.g. zenoh's own "close operation timed out": do not hang on it
+            os._exit(code)
+        finally:
+            watchdog.cancel()
+
+    def _live(self, session: zenoh.Session) -> int:
+        cfg, run = self.cfg, self.cfg.run_id
+        t_join = time.monotonic()
+        live = session.liveliness()
+        self._state_pub = session.declare_publisher(
+            keys.state(run, cfg.id), congestion_control=zenoh.CongestionControl.BLOCK, express=True
+        )
+        self._declared += [
+            session.declare_subscriber(
+                keys.all_of(run, "state"), self._on_state, allowed_origin=zenoh.Locality.REMOTE
+            ),
+            live.declare_subscriber(keys.everything(run), self._on_live, history=True),
+        ]
+        # the token last: whoever sees it can be sure my subscribers are matched
+        self._declared.append(live.declare_token(keys.alive(run, cfg.id)))
+        self.log.write({"type": "joined", "zid": str(session.zid()), "open_ms": self._ms(self._t0)})
+        if not self._wait(lambda: self.neighbors <= self.alive, t_join + cfg.ready_timeout_s):
+            self.status = "not_ready"
+            return EXIT_NOT_READY
+        self._declared.append(live.declare_token(keys.ready(run, cfg.id)))
+        t_ready = time.monotonic()
+        self.log.write({"type": "ready", "waited_ms": 1e3 * (t_ready - t_join)})
+        if not self._wait(self._may_start, t_ready + cfg.ready_timeout_s):
+            self.status = "no_start"
+            return EXIT_NOT_READY
+        self.log.write({"type": "go", "by": "start" if self.started else "autostart"})
+        self.going = True
+        for n in self.neighbors - self.alive:  # gone between ready and go
+            self.inbox.mark_dead(n)
+        self._rounds()
+        self.status = "done"
+        self._linger(live)
+        return EXIT_DONE
+
+    @staticmethod
+    def _ms(since: float) -> float:
+        return 1e3 * (time.monotonic() - since)
+
+    def _may_start(self) -> bool:
+        if self.started:
+            return True
+        return self.cfg.autostart and all(n in self.ready for n in self.neighbors & self.alive)
+
+    def _handle(self, event: tuple[int, str, Any]) -> None:
+        kind, key, data = event
+        if kind == _STATE:
+            self.inbox.offer(key, data)
+            return
+        parsed = keys.parse(self.cfg.run_id, key)
+        if parsed is None:
+            return
+        what, robot = parsed
+        if what == keys.START:
+            self.started = self.started or bool(data)
+        elif robot in self.neighbors and what in ("alive", "ready", "done"):
+            if robot in self.inbox.dead:
+                return  # dead once the rounds began: dead for the rest of the run
+            members = {"alive": self.alive, "ready": self.ready, "done": self.done}[what]
+            if data:
+                members.add(robot)
+            else:
+                members.discard(robot)
+                if what == "alive" and self.going:
+                    self.inbox.mark_dead(robot)
+
+    def _wait(self, done: Callable[[], bool], deadline: float) -> bool:
+        """Handle events until ``done()`` or the deadline; True when done."""
+        while True:
+            self._flush_outbox()
+            if done():
+                return True
+            now = time.monotonic()
+            if now >= deadline:
+                return False
+            timeout = deadline - now
+            if self.outbox:
+                timeout = min(timeout, max(0.0, self.outbox[0][0] - now))
+            try:
+                self._handle(self.events.get(timeout=timeout))
+            except queue.Empty:
+                continue
+            while not self.events.empty():
+                self._handle(self.events.get_nowait())
+
+    def _flush_outbox(self) -> None:
+        now = time.monotonic()
+        while self.outbox and self.outbox[0][0] <= now and self._state_pub is not None:
+            self._state_pub.put(heapq.heappop(self.outbox)[2])
+
+    def _rounds(self) -> None:
+        cfg = self.cfg
+        period, timeout = cfg.period_ms / 1e3, cfg.round_timeout_ms / 1e3
+        t0 = time.monotonic()
+        counted: Counter[str] = Counter()  # drops already in a round record
+        for t in range(self.steps):
+            if period:
+                self._wait(lambda: False, t0 + t * period)
+            self._fault_hooks(t)
+            begin = time.monotonic()
+            deadline = begin + timeout
+            if period:
+                deadline = min(deadline, t0 + (t + 1) * period)
+            self.inbox.advance(t)
+            self._put(keys.progress(cfg.run_id, cfg.id), wire.Progress(cfg.run_id, cfg.id, t))
+            self._send_state(t)
+            got = self.inbox.states(t)
+            self._wait(self._heard_all(got), deadline)
+            heard = sorted(got)
+            c0 = time.perf_counter()
+            self.h = step(self.model, self.h, got)
+            compute_ms = 1e3 * (time.perf_counter() - c0)
+            self.rounds_completed = t + 1
+            silent = sorted(self.neighbors - set(got))
+            self.log.write(
+                {
+                    "type": "round",
+                    "round": t,
+                    "duration_ms": 1e3 * (time.monotonic() - begin),
+                    "compute_ms": compute_ms,
+                    "heard": heard,
+                    "missing": silent,
+                    "late": [n for n in silent if n in self.alive],
+                    "dead": [n for n in silent if n not in self.alive],
+                    "dropped": dict(self.inbox.dropped - counted),
+                }
+            )
+            counted = Counter(self.inbox.dropped)
+        self.inbox.advance(self.steps)
+        # delayed states still held must go out: a neighbour may be waiting for them
+        held = (cfg.delay_ms.ms if cfg.delay_ms else 0.0) + cfg.delay_jitter_ms
+        self._wait(lambda: not self.outbox, time.monotonic() + held / 1e3 + 1.0)
+
+    def _linger(self, live: Any) -> None:
+        """Stay until every live neighbour has finished its last round (or the timeout).
+
+        A neighbour may still be waiting for my last state; closing at once can lose that
+        put or let my token's removal overtake it, and the neighbour would count me dead.
+        """
+        self._declared.append(live.declare_token(keys.done(self.cfg.run_id, self.cfg.id)))
+        deadline = time.monotonic() + self.cfg.round_timeout_ms / 1e3
+        self._wait(
+            lambda: all(n in self.done or n not in self.alive for n in self.neighbors), deadline
+        )
+
+    def _heard_all(self, got: dict[str, np.ndarray]) -> Callable[[], bool]:
+        """Round condition: every neighbour is heard or no longer alive."""
+        return lambda: all(n in got or n not in self.alive for n in self.neighbors)
+
+    def _fault_hooks(self, t: int) -> None:
+        cfg = self.cfg
+        if cfg.exit_at_round == t:
+            self.log.write({"type": "fault", "round": t, "fault": "exit"})
+            faults.kill_self()
+        if cfg.stop_at_round == t:
+            self.log.write({"type": "fault", "round": t, "fault": "stop"})
+            stopped = time.monotonic()
+            faults.stop_self()
+            self.log.write(
+                {
+                    "type": "fault",
+                    "round": t,
+                    "fault": "resume",
+                    "stalled_ms": 1e3 * (time.monotonic() - stopped),
+                }
+            )
+
+    def _send_state(self, t: int) -> None:
+        payload = wire.encode(wire.State(self.cfg.run_id, self.cfg.id, t, self.h))
+        hold = self._delay(t)
+        if hold > 0:
+            heapq.heappush(self.outbox, (time.monotonic() + hold, t, payload))
+        elif self._state_pub is not None:
+            self._state_pub.put(payload)
+
+    def _put(self, key: str, msg: wire.Message) -> None:
+        if self._session is not None:
+            block = zenoh.CongestionControl.BLOCK
+            self._session.put(key, wire.encode(msg), congestion_control=block)
+
+    def _estimate(self) -> float | None:
+        if self.status != "done" or self.readout != "local":
+            return None
+        return float(self.model.readout_local(self.h))
+
+    def _publish_result(self) -> None:
+        """Best effort: the log's final record is the authoritative copy."""
+        cfg = self.cfg
+        result = wire.Result(
+            cfg.run_id,
+            cfg.id,
+            self.status,
+            self.rounds_completed,
+            self._estimate(),
+            self.readout,
+            self.h,
+        )
+        try:
+            self._put(keys.result(cfg.run_id, cfg.id), result)
+        except Exception:  # never let a failing put hide the real outcome
+            pass
+
+    def _final(self, code: int, error: str | None) -> None:
+        record: dict[str, Any] = {
+            "type": "final",
+            "status": self.status,
+            "estimate": self._estimate(),
+            "readout": self.readout,
+            "rounds_completed": self.rounds_completed,
+            "dropped": dict(self.inbox.dropped),
+            "state": [float(x) for x in self.h],
+            "exit_code": code,
+            "max_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+        }
+        if error is not None:
+            record["error"] = error
+        self.log.write(record)
+        self.log.close()

@@ -1,0 +1,50 @@
+"""The robot's Zenoh configuration: peer links that follow the graph (see docs/protocol.md).
+
+The robot listens on its own endpoints and dials the ones it is given (neighbours, and the
+orchestrator's router for control and collection). Multicast scouting is off and gossip
+autoconnects only to routers, so peers never mesh: a robot's links are its radio links.
+"""
+
+from __future__ import annotations
+
+import json
+
+import zenoh
+
+from agent.config import AgentConfig, ConfigError
+
+#: retry dialling a neighbour that is not up yet quickly at first (zenoh's default is 1 s)
+CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
+KEEP_ALIVE = 4
+
+
+def one_line(exc: BaseException) -> str:
+    """The first line of an exception's message (zenoh's errors span several)."""
+    text = str(exc).strip().splitlines()
+    return text[0] if text else exc.__class__.__name__
+
+
+def zenoh_config(cfg: AgentConfig) -> zenoh.Config:
+    """Build the session config: the -c file if any, with the flags applied over it."""
+    try:
+        conf = zenoh.Config.from_file(cfg.config) if cfg.config else zenoh.Config()
+        settings: list[tuple[str, object]] = [
+            ("mode", cfg.mode),
+            ("scouting/multicast/enabled", cfg.multicast_scouting),
+            ("scouting/gossip/autoconnect", {"peer": ["router"]}),
+            # no 500 ms wait for scouted peers at open: the liveliness barrier does the waiting
+            ("scouting/delay", 0),
+            ("connect/retry", CONNECT_RETRY),
+            ("transport/link/tx/lease", cfg.lease_ms),
+            ("transport/link/tx/keep_alive", KEEP_ALIVE),
+        ]
+        if cfg.listen:
+            settings.append(("listen/endpoints", list(cfg.listen)))
+        if cfg.connect:
+            settings.append(("connect/endpoints", list(cfg.connect)))
+        for key, value in settings:
+            conf.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as exc:
+        where = f"zenoh config {cfg.config}" if cfg.config else "zenoh settings"
+        raise ConfigError(f"{where}: {one_line(exc)}") from None
+    return conf

@@ -1,0 +1,283 @@
+"""Wire format of a run: one encoder, one validating decoder, and the robot's inbox.
+
+Every message is one msgpack map (``use_bin_type``) with exactly these keys, in this order::
+
+    state     {"v": 1, "type": "state", "run": str, "from": str, "round": int,
+               "h": bin}
+    progress  {"v": 1, "type": "progress", "run": str, "from": str, "round": int}
+    result    {"v": 1, "type": "result", "run": str, "from": str, "status": str,
+               "rounds": int, "estimate": float | nil, "readout": "local" | "global",
+               "h": bin}
+
+``v`` is ``WIRE_VERSION``; ``run`` and ``from`` are ids (keys.ID_PATTERN); ``round`` counts
+from 0; ``h`` is a state vector as float64 little-endian, 8 * hidden_size bytes (800 bytes at
+hidden size 100); ``rounds`` is how many rounds the sender completed; ``estimate`` is null for a
+global-readout model (the orchestrator applies the readout to the gathered ``h``). A message is
+at most ``MAX_MESSAGE_BYTES`` long and is put on the key ``key_of(message)`` (agent/keys.py).
+
+`encode` is the only writer and `decode` the only reader; `decode` raises `WireError` whose
+``reason`` is one of ``REASONS``. `Inbox` is the receiving robot's side: it decodes states,
+drops (and counts) what is malformed, oversized, of another version or run, forged (``from`` is
+not the key's robot), not from a neighbour, from a neighbour declared dead, of the wrong
+dimension, non-finite, for a round
+outside 0..T-1, stale (an earlier round than the robot's), a duplicate, or dropped by an
+injected fault (``injected``), and buffers the rest by round. It never raises.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from agent import keys
+
+WIRE_VERSION = 1
+MAX_MESSAGE_BYTES = 1 << 16
+READOUTS = ("local", "global")
+
+#: why a message was dropped, as counted in the robot's log
+REASONS = (
+    "oversized",
+    "malformed",
+    "version",
+    "foreign",
+    "forged",
+    "not_neighbor",
+    "dead",
+    "dimension",
+    "nonfinite",
+    "bad_round",
+    "stale",
+    "duplicate",
+    "injected",
+)
+
+_FIELDS = {
+    "state": ("v", "type", "run", "from", "round", "h"),
+    "progress": ("v", "type", "run", "from", "round"),
+    "result": ("v", "type", "run", "from", "status", "rounds", "estimate", "readout", "h"),
+}
+
+
+class WireError(ValueError):
+    """A message that cannot be accepted; ``reason`` is one of REASONS."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """A robot's state h(round), sent to its neighbours at the start of that round."""
+
+    run: str
+    sender: str
+    round: int
+    h: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Progress:
+    """The round a robot has reached (for the orchestrator)."""
+
+    run: str
+    sender: str
+    round: int
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """A robot's outcome: status, rounds completed, local estimate (or None) and final state."""
+
+    run: str
+    sender: str
+    status: str
+    rounds: int
+    estimate: float | None
+    readout: str
+    h: np.ndarray
+
+
+Message = State | Progress | Result
+
+
+def key_of(msg: Message) -> str:
+    """The key a message is put on."""
+    if isinstance(msg, State):
+        return keys.state(msg.run, msg.sender)
+    if isinstance(msg, Progress):
+        return keys.progress(msg.run, msg.sender)
+    return keys.result(msg.run, msg.sender)
+
+
+def _vector_bytes(h: np.ndarray) -> bytes:
+    arr = np.asarray(h, dtype="<f8")
+    if arr.ndim != 1 or arr.size == 0:
+        raise WireError("dimension", f"state must be a non-empty vector, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise WireError("nonfinite", "state holds NaN or inf")
+    return arr.tobytes()
+
+
+def encode(msg: Message) -> bytes:
+    """Serialize a message; raises WireError for a message no decoder would accept."""
+    keys.check_id(msg.run, "run id")
+    keys.check_id(msg.sender)
+    kind = {State: "state", Progress: "progress", Result: "result"}[type(msg)]
+    body: dict[str, Any] = {"v": WIRE_VERSION, "type": kind, "run": msg.run, "from": msg.sender}
+    if isinstance(msg, State):
+        body["round"] = int(msg.round)
+        body["h"] = _vector_bytes(msg.h)
+    elif isinstance(msg, Progress):
+        body["round"] = int(msg.round)
+    else:
+        if msg.readout not in READOUTS:
+            raise WireError("malformed", f"readout must be one of {READOUTS}")
+        if msg.estimate is not None and not np.isfinite(msg.estimate):
+            raise WireError("nonfinite", "estimate is NaN or inf")
+        body["status"] = str(msg.status)
+        body["rounds"] = int(msg.rounds)
+        body["estimate"] = None if msg.estimate is None else float(msg.estimate)
+        body["readout"] = msg.readout
+        body["h"] = _vector_bytes(msg.h)
+    data: bytes = msgpack.packb(body, use_bin_type=True)
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise WireError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    return data
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _vector(raw: object, hidden_size: int | None) -> np.ndarray:
+    if not isinstance(raw, bytes):
+        raise WireError("malformed", "h is not a byte string")
+    if len(raw) == 0 or len(raw) % 8 or (hidden_size is not None and len(raw) != 8 * hidden_size):
+        want = "a multiple of 8" if hidden_size is None else str(8 * hidden_size)
+        raise WireError("dimension", f"h has {len(raw)} bytes, expected {want}")
+    h = np.frombuffer(raw, dtype="<f8").astype(np.float64)
+    if not np.all(np.isfinite(h)):
+        raise WireError("nonfinite", "h holds NaN or inf")
+    return h
+
+
+def decode(
+    payload: bytes | bytearray | memoryview,
+    *,
+    run: str,
+    key: str | None = None,
+    hidden_size: int | None = None,
+) -> Message:
+    """Parse and validate one message of ``run`` (put on ``key``, if given), or raise WireError."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
+    try:
+        body = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_map_len=16)
+    except Exception as exc:  # msgpack raises several unrelated types on junk
+        raise WireError("malformed", f"not msgpack ({exc.__class__.__name__})") from None
+    if not isinstance(body, dict):
+        raise WireError("malformed", "not a msgpack map")
+    if body.get("v") != WIRE_VERSION:
+        raise WireError("version", f"wire version {body.get('v')!r}, expected {WIRE_VERSION}")
+    kind = body.get("type")
+    if kind not in _FIELDS or tuple(body) != _FIELDS[kind]:
+        raise WireError("malformed", f"unknown type or fields {sorted(map(str, body))}")
+    sender, msg_run = body["from"], body["run"]
+    if not isinstance(msg_run, str) or not isinstance(sender, str):
+        raise WireError("malformed", "run and from must be strings")
+    if msg_run != run:
+        raise WireError("foreign", f"message of run {msg_run!r}, expected {run!r}")
+    if not keys.ID_PATTERN.match(sender):
+        raise WireError("malformed", f"bad sender id {sender!r}")
+    if key is not None and keys.parse(run, key) != (kind, sender):
+        raise WireError("forged", f"sender {sender!r} does not match key {key!r}")
+    if kind == "progress":
+        if not _is_int(body["round"]) or body["round"] < 0:
+            raise WireError("malformed", "round must be an int >= 0")
+        return Progress(run, sender, body["round"])
+    h = _vector(body["h"], hidden_size)
+    if kind == "state":
+        if not _is_int(body["round"]) or body["round"] < 0:
+            raise WireError("malformed", "round must be an int >= 0")
+        return State(run, sender, body["round"], h)
+    est, rounds = body["estimate"], body["rounds"]
+    if not isinstance(body["status"], str) or not _is_int(rounds) or rounds < 0:
+        raise WireError("malformed", "status must be a string and rounds an int >= 0")
+    if body["readout"] not in READOUTS:
+        raise WireError("malformed", f"readout {body['readout']!r} not in {READOUTS}")
+    if est is not None and (isinstance(est, bool) or not isinstance(est, int | float)):
+        raise WireError("malformed", "estimate must be a number or nil")
+    if est is not None and not np.isfinite(est):
+        raise WireError("nonfinite", "estimate is NaN or inf")
+    estimate = None if est is None else float(est)
+    return Result(run, sender, body["status"], rounds, estimate, body["readout"], h)
+
+
+class Inbox:
+    """A robot's incoming states: validated, deduplicated and buffered by round; never raises."""
+
+    def __init__(
+        self,
+        *,
+        run: str,
+        neighbors: frozenset[str],
+        hidden_size: int,
+        steps: int,
+        drop: Callable[[str, int], bool] | None = None,
+    ) -> None:
+        self.run, self.neighbors = run, neighbors
+        self.dead: set[str] = set()
+        self.hidden_size, self.steps = hidden_size, steps
+        self._drop = drop
+        self.round = 0
+        self.dropped: Counter[str] = Counter()
+        self._buffer: dict[int, dict[str, np.ndarray]] = {}
+
+    def offer(self, key: str, payload: bytes) -> State | None:
+        """Accept one received payload into the buffer, or count why it was dropped."""
+        try:
+            msg = decode(payload, run=self.run, key=key, hidden_size=self.hidden_size)
+            if not isinstance(msg, State):
+                raise WireError("malformed", f"a {type(msg).__name__} on a state key")
+            if msg.sender not in self.neighbors:
+                raise WireError("not_neighbor", f"{msg.sender!r} is not a neighbour")
+            if msg.sender in self.dead:
+                raise WireError("dead", f"{msg.sender!r} was declared dead")
+            if msg.round >= self.steps:
+                raise WireError("bad_round", f"round {msg.round} >= T = {self.steps}")
+            if msg.round < self.round:
+                raise WireError("stale", f"round {msg.round} < current round {self.round}")
+            slot = self._buffer.setdefault(msg.round, {})
+            if msg.sender in slot:
+                raise WireError("duplicate", f"second state of {msg.sender!r} for {msg.round}")
+            if self._drop is not None and self._drop(msg.sender, msg.round):
+                raise WireError("injected", f"dropped by a fault hook ({msg.sender!r})")
+        except WireError as exc:
+            self.dropped[exc.reason] += 1
+            return None
+        except Exception:  # a decoder bug must not take the robot down
+            self.dropped["malformed"] += 1
+            return None
+        slot[msg.sender] = msg.h
+        return msg
+
+    def states(self, round_: int) -> dict[str, np.ndarray]:
+        """The states buffered so far for ``round_``, by sender (a live view)."""
+        return self._buffer.setdefault(round_, {})
+
+    def mark_dead(self, sender: str) -> None:
+        """From now on drop ``sender``'s states (those already buffered stay: sent before)."""
+        self.dead.add(sender)
+
+    def advance(self, round_: int) -> None:
+        """Move to ``round_``: older states are forgotten and later arrivals are stale."""
+        self.round = round_
+        for r in [r for r in self._buffer if r < round_]:
+            del self._buffer[r]

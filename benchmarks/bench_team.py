@@ -1,0 +1,116 @@
+"""Benchmark fault-free teams: ``python benchmarks/bench_team.py [--sizes 10 25 50 100]``.
+
+For each team size, one run of a random geometric team (mean degree about 8) with the
+given weights (default: the shipped weights/local-T8.l2w; random weights of the same shape
+when it is absent): time to all ready, median time per round, total wall time, RSS per
+agent, messages missing. Then the CLI's command-to-printed-report time for a 10-robot run.
+Targets on a 2-core machine: 10 robots T = 8 command to report < 2 s, rounds < 1 ms at 10
+robots, a 100-robot team that completes with no missing message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agent.weights import ModelConfig, write_weights
+from orchestrator.generate import random_geometric
+from orchestrator.options import DEFAULT_WEIGHTS
+from orchestrator.team import Team
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def weights_file(path: Path | None, tmp: Path) -> Path:
+    """The weights to run: the given or shipped file, else random local T = 8 weights."""
+    if path is not None:
+        return path
+    if DEFAULT_WEIGHTS.exists():
+        return DEFAULT_WEIGHTS
+    print(f"note: {DEFAULT_WEIGHTS} is absent; using random local T = 8 weights")
+    cfg = ModelConfig(steps=8)
+    rng = np.random.default_rng(0)
+    tensors = {k: rng.normal(0, 0.1, s) for k, s in cfg.tensor_shapes().items()}
+    return write_weights(tmp / "random-local-T8.l2w", cfg, tensors, {"note": "benchmark"})
+
+
+def one_team(n: int, weights: Path, runs: Path, seed: int) -> dict[str, float]:
+    radius = math.sqrt(8.0 / (math.pi * n))
+    topo = random_geometric(n, radius, seed=seed, max_tries=10_000)
+    t0 = time.perf_counter()
+    s = Team(topo, weights=weights, runs_dir=runs, picture=False).run()
+    wall = time.perf_counter() - t0
+    t = s["timings"]
+    rounds = [r["rounds_completed"] for r in s.robots.values()]
+    return {
+        "robots": n,
+        "links": len(topo.links),
+        "status": s.status,
+        "ready_s": t["ready_s"],
+        "round_ms": t["round_median_ms"],
+        "rounds_s": t["rounds_s"],
+        "wall_s": wall,
+        "rss_mean": t["rss_mb_mean"],
+        "rss_max": t["rss_mb_max"],
+        "missing": sum(r["missing"] for r in s.robots.values()),
+        "min_rounds": min(rounds),
+    }
+
+
+def command_to_report(weights: Path, runs: Path) -> float:
+    """Seconds from starting ``orchestrator run topologies/rgg10.json`` to its last line."""
+    argv = [sys.executable, "-m", "orchestrator", "run", str(REPO / "topologies/rgg10.json")]
+    argv += ["--weights", str(weights), "--runs-dir", str(runs), "--no-progress"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    took = float("nan")
+    for line in proc.stdout:
+        if line.startswith("status:"):
+            took = time.perf_counter() - t0
+    proc.wait(timeout=120)
+    return took
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", type=int, nargs="+", default=[10, 25, 50, 100])
+    p.add_argument("--weights", type=Path, help="weights file (default: the shipped T = 8)")
+    p.add_argument("--seed", type=int, default=1, help="topology seed")
+    p.add_argument("--repeat", type=int, default=3, help="command-to-report repetitions")
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-team-") as tmp:
+        runs = Path(tmp) / "runs"
+        weights = weights_file(args.weights, Path(tmp))
+        print(f"weights {weights}")
+        head = (
+            f"{'robots':>6} {'links':>5} {'ready s':>8} {'round ms':>9} {'rounds s':>9} "
+            f"{'wall s':>7} {'RSS MB/agent':>13} {'missing':>7} status"
+        )
+        print(head)
+        for n in args.sizes:
+            r = one_team(n, weights, runs, args.seed)
+            print(
+                f"{r['robots']:>6} {r['links']:>5} {r['ready_s']:>8.2f} {r['round_ms']:>9.2f} "
+                f"{r['rounds_s']:>9.2f} {r['wall_s']:>7.2f} "
+                f"{r['rss_mean']:>6.1f} (max {r['rss_max']:.0f}) {r['missing']:>7} {r['status']}"
+                + ("" if r["min_rounds"] == 8 else f" (min rounds {r['min_rounds']})"),
+                flush=True,
+            )
+        times = [command_to_report(weights, runs) for _ in range(args.repeat)]
+        print(
+            "command to printed report, rgg10, T = 8: "
+            + ", ".join(f"{x:.2f}" for x in times)
+            + f" s (median {float(np.median(times)):.2f} s; target < 2 s)"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,247 @@
+"""The orchestrator CLI: ``python -m orchestrator {run,validate,random} --help``.
+
+    orchestrator run topologies/ring10.json                       # fault-free, local T=8
+    orchestrator run topologies/rgg10.json --kill robot=3,round=2 --drop robot=*,p=20%
+    orchestrator run topologies/grid3x3.json --scenario scenario.json --dry-run
+    orchestrator validate topologies/*.json
+    orchestrator random --robots 20 --range 0.4 --seed 7 -o topologies/rgg20.json
+
+Exit status of ``run``: 0 ok, 1 a robot failed, 2 bad topology / faults / weights (nothing
+spawned), 3 the team never became ready, 4 timeout, 130 interrupted (Ctrl-C or SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from collections.abc import Sequence
+from dataclasses import fields
+from pathlib import Path
+from types import FrameType
+
+from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
+from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
+from orchestrator.topology import TopologyError
+
+_HELP = {f.name: f.metadata["help"] for f in fields(RunOptions)}
+_FAULT_HELP = {
+    "kill": "robot=ID,round=R | robot=ID,time=SECONDS: SIGKILL the robot",
+    "stall": "robot=ID,ms=D,round=R | ...,time=SECONDS: SIGSTOP, then SIGCONT after D ms",
+    "delay": "robot=ID,ms=D[,jitter=J][,from=R][,until=R]: hold its outgoing states D ms",
+    "drop": "robot=ID|*,p=P[,from=R][,until=R] | link=A:B,p=P: drop states with probability P",
+    "partition": "groups=A:B:C/D:E[,from=R][,until=R]: drop everything across the cut",
+}
+
+
+def _error(msg: str) -> int:
+    print(f"orchestrator: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="orchestrator",
+        description="Spawn a team of gnn-agent processes from a topology file, inject faults, "
+        "gather the logs and report every robot's lambda_2 estimate against the truth.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a team (see docs/topology.md, docs/protocol.md)")
+    run.add_argument("topology", type=Path, help="topology file (JSON, node-link or edge list)")
+    run.add_argument(
+        "--weights",
+        type=Path,
+        default=DEFAULT_WEIGHTS,
+        help=_HELP["weights"] + " (default: weights/local-T8.l2w, the shipped local T = 8)",
+    )
+    run.add_argument("--runs-dir", type=Path, default=Path("runs"), help=_HELP["runs_dir"])
+    run.add_argument("--run-id", help=_HELP["run_id"])
+    run.add_argument("--period-ms", type=float, help=_HELP["period_ms"] + " (default 0)")
+    run.add_argument(
+        "--round-timeout-ms", type=float, default=2000.0, help=_HELP["round_timeout_ms"]
+    )
+    run.add_argument("--ready-timeout-s", type=float, help=_HELP["ready_timeout_s"])
+    run.add_argument("--run-timeout-s", type=float, help=_HELP["run_timeout_s"])
+    run.add_argument("--seed", type=int, help=_HELP["seed"])
+    run.add_argument("--router", metavar="ENDPOINT", help=_HELP["router"])
+    f = run.add_argument_group(
+        "faults (one vocabulary with the scenario file, orchestrator/faults.py)"
+    )
+    f.add_argument("--scenario", type=Path, help='JSON scenario file: {"faults": [...]}')
+    for kind, text in _FAULT_HELP.items():
+        f.add_argument(f"--{kind}", action="append", default=[], metavar="K=V,...", help=text)
+    run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
+    run.add_argument("--no-picture", action="store_true", help="do not write topology.png")
+    run.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress on stderr (default: when stderr is a terminal)",
+    )
+    run.add_argument("--json", action="store_true", help="print summary.json instead of the table")
+
+    val = sub.add_parser("validate", help="check topology files; exit 2 on the first bad one")
+    val.add_argument("files", nargs="+", type=Path)
+
+    rnd = sub.add_parser("random", help="write a random geometric team (connected)")
+    rnd.add_argument("--robots", type=int, required=True, help="number of robots")
+    rnd.add_argument("--range", type=float, default=0.45, help="radio range (default 0.45)")
+    rnd.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    rnd.add_argument("--side", type=float, default=1.0, help="side of the square (default 1)")
+    rnd.add_argument("--name", help="topology name (default rgg<N>)")
+    rnd.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
+    return p
+
+
+def _faults(args: argparse.Namespace) -> tuple[list[Fault], float | None]:
+    faults: list[Fault] = []
+    period = None
+    if args.scenario is not None:
+        sc = load_scenario(args.scenario)
+        faults.extend(sc.faults)
+        period = sc.period_ms
+    for kind in KINDS:
+        faults.extend(parse_flag(kind, spec) for spec in getattr(args, kind))
+    return faults, period
+
+
+def _terminate(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from agent.weights import WeightsError, load_weights
+    from orchestrator.team import Team
+
+    try:
+        team = Team.from_file(args.topology)
+        faults, scenario_period = _faults(args)
+        period = args.period_ms if args.period_ms is not None else (scenario_period or 0.0)
+        team.configure(
+            weights=args.weights,
+            runs_dir=args.runs_dir,
+            run_id=args.run_id,
+            period_ms=period,
+            round_timeout_ms=args.round_timeout_ms,
+            ready_timeout_s=args.ready_timeout_s,
+            run_timeout_s=args.run_timeout_s,
+            seed=args.seed,
+            router=args.router,
+            picture=not args.no_picture,
+            progress=sys.stderr.isatty() if args.progress is None else args.progress,
+        ).add(*faults)
+        load_weights(args.weights)
+        plan = team.plan()
+    except (TopologyError, FaultError, WeightsError) as exc:
+        return _error(str(exc))
+    if args.dry_run:
+        print(dry_run_text(team, plan))
+        return 0
+    from orchestrator.report import format_report
+    from orchestrator.runner import TeamRun
+
+    try:
+        run = TeamRun(team.topology, team.faults, team.options)
+    except (ValueError, OSError) as exc:  # a bad --run-id, a run directory that exists...
+        return _error(str(exc))
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        summary = run.run(picture=False)
+    except KeyboardInterrupt:
+        summary = run.finish()
+
+    print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
+    if team.options.picture:
+        run.draw_picture()
+    return summary.exit_status
+
+
+def dry_run_text(team: object, plan: Sequence[str]) -> str:
+    """The plan: topology, truth, weights, faults with their mechanism, agent commands."""
+    from agent.weights import load_weights
+    from orchestrator.runner import agent_argv
+    from orchestrator.team import Team
+
+    assert isinstance(team, Team)
+    topo, o = team.topology, team.options
+    cfg = load_weights(o.weights).config
+    remote = topo.remote()
+    lines = [
+        f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} links, "
+        f"true lambda_2 {topo.lambda2():.4f}",
+        f"weights {o.weights} ({cfg.readout}, T = {cfg.steps}); period {o.period_ms:g} ms, "
+        f"round timeout {o.round_timeout_ms:g} ms",
+        f"faults: {len(plan)}" + ("" if plan else " (fault-free run)"),
+        *(f"  {line}" for line in plan),
+        "agents (ports are chosen when the run starts):",
+    ]
+    from orchestrator.inject import FaultPlan
+
+    fp = FaultPlan(tuple(team.faults), topo, cfg.steps)
+    endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
+    for rid in topo.ids:
+        argv = agent_argv(
+            topo,
+            rid,
+            run_id="<run-id>",
+            options=o,
+            endpoints=endpoints,
+            router=o.router or "tcp/127.0.0.1:<router-port>",
+            log=Path(o.runs_dir) / "<run-id>" / "robots" / f"{rid}.jsonl",
+            flags=fp.agent_flags(rid),
+            remote=remote,
+        )
+        where = " (remote: start it by hand)" if rid in remote else ""
+        shown = ["python", *argv[1:]] if argv[0] == sys.executable else argv
+        lines.append(f"  {rid}{where}: {' '.join(shown)}")
+    return "\n".join(lines)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from orchestrator.formats import load_topology
+
+    for path in args.files:
+        try:
+            topo = load_topology(path)
+        except TopologyError as exc:
+            return _error(str(exc))
+        print(
+            f"ok {path}: {topo.name}, {len(topo)} robots, {len(topo.links)} links, "
+            f"lambda_2 {topo.lambda2():.4f}"
+        )
+    return 0
+
+
+def cmd_random(args: argparse.Namespace) -> int:
+    from orchestrator.generate import random_geometric
+
+    try:
+        topo = random_geometric(args.robots, args.range, seed=args.seed, side=args.side)
+    except TopologyError as exc:
+        return _error(str(exc))
+    if args.name:
+        from dataclasses import replace
+
+        topo = replace(topo, name=args.name)
+    if args.output is None:
+        sys.stdout.write(topo.to_json())
+    else:
+        topo.write(args.output)
+        print(
+            f"wrote {args.output}: {len(topo)} robots, {len(topo.links)} links, "
+            f"lambda_2 {topo.lambda2():.4f}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    command = {"run": cmd_run, "validate": cmd_validate, "random": cmd_random}[args.command]
+    return command(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,221 @@
+"""Assemble summary.json from a finished run: logs, processes, results, faults, truth."""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from agent.model import NumpyGNN
+from orchestrator import report
+from orchestrator.faults import Delay, Drop, Partition, fault_to_dict
+from orchestrator.summary import Summary
+
+if TYPE_CHECKING:
+    from orchestrator.runner import TeamRun
+
+_HOOK_EVENTS = {"exit": "kill", "stop": "stall", "resume": "stall"}
+
+
+def _rel(t: Any, origin: float | None) -> float | None:
+    if not isinstance(t, (int, float)) or origin is None:
+        return None
+    return round(float(t) - origin, 6)
+
+
+def _robots(run: TeamRun, stopped: dict[str, str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Per-robot entries (without estimates) and the per-robot log stats."""
+    doomed = run.plan.doomed()
+    robots: dict[str, Any] = {}
+    stats: dict[str, report.LogStats] = {}
+    for rid in run.topology.ids:
+        st = stats[rid] = report.log_stats(report.read_log(run.dir.robot_log(rid)))
+        child = run.sup.children.get(rid)
+        res = run.results.get(rid)
+        final = st.final or {}
+        finished = (res is not None and res.status == "done") or final.get("status") == "done"
+        rc = child.returncode if child is not None else None
+        status = report.classify(
+            finished=finished,
+            doomed=rid in doomed,
+            ready=rid in run.ready_seen or st.ready_time is not None,
+            returncode=rc,
+            stopped_by=stopped.get(rid),
+            interrupted=run.interrupted,
+            timed_out=run.timed_out,
+        )
+        rss = run.rss_max.get(rid)
+        robots[rid] = {
+            "status": status,
+            "estimate": None,
+            "error": None,
+            "rounds_completed": res.rounds if res is not None else st.rounds_completed,
+            "missing": st.missing,
+            "late": st.late,
+            "dead_neighbors": st.dead,
+            "dropped": st.dropped,
+            "final_status": final.get("status", res.status if res is not None else None),
+            "pid": child.pid if child is not None else None,
+            "exit_code": rc,
+            "exit_signal": child.exit_signal if child is not None else None,
+            "stopped_by": stopped.get(rid),
+            "ready_s": _rel(st.ready_time, run.t0_epoch),
+            "round_ms_median": report.median(st.round_ms),
+            "rss_mb": None if rss is None else round(rss / 2**20, 1),
+            "remote": rid in run.remote,
+            "log": str(run.dir.robot_log(rid)),
+            "output": str(run.dir.robot_output(rid)),
+            "command": run.commands.get(rid, []),
+        }
+    return robots, stats
+
+
+def _estimates(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any]) -> float | None:
+    """Fill each robot's estimate; for a global model apply the readout; the team estimate."""
+    done = [rid for rid, r in robots.items() if r["status"] == "done"]
+    if run.weights.config.readout == "global":
+        states = []
+        for rid in done:  # the result message, or the final record's copy of h(T)
+            res, final = run.results.get(rid), stats[rid].final or {}
+            if res is not None:
+                states.append(res.h)
+            elif isinstance(final.get("state"), list):
+                states.append(np.asarray(final["state"], dtype=np.float64))
+        if not states:
+            return None
+        team = NumpyGNN(run.weights).readout_global(states)
+        for rid in done:
+            robots[rid]["estimate"] = team
+        return team
+    for rid, r in robots.items():
+        res = run.results.get(rid)
+        est = res.estimate if res is not None else (stats[rid].final or {}).get("estimate")
+        r["estimate"] = float(est) if isinstance(est, (int, float)) else None
+    return None
+
+
+def _faults(run: TeamRun, stats: dict[str, Any]) -> list[dict[str, Any]]:
+    out = []
+    for k, fault in enumerate(run.plan.faults):
+        fired = [dict(e) for e in run.injector.fired if e["fault"] == k]
+        robot = getattr(fault, "robot", None)
+        for rec in stats[robot].faults if robot in stats else []:
+            if _HOOK_EVENTS.get(str(rec.get("fault"))) == fault.kind:
+                fired.append(
+                    {
+                        "fault": k,
+                        "robot": robot,
+                        "event": f"{rec.get('fault')} (agent hook)",
+                        "by": "agent",
+                        "round": rec.get("round"),
+                        "time_s": _rel(rec.get("time"), run.start_epoch),
+                    }
+                )
+        if isinstance(fault, (Drop, Partition)):
+            receivers = [r for r in run.topology.ids if "--drop" in run.plan.agent_flags(r)]
+            n = sum(stats[r].dropped.get("injected", 0) for r in receivers)
+            event = f"{n} state(s) dropped at {len(receivers)} receiving robot(s)"
+            fired.append({"fault": k, "robot": ",".join(receivers), "event": event})
+        if isinstance(fault, Delay) and fault.robot in run.commands:
+            flags = run.plan.agent_flags(fault.robot)
+            at = flags.index("--delay-ms")
+            hook = flags[at : at + (4 if "--delay-jitter-ms" in flags[at:] else 2)]
+            event = f"agent started with {' '.join(hook)}"
+            fired.append({"fault": k, "robot": fault.robot, "event": event, "round": fault.start})
+        fired.sort(key=lambda e: (e.get("time_s") is None, e.get("time_s") or 0.0))
+        out.append(
+            {
+                "index": k,
+                "kind": fault.kind,
+                "fault": fault_to_dict(fault),
+                "description": fault.describe(),
+                "plan": run.plan.lines[k],
+                "fired": fired,
+            }
+        )
+    return out
+
+
+def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
+    """The whole summary.json of ``run`` (see orchestrator/report.py for its fields)."""
+    topo = run.topology
+    robots, stats = _robots(run, stopped)
+    team_estimate = _estimates(run, robots, stats)
+    truth = topo.lambda2()
+    errs, mae = report.errors({r: v["estimate"] for r, v in robots.items()}, truth)
+    for rid, e in errs.items():
+        robots[rid]["error"] = e
+    statuses = {rid: r["status"] for rid, r in robots.items()}
+    status = report.run_status(
+        statuses,
+        run.plan.doomed(),
+        interrupted=run.interrupted,
+        started=run.t_start is not None,
+        timed_out=run.timed_out,
+    )
+    lost = [rid for rid, s in statuses.items() if s != "done"]
+    surv = topo.without(lost)
+    surv_truth = surv.lambda2()
+    _, surv_mae = report.errors({r: robots[r]["estimate"] for r in surv.ids}, surv_truth)
+    dropped: dict[str, int] = {}
+    for st in stats.values():
+        for reason, n in st.dropped.items():
+            dropped[reason] = dropped.get(reason, 0) + n
+    all_round_ms = [ms for st in stats.values() for ms in st.round_ms]
+    rss = [r["rss_mb"] for r in robots.values() if r["rss_mb"] is not None]
+    t = run
+    end = t.t_end or time.monotonic()
+    w = run.weights.config
+    return Summary(
+        {
+            "format": report.SUMMARY_FORMAT,
+            "version": report.SUMMARY_VERSION,
+            "run_id": run.run_id,
+            "status": status,
+            "exit_status": report.EXIT_STATUS[status],
+            "run_dir": str(run.dir.root),
+            "topology": {
+                "name": topo.name,
+                "file": topo.source,
+                "robots": len(topo),
+                "links": len(topo.links),
+            },
+            "weights": {"file": str(run.options.weights), "readout": w.readout, "steps": w.steps},
+            "options": {
+                "period_ms": run.options.period_ms,
+                "round_timeout_ms": run.options.round_timeout_ms,
+                "seed": run.options.seed,
+                "router": run.router_endpoint,
+            },
+            "true_lambda2": truth,
+            "surviving": {
+                "robots": list(surv.ids),
+                "lost": lost,
+                "links": len(surv.links),
+                "connected": surv.is_connected() and len(surv) >= 2,
+                "lambda2": surv_truth,
+                "mae": surv_mae,
+            },
+            "mae": mae,
+            "paper_l1": None if mae is None else mae / 2,
+            "estimated": sum(1 for r in robots.values() if r["estimate"] is not None),
+            "team_estimate": team_estimate,
+            "faults": _faults(run, stats),
+            "dropped": dropped,
+            "timings": {
+                "spawn_s": None if t.t_spawned is None else t.t_spawned - t.t_created,
+                "ready_s": None
+                if t.t_ready is None or t.t_spawned is None
+                else t.t_ready - t.t_spawned,
+                "rounds_s": None if t.t_start is None else end - t.t_start,
+                "round_median_ms": report.median(all_round_ms),
+                "total_s": time.monotonic() - t.t_created,
+                "rss_mb_mean": sum(rss) / len(rss) if rss else None,
+                "rss_mb_max": max(rss) if rss else None,
+            },
+            "leftover_pids": run.sup.leftover(),
+            "picture": None,
+            "robots": robots,
+        }
+    )

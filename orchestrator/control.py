@@ -1,0 +1,139 @@
+"""The orchestrator's Zenoh side: a router session for control and collection only.
+
+It listens on one loopback endpoint (scouting off), watches the agents' alive and ready
+liveliness tokens, declares the start token, and gathers progress and result messages.
+It never subscribes to states: the rounds travel robot to robot. Keys and messages come
+from agent/keys.py and agent/wire.py only.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections import Counter
+from typing import Any
+
+import zenoh
+
+from agent import keys, wire
+
+LEASE_MS = 1000
+KEEP_ALIVE = 4
+
+
+def router_config(listen: str) -> zenoh.Config:
+    """Router on ``listen``: multicast scouting off, no scouting delay, short lease."""
+    conf = zenoh.Config()
+    for key, value in (
+        ("mode", "router"),
+        ("listen/endpoints", [listen]),
+        ("scouting/multicast/enabled", False),
+        ("scouting/delay", 0),
+        ("transport/link/tx/lease", LEASE_MS),
+        ("transport/link/tx/keep_alive", KEEP_ALIVE),
+    ):
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+class Control:
+    """Router session of one run; its state is updated from Zenoh threads under a lock."""
+
+    def __init__(self, run_id: str, listen: str) -> None:
+        self.run_id = run_id
+        self.listen = listen
+        self.changed = threading.Event()
+        self._lock = threading.Lock()
+        self.alive: set[str] = set()
+        self.ready: set[str] = set()
+        self.ever_ready: set[str] = set()
+        self.progress: dict[str, int] = {}
+        self.results: dict[str, wire.Result] = {}
+        self.rejected: Counter[str] = Counter()
+        self._session: Any = None
+        self._handles: list[Any] = []
+        self._start_token: Any = None
+
+    def open(self) -> Control:
+        self._session = zenoh.open(router_config(self.listen))
+        run = self.run_id
+        live = self._session.liveliness()
+        self._handles = [
+            live.declare_subscriber(keys.everything(run), self._on_token, history=True),
+            self._session.declare_subscriber(keys.all_of(run, "progress"), self._on_put),
+            self._session.declare_subscriber(keys.all_of(run, "result"), self._on_put),
+        ]
+        return self
+
+    @property
+    def session(self) -> Any:
+        """The open zenoh session (tests publish junk through it)."""
+        return self._session
+
+    def _on_token(self, sample: Any) -> None:
+        parsed = keys.parse(self.run_id, str(sample.key_expr))
+        if parsed is None or parsed[1] is None:
+            return
+        kind, robot = parsed[0], parsed[1]
+        present = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            target = self.alive if kind == "alive" else self.ready if kind == "ready" else None
+            if target is not None:
+                (target.add if present else target.discard)(robot)
+            if kind == "ready" and present:
+                self.ever_ready.add(robot)
+        self.changed.set()
+
+    def _on_put(self, sample: Any) -> None:
+        key = str(sample.key_expr)
+        try:
+            msg = wire.decode(sample.payload.to_bytes(), run=self.run_id, key=key)
+        except wire.WireError as exc:
+            with self._lock:
+                self.rejected[exc.reason] += 1
+            return
+        with self._lock:
+            if isinstance(msg, wire.Progress):
+                self.progress[msg.sender] = max(msg.round, self.progress.get(msg.sender, -1))
+            elif isinstance(msg, wire.Result):
+                self.results.setdefault(msg.sender, msg)
+        self.changed.set()
+
+    def snapshot(self) -> tuple[set[str], set[str], dict[str, int], dict[str, wire.Result]]:
+        """Copies of (alive, ready, progress, results)."""
+        with self._lock:
+            return set(self.alive), set(self.ready), dict(self.progress), dict(self.results)
+
+    def seen_ready(self) -> set[str]:
+        """Robots whose ready token was ever seen."""
+        with self._lock:
+            return set(self.ever_ready)
+
+    def start(self) -> None:
+        """Declare the start token: the team begins round 0."""
+        if self._start_token is None:
+            self._start_token = self._session.liveliness().declare_token(keys.start(self.run_id))
+
+    def wait_changed(self, timeout: float) -> None:
+        """Block until an update arrives or ``timeout`` seconds pass."""
+        if self.changed.wait(max(0.0, timeout)):
+            self.changed.clear()
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        for h in [self._start_token, *self._handles]:
+            try:
+                if h is not None:
+                    h.undeclare()
+            except Exception:  # noqa: BLE001 - closing is best effort, the session goes anyway
+                pass
+        self._handles, self._start_token = [], None
+        self._session.close()
+        self._session = None
+
+    def __enter__(self) -> Control:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,229 @@
+"""What a run reports: robot logs read back, each robot classified, summary.json, the table.
+
+summary.json (``"format": "gnnl2-run-summary"``, version 1) holds the run's status and exit
+status, the topology, the weights, the true lambda_2 of the original and of the surviving
+topology, the team's mean absolute error (and the paper's L1 = MAE / 2), every fault with
+when it fired, the lost robots, timings, and per robot: status, estimate, error, rounds
+completed, messages missing and late, dropped-message counts, pid, exit status, RSS, paths.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SUMMARY_FORMAT = "gnnl2-run-summary"
+SUMMARY_VERSION = 1
+
+#: run status -> orchestrator exit status
+EXIT_STATUS = {"ok": 0, "failed": 1, "not-ready": 3, "timeout": 4, "interrupted": 130}
+
+
+def read_log(path: Path) -> list[dict[str, Any]]:
+    """JSON-lines records of one robot; a torn last line (killed mid-write) is skipped."""
+    try:
+        lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return []
+    records = []
+    for line in lines:
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict):
+            records.append(rec)
+    return records
+
+
+@dataclass
+class LogStats:
+    """What one robot's log says."""
+
+    started: bool = False
+    ready_time: float | None = None
+    rounds_completed: int = 0
+    missing: int = 0
+    late: int = 0
+    dead: list[str] = field(default_factory=list)
+    dropped: dict[str, int] = field(default_factory=dict)
+    round_ms: list[float] = field(default_factory=list)
+    faults: list[dict[str, Any]] = field(default_factory=list)
+    final: dict[str, Any] | None = None
+    last_time: float | None = None
+
+
+def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
+    """Counts from the records of one robot's log (docs/protocol.md, per-robot log)."""
+    s = LogStats()
+    dropped: Counter[str] = Counter()
+    for rec in records:
+        kind = rec.get("type")
+        if isinstance(rec.get("time"), (int, float)):
+            s.last_time = float(rec["time"])
+        if kind == "start":
+            s.started = True
+        elif kind == "ready":
+            s.ready_time = rec.get("time")
+        elif kind == "round":
+            s.rounds_completed = max(s.rounds_completed, int(rec.get("round", -1)) + 1)
+            late = set(rec.get("late") or [])
+            s.missing += len(set(rec.get("missing") or []) | late)
+            s.late += len(late)
+            for d in rec.get("dead") or []:
+                if d not in s.dead:
+                    s.dead.append(d)
+            if isinstance(rec.get("duration_ms"), (int, float)):
+                s.round_ms.append(float(rec["duration_ms"]))
+            for reason, n in (rec.get("dropped") or {}).items():
+                dropped[reason] += int(n)  # per-round counts; the final record has the totals
+        elif kind == "fault":
+            s.faults.append(dict(rec))
+        elif kind == "final":
+            s.final = dict(rec)
+            if isinstance(rec.get("rounds_completed"), int):
+                s.rounds_completed = rec["rounds_completed"]
+    final_dropped = (s.final or {}).get("dropped")
+    s.dropped = {k: int(v) for k, v in (final_dropped or dropped).items() if int(v)}
+    return s
+
+
+def classify(
+    *,
+    finished: bool,
+    doomed: bool,
+    ready: bool,
+    returncode: int | None,
+    stopped_by: str | None,
+    interrupted: bool,
+    timed_out: bool,
+) -> str:
+    """One word per robot: done, killed, not-ready, interrupted, timeout, stopped, crashed."""
+    if finished:
+        return "done"
+    if doomed and returncode == -9:
+        return "killed"
+    if not ready:
+        return "not-ready"
+    if stopped_by is not None:
+        return "interrupted" if interrupted else "timeout" if timed_out else "stopped"
+    return "crashed"
+
+
+def run_status(
+    statuses: Mapping[str, str],
+    doomed: Iterable[str],
+    *,
+    interrupted: bool,
+    started: bool,
+    timed_out: bool,
+) -> str:
+    """ok when every robot that no fault killed is done."""
+    if interrupted:
+        return "interrupted"
+    if not started:
+        return "not-ready"
+    if timed_out:
+        return "timeout"
+    gone = set(doomed)
+    ok = all(s == "done" or (rid in gone and s == "killed") for rid, s in statuses.items())
+    return "ok" if ok else "failed"
+
+
+def errors(
+    estimates: Mapping[str, float | None], truth: float
+) -> tuple[dict[str, float | None], float | None]:
+    """Signed error per robot and the mean absolute error over robots with an estimate."""
+    err = {rid: (None if e is None else e - truth) for rid, e in estimates.items()}
+    vals = [abs(e) for e in err.values() if e is not None]
+    return err, (sum(vals) / len(vals) if vals else None)
+
+
+def median(values: Iterable[float]) -> float | None:
+    vals = list(values)
+    return statistics.median(vals) if vals else None
+
+
+def write_summary(path: Path, summary: Mapping[str, Any]) -> Path:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def _num(x: float | None, width: int, digits: int = 4, signed: bool = False) -> str:
+    if x is None:
+        return "-".rjust(width)
+    return f"{x:+.{digits}f}".rjust(width) if signed else f"{x:.{digits}f}".rjust(width)
+
+
+def format_report(summary: Mapping[str, Any]) -> str:
+    """The human table: robot, estimate, error, rounds, missing, status; then the totals."""
+    topo, w = summary["topology"], summary["weights"]
+    lines = [
+        f"run {summary['run_id']}: {topo['name']} ({topo['robots']} robots, {topo['links']} "
+        f"links), weights {Path(w['file']).name} ({w['readout']}, T = {w['steps']})",
+    ]
+    robots: Mapping[str, Mapping[str, Any]] = summary["robots"]
+    width = max([5] + [len(r) for r in robots])
+    lines.append(
+        f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  {'rounds':>6}  "
+        f"{'missing':>7}  status"
+    )
+    for rid, r in robots.items():
+        lines.append(
+            f"{rid.ljust(width)}  {_num(r['estimate'], 9)}  {_num(r['error'], 9, signed=True)}"
+            f"  {r['rounds_completed']:>6}  {r['missing']:>7}  {r['status']}"
+        )
+    truth, surv = summary["true_lambda2"], summary["surviving"]
+    mae = summary["mae"]
+    line = f"true lambda_2 {truth:.4f}"
+    if surv["lost"]:
+        conn = "connected" if surv["connected"] else "disconnected"
+        line += (
+            f"; surviving team ({len(surv['robots'])} robots, {conn}) lambda_2 "
+            f"{surv['lambda2']:.4f}"
+        )
+    if mae is not None:
+        line += (
+            f"; MAE {mae:.4f} (paper's L1 {summary['paper_l1']:.4f}) over "
+            f"{summary['estimated']} robots"
+        )
+    if summary.get("team_estimate") is not None:
+        line += f"; team estimate (global readout) {summary['team_estimate']:.4f}"
+    lines.append(line)
+    for f in summary["faults"]:
+        fired = ", ".join(_fired(e) for e in f["fired"]) or "did not fire"
+        lines.append(f"fault [{f['index']}] {f['description']}: {fired}")
+    if surv["lost"]:
+        lines.append(f"lost: {', '.join(surv['lost'])}")
+    dropped = summary["dropped"]
+    if dropped:
+        lines.append("dropped messages: " + ", ".join(f"{k} {v}" for k, v in dropped.items()))
+    t = summary["timings"]
+    parts = [f"ready {_s(t['ready_s'])}", f"rounds {_s(t['rounds_s'])}"]
+    if t["round_median_ms"] is not None:
+        parts.append(f"median round {t['round_median_ms']:.2f} ms")
+    parts.append(f"total {_s(t['total_s'])}")
+    lines.append("timings: " + ", ".join(parts))
+    lines.append(f"status: {summary['status']}; run directory {summary['run_dir']}")
+    return "\n".join(lines)
+
+
+def _s(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f} s"
+
+
+def _fired(e: Mapping[str, Any]) -> str:
+    many = "," in str(e.get("robot", ""))  # a drop fault's receiving robots: not listed here
+    where = [e["event"]] if many else [f"robot {e['robot']}", e["event"]]
+    if e.get("round") is not None:
+        where.append(f"round {e['round']}")
+    if e.get("time_s") is not None:
+        where.append(f"t = {e['time_s']:.3f} s")
+    return " ".join(where)

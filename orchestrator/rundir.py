@@ -1,0 +1,71 @@
+"""The run directory runs/<run-id>/: one fixed home for everything a run leaves behind.
+
+runs/<run-id>/topology.json     the topology as used (documented JSON format)
+runs/<run-id>/faults.json       the faults (scenario-file form) and their plan
+runs/<run-id>/robots/<id>.jsonl each robot's JSON-lines log (written by the agent)
+runs/<run-id>/robots/<id>.out   each robot's stdout and stderr
+runs/<run-id>/summary.json      machine-readable summary (orchestrator/report.py)
+runs/<run-id>/topology.png      the topology with each robot's estimate (if matplotlib)
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import re
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+def new_run_id(name: str = "run") -> str:
+    """``<name>-<YYYYmmdd-HHMMSS>-<8 hex>``, a valid run id (at most 64 characters)."""
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "-", name).strip("-")[:36] or "run"
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return f"{stem}-{stamp}-{secrets.token_hex(4)}"
+
+
+@dataclass(frozen=True)
+class RunDir:
+    """Paths of one run's directory."""
+
+    root: Path
+
+    @classmethod
+    def create(cls, runs_dir: str | Path, run_id: str) -> RunDir:
+        root = Path(runs_dir) / run_id
+        (root / "robots").mkdir(parents=True, exist_ok=False)
+        return cls(root)
+
+    @property
+    def run_id(self) -> str:
+        return self.root.name
+
+    @property
+    def topology(self) -> Path:
+        return self.root / "topology.json"
+
+    @property
+    def faults(self) -> Path:
+        return self.root / "faults.json"
+
+    @property
+    def summary(self) -> Path:
+        return self.root / "summary.json"
+
+    @property
+    def picture(self) -> Path:
+        return self.root / "topology.png"
+
+    def robot_log(self, robot: str) -> Path:
+        return self.root / "robots" / f"{robot}.jsonl"
+
+    def robot_output(self, robot: str) -> Path:
+        return self.root / "robots" / f"{robot}.out"
+
+    def write_json(self, path: Path, data: Any) -> Path:
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+        tmp.replace(path)
+        return path

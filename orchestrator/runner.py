@@ -1,0 +1,341 @@
+"""One live run of a team: spawn, wait ready, start, inject faults, gather, stop, report.
+
+    with TeamRun(topology, faults, options) as run:   # __exit__ always stops the team
+        run.launch()          # router session, then one agent process per robot
+        run.wait_ready()      # every ready token seen (or a clear not-ready report)
+        run.start()           # start token: round 0 begins
+        summary = run.wait()  # until every robot ended or the deadline; then finish()
+
+Every wait has a deadline. Ctrl-C (KeyboardInterrupt) inside a wait stops the team
+(SIGINT, SIGTERM, SIGKILL), writes summary.json with status "interrupted" and re-raises.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from agent import keys, wire
+from agent.weights import Weights, load_weights
+from orchestrator import report
+from orchestrator.assemble import build_summary
+from orchestrator.control import Control
+from orchestrator.faults import Delay, Fault, Stall, fault_to_dict
+from orchestrator.inject import FaultPlan, Injector
+from orchestrator.options import RunOptions
+from orchestrator.plot import draw
+from orchestrator.ports import PortPool
+from orchestrator.progress import Progress
+from orchestrator.rundir import RunDir, new_run_id
+from orchestrator.summary import Summary
+from orchestrator.supervisor import Supervisor
+from orchestrator.topology import Topology
+
+
+@contextlib.contextmanager
+def _signals_ignored() -> Iterator[None]:
+    """Ignore SIGINT and SIGTERM in the block (main thread only; elsewhere a no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def dials(topology: Topology, rid: str, remote: set[str]) -> list[str]:
+    """Neighbours ``rid`` dials: on each link the robot listed later dials the earlier one
+    (it is started later, so its peer is already listening), except that the local end of a
+    link to a robot on another host dials (remote robots cannot reach a loopback endpoint)."""
+    index = {r: k for k, r in enumerate(topology.ids)}
+    out = []
+    for n in topology.neighbors(rid):
+        if (rid in remote) != (n in remote):
+            if n in remote:
+                out.append(n)
+        elif index[n] < index[rid]:
+            out.append(n)
+    return out
+
+
+def agent_argv(
+    topology: Topology,
+    rid: str,
+    *,
+    run_id: str,
+    options: RunOptions,
+    endpoints: dict[str, str],
+    router: str,
+    log: Path,
+    flags: Sequence[str] = (),
+    remote: set[str] | None = None,
+    ready_timeout_s: float = 30.0,
+) -> list[str]:
+    """The `python -m agent` command line of one robot (docs/protocol.md, agent flags)."""
+    o = options
+    near = topology.neighbors(rid)
+    argv = [*o.agent_command, "--id", rid, "--neighbors", ",".join(near)]
+    argv += ["--weights", str(Path(o.weights).resolve()), "--run-id", run_id]
+    argv += ["--log", str(log), "--mode", "peer", "-l", endpoints[rid]]
+    for n in dials(topology, rid, remote or set()):
+        argv += ["-e", endpoints[n]]
+    argv += ["-e", router, "--lease-ms", str(o.lease_ms)]
+    argv += ["--round-timeout-ms", f"{o.round_timeout_ms:g}", "--period-ms", f"{o.period_ms:g}"]
+    argv += ["--ready-timeout-s", f"{ready_timeout_s:g}"]
+    if o.seed is not None and ("--drop" in flags or "--delay-jitter-ms" in flags):
+        argv += ["--seed", str(o.seed * 100003 + topology.ids.index(rid))]
+    return argv + list(flags) + list(o.agent_args)
+
+
+class TeamRun:
+    """A team being run; see the module docstring for the life cycle."""
+
+    def __init__(
+        self, topology: Topology, faults: Sequence[Fault], options: RunOptions | None = None
+    ) -> None:
+        self.t_created = time.monotonic()
+        self.topology = topology
+        self.options = options = options or RunOptions()
+        self.weights: Weights = load_weights(options.weights)
+        self.steps = self.weights.config.steps
+        self.plan = FaultPlan(tuple(faults), topology, self.steps)
+        self.remote = topology.remote()
+        run_id = options.run_id or new_run_id(topology.name or "team")
+        keys.check_id(run_id, "run id")
+        self.dir = RunDir.create(options.runs_dir, run_id)
+        self.run_id = run_id
+        self.sup = Supervisor(die_with_parent=options.die_with_parent)
+        self.injector = Injector(self.plan, self.sup.children)
+        self.control: Control | None = None
+        self.progress = Progress(options.progress)
+        self.endpoints: dict[str, str] = {}
+        self.router_endpoint = ""
+        self.commands: dict[str, list[str]] = {}
+        self.summary: Summary | None = None
+        self.rss_max: dict[str, int] = {}
+        self.t_spawned = self.t_ready = self.t_start = self.t_end = None  # type: float | None
+        self.never_ready: set[str] = set()
+        self.ready_seen: set[str] = set()
+        self.results: dict[str, wire.Result] = {}
+        self.t0_epoch = time.time()
+        self.start_epoch: float | None = None
+        self.interrupted = self.timed_out = False
+        self.dir.write_json(self.dir.topology, topology.to_dict())
+        self.dir.write_json(
+            self.dir.faults,
+            {"faults": [fault_to_dict(f) for f in faults], "plan": self.plan.lines},
+        )
+
+    # -- life cycle -----------------------------------------------------------------------
+    def launch(self) -> None:
+        """Open the router, then spawn one agent per local robot."""
+        with PortPool() as pool:
+            if self.options.router is not None:
+                self.router_endpoint = self.options.router
+            else:
+                port = pool.reserve()
+                self.router_endpoint = f"tcp/127.0.0.1:{port}"
+                pool.release(port)
+            self.control = Control(self.run_id, self.router_endpoint).open()
+            ports: dict[str, int] = {}
+            for r in self.topology.robots:
+                if r.endpoint is not None:
+                    self.endpoints[r.id] = r.endpoint
+                else:
+                    ports[r.id] = pool.reserve()
+                    self.endpoints[r.id] = f"tcp/127.0.0.1:{ports[r.id]}"
+            for r in self.topology.robots:
+                self.commands[r.id] = argv = self.agent_argv(r.id)
+                if r.id in self.remote:
+                    continue
+                if r.id in ports:
+                    pool.release(ports[r.id])
+                self.sup.spawn(r.id, argv, self.dir.robot_output(r.id), env=self._env())
+        self.t_spawned = time.monotonic()
+        self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
+        for rid in sorted(self.remote):  # always shown: someone has to start them
+            print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+
+    def agent_argv(self, rid: str) -> list[str]:
+        """The command line of robot ``rid``."""
+        return agent_argv(
+            self.topology,
+            rid,
+            run_id=self.run_id,
+            options=self.options,
+            endpoints=self.endpoints,
+            router=self.router_endpoint,
+            log=self.dir.robot_log(rid).resolve(),
+            flags=self.plan.agent_flags(rid),
+            remote=self.remote,
+            ready_timeout_s=self._ready_timeout() + 10,
+        )
+
+    def _env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")
+        return env
+
+    def _ready_timeout(self) -> float:
+        return self.options.ready_timeout(len(self.topology))
+
+    def _ctl(self) -> Control:
+        if self.control is None:
+            raise RuntimeError("launch() the team first")
+        return self.control
+
+    def wait_ready(self) -> bool:
+        """Wait until every robot's ready token is seen; False on deadline or an early death."""
+        ctl, t_spawned = self._ctl(), self.t_spawned or time.monotonic()
+        deadline = t_spawned + self._ready_timeout()
+        want = set(self.topology.ids)
+        try:
+            while True:
+                _, ready, _, _ = ctl.snapshot()
+                if want <= ready:
+                    self.t_ready = time.monotonic()
+                    self.progress.milestone(
+                        f"all {len(want)} ready in {self.t_ready - t_spawned:.2f} s"
+                    )
+                    return True
+                dead = [c.name for c in self.sup.children.values() if not c.running]
+                if dead or time.monotonic() >= deadline:
+                    self.never_ready = want - ready
+                    why = f"exited: {', '.join(dead)}" if dead else "deadline passed"
+                    self.progress.milestone(f"not ready ({why}); missing {sorted(want - ready)}")
+                    return False
+                self._sample_rss()
+                self.progress.update(f"ready {len(ready & want)}/{len(want)}")
+                ctl.wait_changed(0.02)
+        except KeyboardInterrupt:
+            self.interrupted = True
+            self.finish()
+            raise
+
+    def start(self) -> None:
+        """Declare the start token; the faults' clock starts now."""
+        self._ctl().start()
+        self.t_start, self.start_epoch = time.monotonic(), time.time()
+        self.injector.start(self.t_start)
+
+    def wait(self, timeout: float | None = None) -> Summary:
+        """Run until every robot ended (or the deadline), then `finish`."""
+        ctl = self._ctl()
+        if self.t_start is None:
+            self.start()
+        assert self.t_start is not None
+        stall_ms = sum(f.ms for f in self.plan.faults if isinstance(f, Stall))
+        delay_ms = max([f.ms for f in self.plan.faults if isinstance(f, Delay)] + [0.0])
+        budget = timeout or self.options.run_timeout(self.steps, stall_ms, delay_ms)
+        deadline, grace_until = self.t_start + budget, None
+        try:
+            while True:
+                wake = self.injector.tick()
+                alive, _, progress, results = ctl.snapshot()
+                running = {c.name for c in self.sup.children.values() if c.running}
+                waiting_remote = {r for r in self.remote if r not in results and r in alive}
+                now = time.monotonic()
+                if not running and not waiting_remote:
+                    break
+                if running <= set(results) and not waiting_remote and not self.injector.pending:
+                    grace_until = grace_until or now + self.options.exit_grace_s
+                    if now >= grace_until:
+                        break
+                if now >= deadline:
+                    self.timed_out = True
+                    break
+                self._sample_rss()
+                if progress:
+                    lo, hi = min(progress.values()), max(progress.values())
+                    self.progress.update(f"rounds {lo}..{hi} of {self.steps}, {len(results)} done")
+                pause = 0.005 if grace_until else 0.02
+                if wake is not None:
+                    pause = min(pause, max(0.0, wake - now))
+                ctl.wait_changed(pause)
+        except KeyboardInterrupt:
+            self.interrupted = True
+            self.finish()
+            raise
+        self.t_end = time.monotonic()
+        return self.finish()
+
+    def run(self, picture: bool | None = None) -> Summary:
+        """launch, wait_ready, start, wait; the summary (also in summary.json)."""
+        with self:
+            self.launch()
+            if self.wait_ready():
+                self.start()
+                self.wait()
+            summary = self.finish()
+        if picture if picture is not None else self.options.picture:
+            self.draw_picture()
+        return summary
+
+    # -- ending -----------------------------------------------------------------------------
+    def stop(self) -> dict[str, str]:
+        """Stop whatever still runs: SIGINT, then SIGTERM, then SIGKILL, with the timeouts."""
+        running = self.sup.running()
+        if running:
+            self.progress.milestone(f"stopping {len(running)} agents")
+        return self.sup.stop_all(self.options.int_timeout_s, self.options.term_timeout_s)
+
+    def finish(self) -> Summary:
+        """Stop the team, close the router, write summary.json (once); returns the summary.
+
+        A second Ctrl-C (or SIGTERM) meanwhile is ignored: the escalation is bounded."""
+        if self.summary is not None:
+            return self.summary
+        with _signals_ignored():
+            stopped = self.stop()
+            if self.control is not None:
+                self.ready_seen = self.control.seen_ready()
+                self.results = self.control.snapshot()[3]
+                self.control.close()
+            self.progress.close()
+            self.summary = build_summary(self, stopped)
+            self.summary.path = report.write_summary(self.dir.summary, self.summary)
+        return self.summary
+
+    def draw_picture(self) -> Path | None:
+        """Write topology.png (if matplotlib imports) and record it in summary.json."""
+        s = self.summary if self.summary is not None else self.finish()
+        title = f"{self.topology.name}: true lambda_2 = {s['true_lambda2']:.3f}"
+        if s["mae"] is not None:
+            title += f", MAE = {s['mae']:.3f}"
+        estimates = {rid: r["estimate"] for rid, r in s["robots"].items()}
+        statuses = {rid: r["status"] for rid, r in s["robots"].items()}
+        path = draw(self.topology, estimates, statuses, title, self.dir.picture)
+        if path is not None:
+            s["picture"] = str(path)
+            report.write_summary(self.dir.summary, s)
+        return path
+
+    def _sample_rss(self) -> None:
+        now = time.monotonic()
+        if now - getattr(self, "_rss_at", 0.0) < 0.1:
+            return
+        self._rss_at = now
+        for c in self.sup.children.values():
+            rss = c.rss()
+            if rss is not None:
+                self.rss_max[c.name] = max(rss, self.rss_max.get(c.name, 0))
+
+    def __enter__(self) -> TeamRun:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is KeyboardInterrupt:
+            self.interrupted = True
+        self.finish()
+        if self.sup.leftover():  # pragma: no cover - stop_all ends in SIGKILL
+            self.sup.kill_all_now()

@@ -1,0 +1,209 @@
+"""Spawn and end child processes: subprocess only, every wait bounded, no PID left behind.
+
+Shutdown escalates SIGINT -> SIGTERM -> SIGKILL with explicit timeouts (a frozen child
+gets SIGCONT with each signal, or it could not act on it). Children run in their own
+session (Ctrl-C reaches only the orchestrator, which then stops them in order) and, where
+``setpriv`` exists, with a parent-death signal (SIGKILL), so even a SIGKILLed orchestrator
+leaves no agent behind. Children are only ever signalled by PID, never by name.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import signal
+import subprocess
+import threading
+import time
+import weakref
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from orchestrator.procstate import ProcState, is_alive, is_frozen, proc_start_ticks, rss_bytes
+
+_SETPRIV = shutil.which("setpriv")
+_LIVE: weakref.WeakSet[Supervisor] = weakref.WeakSet()
+
+
+@dataclass
+class Child:
+    """One supervised process."""
+
+    name: str
+    argv: list[str]
+    popen: subprocess.Popen[bytes]
+    started: float
+    start_ticks: int | None
+    ended: float | None = None
+    signals_sent: list[str] = field(default_factory=list)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.popen.returncode
+
+    def poll(self) -> int | None:
+        """Reap without blocking; returns the exit status once it ended."""
+        rc = self.popen.poll()
+        if rc is not None and self.ended is None:
+            self.ended = time.monotonic()
+        return rc
+
+    @property
+    def state(self) -> ProcState:
+        rc = self.poll()
+        if rc is None:
+            return ProcState.FROZEN if is_frozen(self.pid) else ProcState.RUNNING
+        return ProcState.SIGNALLED if rc < 0 else ProcState.EXITED
+
+    @property
+    def running(self) -> bool:
+        return self.poll() is None
+
+    @property
+    def exit_signal(self) -> str | None:
+        """Name of the signal that ended it (SIGKILL, ...), if one did."""
+        rc = self.returncode
+        if rc is None or rc >= 0:
+            return None
+        try:
+            return signal.Signals(-rc).name
+        except ValueError:
+            return f"signal {-rc}"
+
+    def send(self, sig: signal.Signals) -> bool:
+        """Signal this child by PID if it is still ours and running; True if sent."""
+        if self.poll() is not None:
+            return False
+        try:
+            os.kill(self.pid, sig)
+        except ProcessLookupError:
+            return False
+        self.signals_sent.append(sig.name)
+        return True
+
+    def rss(self) -> int | None:
+        return rss_bytes(self.pid) if self.running else None
+
+
+class Supervisor:
+    """Starts children with `subprocess` and guarantees they are gone at the end."""
+
+    def __init__(self, die_with_parent: bool = True) -> None:
+        self.children: dict[str, Child] = {}
+        self.die_with_parent = die_with_parent and _SETPRIV is not None
+        self._lock = threading.Lock()
+        _LIVE.add(self)
+
+    def spawn(
+        self,
+        name: str,
+        argv: Sequence[str],
+        output: Path | None = None,
+        env: Mapping[str, str] | None = None,
+        cwd: str | Path | None = None,
+    ) -> Child:
+        """Start ``argv`` as child ``name``; stdout and stderr go to ``output`` (or nowhere)."""
+        if name in self.children:
+            raise ValueError(f"child {name!r} already spawned")
+        cmd = list(argv)
+        if self.die_with_parent:
+            cmd = [str(_SETPRIV), "--pdeathsig", "KILL", "--", *cmd]
+        out: IO[bytes] | int = subprocess.DEVNULL
+        if output is not None:
+            output.parent.mkdir(parents=True, exist_ok=True)
+            out = open(output, "wb")  # noqa: SIM115 - handed to the child, closed below
+        try:
+            popen = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=dict(env) if env is not None else None,
+                cwd=cwd,
+                start_new_session=True,
+                close_fds=True,
+            )
+        finally:
+            if not isinstance(out, int):
+                out.close()
+        child = Child(name, list(argv), popen, time.monotonic(), proc_start_ticks(popen.pid))
+        with self._lock:
+            self.children[name] = child
+        return child
+
+    def __getitem__(self, name: str) -> Child:
+        return self.children[name]
+
+    def running(self) -> list[Child]:
+        return [c for c in self.children.values() if c.running]
+
+    def wait_all(self, timeout: float, children: Iterable[Child] | None = None) -> bool:
+        """Wait (bounded) until the children have ended; True if they all did."""
+        todo = list(self.children.values() if children is None else children)
+        deadline = time.monotonic() + timeout
+        delay = 0.001
+        while True:
+            todo = [c for c in todo if c.running]
+            if not todo:
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(min(delay, max(0.0, deadline - time.monotonic())))
+            delay = min(delay * 2, 0.02)
+
+    def stop_all(
+        self, int_timeout: float = 2.0, term_timeout: float = 2.0, kill_timeout: float = 5.0
+    ) -> dict[str, str]:
+        """SIGINT, then SIGTERM, then SIGKILL whatever still runs; returns, per child that was
+        running, the signal that ended it ("SIGINT", "SIGTERM", "SIGKILL" or "unkillable")."""
+        how: dict[str, str] = {}
+        for sig, timeout in (
+            (signal.SIGINT, int_timeout),
+            (signal.SIGTERM, term_timeout),
+            (signal.SIGKILL, kill_timeout),
+        ):
+            live = self.running()
+            if not live:
+                break
+            for c in live:
+                if is_frozen(c.pid) and sig != signal.SIGKILL:
+                    c.send(signal.SIGCONT)
+                if c.send(sig):
+                    how[c.name] = sig.name
+            self.wait_all(timeout, live)
+        for c in self.running():
+            how[c.name] = "unkillable"
+        return how
+
+    def leftover(self) -> list[int]:
+        """PIDs of children that are still alive (same process, checked by start time)."""
+        return [
+            c.pid
+            for c in self.children.values()
+            if c.poll() is None and is_alive(c.pid, c.start_ticks)
+        ]
+
+    def kill_all_now(self) -> None:
+        """Last resort (interpreter exit): SIGKILL and reap every running child."""
+        for c in self.running():
+            c.send(signal.SIGKILL)
+        self.wait_all(5.0)
+
+    def __enter__(self) -> Supervisor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop_all()
+
+
+@atexit.register
+def _kill_leftovers() -> None:
+    for sup in list(_LIVE):
+        sup.kill_all_now()

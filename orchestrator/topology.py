@@ -1,0 +1,268 @@
+"""A team topology: robots (ids, optional positions and endpoints), undirected links, lambda_2.
+
+`Topology.build` is the one validating constructor (unknown ids, self-loops, duplicate
+links, an empty or disconnected team are `TopologyError`s, one line naming the file and
+the problem). `Topology.without` gives the topology that survived a fault, which may be
+disconnected. The file formats are read in orchestrator/formats.py; see docs/topology.md.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+ENDPOINT_PATTERN = re.compile(r"^[a-z0-9]+/\S+:\d{1,5}$")
+FORMAT = "gnnl2-topology"
+FORMAT_VERSION = 1
+
+
+class TopologyError(ValueError):
+    """A topology that cannot be used; the message is one line naming the file and problem."""
+
+
+@dataclass(frozen=True)
+class Robot:
+    """One robot: its id, optional position (for pictures) and optional listen endpoint."""
+
+    id: str
+    pos: tuple[float, ...] | None = None
+    endpoint: str | None = None
+
+    @property
+    def is_remote(self) -> bool:
+        """Its endpoint is not on loopback: it runs on another host, started by hand."""
+        if self.endpoint is None:
+            return False
+        host = self.endpoint.split("/", 1)[-1]
+        return not host.startswith(("127.", "localhost", "[::1]"))
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Robots and undirected links; links are stored once, ordered as in the file."""
+
+    robots: tuple[Robot, ...]
+    links: tuple[tuple[str, str], ...]
+    name: str = ""
+    source: str = ""
+    meta: Mapping[str, Any] = field(default_factory=dict, compare=False)
+
+    @classmethod
+    def build(
+        cls,
+        robots: Iterable[Robot | str | int],
+        links: Iterable[Sequence[str | int]],
+        name: str = "",
+        source: str = "<memory>",
+        meta: Mapping[str, Any] | None = None,
+    ) -> Topology:
+        """Validate and build; raises `TopologyError` naming ``source`` and the problem."""
+        topo = _assemble(robots, links, name, source, meta, check_connected=True)
+        return topo
+
+    # -- queries ---------------------------------------------------------------------------
+    @property
+    def ids(self) -> tuple[str, ...]:
+        return tuple(r.id for r in self.robots)
+
+    def robot(self, rid: str) -> Robot:
+        for r in self.robots:
+            if r.id == rid:
+                return r
+        raise KeyError(rid)
+
+    def __len__(self) -> int:
+        return len(self.robots)
+
+    def neighbors(self, rid: str) -> tuple[str, ...]:
+        """Neighbour ids of ``rid`` in the order robots are listed."""
+        near = {b for a, b in self.links if a == rid} | {a for a, b in self.links if b == rid}
+        return tuple(i for i in self.ids if i in near)
+
+    def remote(self) -> set[str]:
+        """Ids of the robots that run on other hosts."""
+        return {r.id for r in self.robots if r.is_remote}
+
+    def has_link(self, a: str, b: str) -> bool:
+        return (a, b) in self.links or (b, a) in self.links
+
+    def adjacency(self) -> np.ndarray:
+        """Symmetric 0/1 adjacency matrix in the order of ``ids`` (float64)."""
+        index = {rid: k for k, rid in enumerate(self.ids)}
+        adj = np.zeros((len(self.robots), len(self.robots)))
+        for a, b in self.links:
+            adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
+        return adj
+
+    def lambda2(self) -> float:
+        """Algebraic connectivity: second-smallest Laplacian eigenvalue (0 if disconnected)."""
+        return algebraic_connectivity(self.adjacency())
+
+    def components(self) -> list[list[str]]:
+        """Connected components, each in robot order, largest first."""
+        return _components(self.ids, self.links)
+
+    def is_connected(self) -> bool:
+        return len(self.robots) > 0 and len(self.components()) == 1
+
+    def without(self, lost: Iterable[str]) -> Topology:
+        """The topology that survives when ``lost`` robots are gone (not re-validated)."""
+        gone = set(lost)
+        return Topology(
+            robots=tuple(r for r in self.robots if r.id not in gone),
+            links=tuple(lk for lk in self.links if lk[0] not in gone and lk[1] not in gone),
+            name=self.name,
+            source=self.source,
+            meta=dict(self.meta),
+        )
+
+    # -- writing ---------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The documented JSON form (docs/topology.md)."""
+        robots: list[dict[str, Any]] = []
+        for r in self.robots:
+            entry: dict[str, Any] = {"id": r.id}
+            if r.pos is not None:
+                entry["pos"] = list(r.pos)
+            if r.endpoint is not None:
+                entry["endpoint"] = r.endpoint
+            robots.append(entry)
+        out: dict[str, Any] = {"format": FORMAT, "version": FORMAT_VERSION}
+        if self.name:
+            out["name"] = self.name
+        out["robots"] = robots
+        out["links"] = [list(lk) for lk in self.links]
+        if self.meta:
+            out["meta"] = dict(self.meta)
+        return out
+
+    def to_json(self) -> str:
+        """Compact, diff-friendly JSON: one robot or link per line."""
+        d = self.to_dict()
+        lines = ["{"]
+        items = list(d.items())
+        for k, (key, value) in enumerate(items):
+            comma = "," if k < len(items) - 1 else ""
+            if key in ("robots", "links") and value:
+                inner = ",\n".join("    " + json.dumps(v) for v in value)
+                lines.append(f"  {json.dumps(key)}: [\n{inner}\n  ]{comma}")
+            else:
+                lines.append(f"  {json.dumps(key)}: {json.dumps(value)}{comma}")
+        lines.append("}")
+        return "\n".join(lines) + "\n"
+
+    def write(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(self.to_json())
+        return path
+
+
+def algebraic_connectivity(adj: np.ndarray) -> float:
+    """lambda_2 of one graph from its adjacency matrix; 0 for fewer than two robots."""
+    a = np.asarray(adj, dtype=np.float64)
+    if a.shape[0] < 2:
+        return 0.0
+    lap = np.diag(a.sum(axis=1)) - a
+    ev = np.linalg.eigvalsh(lap)
+    return float(max(ev[1], 0.0)) if ev[1] > 1e-9 else 0.0
+
+
+def robot_id(value: object, source: str, what: str = "robot id") -> str:
+    """Normalise a robot id (ints become their decimal string) or raise `TopologyError`."""
+    if isinstance(value, bool) or not isinstance(value, (str, int)):
+        raise TopologyError(f"{source}: {what} {value!r} must be a string or an integer")
+    rid = str(value)
+    if not ID_PATTERN.match(rid):
+        raise TopologyError(
+            f"{source}: {what} {rid!r} is not valid (letters, digits, '_' or '-', 1-64 characters)"
+        )
+    return rid
+
+
+def _components(ids: Sequence[str], links: Iterable[tuple[str, str]]) -> list[list[str]]:
+    near: dict[str, set[str]] = {i: set() for i in ids}
+    for a, b in links:
+        near[a].add(b)
+        near[b].add(a)
+    seen: set[str] = set()
+    comps: list[list[str]] = []
+    for start in ids:
+        if start in seen:
+            continue
+        stack, comp = [start], {start}
+        while stack:
+            for nxt in near[stack.pop()]:
+                if nxt not in comp:
+                    comp.add(nxt)
+                    stack.append(nxt)
+        seen |= comp
+        comps.append([i for i in ids if i in comp])
+    comps.sort(key=len, reverse=True)
+    return comps
+
+
+def _short(ids: Sequence[str], limit: int = 6) -> str:
+    shown = ", ".join(ids[:limit])
+    return "{" + shown + (", ..." if len(ids) > limit else "") + "}"
+
+
+def _assemble(
+    robots: Iterable[Robot | str | int],
+    links: Iterable[Sequence[str | int]],
+    name: str,
+    source: str,
+    meta: Mapping[str, Any] | None,
+    check_connected: bool,
+) -> Topology:
+    rs: list[Robot] = []
+    seen: set[str] = set()
+    for r in robots:
+        robot = r if isinstance(r, Robot) else Robot(robot_id(r, source))
+        robot_id(robot.id, source)
+        if robot.id in seen:
+            raise TopologyError(f"{source}: duplicate robot id {robot.id!r}")
+        if robot.endpoint is not None and not ENDPOINT_PATTERN.match(robot.endpoint):
+            raise TopologyError(
+                f"{source}: robot {robot.id!r} has endpoint {robot.endpoint!r}, expected "
+                "'<protocol>/<host>:<port>' such as 'tcp/127.0.0.1:7447'"
+            )
+        seen.add(robot.id)
+        rs.append(robot)
+    if not rs:
+        raise TopologyError(f"{source}: the team is empty (no robots)")
+    if len(rs) < 2:
+        raise TopologyError(f"{source}: a team needs at least 2 robots, this one has 1")
+    ls: list[tuple[str, str]] = []
+    pairs: set[frozenset[str]] = set()
+    for k, link in enumerate(links):
+        if isinstance(link, (str, bytes)) or len(link) != 2:
+            raise TopologyError(f"{source}: link {k} is {link!r}, expected a pair of robot ids")
+        a = robot_id(link[0], source, f"link {k} end")
+        b = robot_id(link[1], source, f"link {k} end")
+        for end in (a, b):
+            if end not in seen:
+                raise TopologyError(f"{source}: link {a}-{b} names unknown robot {end!r}")
+        if a == b:
+            raise TopologyError(f"{source}: link {a}-{b} is a self-loop")
+        pair = frozenset((a, b))
+        if pair in pairs:
+            raise TopologyError(f"{source}: duplicate link {a}-{b}")
+        pairs.add(pair)
+        ls.append((a, b))
+    topo = Topology(tuple(rs), tuple(ls), name=name, source=source, meta=dict(meta or {}))
+    if check_connected:
+        comps = topo.components()
+        if len(comps) > 1:
+            raise TopologyError(
+                f"{source}: the team is disconnected ({len(comps)} components: "
+                f"{_short(comps[0])} cannot reach {_short(comps[1])})"
+            )
+    return topo

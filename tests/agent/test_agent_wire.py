@@ -1,0 +1,204 @@
+"""Wire format and key space: round trips, the documented layout, and every rejection."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import msgpack
+import numpy as np
+import pytest
+
+from agent import keys, wire
+
+RUN, H = "run1", 6
+
+
+def _state_body(**over: object) -> dict[str, object]:
+    body: dict[str, object] = {
+        "v": 1,
+        "type": "state",
+        "run": RUN,
+        "from": "b",
+        "round": 1,
+        "h": np.arange(H, dtype="<f8").tobytes(),
+    }
+    body.update(over)
+    return body
+
+
+def _pack(body: dict[str, object]) -> bytes:
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def _inbox(**kw: object) -> wire.Inbox:
+    args: dict[str, object] = {
+        "run": RUN,
+        "neighbors": frozenset({"b", "c"}),
+        "hidden_size": H,
+        "steps": 4,
+    }
+    args.update(kw)
+    return wire.Inbox(**args)  # type: ignore[arg-type]
+
+
+# -- keys -----------------------------------------------------------------------------------
+
+
+def test_keys_are_namespaced_by_run_and_parse_back() -> None:
+    assert keys.state(RUN, "7") == "gnnl2/run1/state/7"
+    assert keys.start(RUN) == "gnnl2/run1/start"
+    assert keys.all_of(RUN, "result") == "gnnl2/run1/result/*"
+    assert keys.everything(RUN) == "gnnl2/run1/**"
+    for kind in keys.ROBOT_KINDS:
+        key = getattr(keys, kind)(RUN, "r-1_x")
+        assert keys.parse(RUN, key) == (kind, "r-1_x")
+    assert keys.parse(RUN, keys.start(RUN)) == ("start", None)
+    assert keys.parse("other", keys.state(RUN, "a")) is None
+    assert keys.parse(RUN, "gnnl2/run1/bogus/a") is None
+    assert keys.parse(RUN, "gnnl2/run1/state/a/b") is None
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "a*", "$x", "x" * 65, "a b", "**"])
+def test_bad_ids_are_refused(bad: str) -> None:
+    with pytest.raises(ValueError, match="must match"):
+        keys.state(RUN, bad)
+    with pytest.raises(ValueError, match="run id"):
+        keys.prefix(bad)
+
+
+# -- round trips and layout -------------------------------------------------------------------
+
+
+def test_state_round_trip_and_documented_layout() -> None:
+    h = np.linspace(-1, 1, H)
+    data = wire.encode(wire.State(RUN, "b", 3, h))
+    assert msgpack.unpackb(data) == _state_body(round=3, h=h.astype("<f8").tobytes())
+    assert list(msgpack.unpackb(data)) == ["v", "type", "run", "from", "round", "h"]
+    msg = wire.decode(data, run=RUN, key=keys.state(RUN, "b"), hidden_size=H)
+    assert isinstance(msg, wire.State) and (msg.sender, msg.round) == ("b", 3)
+    np.testing.assert_array_equal(msg.h, h)
+    assert len(wire.encode(wire.State(RUN, "b", 0, np.zeros(100)))) < 900
+
+
+def test_progress_and_result_round_trip() -> None:
+    p = wire.decode(wire.encode(wire.Progress(RUN, "a", 5)), run=RUN, key=keys.progress(RUN, "a"))
+    assert isinstance(p, wire.Progress) and p.round == 5
+    for est, readout in ((0.25, "local"), (None, "global")):
+        res = wire.Result(RUN, "a", "done", 8, est, readout, np.ones(H))
+        data = wire.encode(res)
+        back = wire.decode(data, run=RUN, key=wire.key_of(res), hidden_size=H)
+        assert isinstance(back, wire.Result)
+        assert (back.status, back.rounds, back.estimate, back.readout) == ("done", 8, est, readout)
+        np.testing.assert_array_equal(back.h, np.ones(H))
+
+
+def test_encoder_refuses_what_no_decoder_accepts() -> None:
+    with pytest.raises(wire.WireError, match="nonfinite"):
+        wire.encode(wire.State(RUN, "a", 0, np.array([1.0, math.nan])))
+    with pytest.raises(wire.WireError, match="dimension"):
+        wire.encode(wire.State(RUN, "a", 0, np.zeros((2, 2))))
+    with pytest.raises(wire.WireError, match="nonfinite"):
+        wire.encode(wire.Result(RUN, "a", "done", 1, math.inf, "local", np.zeros(H)))
+    with pytest.raises(ValueError):
+        wire.encode(wire.State(RUN, "a/b", 0, np.zeros(H)))
+
+
+# -- rejections -----------------------------------------------------------------------------
+
+BAD = {
+    "oversized": b"\x00" * (wire.MAX_MESSAGE_BYTES + 1),
+    "malformed": b"\xc1 not msgpack",
+    "malformed-list": _pack([1, 2, 3]),  # type: ignore[arg-type]
+    "malformed-missing": _pack({k: v for k, v in _state_body().items() if k != "round"}),
+    "malformed-extra": _pack({**_state_body(), "x": 1}),
+    "malformed-round-type": _pack(_state_body(round="1")),
+    "malformed-round-bool": _pack(_state_body(round=True)),
+    "malformed-negative-round": _pack(_state_body(round=-1)),
+    "malformed-h-type": _pack(_state_body(h=[0.0] * H)),
+    "malformed-sender": _pack(_state_body(**{"from": "b/../c"})),
+    "malformed-type": _pack(_state_body(type="gossip")),
+    "version": _pack(_state_body(v=2)),
+    "foreign": _pack(_state_body(run="someone-else")),
+    "forged": _pack(_state_body(**{"from": "c"})),  # put on b's key
+    "dimension": _pack(_state_body(h=np.zeros(H + 1).tobytes())),
+    "dimension-odd": _pack(_state_body(h=b"\x00" * 7)),
+    "nonfinite": _pack(_state_body(h=np.array([0, 0, math.nan, 0, 0, 0]).tobytes())),
+    "nonfinite-inf": _pack(_state_body(h=np.array([0, 0, 0, 0, 0, -math.inf]).tobytes())),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_decoder_rejects(name: str) -> None:
+    reason = name.split("-")[0]
+    with pytest.raises(wire.WireError) as info:
+        wire.decode(BAD[name], run=RUN, key=keys.state(RUN, "b"), hidden_size=H)
+    assert info.value.reason == reason
+    inbox = _inbox()
+    assert inbox.offer(keys.state(RUN, "b"), BAD[name]) is None
+    assert inbox.dropped == {reason: 1}
+
+
+def test_result_with_nan_estimate_is_rejected() -> None:
+    body = {
+        "v": 1,
+        "type": "result",
+        "run": RUN,
+        "from": "a",
+        "status": "done",
+        "rounds": 1,
+        "estimate": math.nan,
+        "readout": "local",
+        "h": np.zeros(H).tobytes(),
+    }
+    with pytest.raises(wire.WireError, match="nonfinite"):
+        wire.decode(_pack(body), run=RUN, key=keys.result(RUN, "a"))
+
+
+def test_inbox_buffers_future_rounds_and_drops_stale_duplicate_strangers() -> None:
+    inbox = _inbox()
+    key_b, key_c = keys.state(RUN, "b"), keys.state(RUN, "c")
+    assert inbox.offer(key_b, _pack(_state_body(round=2))) is not None  # future: kept
+    assert inbox.offer(key_b, _pack(_state_body(round=2))) is None  # duplicate
+    assert inbox.offer(key_c, _pack(_state_body(**{"from": "c"}, round=0))) is not None
+    stranger = _pack(_state_body(**{"from": "z"}))
+    assert inbox.offer(keys.state(RUN, "z"), stranger) is None  # not a neighbour
+    assert inbox.offer(key_b, _pack(_state_body(round=4))) is None  # T = 4: rounds 0..3
+    progress = wire.encode(wire.Progress(RUN, "b", 0))
+    assert inbox.offer(key_b, progress) is None  # a progress message on a state key: forged
+    inbox.advance(1)
+    assert inbox.offer(key_c, _pack(_state_body(**{"from": "c"}, round=0))) is None  # stale
+    assert sorted(inbox.states(2)) == ["b"] and inbox.states(0) == {}
+    assert inbox.dropped == {
+        "duplicate": 1,
+        "not_neighbor": 1,
+        "bad_round": 1,
+        "forged": 1,
+        "stale": 1,
+    }
+
+
+def test_inbox_applies_injected_drops_after_validation() -> None:
+    inbox = _inbox(drop=lambda sender, r: sender == "b" and r == 1)
+    assert inbox.offer(keys.state(RUN, "b"), _pack(_state_body(round=1))) is None
+    assert inbox.offer(keys.state(RUN, "b"), _pack(_state_body(round=2))) is not None
+    assert inbox.dropped == {"injected": 1}
+
+
+def test_inbox_never_raises_on_random_junk() -> None:
+    rng = random.Random(0)
+    inbox = _inbox()
+    valid = _pack(_state_body())
+    for i in range(3000):
+        if i % 2:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(64)))
+        else:  # flip bytes of a valid message
+            buf = bytearray(valid)
+            for _ in range(rng.randrange(1, 6)):
+                buf[rng.randrange(len(buf))] = rng.randrange(256)
+            data = bytes(buf)
+        inbox.offer(keys.state(RUN, "b"), data)
+    assert sum(inbox.dropped.values()) + len(inbox.states(1)) >= 2999
+    assert set(inbox.dropped) <= set(wire.REASONS)
+    for h in inbox.states(1).values():
+        assert h.shape == (H,) and np.all(np.isfinite(h))

@@ -1,0 +1,164 @@
+"""The CLI: run, validate, random, --dry-run, and bad input that spawns nothing (exit 2)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import REPO, WAIT_S
+
+from orchestrator.formats import load_topology
+from orchestrator.generate import random_geometric
+
+
+def cli(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+    )
+
+
+def test_help_lists_the_subcommands() -> None:
+    out = cli("--help").stdout
+    assert all(word in out for word in ("run", "validate", "random"))
+    assert "--kill" in cli("run", "--help").stdout
+
+
+def test_run_a_shipped_topology_prints_the_table_and_fills_the_run_dir(
+    tmp_path: Path, weights4: Path
+) -> None:
+    scenario = tmp_path / "s.json"
+    scenario.write_text(json.dumps({"faults": [{"kind": "kill", "robot": 7, "round": 1}]}))
+    res = cli(
+        "run",
+        "topologies/ring10.json",
+        "--weights",
+        str(weights4),
+        "--runs-dir",
+        str(tmp_path / "runs"),
+        "--scenario",
+        str(scenario),
+        "--run-id",
+        "cli-run",
+    )
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[1].split() == ["robot", "estimate", "error", "rounds", "missing", "status"]
+    rows = [ln.split() for ln in lines[2:12]]
+    assert [r[0] for r in rows] == [str(i) for i in range(10)]
+    assert rows[7][-1] == "killed" and all(r[-1] == "done" for i, r in enumerate(rows) if i != 7)
+    assert "true lambda_2 0.3820" in res.stdout and "lost: 7" in res.stdout
+    d = tmp_path / "runs" / "cli-run"
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["picture"] == str(d / "topology.png")
+    assert (d / "topology.png").exists() and len(list((d / "robots").glob("*.jsonl"))) == 10
+
+
+def test_dry_run_prints_the_plan_and_spawns_nothing(tmp_path: Path, weights4: Path) -> None:
+    runs = tmp_path / "runs"
+    res = cli(
+        "run",
+        "topologies/grid3x3.json",
+        "--weights",
+        str(weights4),
+        "--runs-dir",
+        str(runs),
+        "--dry-run",
+        "--kill",
+        "robot=4,round=2",
+        "--drop",
+        "link=0:1,p=50%",
+        "--partition",
+        "groups=0:1:2,from=1",
+    )
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert "true lambda_2 1.0000" in out and "faults: 3" in out
+    assert "--exit-at-round 2" in out and "--drop 1:0.5:0:3" in out and "--drop 3:1:1:3" in out
+    assert not runs.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "problem"),
+    [
+        (["--kill", "robot=99,round=1"], "robot '99' is not in topology"),
+        (["--kill", "robot=1"], "exactly one of round=R or time"),
+        (["--stall", "robot=1,round=9,ms=10"], "past the last round"),
+        (["--weights", "/nonexistent.l2w"], "cannot read weights file"),
+    ],
+)
+def test_bad_faults_or_weights_exit_2_with_one_line(
+    tmp_path: Path, weights4: Path, args: list[str], problem: str
+) -> None:
+    runs = tmp_path / "runs"
+    base = ["run", "topologies/ring10.json", "--weights", str(weights4), "--runs-dir", str(runs)]
+    res = cli(*base, *args)
+    assert res.returncode == 2 and problem in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not runs.exists()
+
+
+@pytest.mark.parametrize(
+    ("content", "problem"),
+    [
+        ('{"robots": [0, 1, 2], "links": [[0, 1]]}', "disconnected"),
+        ('{"robots": [0, 1], "links": [[0, 1], [0, 1]]}', "duplicate link"),
+        ('{"robots": [0, 1], "links": [[0, 5]]}', "unknown robot '5'"),
+        ("{not json", "malformed JSON"),
+    ],
+)
+def test_bad_topology_exits_2_naming_the_file_and_spawns_nothing(
+    tmp_path: Path, weights4: Path, content: str, problem: str
+) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    runs = tmp_path / "runs"
+    res = cli("run", str(bad), "--weights", str(weights4), "--runs-dir", str(runs))
+    assert res.returncode == 2 and res.stdout == ""
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and str(bad) in err[0] and problem in err[0]
+    assert not runs.exists()
+    val = cli("validate", "topologies/ring10.json", str(bad))
+    assert val.returncode == 2 and "ok topologies/ring10.json" in val.stdout
+    assert problem in val.stderr
+
+
+def test_random_writes_a_connected_team_that_validates(tmp_path: Path) -> None:
+    out = tmp_path / "r.json"
+    res = cli("random", "--robots", "15", "--range", "0.4", "--seed", "3", "-o", str(out))
+    assert res.returncode == 0, res.stderr
+    topo = load_topology(out)
+    want = random_geometric(15, 0.4, seed=3)
+    assert topo.links == want.links and topo.meta["seed"] == 3 and topo.is_connected()
+    assert cli("validate", str(out)).returncode == 0
+    stdout = cli("random", "--robots", "15", "--range", "0.4", "--seed", "3").stdout
+    assert json.loads(stdout)["links"] == json.loads(out.read_text())["links"]
+    res = cli("random", "--robots", "30", "--range", "0.01")
+    assert res.returncode == 2 and "raise --range" in res.stderr
+
+
+def test_dry_run_shows_remote_robots_and_who_dials_whom(tmp_path: Path, weights4: Path) -> None:
+    path = tmp_path / "t.json"
+    robots = [
+        0,
+        1,
+        {"id": 2, "endpoint": "tcp/10.0.0.7:7447"},
+        {"id": 3, "endpoint": "tcp/127.0.0.1:7999"},
+    ]
+    path.write_text(json.dumps({"robots": robots, "links": [[0, 1], [1, 2], [0, 2], [1, 3]]}))
+    res = cli("run", str(path), "--weights", str(weights4), "--dry-run")
+    assert res.returncode == 0, res.stderr
+    cmds = {ln.split(":")[0].strip(): ln for ln in res.stdout.splitlines() if ln.startswith("  ")}
+    assert "remote: start it by hand" in cmds["2 (remote"]
+    # the later robot of a link dials the earlier one; local robots dial the remote one
+    assert "-e tcp/127.0.0.1:<port-0>" in cmds["1"] and "-e tcp/10.0.0.7:7447" in cmds["1"]
+    assert "-e tcp/10.0.0.7:7447" in cmds["0"] and "<port-1>" not in cmds["0"]
+    assert "-l tcp/127.0.0.1:7999" in cmds["3"] and "-e tcp/127.0.0.1:<port-1>" in cmds["3"]
+    assert "<port-" not in cmds["2 (remote"]  # it dials the router only
+    res = cli("run", str(path), "--weights", str(weights4), "--kill", "robot=2,time=1")
+    assert res.returncode == 2 and "run on other hosts" in res.stderr

@@ -1,0 +1,198 @@
+"""Faults on real agent processes, written with the `team` fixture as a user would."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+from conftest import WAIT_S
+from test_orch_team import assert_matches_reference
+
+from agent import keys, wire
+from orchestrator.generate import line, ring
+from orchestrator.report import read_log
+from orchestrator.testing import TeamFactory, poll_for
+
+
+def rounds(log: str) -> list[dict]:
+    return [r for r in read_log(Path(log)) if r["type"] == "round"]
+
+
+def test_kill_one_mid_run_the_others_finish_and_the_report_names_it(team: TeamFactory) -> None:
+    topo = ring(8)
+    summary = team(topo, picture=False).kill(3, at_round=2).run()
+    assert summary.ok and summary.lost == ["3"]
+    assert summary.robot(3)["status"] == "killed" and summary.robot(3)["exit_signal"] == "SIGKILL"
+    for rid in topo.ids:
+        if rid != "3":
+            r = summary.robot(rid)
+            assert r["status"] == "done" and r["rounds_completed"] == 4, rid
+    assert summary.robot(2)["dead_neighbors"] == ["3"]
+    surv = summary["surviving"]
+    assert surv["lambda2"] == pytest.approx(topo.without(["3"]).lambda2()) and surv["connected"]
+    # the killed robot's log is valid JSON lines up to its last record
+    lines = Path(summary.robot(3)["log"]).read_text().splitlines()
+    assert len(read_log(Path(summary.robot(3)["log"]))) == len(lines)
+
+
+def test_kill_at_a_time_is_a_real_sigkill_from_the_orchestrator(team: TeamFactory) -> None:
+    summary = team(line(6), picture=False).period(100).kill(4, at_time=0.15).run()
+    assert summary.ok and summary.lost == ["4"]
+    fired = summary["faults"][0]["fired"]
+    assert fired[0]["event"] == "SIGKILL" and fired[0]["time_s"] >= 0.15
+    assert summary.robot(4)["rounds_completed"] < 4
+
+
+def test_stall_longer_than_the_lease_the_others_do_not_wait(team: TeamFactory) -> None:
+    stall_ms = 3000.0  # the lease is 1 s
+    summary = (
+        team(ring(6), picture=False, round_timeout_ms=1500).stall(2, stall_ms, at_round=1).run()
+    )
+    assert summary.ok, summary.statuses()
+    fired = {e["event"]: e["time_s"] for e in summary["faults"][0]["fired"]}
+    assert fired["SIGCONT"] - fired["seen stopped"] >= stall_ms / 1000
+    resumed_at = fired["SIGCONT"]
+    start = min(r["time"] for r in read_log(Path(summary.robot(0)["log"])) if r["type"] == "go")
+    for rid in ("0", "1", "3", "4", "5"):
+        r = summary.robot(rid)
+        assert r["status"] == "done" and r["rounds_completed"] == 4
+        last = rounds(r["log"])[-1]
+        assert last["time"] - start < resumed_at, f"robot {rid} waited for the stalled one"
+    assert "2" in summary.robot(1)["dead_neighbors"] + [
+        n for rec in rounds(summary.robot(1)["log"]) for n in rec["late"]
+    ]
+
+
+def test_delay_holds_one_robots_states_and_changes_no_estimate(
+    team: TeamFactory, weights4: Path
+) -> None:
+    topo = ring(6)
+    summary = team(topo, picture=False).delay(3, ms=60, jitter=5, from_round=1).run()
+    assert summary.ok
+    assert_matches_reference(summary, topo, weights4)
+    waits = [rec["duration_ms"] for rec in rounds(summary.robot(2)["log"])]
+    assert sum(waits) >= 50  # robot 2 waits for robot 3's delayed states (rounds pipeline)
+    event = summary["faults"][0]["fired"][0]["event"]
+    assert event == "agent started with --delay-ms 60:1:3 --delay-jitter-ms 5"
+
+
+def test_drop_20_percent_completes_and_counts_the_drops(team: TeamFactory) -> None:
+    summary = team(ring(8), picture=False, round_timeout_ms=400, seed=5).drop(0.2).run()
+    assert summary.ok and summary.lost == []
+    assert all(r["rounds_completed"] == 4 for r in summary.robots.values())
+    injected = summary["dropped"]["injected"]
+    assert 0 < injected < 64
+    assert injected == sum(r["dropped"].get("injected", 0) for r in summary.robots.values())
+
+
+def test_partition_into_two_halves_both_finish(team: TeamFactory) -> None:
+    topo = ring(8)  # halves 0..3 and 4..7: the cut is links 3-4 and 7-0
+    summary = (
+        team(topo, picture=False, round_timeout_ms=400)
+        .partition([[0, 1, 2, 3], [4, 5, 6, 7]], from_round=1)
+        .run()
+    )
+    assert summary.ok and all(r["rounds_completed"] == 4 for r in summary.robots.values())
+    for a, b in (("3", "4"), ("4", "3"), ("0", "7"), ("7", "0")):
+        recs = rounds(summary.robot(a)["log"])
+        assert all(b not in rec["heard"] for rec in recs[1:]), (a, b)
+    assert summary["dropped"]["injected"] > 0
+
+
+def test_two_teams_at_once_do_not_hear_each_other(team: TeamFactory, weights4: Path) -> None:
+    a_topo, b_topo = ring(6), line(6)  # same robot ids, different graphs
+    a, b = team(a_topo, picture=False), team(b_topo, picture=False)
+    with a.start() as run_a, b.start() as run_b:
+        assert run_a.wait_ready() and run_b.wait_ready()
+        run_a.start()
+        run_b.start()
+        sa, sb = run_a.wait(), run_b.wait()
+    assert sa.ok and sb.ok and sa["run_id"] != sb["run_id"]
+    for s, topo in ((sa, a_topo), (sb, b_topo)):
+        assert_matches_reference(s, topo, weights4)
+        for rid, r in s.robots.items():
+            # no foreign, forged or not_neighbor message reached anyone
+            assert not r["dropped"], (rid, r["dropped"])
+            assert all(set(rec["heard"]) <= set(topo.neighbors(rid)) for rec in rounds(r["log"]))
+
+
+def junk_messages(run_id: str, hidden: int) -> list[tuple[str, bytes]]:
+    """(key, payload) pairs no robot may accept: junk, malformed, forged, foreign."""
+    h = np.full(hidden, 7.0)
+
+    def state(sender: str, rnd: int, vec: np.ndarray, run: str = run_id) -> bytes:
+        return wire.encode(wire.State(run, sender, rnd, vec))
+
+    nan = msgpack.packb(
+        {
+            "v": 1,
+            "type": "state",
+            "run": run_id,
+            "from": "1",
+            "round": 1,
+            "h": np.full(hidden, np.nan).tobytes(),
+        },
+        use_bin_type=True,
+    )
+    return [
+        (keys.state(run_id, "1"), os.urandom(64)),  # junk
+        (keys.state(run_id, "1"), b"\x00" * (wire.MAX_MESSAGE_BYTES + 1)),  # oversized
+        (keys.state(run_id, "1"), state("1", 1, np.ones(hidden + 3))),  # wrong dimension
+        (keys.state(run_id, "1"), nan),  # NaN-carrying
+        (keys.state(run_id, "3"), state("1", 1, h)),  # forged: sender is not the key's robot
+        (keys.state(run_id, "9"), state("9", 1, h)),  # not a neighbour of anyone
+        (keys.state(run_id, "1"), state("1", 1, h, run="other-run")),  # foreign run
+        (keys.progress(run_id, "1"), b"junk"),  # junk on the orchestrator's keys too
+        (keys.result(run_id, "1"), os.urandom(32)),
+    ]
+
+
+def test_junk_and_forged_messages_during_a_run_leave_estimates_unchanged(
+    team: TeamFactory, weights4: Path
+) -> None:
+    topo = ring(6)
+    hidden = load_hidden(weights4)
+    with team(topo, picture=False).period(150).start() as run:
+        assert run.wait_ready()
+        # an attacker peer on robot 2's radio link, besides the orchestrator's own session
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("connect/endpoints", f'["{run.endpoints["2"]}"]')
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        with zenoh.open(conf) as attacker:
+            run.start()
+            batch = junk_messages(run.run_id, hidden)
+            deadline = time.monotonic() + WAIT_S
+            while min(run.control.snapshot()[2].values(), default=-1) < 3:  # until the last round
+                for key, payload in batch:
+                    run.control.session.put(key, payload)
+                    attacker.put(key, payload)
+                assert time.monotonic() < deadline, "the run did not reach its last round"
+                time.sleep(0.02)  # pace the flood; the loop ends on a condition
+            summary = run.wait()
+    assert summary.ok
+    assert_matches_reference(summary, topo, weights4)
+    dropped = summary["dropped"]
+    for reason in ("malformed", "oversized", "dimension", "nonfinite", "forged", "not_neighbor"):
+        assert dropped.get(reason, 0) > 0, (reason, dropped)
+    assert run.control is not None
+
+
+def load_hidden(weights: Path) -> int:
+    from agent.weights import load_weights
+
+    return load_weights(weights).config.hidden_size
+
+
+def test_the_fixture_stops_what_a_test_left_running(tmp_path: Path, weights4: Path) -> None:
+    factory = TeamFactory(tmp_path, weights=weights4, ready_timeout_s=WAIT_S)
+    run = factory(ring(4), picture=False).start()
+    poll_for(lambda: len(run.sup.running()) == 4, WAIT_S, what="agents to spawn")
+    assert all(pid for pid, _ in factory.pids())
+    assert factory.close() == []  # close() stops them: nothing is left
+    assert run.summary is not None and run.summary.status == "not-ready"

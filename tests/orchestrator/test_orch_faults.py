@@ -1,0 +1,182 @@
+"""The fault vocabulary (flags, scenario files), the plan it becomes, and the injector."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+from conftest import WAIT_S, child_command
+
+from orchestrator.faults import (
+    Delay,
+    Drop,
+    FaultError,
+    Kill,
+    Partition,
+    Stall,
+    fault_to_dict,
+    load_scenario,
+    make_fault,
+    parse_flag,
+)
+from orchestrator.generate import line, ring
+from orchestrator.inject import FaultPlan, Injector
+from orchestrator.procstate import is_frozen
+from orchestrator.supervisor import Supervisor
+from orchestrator.testing import poll_for
+
+FLAGS = [
+    ("kill", "robot=3,round=2", Kill("3", round=2)),
+    ("kill", "robot=3,time=1.5s", Kill("3", time=1.5)),
+    ("stall", "robot=3,round=2,ms=800ms", Stall("3", 800.0, round=2)),
+    ("stall", "robot=a-1,time=0.5,ms=100", Stall("a-1", 100.0, time=0.5)),
+    ("delay", "robot=3,ms=20", Delay("3", 20.0)),
+    ("delay", "robot=3,ms=20,jitter=5,from=1,until=3", Delay("3", 20.0, 5.0, 1, 3)),
+    ("drop", "robot=*,p=20%", Drop(0.2, robot="*")),
+    ("drop", "link=3:4,p=0.5,from=1,until=3", Drop(0.5, link=("3", "4"), start=1, until=3)),
+    ("partition", "groups=0:1/2:3,from=2", Partition((("0", "1"), ("2", "3")), start=2)),
+]
+
+
+@pytest.mark.parametrize(("kind", "spec", "want"), FLAGS)
+def test_flags_parse_and_round_trip_through_the_scenario_form(kind: str, spec: str, want) -> None:
+    fault = parse_flag(kind, spec)
+    assert fault == want
+    d = fault_to_dict(fault)
+    assert d["kind"] == kind
+    assert make_fault(kind, {k: v for k, v in d.items() if k != "kind"}) == fault
+    assert fault.describe()
+
+
+@pytest.mark.parametrize(
+    ("kind", "spec", "problem"),
+    [
+        ("kill", "robot=3", "exactly one of round=R or time"),
+        ("kill", "robot=3,round=1,time=2", "exactly one of round=R or time"),
+        ("kill", "robot=3,round=-1", "round number"),
+        ("kill", "robot=3,round=1,speed=2", "unknown key 'speed'"),
+        ("stall", "robot=3,round=1", "missing ms"),
+        ("drop", "p=1.5,robot=2", "probability"),
+        ("drop", "p=0.5", "exactly one of robot"),
+        ("drop", "link=1,p=0.5", "two robot ids"),
+        ("delay", "robot=1,ms=0", "positive"),
+        ("partition", "groups=0:1,from=3,until=2", "must be after"),
+        ("kill", "robot 3", "key=value"),
+        ("boom", "robot=1", "unknown fault kind"),
+    ],
+)
+def test_bad_flags_say_what_is_wrong(kind: str, spec: str, problem: str) -> None:
+    with pytest.raises(FaultError, match=problem) as err:
+        parse_flag(kind, spec)
+    assert "\n" not in str(err.value) and str(err.value).startswith(f"--{kind}")
+
+
+def test_scenario_file_uses_the_same_vocabulary(tmp_path: Path) -> None:
+    path = tmp_path / "s.json"
+    path.write_text(
+        json.dumps(
+            {
+                "name": "chaos",
+                "period_ms": 20,
+                "faults": [
+                    {"kind": "kill", "robot": 3, "round": 2},
+                    {"kind": "drop", "link": [1, 2], "p": "20%", "from": 1},
+                    {"kind": "partition", "groups": [[0, 1], [2]], "until": 3},
+                ],
+            }
+        )
+    )
+    sc = load_scenario(path)
+    assert sc.period_ms == 20.0 and sc.name == "chaos"
+    assert sc.faults == (
+        Kill("3", round=2),
+        Drop(0.2, link=("1", "2"), start=1),
+        Partition((("0", "1"), ("2",)), until=3),
+    )
+    path.write_text(json.dumps({"faults": [{"kind": "kill", "robot": 1, "round": 1, "x": 0}]}))
+    with pytest.raises(FaultError, match=r"s\.json: fault 0: kill: unknown key 'x'"):
+        load_scenario(path)
+    path.write_text(json.dumps({"faults": [], "speed": 1}))
+    with pytest.raises(FaultError, match=r"unknown key\(s\) \['speed'\]"):
+        load_scenario(path)
+
+
+def test_plan_turns_faults_into_agent_hooks_on_the_right_ends() -> None:
+    topo = ring(6)  # 0-1-2-3-4-5-0
+    plan = FaultPlan(
+        (
+            Kill("1", round=2),
+            Stall("2", 500.0, round=1),
+            Delay("3", 25.0),
+            Drop(0.2, link=("4", "5"), start=1, until=3),
+            Partition((("0", "1", "2"),), start=2),
+        ),
+        topo,
+        steps=4,
+    )
+    assert plan.agent_flags("1") == ["--exit-at-round", "2"]
+    assert plan.agent_flags("0") == ["--drop", "5:1:2:3"]
+    assert plan.agent_flags("2")[:2] == ["--stop-at-round", "1"]
+    assert plan.agent_flags("3") == ["--delay-ms", "25:0:3", "--drop", "2:1:2:3"]
+    # link 4-5 both ways, rounds 1..2 (until is exclusive, the agent's R1 inclusive)
+    assert ["--drop", "5:0.2:1:2"] == plan.agent_flags("4")[:2]
+    assert ["--drop", "4:0.2:1:2"] == plan.agent_flags("5")[:2]
+    # the cut of {0,1,2} | {3,4,5} on a ring: links 2-3 and 5-0, p = 1 from round 2
+    assert ["--drop", "3:1:2:3"] == plan.agent_flags("2")[-2:]
+    assert "--drop" in plan.agent_flags("3") and "0:1:2:3" in plan.agent_flags("5")
+    assert plan.doomed() == {"1"} and len(plan.lines) == 5
+
+
+@pytest.mark.parametrize(
+    ("fault", "problem"),
+    [
+        (Kill("9", round=1), "robot '9' is not in topology"),
+        (Kill("1", round=4), "past the last round"),
+        (Drop(0.5, link=("0", "2")), "no link 0-2"),
+        (Partition((("0", "1"), ("1", "2"))), "in two groups"),
+        (Partition((("0", "1", "2", "3"),)), "at least two groups"),
+        (Delay("1", 10.0, start=4), "past the last round"),
+    ],
+)
+def test_plan_rejects_faults_that_do_not_fit_the_team(fault, problem: str) -> None:
+    with pytest.raises(FaultError, match=problem):
+        FaultPlan((fault,), line(4), steps=4)
+
+
+def test_injector_kills_and_stalls_on_time_and_resumes_a_self_stopped_child(
+    tmp_path: Path,
+) -> None:
+    topo = line(3)
+    plan = FaultPlan(
+        (Kill("0", time=0.05), Stall("1", 150.0, time=0.05), Stall("2", 100.0, round=1)), topo, 4
+    )
+    sup = Supervisor()
+    try:
+        for rid in topo.ids:
+            marker = tmp_path / f"{rid}.m"
+            flags = ["--stop-self"] if rid == "2" else []
+            sup.spawn(rid, child_command("misbehave", "--marker", str(marker), *flags))
+            poll_for(marker.exists, WAIT_S, what=f"child {rid}")
+        inj = Injector(plan, sup.children)
+        t0 = time.monotonic()
+        inj.start(t0)
+
+        def step() -> bool:
+            inj.tick()
+            return not inj.pending
+
+        poll_for(step, WAIT_S, interval=0.002, what="all faults to fire")
+        assert sup.wait_all(WAIT_S, [sup["0"], sup["2"]])
+        assert sup["0"].exit_signal == "SIGKILL" and sup["2"].returncode == 0
+        assert (tmp_path / "2.m.resumed").exists() and not is_frozen(sup["1"].pid)
+        events = [(e["robot"], e["event"]) for e in inj.fired]
+        assert events.count(("1", "SIGCONT")) == 1 and ("0", "SIGKILL") in events
+        assert ("2", "seen stopped") in events and ("2", "SIGCONT") in events
+        by = {(e["robot"], e["event"]): e["time_s"] for e in inj.fired}
+        assert by[("1", "SIGCONT")] - by[("1", "SIGSTOP")] >= 0.15
+        assert by[("0", "SIGKILL")] >= 0.05
+    finally:
+        sup.stop_all()
+        assert not sup.leftover()

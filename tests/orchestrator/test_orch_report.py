@@ -1,0 +1,145 @@
+"""Reading robot logs back, classifying robots and runs, the printed table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from orchestrator.report import classify, format_report, log_stats, read_log, run_status
+from orchestrator.rundir import new_run_id
+from orchestrator.topology import ID_PATTERN
+
+RECORDS = [
+    {"type": "start", "time": 1.0},
+    {"type": "ready", "time": 1.1},
+    {
+        "type": "round",
+        "round": 0,
+        "duration_ms": 2.0,
+        "heard": ["a"],
+        "missing": ["b"],
+        "late": ["b"],
+        "dead": [],
+        "dropped": {"injected": 1},
+    },
+    {
+        "type": "round",
+        "round": 1,
+        "duration_ms": 4.0,
+        "heard": [],
+        "missing": ["a", "b"],
+        "late": ["a"],
+        "dead": ["b"],
+        "dropped": {"injected": 2, "forged": 1},
+    },
+    {"type": "fault", "round": 2, "fault": "exit", "time": 1.3},
+]
+
+
+def test_a_torn_last_line_is_skipped(tmp_path: Path) -> None:
+    path = tmp_path / "r.jsonl"
+    text = "\n".join(json.dumps(r) for r in RECORDS)
+    path.write_text(text + '\n{"type": "round", "rou')
+    assert read_log(path) == RECORDS
+    assert read_log(tmp_path / "absent.jsonl") == []
+
+
+def test_log_stats_of_a_killed_robot_sum_the_per_round_counts() -> None:
+    s = log_stats(RECORDS)
+    assert s.rounds_completed == 2 and s.missing == 3 and s.late == 2 and s.dead == ["b"]
+    assert s.dropped == {"injected": 3, "forged": 1} and s.round_ms == [2.0, 4.0]
+    assert s.final is None and s.faults[0]["fault"] == "exit" and s.ready_time == 1.1
+
+
+def test_the_final_record_has_the_last_word() -> None:
+    final = {"type": "final", "status": "done", "rounds_completed": 4, "dropped": {"stale": 5}}
+    s = log_stats([*RECORDS[:4], final])
+    assert s.rounds_completed == 4 and s.dropped == {"stale": 5} and s.final == final
+
+
+@pytest.mark.parametrize(
+    ("kw", "want"),
+    [
+        ({"finished": True}, "done"),
+        ({"doomed": True, "returncode": -9}, "killed"),
+        ({"returncode": -9}, "crashed"),
+        ({"ready": False, "stopped_by": "SIGINT"}, "not-ready"),
+        ({"stopped_by": "SIGINT", "interrupted": True}, "interrupted"),
+        ({"stopped_by": "SIGTERM", "timed_out": True}, "timeout"),
+        ({"stopped_by": "SIGINT"}, "stopped"),
+        ({"returncode": 1}, "crashed"),
+    ],
+)
+def test_classify(kw: dict, want: str) -> None:
+    base = {
+        "finished": False,
+        "doomed": False,
+        "ready": True,
+        "returncode": None,
+        "stopped_by": None,
+        "interrupted": False,
+        "timed_out": False,
+    }
+    assert classify(**{**base, **kw}) == want
+
+
+def test_run_status() -> None:
+    flags = {"interrupted": False, "started": True, "timed_out": False}
+    assert run_status({"a": "done", "b": "killed"}, {"b"}, **flags) == "ok"
+    assert run_status({"a": "killed", "b": "done"}, {"b"}, **flags) == "failed"
+    assert run_status({"a": "crashed"}, set(), **flags) == "failed"
+    assert run_status({"a": "done"}, set(), **{**flags, "started": False}) == "not-ready"
+    assert run_status({"a": "done"}, set(), **{**flags, "timed_out": True}) == "timeout"
+    assert run_status({"a": "done"}, set(), **{**flags, "interrupted": True}) == "interrupted"
+
+
+def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
+    summary = {
+        "run_id": "r1",
+        "run_dir": "runs/r1",
+        "status": "ok",
+        "topology": {"name": "line3", "robots": 3, "links": 2},
+        "weights": {"file": "w/local-T4.l2w", "readout": "local", "steps": 4},
+        "robots": {
+            "0": {
+                "estimate": 0.9,
+                "error": -0.1,
+                "rounds_completed": 4,
+                "missing": 0,
+                "status": "done",
+            },
+            "1": {
+                "estimate": None,
+                "error": None,
+                "rounds_completed": 2,
+                "missing": 0,
+                "status": "killed",
+            },
+        },
+        "true_lambda2": 1.0,
+        "surviving": {"lost": ["1"], "robots": ["0"], "connected": False, "lambda2": 0.0},
+        "mae": 0.1,
+        "paper_l1": 0.05,
+        "estimated": 1,
+        "team_estimate": None,
+        "faults": [
+            {
+                "index": 0,
+                "description": "kill robot 1 at round 2 (SIGKILL)",
+                "fired": [{"robot": "1", "event": "exit (agent hook)", "round": 2, "time_s": 0.01}],
+            }
+        ],
+        "dropped": {},
+        "timings": {"ready_s": 0.5, "rounds_s": 0.1, "round_median_ms": 0.8, "total_s": 0.7},
+    }
+    text = format_report(summary)
+    assert "1              -          -       2        0  killed" in text
+    assert "surviving team (1 robots, disconnected) lambda_2 0.0000" in text
+    assert "robot 1 exit (agent hook) round 2 t = 0.010 s" in text and "lost: 1" in text
+
+
+def test_run_ids_are_valid_and_distinct() -> None:
+    ids = {new_run_id("a name with spaces/and slashes" * 3) for _ in range(20)}
+    assert len(ids) == 20 and all(ID_PATTERN.match(i) for i in ids)

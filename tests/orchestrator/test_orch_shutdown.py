@@ -1,0 +1,131 @@
+"""Never hangs, never leaks: Ctrl-C, SIGTERM, a SIGKILLed orchestrator, teams never ready."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import REPO, WAIT_S, child_command
+
+from orchestrator.generate import ring
+from orchestrator.testing import TeamFactory, poll_for
+
+
+def pids_with(text: str) -> list[int]:
+    """PIDs of processes whose command line contains ``text`` (the run id), not this one."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{entry}/cmdline", "rb") as fh:
+                cmdline = fh.read().decode(errors="replace")
+            with open(f"/proc/{entry}/stat") as fh:
+                zombie = fh.read().rsplit(")", 1)[1].split()[0] == "Z"
+        except OSError:
+            continue
+        if text in cmdline and not zombie:
+            found.append(int(entry))
+    return found
+
+
+def started(runs: Path, run_id: str, n: int) -> bool:
+    logs = list((runs / run_id / "robots").glob("*.jsonl"))
+    return len(logs) == n and all('"type":"go"' in p.read_text() for p in logs)
+
+
+def orchestrator_cli(weights: Path, runs: Path, run_id: str, *extra: str) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "orchestrator", "run", str(REPO / "topologies/ring10.json")]
+    argv += ["--weights", str(weights), "--runs-dir", str(runs), "--run-id", run_id]
+    argv += ["--no-picture", "--no-progress", *extra]
+    return subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def end(proc: subprocess.Popen, run_id: str) -> None:
+    """End the orchestrator and anything of this run by PID, whatever the test did."""
+    if proc.poll() is None:
+        proc.kill()
+    proc.communicate(timeout=WAIT_S)
+    for pid in pids_with(run_id):
+        os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_stops_the_team_and_still_writes_the_summary(
+    tmp_path: Path, weights4: Path, sig: signal.Signals
+) -> None:
+    run_id = f"stop-{sig.name}-{os.getpid()}"
+    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", "1000")
+    try:
+        poll_for(lambda: started(tmp_path, run_id, 10), WAIT_S, what="the rounds to start")
+        assert proc.poll() is None
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=WAIT_S)
+        assert proc.returncode == 130, err.decode()
+        summary = json.loads((tmp_path / run_id / "summary.json").read_text())
+        assert summary["status"] == "interrupted" and summary["exit_status"] == 130
+        assert {r["status"] for r in summary["robots"].values()} == {"interrupted"}
+        # SIGINT first; a robot slow to close (loaded machine) may need the SIGTERM
+        assert {r["stopped_by"] for r in summary["robots"].values()} <= {"SIGINT", "SIGTERM"}
+        assert "status: interrupted" in out.decode()
+        assert pids_with(run_id) == [], "agent processes outlived the orchestrator"
+    finally:
+        end(proc, run_id)
+
+
+def test_a_sigkilled_orchestrator_takes_its_agents_with_it(tmp_path: Path, weights4: Path) -> None:
+    run_id = f"sigkill-{os.getpid()}"
+    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", "1000")
+    try:
+        poll_for(lambda: started(tmp_path, run_id, 10), WAIT_S, what="the rounds to start")
+        assert len(pids_with(run_id)) >= 10
+        proc.kill()
+        proc.communicate(timeout=WAIT_S)
+        poll_for(lambda: pids_with(run_id) == [], WAIT_S, what="the agents to die")
+    finally:
+        end(proc, run_id)
+
+
+def test_agents_that_die_before_ready_end_the_run_at_once(team: TeamFactory) -> None:
+    crash = tuple(child_command("misbehave", "--exit-code", "1"))
+    t0 = time.monotonic()
+    summary = team(ring(4), agent_command=crash, picture=False).run()
+    assert time.monotonic() - t0 < WAIT_S / 2
+    assert summary.status == "not-ready" and summary.exit_status == 3
+    assert set(summary.statuses().values()) == {"not-ready"}
+    # the first exit ends the wait; robots still starting are stopped, not waited for
+    assert 1 in {r["exit_code"] for r in summary.robots.values()}
+
+
+@pytest.mark.parametrize(("ignore", "stopped_by"), [("", "SIGINT"), ("INT,TERM", "SIGKILL")])
+def test_agents_that_never_become_ready_are_stopped_after_the_deadline(
+    team: TeamFactory, ignore: str, stopped_by: str
+) -> None:
+    hang = tuple(child_command("misbehave", "--ignore", ignore))
+    # 3 s: long enough for the child to set its signal dispositions even on a loaded machine
+    opts = {"ready_timeout_s": 3.0, "int_timeout_s": 1.0, "term_timeout_s": 1.0}
+    summary = team(ring(3), agent_command=hang, picture=False, **opts).run()
+    assert summary.status == "not-ready" and summary.exit_status == 3
+    assert {r["stopped_by"] for r in summary.robots.values()} == {stopped_by}
+    assert summary["leftover_pids"] == []
+
+
+def test_robots_dying_mid_run_without_a_fault_fail_the_run(team: TeamFactory) -> None:
+    summary = team(ring(4), agent_args=("--exit-at-round", "1"), picture=False).run()
+    assert summary.status == "failed" and summary.exit_status == 1
+    assert set(summary.statuses().values()) == {"crashed"}
+    assert all(r["exit_signal"] == "SIGKILL" for r in summary.robots.values())
+
+
+def test_a_run_past_its_deadline_is_stopped_and_reported(team: TeamFactory) -> None:
+    summary = team(ring(4), period_ms=1000, run_timeout_s=0.5, picture=False).run()
+    assert summary.status == "timeout" and summary.exit_status == 4
+    assert set(summary.statuses().values()) == {"timeout"}
+    assert {r["stopped_by"] for r in summary.robots.values()} <= {"SIGINT", "SIGTERM"}
+    assert all(r["final_status"] == "terminated" for r in summary.robots.values())

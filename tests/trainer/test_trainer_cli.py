@@ -1,0 +1,155 @@
+"""Command line: help of every subcommand, evaluate and figures on tiny weights."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from trainer.__main__ import main
+from trainer.data import generate
+from trainer.evaluate import CONSTANT_LAMBDA2, EvalConfig, format_table, size_range
+from trainer.train import TrainConfig
+
+
+def test_module_help_lists_every_subcommand() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "trainer", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
+    for cmd in ("data", "train", "evaluate", "figures"):
+        assert cmd in out
+
+
+@pytest.mark.parametrize(
+    "cmd,flags",
+    [
+        ("evaluate", ["--sizes", "--family", "--count-per-size", "--seed", "--csv"]),
+        ("figures", ["--weights-dir", "--runs-dir", "--out"]),
+        ("train", ["--readout", "--steps", "--bf16"]),
+    ],
+)
+def test_subcommand_help(cmd: str, flags: list[str], capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main([cmd, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for flag in flags:
+        assert flag in out
+
+
+def test_constant_is_the_mean_of_the_default_validation_labels() -> None:
+    labels = generate(TrainConfig().val_spec()).all_labels()
+    assert CONSTANT_LAMBDA2 == pytest.approx(float(labels.mean()), abs=1e-12)
+
+
+def test_size_range() -> None:
+    assert size_range((4, 7)) == [4, 5, 6, 7]
+    assert size_range((9,)) == [9]
+    with pytest.raises(ValueError):
+        size_range((7, 4))
+
+
+def test_evaluate_prints_a_table_and_writes_csv(tiny_weights: Path, tmp_path: Path, capsys) -> None:
+    out_csv = tmp_path / "eval.csv"
+    files = [str(tiny_weights / "local-T2.l2w"), str(tiny_weights / "global-T4.l2w")]
+    args = ["--sizes", "5", "7", "--family", "rgg", "er", "--count-per-size", "20"]
+    assert main(["evaluate", *files, *args, "--csv", str(out_csv)]) == 0
+    out = capsys.readouterr().out
+    assert "constant" in out and "local-T2" in out and "global-T4" in out
+    with open(out_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 * 3 * 3  # families x sizes x (constant + 2 models)
+    for r in rows:
+        assert float(r["l1"]) == pytest.approx(float(r["mae"]) / 2, abs=1e-6)
+        assert int(r["graphs"]) == 20
+
+
+def test_evaluate_rejects_a_bad_file(tmp_path: Path, capsys) -> None:
+    bad = tmp_path / "bad.l2w"
+    bad.write_bytes(b"nope")
+    assert main(["evaluate", str(bad), "--sizes", "5", "--count-per-size", "5"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.l2w" in err
+
+
+def test_table_marks_training_sizes(tiny_weights: Path) -> None:
+    from trainer.evaluate import evaluate_files
+
+    rows = evaluate_files(
+        [tiny_weights / "local-T8.l2w"], EvalConfig(sizes=(8, 10), count_per_size=10)
+    )
+    lines = format_table(rows).splitlines()
+    assert any(line.startswith("   9*") for line in lines)
+    assert any(line.startswith("   8 ") for line in lines)
+
+
+def _is_png(path: Path) -> bool:
+    return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_figures_from_weights_alone(tiny_weights: Path, tmp_path: Path) -> None:
+    out = tmp_path / "fig"
+    args = ["--weights-dir", str(tiny_weights), "--runs-dir", str(tmp_path / "none")]
+    rc = main(["figures", *args, "--out", str(out), "--count-per-size", "10", "--sizes", "8", "12"])
+    assert rc == 0
+    for name in ("l1_vs_epoch.png", "l1_vs_size.png", "team8.png"):
+        assert _is_png(out / name), name
+    with open(out / "l1_vs_size.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 5 * 3
+
+
+def test_figures_skip_missing_files_with_a_warning(
+    tiny_weights: Path, tmp_path: Path, capsys
+) -> None:
+    wdir = tmp_path / "w"
+    wdir.mkdir()
+    for name in ("local-T2", "global-T8"):
+        shutil.copy(tiny_weights / f"{name}.l2w", wdir)
+    runs = tmp_path / "runs" / "local-T4"
+    runs.mkdir(parents=True)
+    (runs / "metrics.csv").write_text(
+        "epoch,train_loss,val_l1,val_mae,seconds\n1,0.1,0.05,0.1,2.0\n2,0.08,0.04,0.08,2.0\n"
+    )
+    out = tmp_path / "fig"
+    rc = main(
+        [
+            "figures",
+            "--weights-dir",
+            str(wdir),
+            "--runs-dir",
+            str(tmp_path / "runs"),
+            "--out",
+            str(out),
+            "--count-per-size",
+            "5",
+            "--sizes",
+            "9",
+            "10",
+        ]
+    )
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "local-T8.l2w missing" in err and "metrics.csv" in err
+    assert all(line.startswith("warning: ") for line in err.strip().splitlines())
+    assert _is_png(out / "l1_vs_epoch.png") and _is_png(out / "l1_vs_size.png")
+    assert not (out / "team8.png").exists()  # needs local-T8
+
+
+def test_example_team_is_connected_with_eight_robots() -> None:
+    from trainer.data import algebraic_connectivity
+    from trainer.figures import example_team
+
+    adj, pos = example_team(8)
+    assert adj.shape == (8, 8) and pos.shape == (8, 2)
+    assert float(algebraic_connectivity(adj)) > 1e-9
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + 9 * np.eye(8)
+    assert d.min() >= 0.15

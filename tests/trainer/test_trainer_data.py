@@ -1,0 +1,132 @@
+"""The graph generator: connected graphs, exact labels, seeds, cache, families."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pytest
+
+import trainer.data
+from trainer.data import GraphSpec, algebraic_connectivity, generate, laplacian, load_or_generate
+
+
+def is_connected(adj: np.ndarray) -> bool:
+    n = len(adj)
+    seen, todo = {0}, deque([0])
+    while todo:
+        for w in np.flatnonzero(adj[todo.popleft()]):
+            if int(w) not in seen:
+                seen.add(int(w))
+                todo.append(int(w))
+    return len(seen) == n
+
+
+def path(n: int) -> np.ndarray:
+    a = np.zeros((n, n))
+    i = np.arange(n - 1)
+    a[i, i + 1] = a[i + 1, i] = 1
+    return a
+
+
+def cycle(n: int) -> np.ndarray:
+    a = path(n)
+    a[0, n - 1] = a[n - 1, 0] = 1
+    return a
+
+
+def star(n: int) -> np.ndarray:
+    a = np.zeros((n, n))
+    a[0, 1:] = a[1:, 0] = 1
+    return a
+
+
+def complete(n: int) -> np.ndarray:
+    return np.ones((n, n)) - np.eye(n)
+
+
+@pytest.mark.parametrize("n", range(3, 16))
+def test_labels_match_closed_forms(n: int) -> None:
+    got = algebraic_connectivity(np.stack([path(n), cycle(n), star(n), complete(n)]))
+    expected = [2 * (1 - np.cos(np.pi / n)), 2 * (1 - np.cos(2 * np.pi / n)), 1.0, float(n)]
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_disconnected_graph_has_zero_lambda2() -> None:
+    a = np.zeros((4, 4))
+    a[0, 1] = a[1, 0] = a[2, 3] = a[3, 2] = 1
+    assert abs(float(algebraic_connectivity(a))) < 1e-12
+
+
+def test_laplacian_rows_sum_to_zero() -> None:
+    lap = laplacian(cycle(6))
+    np.testing.assert_allclose(lap.sum(axis=1), 0)
+    np.testing.assert_allclose(np.diag(lap), 2)
+
+
+@pytest.mark.parametrize("family", ["rgg", "er"])
+def test_generated_graphs_are_connected_simple_and_labelled(family: str) -> None:
+    spec = GraphSpec(family, (4, 9, 13), 600, seed=3)
+    gs = generate(spec)
+    assert len(gs) == 600 and set(gs.adj) == {4, 9, 13}
+    for n, adj in gs.adj.items():
+        assert adj.dtype == np.uint8 and adj.shape[1:] == (n, n)
+        assert (adj == adj.transpose(0, 2, 1)).all(), "undirected"
+        assert not adj[:, np.arange(n), np.arange(n)].any(), "no self-loops"
+        assert all(is_connected(a) for a in adj)
+        lam = gs.lam2[n]
+        assert lam.dtype == np.float64 and (lam > 1e-9).all()
+        np.testing.assert_allclose(lam, np.linalg.eigvalsh(laplacian(adj))[:, 1], rtol=1e-10)
+
+
+def test_rgg_links_are_the_pairs_within_radio_range() -> None:
+    spec = GraphSpec("rgg", (10,), 200, seed=5, radius=0.45)
+    gs = generate(spec)
+    pos = gs.pos[10].astype(np.float64)
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
+    clear = np.abs(d - spec.radius) > 1e-5  # positions are stored as float32
+    off_diag = ~np.eye(10, dtype=bool)
+    linked = gs.adj[10].astype(bool)
+    assert ((d < spec.radius) == linked)[clear & off_diag].all()
+    assert ((pos >= 0) & (pos <= 1)).all()
+
+
+def test_er_family_has_no_positions_and_its_own_parameter() -> None:
+    dense = generate(GraphSpec("er", (10,), 300, seed=1, p=0.6))
+    sparse = generate(GraphSpec("er", (10,), 300, seed=1, p=0.3))
+    assert not dense.pos[10].any()
+    assert dense.adj[10].mean() > sparse.adj[10].mean() + 0.15
+
+
+def test_same_seed_same_graphs_other_seed_other_graphs() -> None:
+    spec = GraphSpec("rgg", (9, 10, 11), 500, seed=7)
+    a, b = generate(spec), generate(spec)
+    for n in a.adj:
+        np.testing.assert_array_equal(a.adj[n], b.adj[n])
+        np.testing.assert_array_equal(a.lam2[n], b.lam2[n])
+    c = generate(GraphSpec("rgg", (9, 10, 11), 500, seed=8))
+    assert not np.array_equal(a.lam2[10][:50], c.lam2[10][:50])
+
+
+def test_cache_hit_returns_the_same_arrays(tmp_path, monkeypatch) -> None:
+    spec = GraphSpec("er", (6, 8), 300, seed=2)
+    first = load_or_generate(spec, tmp_path)
+    assert len(list(tmp_path.glob("graphs-er-300-*.npz"))) == 1
+
+    def no_generate(*_a, **_k):
+        raise AssertionError("cache missed")
+
+    monkeypatch.setattr(trainer.data, "generate", no_generate)
+    again = load_or_generate(spec, tmp_path)
+    for n in first.adj:
+        np.testing.assert_array_equal(first.adj[n], again.adj[n])
+        np.testing.assert_array_equal(first.lam2[n], again.lam2[n])
+        np.testing.assert_array_equal(first.pos[n], again.pos[n])
+    other = GraphSpec("er", (6, 8), 300, seed=3)
+    assert other.key() != spec.key()
+
+
+@pytest.mark.parametrize("kw", [{"family": "ba"}, {"sizes": ()}, {"sizes": (1, 5)}, {"count": 0}])
+def test_bad_specs_are_refused(kw) -> None:
+    with pytest.raises(ValueError):
+        GraphSpec(**kw)
