@@ -11,7 +11,7 @@ another order that does fewer, larger operations on CPU:
 * step 0 uses only the nonzero rows of ``h(0)`` (its input features);
 * the backward pass is written by hand: about 10 elementwise ops per step instead of ~40.
 
-Results agree with the loop to float rounding (tests/trainer/test_propagate.py).
+Results agree with the loop to float rounding (tests/trainer/test_trainer_model.py).
 """
 
 from __future__ import annotations

@@ -36,9 +36,7 @@ class TrainConfig:
     hidden_size: int = 100  # GRU state size
     epochs: int = 100  # passes over the training set
     lr: float = 1e-3  # Adam learning rate
-    decay_epochs: int = (
-        0  # decay lr linearly to 0 over the last N epochs (0 = constant, as the paper)
-    )
+    decay_epochs: int = 0  # decay lr linearly to 0 over the last N epochs (0: constant)
     batch_size: int = 128  # graphs per step
     clip: float = 1.0  # gradient-norm clip (0 disables)
     seed: int = 0  # model init and batch order
