@@ -16,29 +16,6 @@ CHILDREN = Path(__file__).resolve().parent / "children"
 WAIT_S = 90.0  # generous: a training job may be using both cores
 
 
-@pytest.fixture(scope="session")
-def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path]:
-    """``make_weights(steps, readout="local", seed=0)``: a weights file from the trainer."""
-    import torch
-
-    from agent.weights import ModelConfig
-    from trainer.export import export_model
-    from trainer.model import GatedGNN
-
-    root = tmp_path_factory.mktemp("weights")
-    cache: dict[tuple[int, str, int], Path] = {}
-
-    def make(steps: int, readout: str = "local", seed: int = 0) -> Path:
-        key = (steps, readout, seed)
-        if key not in cache:
-            torch.manual_seed(seed)
-            model = GatedGNN(ModelConfig(steps=steps, readout=readout))
-            cache[key] = export_model(model, root / f"{readout}-T{steps}-s{seed}.l2w")
-        return cache[key]
-
-    return make
-
-
 @pytest.fixture
 def weights4(make_weights: Callable[..., Path]) -> Path:
     return make_weights(4)
