@@ -41,7 +41,7 @@ def test_kill_one_mid_run_the_others_finish_and_the_report_names_it(team: TeamFa
 
 
 def test_kill_at_a_time_is_a_real_sigkill_from_the_orchestrator(team: TeamFactory) -> None:
-    summary = team(line(6), picture=False).period(100).kill(4, at_time=0.15).run()
+    summary = team(line(6), picture=False).period(300).kill(4, at_time=0.15).run()
     assert summary.ok and summary.lost == ["4"]
     fired = summary["faults"][0]["fired"]
     assert fired[0]["event"] == "SIGKILL" and fired[0]["time_s"] >= 0.15
@@ -157,7 +157,7 @@ def test_junk_and_forged_messages_during_a_run_leave_estimates_unchanged(
 ) -> None:
     topo = ring(6)
     hidden = load_hidden(weights4)
-    with team(topo, picture=False).period(150).start() as run:
+    with team(topo, picture=False).period(400).start() as run:
         assert run.wait_ready()
         # an attacker peer on robot 2's radio link, besides the orchestrator's own session
         conf = zenoh.Config()
