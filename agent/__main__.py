@@ -2,9 +2,9 @@
 
 Example, two robots on one machine with no orchestrator::
 
-    python -m agent --id a --neighbors b --weights weights/local_T4.l2w --run-id demo \\
+    python -m agent --id a --neighbors b --weights weights/local-T4.l2w --run-id demo \\
         -l tcp/127.0.0.1:7501 --autostart --log a.jsonl
-    python -m agent --id b --neighbors a --weights weights/local_T4.l2w --run-id demo \\
+    python -m agent --id b --neighbors a --weights weights/local-T4.l2w --run-id demo \\
         -l tcp/127.0.0.1:7502 -e tcp/127.0.0.1:7501 --autostart --log b.jsonl
 
 Exit status: 0 done, 1 internal error, 2 bad flags / weights / log path (one line on stderr,
