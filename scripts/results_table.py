@@ -14,25 +14,13 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from agent.weights import load_weights
 from trainer.data import GraphSpec, load_or_generate
 from trainer.export import model_from_weights
-from trainer.model import errors
-from trainer.train import TorchGraphs
+from trainer.train import TorchGraphs, evaluate
 
 NAMES = [f"{r}-T{t}" for t in (2, 4, 8) for r in ("local", "global")]
-
-
-def val_mae(path: Path, val: TorchGraphs) -> float:
-    model = model_from_weights(path)
-    total, count = 0.0, 0
-    with torch.no_grad():
-        for adj, y in val.batches(1000):
-            total += float(errors(model(adj), y).sum())
-            count += len(y)
-    return total / count
 
 
 def main() -> None:
@@ -49,7 +37,7 @@ def main() -> None:
         prov = load_weights(path).provenance
         spec_seen = prov["train_data"], prov["val_data"]
         val_gs = load_or_generate(GraphSpec(**_spec(prov["val_data"])), ns.cache_dir)
-        mae = val_mae(path, TorchGraphs(val_gs))
+        mae = evaluate(model_from_weights(path), TorchGraphs(val_gs))[1]
         rows.append((name, prov["epochs_trained"], prov["val_l1"], prov["val_mae"], mae))
     if spec_seen is None:
         raise SystemExit("no weights files found")

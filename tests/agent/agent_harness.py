@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from agent import keys, wire
+from orchestrator import testing
 
 REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 90.0  # generous: a training job may be using both cores
@@ -37,14 +38,7 @@ TEN_EDGES = [
 
 def poll_for(cond: Callable[[], Any], timeout: float = WAIT_S, what: str = "condition") -> Any:
     """Wait until ``cond()`` is truthy (checked every 20 ms) and return it; fail on timeout."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = cond()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
-        time.sleep(0.02)
+    return testing.poll_for(cond, timeout, 0.02, what)
 
 
 def free_ports(n: int) -> list[int]:
