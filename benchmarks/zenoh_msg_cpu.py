@@ -1,0 +1,150 @@
+"""CPU one Zenoh message costs each side, and the round-time floor that puts on a team.
+
+    .venv/bin/python benchmarks/zenoh_msg_cpu.py [--messages 3000] [--repeats 3]
+                                                 [--topology topologies/rgg10.json]
+
+Two real processes on loopback (a free port, multicast scouting off): one publishes
+``--messages`` state-sized payloads (the agent's wire size at hidden size 100) at one every
+``--gap-us``; the other receives them, in the agent's way (a Python callback that hands the
+sample to the main thread through a ``queue.Queue``) and, for comparison, through Zenoh's
+own FIFO channel (``subscriber.recv()`` on the main thread, no Python callback). Each side
+reports its process CPU time (all threads, Zenoh's included) per message.
+
+A round of a team costs every robot one put and one receive per neighbour, so with the
+medians measured here a round cannot take less than
+``(robots * put + links * 2 * receive) / cores`` of CPU time on this machine, whatever the
+agent's own Python does. The script prints that floor for ``--topology``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+CHILD = r"""
+import json, queue, sys, time
+import zenoh
+role, mode, endpoint, n, gap, size = sys.argv[1:7]
+n, gap, size = int(n), int(gap) / 1e6, int(size)
+conf = zenoh.Config()
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("listen/endpoints" if role == "pub" else "connect/endpoints",
+                  json.dumps([endpoint]))
+with zenoh.open(conf) as s:
+    if role == "pub":
+        pub = s.declare_publisher("bench/msg")
+        while not pub.matching_status.matching:
+            time.sleep(0.01)
+        time.sleep(0.2)
+        payload, c0 = bytes(size), time.process_time()
+        for _ in range(n):
+            pub.put(payload)
+            time.sleep(gap)
+        print(json.dumps({"cpu_us": 1e6 * (time.process_time() - c0) / n}), flush=True)
+        sys.stdin.read()  # stay until the receiver is done
+    else:
+        got = 0
+        if mode == "callback":
+            q = queue.Queue()
+            sub = s.declare_subscriber("bench/msg", lambda smp: q.put(bytes(smp.payload)))
+            print("ready", flush=True)
+            q.get()
+            c0, got = time.process_time(), 1
+            while got < n:
+                try:
+                    q.get(timeout=5)
+                except queue.Empty:
+                    break
+                got += 1
+        else:
+            sub = s.declare_subscriber("bench/msg")
+            print("ready", flush=True)
+            bytes(sub.recv().payload)
+            c0, got = time.process_time(), 1
+            while got < n:
+                bytes(sub.recv().payload)
+                got += 1
+        print(json.dumps({"cpu_us": 1e6 * (time.process_time() - c0) / got, "got": got}),
+              flush=True)
+"""
+
+
+def one(mode: str, ns: argparse.Namespace, size: int) -> tuple[float, float, int]:
+    """Publisher CPU/message, receiver CPU/message and messages received, for one pair."""
+    from orchestrator.ports import PortPool
+
+    pool = PortPool()
+    port = pool.reserve()
+    pool.release(port)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    args = [str(ns.messages), str(ns.gap_us), str(size)]
+    cmd = [sys.executable, "-c", CHILD]
+    pub = subprocess.Popen(
+        [*cmd, "pub", "-", endpoint, *args],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    sub = None
+    try:
+        time.sleep(0.3)  # the publisher listens; the receiver dials it (with retries)
+        sub = subprocess.Popen(
+            [*cmd, "sub", mode, endpoint, *args], stdout=subprocess.PIPE, text=True
+        )
+        assert sub.stdout is not None and pub.stdout is not None and pub.stdin is not None
+        sub.stdout.readline()  # "ready"
+        recv = json.loads(sub.stdout.readline())
+        put = json.loads(pub.stdout.readline())
+        pub.stdin.close()
+        return put["cpu_us"], recv["cpu_us"], int(recv["got"])
+    finally:
+        for proc in (sub, pub):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+            if proc is not None:
+                proc.wait(timeout=10)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--messages", type=int, default=3000)
+    p.add_argument("--gap-us", type=int, default=500, help="publisher pause between puts")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--topology", default="topologies/rgg10.json")
+    ns = p.parse_args()
+
+    import numpy as np
+
+    from agent import wire
+    from orchestrator.formats import load_topology
+
+    size = len(wire.encode(wire.State("run", "r0", 0, np.zeros(100, np.float32))))
+    print(f"payload {size} bytes (one state at hidden size 100), {ns.messages} messages per run")
+    results: dict[str, list[tuple[float, float, int]]] = {"callback": [], "channel": []}
+    for rep in range(ns.repeats):
+        for mode in results:
+            put, recv, got = one(mode, ns, size)
+            results[mode].append((put, recv, got))
+            print(
+                f"  {rep} {mode:8s}: put {put:6.1f} us, receive {recv:6.1f} us CPU/message,"
+                f" got {got}"
+            )
+    top = load_topology(ns.topology)
+    robots, links, cores = len(top.robots), len(top.links), os.cpu_count() or 1
+    for mode, rows in results.items():
+        put = statistics.median(r[0] for r in rows)
+        recv = statistics.median(r[1] for r in rows)
+        floor = (robots * put + 2 * links * recv) / cores / 1e3
+        print(
+            f"{mode:8s}: median put {put:.1f} us, receive {recv:.1f} us; {ns.topology}"
+            f" ({robots} robots, {links} links, {cores} cores): a round needs >= {floor:.2f} ms"
+        )
+
+
+if __name__ == "__main__":
+    main()
