@@ -81,8 +81,15 @@ class NumpyGNN:
         return float(out) if np.ndim(out) == 0 else out
 
     def readout_global(self, states: Sequence[np.ndarray] | np.ndarray) -> float:
-        """The team's estimate from all final states: mean over robots, then the MLP."""
-        return float(self._mlp(np.mean(np.asarray(states, dtype=np.float64), axis=0)))
+        """The team's estimate from all final states [n, H].
+
+        ``global_pool`` "mean": the mean over robots, then the MLP; "readout_mean": the MLP on
+        each robot's state, then the mean over robots.
+        """
+        h = np.asarray(states, dtype=np.float64)
+        if self.config.global_pool == "readout_mean":
+            return float(np.mean(self._mlp(h)))
+        return float(self._mlp(np.mean(h, axis=0)))
 
     def run_graph(self, adjacency: np.ndarray) -> np.ndarray:
         """All robots of one graph at once (reference for tests): per-robot estimates.

@@ -48,6 +48,12 @@ class WeightsError(ValueError):
     """A weights file that cannot be used; the message is one line."""
 
 
+#: how a global readout pools the robots' final states (both invariant to robot order):
+#: "mean": the readout MLP of the mean state; "readout_mean": the mean of the per-robot
+#: readout MLP outputs (each robot's local estimate, averaged)
+GLOBAL_POOLS = ("mean", "readout_mean")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """What rebuilds the model: shared by the torch trainer and the numpy agent."""
@@ -70,8 +76,8 @@ class ModelConfig:
             raise ValueError(f"unknown input features {unknown}; known: {FEATURES}")
         if self.gate_order != "rzn":
             raise ValueError(f"gate_order must be 'rzn' (PyTorch GRU), not {self.gate_order!r}")
-        if self.global_pool != "mean":
-            raise ValueError(f"global_pool must be 'mean', not {self.global_pool!r}")
+        if self.global_pool not in GLOBAL_POOLS:
+            raise ValueError(f"global_pool must be one of {GLOBAL_POOLS}, not {self.global_pool!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -10,7 +10,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path]:
-    """``make_weights(steps, readout="local", seed=0)``: a weights file exported by the trainer.
+    """``make_weights(steps, readout="local", seed=0, pool="mean")``: a trainer-exported file.
 
     Randomly initialised (seeded) models: tests never depend on the shipped weights.
     """
@@ -21,14 +21,14 @@ def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path
     from trainer.model import GatedGNN
 
     root = tmp_path_factory.mktemp("weights")
-    cache: dict[tuple[int, str, int], Path] = {}
+    cache: dict[tuple[int, str, int, str], Path] = {}
 
-    def make(steps: int, readout: str = "local", seed: int = 0) -> Path:
-        key = (steps, readout, seed)
+    def make(steps: int, readout: str = "local", seed: int = 0, pool: str = "mean") -> Path:
+        key = (steps, readout, seed, pool)
         if key not in cache:
             torch.manual_seed(seed)
-            model = GatedGNN(ModelConfig(steps=steps, readout=readout))
-            cache[key] = export_model(model, root / f"{readout}-T{steps}-s{seed}.l2w")
+            model = GatedGNN(ModelConfig(steps=steps, readout=readout, global_pool=pool))
+            cache[key] = export_model(model, root / f"{readout}-T{steps}-s{seed}-{pool}.l2w")
         return cache[key]
 
     return make

@@ -6,6 +6,8 @@
     h_v(t+1) = update(m_v, h_v(t))             torch.nn.GRUCell, gates (r, z, n)
     local:   y_v = readout_local(h_v(T))       Linear -> ReLU -> Linear, one value per robot
     global:  y   = readout_global(h(T))        mean over robots, then the same MLP
+                                               (global_pool "readout_mean": the MLP on each
+                                               robot, then the mean over robots)
 
 Batches hold graphs of one size, so ``adj`` is dense [B, n, n] and needs no mask.
 The message matrix is tied across the T steps, as in the reference GGNN code.
@@ -65,6 +67,8 @@ class GatedGNN(nn.Module):
         return self._mlp(h)
 
     def readout_global(self, h: torch.Tensor) -> torch.Tensor:
+        if self.config.global_pool == "readout_mean":
+            return self._mlp(h).mean(dim=-1)
         return self._mlp(h.mean(dim=-2))
 
     def propagate_reference(self, adj: torch.Tensor) -> torch.Tensor:

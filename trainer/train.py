@@ -32,6 +32,7 @@ class TrainConfig:
     """Every option of a training run (each is a --flag of `python -m trainer train`)."""
 
     readout: str = "local"  # local (one estimate per robot) or global (one per graph)
+    global_pool: str = "mean"  # global readout: mean (MLP of mean state) or readout_mean
     steps: int = 8  # T, rounds of message passing
     hidden_size: int = 100  # GRU state size
     epochs: int = 100  # passes over the training set
@@ -58,7 +59,12 @@ class TrainConfig:
         return self.name or f"{self.readout}-T{self.steps}"
 
     def model_config(self) -> ModelConfig:
-        return ModelConfig(hidden_size=self.hidden_size, steps=self.steps, readout=self.readout)
+        return ModelConfig(
+            hidden_size=self.hidden_size,
+            steps=self.steps,
+            readout=self.readout,
+            global_pool=self.global_pool,
+        )
 
     def train_spec(self) -> GraphSpec:
         return GraphSpec(self.family, (9, 10, 11), self.train_count, self.seed, self.radius, self.p)

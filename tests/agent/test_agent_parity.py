@@ -61,8 +61,11 @@ def test_local_readout_equals_batched_model(team: Team, router: Router, make_wei
         assert abs(router.results[f"r{i}"].estimate - expected[i]) <= 1e-5
 
 
-def test_global_readout_applied_to_gathered_states(team: Team, router: Router, make_weights):
-    weights = make_weights(4, "global", seed=11)
+@pytest.mark.parametrize("pool", ["mean", "readout_mean"])
+def test_global_readout_applied_to_gathered_states(
+    team: Team, router: Router, make_weights, pool: str
+):
+    weights = make_weights(4, "global", seed=11, pool=pool)
     _run_team(team, router, weights)
     for robot in team.robots.values():
         assert robot.final()["estimate"] is None

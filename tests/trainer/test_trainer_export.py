@@ -16,10 +16,10 @@ from trainer.export import export_model, model_from_weights
 from trainer.model import GatedGNN
 
 
-def lively_model(steps: int, readout: str, seed: int = 0) -> GatedGNN:
+def lively_model(steps: int, readout: str, seed: int = 0, pool: str = "mean") -> GatedGNN:
     """A random model with larger weights than the default init, so outputs vary."""
     torch.manual_seed(seed)
-    model = GatedGNN(ModelConfig(steps=steps, readout=readout))
+    model = GatedGNN(ModelConfig(steps=steps, readout=readout, global_pool=pool))
     with torch.no_grad():
         for p in model.parameters():
             p.mul_(1.5)
@@ -99,10 +99,14 @@ def parity_graphs() -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("readout", ["local", "global"])
+@pytest.mark.parametrize(
+    ("readout", "pool"), [("local", "mean"), ("global", "mean"), ("global", "readout_mean")]
+)
 @pytest.mark.parametrize("steps", [2, 4, 8])
-def test_torch_and_numpy_agree_on_every_robot(readout: str, steps: int, tmp_path: Path) -> None:
-    model = lively_model(steps, readout, seed=steps)
+def test_torch_and_numpy_agree_on_every_robot(
+    readout: str, pool: str, steps: int, tmp_path: Path
+) -> None:
+    model = lively_model(steps, readout, seed=steps, pool=pool)
     numpy_model = NumpyGNN(load_weights(export_model(model, tmp_path / "p.l2w")))
     batches = parity_graphs()
     assert sum(len(b) for b in batches) >= 100

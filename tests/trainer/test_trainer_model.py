@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import pytest
@@ -31,9 +32,10 @@ def test_initial_state_is_local() -> None:
     assert torch.equal(h[0], expected.float())
 
 
-def test_global_readout_is_permutation_invariant() -> None:
+@pytest.mark.parametrize("pool", ["mean", "readout_mean"])
+def test_global_readout_is_permutation_invariant(pool: str) -> None:
     torch.manual_seed(1)
-    model = GatedGNN(ModelConfig(hidden_size=32, steps=4, readout="global"))
+    model = GatedGNN(ModelConfig(hidden_size=32, steps=4, readout="global", global_pool=pool))
     adj = random_adj(6, 9, seed=2)
     perm = torch.randperm(9)
     permuted = adj[:, perm][:, :, perm]
@@ -139,3 +141,23 @@ def test_forward_takes_the_fused_path(monkeypatch: pytest.MonkeyPatch) -> None:
     model.fused = False
     model(random_adj(2, 5))
     assert calls == [1]
+
+
+def test_the_two_global_pools_differ_as_documented() -> None:
+    """mean: MLP(mean_v h_v); readout_mean: mean_v MLP(h_v) (the local estimates, averaged)."""
+    torch.manual_seed(4)
+    cfg = ModelConfig(hidden_size=16, steps=3, readout="global")
+    mean_model = GatedGNN(cfg)
+    per_robot = GatedGNN(dataclasses.replace(cfg, global_pool="readout_mean"))
+    per_robot.load_state_dict(mean_model.state_dict())
+    adj = random_adj(4, 6, seed=5)
+    with torch.no_grad():
+        h = mean_model.propagate(adj)
+        torch.testing.assert_close(mean_model(adj), mean_model._mlp(h.mean(dim=1)))
+        torch.testing.assert_close(per_robot(adj), mean_model._mlp(h).mean(dim=1))
+        assert not torch.allclose(mean_model(adj), per_robot(adj))
+
+
+def test_unknown_global_pool_is_refused() -> None:
+    with pytest.raises(ValueError, match="global_pool must be one of"):
+        ModelConfig(readout="global", global_pool="max")
