@@ -37,19 +37,23 @@ def main() -> None:
         prov = load_weights(path).provenance
         spec_seen = prov["train_data"], prov["val_data"]
         val_gs = load_or_generate(GraphSpec(**_spec(prov["val_data"])), ns.cache_dir)
-        mae = evaluate(model_from_weights(path), TorchGraphs(val_gs))[1]
-        rows.append((name, prov["epochs_trained"], prov["val_l1"], prov["val_mae"], mae))
+        model = model_from_weights(path)
+        mae = evaluate(model, TorchGraphs(val_gs))[1]
+        pool = model.config.global_pool if model.config.readout == "global" else "-"
+        rows.append((name, pool, prov["epochs_trained"], prov["val_l1"], prov["val_mae"], mae))
     if spec_seen is None:
         raise SystemExit("no weights files found")
     train_y = load_or_generate(GraphSpec(**_spec(spec_seen[0])), ns.cache_dir).all_labels()
     val_y = load_or_generate(GraphSpec(**_spec(spec_seen[1])), ns.cache_dir).all_labels()
-    print("| model | epochs | val L1 (paper, 1/2 MAE) | val MAE | val MAE re-measured |")
-    print("|---|---|---|---|---|")
-    for name, epochs, l1, mae, mae2 in rows:
-        print(f"| {name} | {epochs} | {l1:.4f} | {mae:.4f} | {mae2:.4f} |")
+    print(
+        "| model | global pool | epochs | val L1 (paper, 1/2 MAE) | val MAE | val MAE re-measured |"
+    )
+    print("|---|---|---|---|---|---|")
+    for name, pool, epochs, l1, mae, mae2 in rows:
+        print(f"| {name} | {pool} | {epochs} | {l1:.4f} | {mae:.4f} | {mae2:.4f} |")
     for what, c in (("mean", train_y.mean()), ("median", np.median(train_y))):
         mae = float(np.abs(val_y - c).mean())
-        print(f"| constant = training {what} ({c:.4f}) | - | {mae / 2:.4f} | {mae:.4f} | - |")
+        print(f"| constant = training {what} ({c:.4f}) | - | - | {mae / 2:.4f} | {mae:.4f} | - |")
 
 
 def _spec(d: dict) -> dict:
