@@ -63,7 +63,12 @@ def test_stop_at_round_stalls_until_sigcont_and_is_late(team: Team, make_weights
     stalled = team.robots["r1"]
     poll_for(lambda: stalled.has("fault", fault="stop"), what="the stop record")
     poll_for(lambda: _proc_state(stalled.proc.pid) == "T", what="r1 to be stopped")
-    poll_for(lambda: team.robots["r0"].has("round", round=1), what="r0 to pass round 1")
+    # both neighbours must have timed out their round 1 before r1 resumes (on a loaded
+    # machine r2 can still be waiting in round 1 when r0 is done with it)
+    neighbours = [team.robots["r0"], team.robots["r2"]]
+    poll_for(
+        lambda: all(r.has("round", round=1) for r in neighbours), what="r0, r2 to pass round 1"
+    )
     assert stalled.has("round", round=1) is None
     os.kill(stalled.proc.pid, signal.SIGCONT)
     assert team.wait_all() == {"r0": 0, "r1": 0, "r2": 0}
