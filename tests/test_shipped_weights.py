@@ -26,6 +26,12 @@ def fresh() -> list[tuple[np.ndarray, float]]:
     return [(a, float(lam)) for n in gs.adj for a, lam in zip(gs.adj[n], gs.lam2[n], strict=True)]
 
 
+def _fresh_mae(name: str, graphs: list[tuple[np.ndarray, float]]) -> float:
+    """Mean absolute error of a shipped model, run by the agent's numpy model, over graphs."""
+    model = NumpyGNN(load_weights(WEIGHTS / f"{name}.l2w"))
+    return float(np.mean([np.abs(model.run_graph(a) - lam).mean() for a, lam in graphs]))
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_shipped_file_loads_and_matches_its_name(name: str) -> None:
     w = load_weights(WEIGHTS / f"{name}.l2w")
@@ -40,11 +46,8 @@ def test_shipped_file_loads_and_matches_its_name(name: str) -> None:
 def test_shipped_model_error_on_fresh_graphs_is_near_its_recorded_one(
     name: str, fresh: list[tuple[np.ndarray, float]]
 ) -> None:
-    w = load_weights(WEIGHTS / f"{name}.l2w")
-    model = NumpyGNN(w)
-    errors = [np.abs(model.run_graph(a) - lam).mean() for a, lam in fresh]
-    mae = float(np.mean(errors))
-    recorded = float(w.provenance["val_mae"])
+    mae = _fresh_mae(name, fresh)
+    recorded = float(load_weights(WEIGHTS / f"{name}.l2w").provenance["val_mae"])
     # 300 fresh graphs against the 10,000 of validation: same distribution, so close
     assert abs(mae - recorded) <= 0.25 * recorded + 0.005, (mae, recorded)
     assert mae < 0.3  # a constant predictor scores about 0.36
@@ -52,6 +55,5 @@ def test_shipped_model_error_on_fresh_graphs_is_near_its_recorded_one(
 
 def test_default_model_meets_the_target(fresh: list[tuple[np.ndarray, float]]) -> None:
     """Issue 3's target for the local T = 8 model: MAE at most 0.03."""
-    model = NumpyGNN(load_weights(WEIGHTS / "local-T8.l2w"))
-    mae = np.mean([np.abs(model.run_graph(a) - lam).mean() for a, lam in fresh])
+    mae = _fresh_mae("local-T8", fresh)
     assert mae <= 0.03, mae
