@@ -37,7 +37,7 @@ class TrainConfig:
     hidden_size: int = 100  # GRU state size
     epochs: int = 100  # passes over the training set
     lr: float = 1e-3  # Adam learning rate
-    decay_epochs: int = 0  # decay lr linearly to 0 over the last N epochs (0: constant)
+    decay_epochs: int = -1  # decay lr linearly to 0 over the last N epochs (-1: all; 0: constant)
     batch_size: int = 128  # graphs per step
     clip: float = 1.0  # gradient-norm clip (0 disables)
     seed: int = 0  # model init and batch order
@@ -115,11 +115,14 @@ def evaluate(model: GatedGNN, data: TorchGraphs, batch_size: int = 1000) -> tupl
 
 
 def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
-    """Learning rate of a (0-based) epoch: constant, then a linear decay if asked."""
+    """Learning rate of a (0-based) epoch: constant, then a linear decay over the last
+    ``decay_epochs`` epochs (all of them when -1, the default; none when 0, the paper's
+    constant rate, which breaks T = 8 training here: weights/README.md)."""
+    decay = cfg.epochs if cfg.decay_epochs < 0 else cfg.decay_epochs
     left = cfg.epochs - epoch
-    if cfg.decay_epochs <= 0 or left > cfg.decay_epochs:
+    if decay == 0 or left > decay:
         return cfg.lr
-    return cfg.lr * left / (cfg.decay_epochs + 1)
+    return cfg.lr * left / (decay + 1)
 
 
 def _same_run(saved: dict, cfg: TrainConfig) -> bool:
@@ -171,6 +174,10 @@ def train(cfg: TrainConfig) -> Path:
     """Run (or resume) training and export the weights; returns the weights path."""
     from trainer.export import export_model
 
+    if cfg.decay_epochs < -1:
+        raise SystemExit(
+            f"--decay-epochs {cfg.decay_epochs}: use -1 (all epochs), 0 (none) or N > 0"
+        )
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     run_dir = Path(cfg.runs_dir) / cfg.run_name

@@ -29,14 +29,41 @@ def tiny(tmp: Path, runs: str, epochs: int) -> TrainConfig:
     )
 
 
+class _Interrupt(Exception):
+    """Stands in for Ctrl-C or a killed job in the middle of an epoch."""
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """A straight 3-epoch run, and a 2-epoch run then resumed to 3 epochs."""
+    """Straight 3-epoch runs, one interrupted in epoch 3 and rerun, one raised from 2 to 3."""
+    import trainer.train as tt
+
     tmp = tmp_path_factory.mktemp("train")
     straight = train(tiny(tmp, "straight", 3))
-    train(tiny(tmp, "resumed", 2))
+    real_epoch = tt.train_epoch
+
+    def dies_in_epoch_3(model, opt, data, cfg, epoch, desc):  # type: ignore[no-untyped-def]
+        if epoch == 2:
+            raise _Interrupt
+        return real_epoch(model, opt, data, cfg, epoch, desc)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(tt, "train_epoch", dies_in_epoch_3)
+        with pytest.raises(_Interrupt):
+            train(tiny(tmp, "resumed", 3))
     resumed = train(tiny(tmp, "resumed", 3))
-    return {"straight": straight, "resumed": resumed}
+    # raising --epochs on resume: equal to a straight run when the rate does not depend on
+    # the budget (the default decay spans all epochs, so it does; 0 = constant does not)
+    const = lambda runs, e: dataclasses.replace(tiny(tmp, runs, e), decay_epochs=0)  # noqa: E731
+    straight_const = train(const("straight-const", 3))
+    train(const("raised", 2))
+    raised = train(const("raised", 3))
+    return {
+        "straight": straight,
+        "resumed": resumed,
+        "straight_const": straight_const,
+        "raised": raised,
+    }
 
 
 def _history(path: Path) -> list[dict]:
@@ -60,12 +87,38 @@ def test_metrics_csv_has_one_row_per_epoch(runs) -> None:
     assert {"train_loss", "val_l1", "val_mae", "seconds"} <= set(rows[0])
 
 
-def test_resumed_run_equals_straight_run_exactly(runs) -> None:
-    a, b = load_weights(runs["straight"]), load_weights(runs["resumed"])
+def _assert_same_run(a_path: Path, b_path: Path) -> None:
+    a, b = load_weights(a_path), load_weights(b_path)
     for name in a.tensors:
         np.testing.assert_array_equal(a.tensors[name], b.tensors[name], err_msg=name)
     drop = lambda hist: [{k: v for k, v in h.items() if k != "seconds"} for h in hist]  # noqa: E731
-    assert drop(_history(runs["straight"])) == drop(_history(runs["resumed"]))
+    assert drop(_history(a_path)) == drop(_history(b_path))
+
+
+def test_interrupted_run_resumed_equals_straight_run_exactly(runs) -> None:
+    assert [h["epoch"] for h in _history(runs["resumed"])] == [1, 2, 3]
+    _assert_same_run(runs["straight"], runs["resumed"])
+
+
+def test_run_raised_on_resume_equals_straight_run_at_a_constant_rate(runs) -> None:
+    _assert_same_run(runs["straight_const"], runs["raised"])
+
+
+def test_learning_rate_schedules() -> None:
+    from trainer.train import epoch_lr
+
+    cfg = dataclasses.replace(TrainConfig(), epochs=4, lr=1.0)
+    assert cfg.decay_epochs == -1  # default: linear decay over every epoch
+    assert [epoch_lr(cfg, e) for e in range(4)] == pytest.approx([4 / 5, 3 / 5, 2 / 5, 1 / 5])
+    const = dataclasses.replace(cfg, decay_epochs=0)
+    assert [epoch_lr(const, e) for e in range(4)] == [1.0] * 4
+    last2 = dataclasses.replace(cfg, decay_epochs=2)
+    assert [epoch_lr(last2, e) for e in range(4)] == pytest.approx([1, 1, 2 / 3, 1 / 3])
+
+
+def test_bad_decay_epochs_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match="--decay-epochs -2"):
+        train(dataclasses.replace(tiny(tmp_path, "bad", 1), decay_epochs=-2))
 
 
 def test_provenance_records_the_data_generator(runs) -> None:
