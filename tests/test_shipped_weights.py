@@ -40,6 +40,9 @@ def test_shipped_file_loads_and_matches_its_name(name: str) -> None:
     prov = w.provenance
     assert prov["train_data"]["count"] == 100_000 and prov["train_data"]["family"] == "rgg"
     assert prov["epochs_trained"] == prov["training"]["epochs"] == len(prov["history"])
+    # the paper's budget, with the learning rate decayed over all of it (weights/README.md)
+    assert prov["epochs_trained"] == 100
+    assert prov["training"]["lr"] == 1e-3 and prov["training"]["decay_epochs"] in (-1, 100)
 
 
 @pytest.mark.parametrize("name", NAMES)
