@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_train.py                        # full epoch, fp32
     .venv/bin/python benchmarks/bench_train.py --epoch-fraction 0.1 --bf16
     .venv/bin/python benchmarks/bench_train.py --variants fused reference --batch-sizes 128 256
+    .venv/bin/python benchmarks/bench_train.py --epoch-fraction 0.05 --variants fused --profile
 
 Every variant runs the training step of trainer/train.py (autocast, L2 loss, backward, clip,
 Adam) over the first ``--epoch-fraction`` of the batches of epoch 0 of the default data set,
@@ -60,6 +61,7 @@ class BenchConfig:
     train_count: int = 100_000  # size of the default training set
     cache_dir: str = "data/cache"  # dataset cache (read; generated if missing)
     gemm_size: int = 2048  # side of the square GEMM that measures the machine rate
+    profile: bool = False  # also profile the first variant, fp32: where the step's time goes
 
 
 def gemm_rate(size: int, dtype: torch.dtype, reps: int = 5) -> float:
@@ -127,6 +129,51 @@ def time_variant(
     for adj, y in batches:
         step(adj, y)
     return time.perf_counter() - t
+
+
+# op classes of the profile: the GEMMs, the neighbour sums, the elementwise arithmetic
+OP_CLASSES = {
+    "GEMM (mm, addmm)": ("aten::mm", "aten::addmm", "aten::addmm_"),
+    "neighbour sums (bmm)": ("aten::bmm",),
+    "elementwise": (
+        "aten::addcmul",
+        "aten::mul",
+        "aten::mul_",
+        "aten::sub",
+        "aten::add",
+        "aten::add_",
+        "aten::sigmoid_",
+        "aten::sigmoid",
+        "aten::tanh_",
+        "aten::tanh",
+    ),
+    "copies": ("aten::copy_", "aten::cat", "aten::index_select", "aten::index_add_"),
+}
+
+
+def profile_variant(
+    label: str,
+    fwd: Callable,
+    module: torch.nn.Module,
+    batches: list[tuple[torch.Tensor, torch.Tensor]],
+    epoch_batches: int,
+) -> None:
+    """Print the training step's self CPU time by op class, and as seconds per epoch."""
+    from torch.profiler import ProfilerActivity, profile
+
+    time_variant(fwd, module, batches[:3], False, 0)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        time_variant(fwd, module, batches, False, 0)
+    ops = {e.key: e.self_cpu_time_total for e in prof.key_averages()}
+    total = sum(ops.values())
+    scale = epoch_batches / len(batches) / 1e6  # profiler microseconds -> s per epoch
+    print(f"profile of {label}, {len(batches)} batches (self CPU time, with profiler overhead):")
+    rest = total
+    for name, keys in OP_CLASSES.items():
+        t = sum(ops.get(k, 0.0) for k in keys)
+        rest -= t
+        print(f"  {name:24s} {t / total:6.1%}  {t * scale:6.1f} s/epoch")
+    print(f"  {'other (Python, Adam, ...)':24s} {rest / total:6.1%}  {rest * scale:6.1f} s/epoch")
 
 
 def check_equivalence(cfg: ModelConfig, batch: torch.Tensor) -> str:
@@ -204,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"{v:10s} {d:5s} {bs:5d} {epoch:8.1f} {graphs / sec:9.0f} {flops / sec / 1e9:8.1f} "
                 f"{flops / sec / 1e9 / rates[d]:7.1%} {vs_ref} {vs_pyg}{spread}"
             )
+        if bc.profile and bs == bc.batch_sizes[0]:
+            module, fwd = runs[(bc.variants[0], "fp32")]
+            profile_variant(f"{bc.variants[0]}, fp32, batch {bs}", fwd, module, timed, len(plan))
     print("\n'vs ref', 'vs pyg': speed relative to that variant in the same dtype (>1 is faster)")
     return 0
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import re
 import sys
 from pathlib import Path
 
@@ -50,9 +51,13 @@ def test_training_benchmark_runs(tmp_path: Path, capsys, monkeypatch) -> None:
     spec.loader.exec_module(bench)
     argv = ["--epoch-fraction", "0.2", "--train-count", "300", "--cache-dir", str(tmp_path)]
     argv += ["--hidden-size", "8", "--steps", "2", "--gemm-size", "64", "--warmup", "1"]
-    argv += ["--variants", "fused", "reference", "pyg", "pyg-spmm", "--bf16"]
+    argv += ["--variants", "fused", "reference", "pyg", "pyg-spmm", "--bf16", "--profile"]
     assert bench.main(argv) == 0
     out = capsys.readouterr().out
     for v in ("fused", "reference", "pyg", "pyg-spmm"):
         assert f"\n{v} " in out
     assert "bf16" in out and "GFLOP/s" in out and "equivalence" in out
+    shares = re.findall(r"^  (.+?) +([0-9.]+)%  +[0-9.]+ s/epoch$", out, re.M)
+    assert [name for name, _ in shares][0] == "GEMM (mm, addmm)" and len(shares) == 5
+    assert sum(float(pct) for _, pct in shares) == pytest.approx(100, abs=0.5)
+    assert float(shares[0][1]) > 0
