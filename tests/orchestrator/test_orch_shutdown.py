@@ -40,6 +40,13 @@ def started(runs: Path, run_id: str, n: int) -> bool:
     return len(logs) == n and all('"type":"go"' in p.read_text() for p in logs)
 
 
+# A round period long enough that the team is still mid-run when the test's signal lands,
+# however slowly the poll for "go" runs on a loaded machine: at 1 s (T = 4, about 4 s of
+# rounds) a SIGINT once arrived after the last round, while the orchestrator was already
+# writing the summary (signals ignored there by design), and it exited 0.
+SLOW_PERIOD_MS = "10000"
+
+
 def orchestrator_cli(weights: Path, runs: Path, run_id: str, *extra: str) -> subprocess.Popen:
     argv = [sys.executable, "-m", "orchestrator", "run", str(REPO / "topologies/ring10.json")]
     argv += ["--weights", str(weights), "--runs-dir", str(runs), "--run-id", run_id]
@@ -61,7 +68,7 @@ def test_ctrl_c_or_sigterm_stops_the_team_and_still_writes_the_summary(
     tmp_path: Path, weights4: Path, sig: signal.Signals
 ) -> None:
     run_id = f"stop-{sig.name}-{os.getpid()}"
-    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", "1000")
+    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", SLOW_PERIOD_MS)
     try:
         poll_for(lambda: started(tmp_path, run_id, 10), WAIT_S, what="the rounds to start")
         assert proc.poll() is None
@@ -81,7 +88,7 @@ def test_ctrl_c_or_sigterm_stops_the_team_and_still_writes_the_summary(
 
 def test_a_sigkilled_orchestrator_takes_its_agents_with_it(tmp_path: Path, weights4: Path) -> None:
     run_id = f"sigkill-{os.getpid()}"
-    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", "1000")
+    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", SLOW_PERIOD_MS)
     try:
         poll_for(lambda: started(tmp_path, run_id, 10), WAIT_S, what="the rounds to start")
         assert len(pids_with(run_id)) >= 10
