@@ -54,7 +54,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     resumed = train(tiny(tmp, "resumed", 3))
     # raising --epochs on resume: equal to a straight run when the rate does not depend on
     # the budget (the default decay spans all epochs, so it does; 0 = constant does not)
-    const = lambda runs, e: dataclasses.replace(tiny(tmp, runs, e), decay_epochs=0)  # noqa: E731
+    const = lambda name, e: dataclasses.replace(tiny(tmp, name, e), decay_epochs=0)  # noqa: E731
     straight_const = train(const("straight-const", 3))
     train(const("raised", 2))
     raised = train(const("raised", 3))
