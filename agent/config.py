@@ -18,6 +18,10 @@ from agent import keys
 from agent.faults import DelayRule, DropRule, FaultError, parse_delay, parse_drop
 
 MODES = ("peer", "client")
+#: default cap on agreement rounds: exact flooding needs (team eccentricity + 1) rounds, which
+#: is under 100 for every connected team of up to 100 robots (the diameter is at most n - 1)
+AGREE_ROUNDS = 100
+MAX_AGREE_ROUNDS = 10_000
 
 
 class ConfigError(ValueError):
@@ -78,6 +82,13 @@ class AgentConfig:
     autostart: bool = field(
         default=False, metadata={"help": "start when all neighbours are ready (no orchestrator)"}
     )
+    agree_rounds: int = field(
+        default=AGREE_ROUNDS,
+        metadata={
+            "help": "most agreement rounds after the T model rounds (0: none); a robot stops "
+            "sooner, once a round with every live neighbour heard teaches it nothing new"
+        },
+    )
     exit_at_round: int | None = field(
         default=None, metadata={"help": "fault: log, then SIGKILL itself at the start of round R"}
     )
@@ -94,7 +105,13 @@ class AgentConfig:
         default=(),
         metadata={"help": "fault: drop states from FROM with probability P in rounds R0..R1"},
     )
-    seed: int | None = field(default=None, metadata={"help": "seed of the --drop coin flips"})
+    seed: int = field(
+        default=0,
+        metadata={
+            "help": "run seed, the same for every robot: drop coins, delay jitter and the "
+            "random input derive from it and the robot ids (agent/inputs.py)"
+        },
+    )
 
     def validate(self) -> AgentConfig:
         """Check ids, ranges and cross-field rules; raise ConfigError naming the problem."""
@@ -119,6 +136,10 @@ class AgentConfig:
                 raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, not {value}")
         if self.round_timeout_ms <= 0 or self.ready_timeout_s <= 0 or self.lease_ms <= 0:
             raise ConfigError("--round-timeout-ms, --ready-timeout-s, --lease-ms must be > 0")
+        if not 0 <= self.agree_rounds <= MAX_AGREE_ROUNDS:
+            raise ConfigError(
+                f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {self.agree_rounds}"
+            )
         for name in ("exit_at_round", "stop_at_round"):
             value = getattr(self, name)
             if value is not None and value < 0:
@@ -129,12 +150,13 @@ class AgentConfig:
         return self
 
     def check_steps(self, steps: int) -> None:
-        """Fault rounds must fall inside the model's T rounds."""
+        """Fault rounds must fall inside the T model rounds and the agreement rounds."""
+        last = steps + self.agree_rounds
         for name in ("exit_at_round", "stop_at_round"):
             value = getattr(self, name)
-            if value is not None and value >= steps:
+            if value is not None and value >= last:
                 raise ConfigError(
-                    f"--{name.replace('_', '-')} {value} is past the last round ({steps - 1})"
+                    f"--{name.replace('_', '-')} {value} is past the last round ({last - 1})"
                 )
 
 
@@ -184,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--period-ms", type=float, help=h("period_ms"))
     r.add_argument("--ready-timeout-s", type=float, help=h("ready_timeout_s"))
     r.add_argument("--autostart", action="store_true", help=helps["autostart"])
+    r.add_argument("--agree-rounds", type=int, metavar="K", help=h("agree_rounds"))
     f = p.add_argument_group("fault hooks")
     f.add_argument("--exit-at-round", type=int, metavar="R", help=h("exit_at_round"))
     f.add_argument("--stop-at-round", type=int, metavar="R", help=h("stop_at_round"))
@@ -200,7 +223,7 @@ _TYPES: dict[str, Any] = {
     "multicast_scouting": bool, "lease_ms": int, "round_timeout_ms": (int, float),
     "period_ms": (int, float), "ready_timeout_s": (int, float), "autostart": bool,
     "exit_at_round": (int, type(None)), "stop_at_round": (int, type(None)),
-    "delay_jitter_ms": (int, float), "seed": (int, type(None)),
+    "delay_jitter_ms": (int, float), "seed": (int,), "agree_rounds": (int,),
 }  # fmt: skip
 
 

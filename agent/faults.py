@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from agent import keys
+from agent.inputs import uniform
 
 
 class FaultError(ValueError):
@@ -91,31 +91,32 @@ def parse_delay(text: str) -> DelayRule:
 
 
 def delay_function(
-    rule: DelayRule | None, jitter_ms: float, seed: int | None
+    rule: DelayRule | None, jitter_ms: float, seed: int, robot: str
 ) -> Callable[[int], float]:
-    """Seconds to hold my state for a round (0 outside the rule's rounds)."""
+    """Seconds to hold my state for a round (0 outside the rule's rounds); the jitter is
+    drawn from (seed, robot, round) (agent/inputs.py), so a rerun repeats it."""
     rule = rule or DelayRule(0.0)
-    rng = random.Random(None if seed is None else f"delay-{seed}")
 
     def delay(round_: int) -> float:
         if not rule.applies(round_):
             return 0.0
-        jitter = rng.uniform(-jitter_ms, jitter_ms) if jitter_ms else 0.0
-        return max(0.0, rule.ms + jitter) / 1e3
+        u = uniform("l2gnn-jitter", seed, robot, round_) if jitter_ms else 0.5
+        return max(0.0, rule.ms + jitter_ms * (2.0 * u - 1.0)) / 1e3
 
     return delay
 
 
 def drop_predicate(
-    rules: Sequence[DropRule], seed: int | None
+    rules: Sequence[DropRule], seed: int, receiver: str
 ) -> Callable[[str, int], bool] | None:
-    """A coin flip per incoming state covered by a rule, or None when there are no rules."""
+    """A coin per incoming state covered by a rule, drawn from (seed, receiver, sender,
+    round) (agent/inputs.py), not from arrival order; None when there are no rules."""
     if not rules:
         return None
-    rng = random.Random(seed)
 
     def drop(sender: str, round_: int) -> bool:
-        return any(r.applies(sender, round_) and rng.random() < r.p for r in rules)
+        u = uniform("l2gnn-drop", seed, receiver, sender, round_)
+        return any(r.applies(sender, round_) and u < r.p for r in rules)
 
     return drop
 

@@ -2,13 +2,15 @@
 
 One robot v runs, for t = 0 .. T-1::
 
-    h_v(0)   = initial_state(degree_v)                    # [1, deg, 0, ..., 0]
+    h_v(0)   = initial_state(degree_v, u_v)               # [features, 0, ..., 0]
     msg_w    = message(h_w(t))     on every neighbour w   # W_m h + b_m, computed by the sender
-    m_v      = aggregate([msg_w])                         # sum over neighbours
+    m_v      = aggregate([msg_w])                         # sum (or mean) over neighbours
     h_v(t+1) = update(m_v, h_v(t))                        # GRU cell, PyTorch gate order (r, z, n)
 
-then ``readout_local(h_v(T))`` (one estimate per robot) or, where all final states
-are gathered, ``readout_global([h_v(T)])`` (mean over robots, then the same MLP).
+then ``readout_local(h_v(T))`` (one readout per robot; ``to_estimate`` turns it into the
+estimate: itself, or its exp for a log-output model) or, where all final states are
+gathered, ``readout_global([h_v(T)])`` (the team's estimate). ``u_v`` is the robot's
+random input (agent/inputs.py), used only by models with the "random" feature.
 All maths in float64.
 """
 
@@ -41,25 +43,57 @@ class NumpyGNN:
     def hidden_size(self) -> int:
         return self.config.hidden_size
 
-    def initial_state(self, degree: np.ndarray | float) -> np.ndarray:
-        """h(0) from what a robot observes locally: its feature vector, zero-padded."""
+    @property
+    def uses_random(self) -> bool:
+        return self.config.random_inputs > 0
+
+    def initial_state(
+        self, degree: np.ndarray | float, rand: np.ndarray | None = None
+    ) -> np.ndarray:
+        """h(0) from what a robot observes locally: its feature vector, zero-padded.
+
+        ``rand`` [..., k]: the robot's k random inputs (agent/inputs.py), for a model that
+        lists the "random" feature k times; the j-th "random" feature takes ``rand[..., j]``.
+        """
         deg = np.asarray(degree, dtype=np.float64)
-        feats = {"one": np.ones_like(deg), "degree": deg}
+        k = self.config.random_inputs
+        if k:
+            if rand is None:
+                raise ValueError("this model takes each robot's random inputs (agent/inputs.py)")
+            rand = np.asarray(rand, dtype=np.float64)
+            if rand.shape != deg.shape + (k,):
+                raise ValueError(f"random inputs of shape {rand.shape}, need {deg.shape + (k,)}")
         h = np.zeros(deg.shape + (self.hidden_size,))
+        j = 0
         for i, name in enumerate(self.config.features):
-            h[..., i] = feats[name]
+            if name == "one":
+                h[..., i] = 1.0
+            elif name == "degree":
+                h[..., i] = deg
+            elif name == "log_degree":
+                h[..., i] = np.log(np.maximum(deg, 1.0))
+            else:
+                h[..., i] = rand[..., j]  # type: ignore[index]
+                j += 1
         return h
 
     def message(self, h: np.ndarray) -> np.ndarray:
         """The message a robot sends: a linear transform of its own state."""
         return h @ self.w_msg.T + self.b_msg
 
-    @staticmethod
-    def aggregate(messages: Sequence[np.ndarray] | np.ndarray, hidden_size: int) -> np.ndarray:
-        """Sum of the neighbours' messages (zeros when none arrived)."""
+    def aggregate(self, messages: Sequence[np.ndarray] | np.ndarray) -> np.ndarray:
+        """Sum (or, for aggregation "mean", mean) of the messages that arrived; zeros if none."""
         if len(messages) == 0:
-            return np.zeros(hidden_size)
-        return np.sum(np.asarray(messages, dtype=np.float64), axis=0)
+            return np.zeros(self.hidden_size)
+        total = np.sum(np.asarray(messages, dtype=np.float64), axis=0)
+        return total / len(messages) if self.config.aggregation == "mean" else total
+
+    def operator(self, adjacency: np.ndarray) -> np.ndarray:
+        """The matrix form of `aggregate` for a whole graph (rows divided by degree: mean)."""
+        a = np.asarray(adjacency, dtype=np.float64)
+        if self.config.aggregation == "mean":
+            return a / np.maximum(a.sum(axis=1, keepdims=True), 1.0)
+        return a
 
     def update(self, m: np.ndarray, h: np.ndarray) -> np.ndarray:
         """GRU cell exactly as torch.nn.GRUCell: gates stacked (r, z, n)."""
@@ -76,30 +110,46 @@ class NumpyGNN:
         return (hid @ self.w_r2.T + self.b_r2)[..., 0]
 
     def readout_local(self, h: np.ndarray) -> np.ndarray | float:
-        """One robot's estimate of lambda_2 from its final state."""
+        """One robot's readout from its final state: lambda_2, or ln(lambda_2) (output "log")."""
         out = self._mlp(h)
         return float(out) if np.ndim(out) == 0 else out
 
+    def to_estimate(self, readout: np.ndarray | float) -> np.ndarray | float:
+        """A readout as a lambda_2 estimate: itself, or its exp for output "log" (never < 0)."""
+        return np.exp(readout) if self.config.output == "log" else readout
+
+    def estimate_local(self, h: np.ndarray) -> float:
+        """One robot's lambda_2 estimate from its final state."""
+        return float(self.to_estimate(self.readout_local(h)))
+
     def readout_global(self, states: Sequence[np.ndarray] | np.ndarray) -> float:
-        """The team's estimate from all final states [n, H].
+        """The team's lambda_2 estimate from all final states [n, H].
 
         ``global_pool`` "mean": the mean over robots, then the MLP; "readout_mean": the MLP on
-        each robot's state, then the mean over robots.
+        each robot's state, then the mean over robots (of the readouts: for a log-output
+        model the estimate is exp of the mean log, the geometric mean).
         """
         h = np.asarray(states, dtype=np.float64)
         if self.config.global_pool == "readout_mean":
-            return float(np.mean(self._mlp(h)))
-        return float(self._mlp(np.mean(h, axis=0)))
+            return float(self.to_estimate(np.mean(self._mlp(h))))
+        return float(self.to_estimate(self._mlp(np.mean(h, axis=0))))
 
-    def run_graph(self, adjacency: np.ndarray) -> np.ndarray:
+    def final_states(self, adjacency: np.ndarray, rand: np.ndarray | None = None) -> np.ndarray:
+        """h(T) [n, H] of every robot of one graph at once (the batch form of the rounds)."""
+        a = np.asarray(adjacency, dtype=np.float64)
+        h = self.initial_state(a.sum(axis=1), rand)
+        op = self.operator(a)
+        for _ in range(self.config.steps):
+            h = self.update(op @ self.message(h), h)
+        return h
+
+    def run_graph(self, adjacency: np.ndarray, rand: np.ndarray | None = None) -> np.ndarray:
         """All robots of one graph at once (reference for tests): per-robot estimates.
 
-        For a global model every entry is the one team estimate.
+        For a global model every entry is the one team estimate. ``rand``: the robots'
+        random inputs [n, k] in row order (agent/inputs.py), for a model that takes them.
         """
-        a = np.asarray(adjacency, dtype=np.float64)
-        h = self.initial_state(a.sum(axis=1))
-        for _ in range(self.config.steps):
-            h = self.update(a @ self.message(h), h)
+        h = self.final_states(adjacency, rand)
         if self.config.readout == "global":
-            return np.full(a.shape[0], self.readout_global(h))
-        return np.asarray(self.readout_local(h))
+            return np.full(h.shape[0], self.readout_global(h))
+        return np.asarray(self.to_estimate(self.readout_local(h)))

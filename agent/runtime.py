@@ -8,6 +8,15 @@ robot's state needs no locks. Phases (docs/protocol.md):
 3. wait for the ``start`` token (or, with ``--autostart``, every live neighbour's ``ready``);
 4. round t: put h(t); wait until every live neighbour's h(t) is in or the deadline passes;
    h(t+1) = update(sum of message(h_w(t)) over the neighbours heard, h(t));
+4b. agreement (after the T model rounds, at most ``--agree-rounds`` K rounds, for models
+   whose team estimate is a mean of per-robot readouts): round T+k: put every (robot,
+   readout) pair I know, mine included; wait as in a model round (a neighbour whose final
+   agreement message came in an earlier round is not waited for); keep the pairs I did
+   not know. After the first round in which every live neighbour was heard and I learnt
+   nothing new, I send my set once more, marked final, and stop: in a connected team
+   without faults every robot then knows every readout (its ball stopped growing), after
+   its eccentricity + 1 rounds, and the agreed estimate, to_estimate(mean of the readouts
+   I know, summed in robot-id order), is the same on every robot, bit for bit;
 5. declare ``done``; linger until every live neighbour is done too (bounded by the round
    timeout), so that my last state is never lost in my session's close;
 6. put the result, write the final record, close the session (bounded: see `Robot._close`).
@@ -35,6 +44,7 @@ import zenoh
 
 from agent import faults, keys, wire
 from agent.config import AgentConfig
+from agent.inputs import random_input
 from agent.log import JsonLog
 from agent.model import NumpyGNN
 from agent.transport import one_line
@@ -52,7 +62,7 @@ def step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.
         msgs = model.message(np.stack([heard[n] for n in sorted(heard)]))
     else:
         msgs = np.zeros((0, model.hidden_size))
-    return model.update(NumpyGNN.aggregate(msgs, model.hidden_size), h)
+    return model.update(model.aggregate(msgs), h)
 
 
 class Terminated(BaseException):
@@ -74,12 +84,18 @@ class Robot:
         self.steps = weights.config.steps
         self.readout = weights.config.readout
         self.neighbors = frozenset(cfg.neighbors)
+        # agreement: for models whose team estimate is a mean of per-robot readouts
+        self.agreeable = self.readout == "local" or weights.config.global_pool == "readout_mean"
+        self.agree_rounds = cfg.agree_rounds if self.agreeable else 0
+        self.known: dict[str, float] = {}  # readouts learnt in the agreement, by robot
+        self.envelope = weights.envelope
         self.inbox = wire.Inbox(
             run=cfg.run_id,
             neighbors=self.neighbors,
             hidden_size=self.model.hidden_size,
             steps=self.steps,
-            drop=faults.drop_predicate(cfg.drop, cfg.seed),
+            drop=faults.drop_predicate(cfg.drop, cfg.seed, cfg.id),
+            agree_rounds=self.agree_rounds,
         )
         self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
@@ -88,12 +104,15 @@ class Robot:
         self.started = False
         self.going = False  # rounds have begun
         self.outbox: list[tuple[float, int, bytes]] = []  # heap of (due, round, state)
-        self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed)
-        self.h = self.model.initial_state(float(len(self.neighbors)))
+        self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, cfg.id)
+        k = weights.config.random_inputs
+        self.random_input = random_input(cfg.seed, cfg.id, k) if k else None
+        self.h = self.model.initial_state(float(len(self.neighbors)), self.random_input)
         self.rounds_completed = 0
         self.status = "error"
         self._terminating = False
-        self._t0 = time.monotonic()
+        self._t0 = self._t_rounds = time.monotonic()
+        self._counted: Counter[str] = Counter()  # drops already in a round record
         self._session: zenoh.Session | None = None
         self._state_pub: zenoh.Publisher | None = None
         self._declared: list[object] = []  # subscribers and tokens live as long as this list
@@ -126,8 +145,12 @@ class Robot:
                 "readout": self.readout,
                 "steps": self.steps,
                 "hidden_size": self.model.hidden_size,
+                "seed": cfg.seed,
+                "random_input": None if self.random_input is None else self.random_input.tolist(),
+                "agree_rounds": self.agree_rounds,
             }
         )
+        self._check_envelope()
         code, error = EXIT_ERROR, None
         session: zenoh.Session | None = None
         # signals wait until the session is held, so no path leaves it open
@@ -264,48 +287,114 @@ class Robot:
         while self.outbox and self.outbox[0][0] <= now and self._state_pub is not None:
             self._state_pub.put(heapq.heappop(self.outbox)[2])
 
-    def _rounds(self) -> None:
+    def _exchange(self, t: int, payload: bytes) -> tuple[dict[str, Any], float]:
+        """One synchronous round: send ``payload``, wait for the neighbours' messages of
+        round t (or the deadline); returns what arrived, by sender, and the round's start."""
         cfg = self.cfg
         period, timeout = cfg.period_ms / 1e3, cfg.round_timeout_ms / 1e3
-        t0 = time.monotonic()
-        counted: Counter[str] = Counter()  # drops already in a round record
+        if period:
+            self._wait(lambda: False, self._t_rounds + t * period)
+        self._fault_hooks(t)
+        begin = time.monotonic()
+        deadline = begin + timeout
+        if period:
+            deadline = min(deadline, self._t_rounds + (t + 1) * period)
+        self.inbox.advance(t)
+        self._put(keys.progress(cfg.run_id, cfg.id), wire.Progress(cfg.run_id, cfg.id, t))
+        self._send(t, payload)
+        got = self.inbox.states(t)
+        self._wait(self._heard_all(got), deadline)
+        return got, begin
+
+    def _round_record(self, kind: str, t: int, got: dict[str, Any], begin: float) -> dict:
+        # a neighbour that sent its final agreement message earlier is not missing
+        silent = sorted(
+            n for n in self.neighbors - set(got) if not self.inbox.finished_before(n, t)
+        )
+        record = {
+            "type": kind,
+            "round": t,
+            "duration_ms": 1e3 * (time.monotonic() - begin),
+            "heard": sorted(got),
+            "missing": silent,
+            "late": [n for n in silent if n in self.alive],
+            "dead": [n for n in silent if n not in self.alive],
+            "dropped": dict(self.inbox.dropped - self._counted),
+        }
+        self._counted = Counter(self.inbox.dropped)
+        return record
+
+    def _rounds(self) -> None:
+        cfg = self.cfg
+        self._t_rounds = time.monotonic()
+        self._counted = Counter()  # drops already in a round record
         for t in range(self.steps):
-            if period:
-                self._wait(lambda: False, t0 + t * period)
-            self._fault_hooks(t)
-            begin = time.monotonic()
-            deadline = begin + timeout
-            if period:
-                deadline = min(deadline, t0 + (t + 1) * period)
-            self.inbox.advance(t)
-            self._put(keys.progress(cfg.run_id, cfg.id), wire.Progress(cfg.run_id, cfg.id, t))
-            self._send_state(t)
-            got = self.inbox.states(t)
-            self._wait(self._heard_all(got), deadline)
-            heard = sorted(got)
+            payload = wire.encode(wire.State(cfg.run_id, cfg.id, t, self.h))
+            got, begin = self._exchange(t, payload)
             c0 = time.perf_counter()
             self.h = step(self.model, self.h, got)
             compute_ms = 1e3 * (time.perf_counter() - c0)
             self.rounds_completed = t + 1
-            silent = sorted(self.neighbors - set(got))
-            self.log.write(
-                {
-                    "type": "round",
-                    "round": t,
-                    "duration_ms": 1e3 * (time.monotonic() - begin),
-                    "compute_ms": compute_ms,
-                    "heard": heard,
-                    "missing": silent,
-                    "late": [n for n in silent if n in self.alive],
-                    "dead": [n for n in silent if n not in self.alive],
-                    "dropped": dict(self.inbox.dropped - counted),
-                }
-            )
-            counted = Counter(self.inbox.dropped)
-        self.inbox.advance(self.steps)
+            record = self._round_record("round", t, got, begin)
+            record["compute_ms"] = compute_ms
+            if t == self.steps - 1 and self.readout == "local":
+                record["estimate"] = self.model.estimate_local(self.h)
+            self.log.write(record)
+        self._agreement()
+        self.inbox.closed = True
         # delayed states still held must go out: a neighbour may be waiting for them
         held = (cfg.delay_ms.ms if cfg.delay_ms else 0.0) + cfg.delay_jitter_ms
         self._wait(lambda: not self.outbox, time.monotonic() + held / 1e3 + 1.0)
+
+    def _agreement(self) -> None:
+        """Flood (robot, readout) pairs until a full round teaches me nothing (module doc)."""
+        if not self.agree_rounds:
+            return
+        cfg = self.cfg
+        self.known = {cfg.id: float(self.model.readout_local(self.h))}
+        for k in range(self.agree_rounds):
+            t = self.steps + k
+            payload = wire.encode(wire.Agree(cfg.run_id, cfg.id, t, dict(self.known)))
+            got, begin = self._exchange(t, payload)
+            before = len(self.known)
+            for sender in sorted(got):
+                for robot, value in got[sender].items():
+                    self.known.setdefault(robot, value)
+            self.rounds_completed = t + 1
+            record = self._round_record("agree", t, got, begin)
+            record["known"] = len(self.known)
+            record["agreed"] = self.agreed()
+            quiet = len(self.known) == before and not record["late"]
+            record["final"] = quiet
+            self.log.write(record)
+            if quiet:
+                final = wire.Agree(cfg.run_id, cfg.id, t + 1, dict(self.known), final=True)
+                if t + 1 < self.steps + self.agree_rounds:
+                    self._send(t + 1, wire.encode(final))
+                break
+
+    def agreed(self) -> float | None:
+        """The team estimate agreed so far: to_estimate(mean of the readouts I know)."""
+        if not self.known:
+            return None
+        # summed in robot-id order, so every robot that knows the same readouts gets the
+        # same bits
+        mean = float(np.mean([self.known[r] for r in sorted(self.known)]))
+        return float(self.model.to_estimate(mean))
+
+    def _check_envelope(self) -> None:
+        """Log (and keep going) when my own degree is outside what the model was trained on."""
+        env, degree = self.envelope, len(self.neighbors)
+        if env is not None and not env["degree"][0] <= degree <= env["degree"][1]:
+            self.log.write(
+                {
+                    "type": "envelope",
+                    "warning": f"my degree {degree} is outside the model's training range "
+                    f"{env['degree'][0]}..{env['degree'][1]}: my estimate may be far off",
+                    "degree": degree,
+                    "trained_degree": env["degree"],
+                }
+            )
 
     def _linger(self, live: Any) -> None:
         """Stay until every live neighbour has finished its last round (or the timeout).
@@ -319,9 +408,14 @@ class Robot:
             lambda: all(n in self.done or n not in self.alive for n in self.neighbors), deadline
         )
 
-    def _heard_all(self, got: dict[str, np.ndarray]) -> Callable[[], bool]:
-        """Round condition: every neighbour is heard or no longer alive."""
-        return lambda: all(n in got or n not in self.alive for n in self.neighbors)
+    def _heard_all(self, got: dict[str, Any]) -> Callable[[], bool]:
+        """Round condition: every neighbour is heard, no longer alive, or finished its
+        agreement in an earlier round."""
+        t = self.inbox.round
+        return lambda: all(
+            n in got or n not in self.alive or self.inbox.finished_before(n, t)
+            for n in self.neighbors
+        )
 
     def _fault_hooks(self, t: int) -> None:
         cfg = self.cfg
@@ -341,8 +435,7 @@ class Robot:
                 }
             )
 
-    def _send_state(self, t: int) -> None:
-        payload = wire.encode(wire.State(self.cfg.run_id, self.cfg.id, t, self.h))
+    def _send(self, t: int, payload: bytes) -> None:
         hold = self._delay(t)
         if hold > 0:
             heapq.heappush(self.outbox, (time.monotonic() + hold, t, payload))
@@ -357,7 +450,7 @@ class Robot:
     def _estimate(self) -> float | None:
         if self.status != "done" or self.readout != "local":
             return None
-        return float(self.model.readout_local(self.h))
+        return self.model.estimate_local(self.h)
 
     def _publish_result(self) -> None:
         """Best effort: the log's final record is the authoritative copy."""
@@ -370,6 +463,8 @@ class Robot:
             self._estimate(),
             self.readout,
             self.h,
+            self.agreed() if self.status == "done" else None,
+            len(self.known),
         )
         try:
             self._put(keys.result(cfg.run_id, cfg.id), result)
@@ -383,6 +478,8 @@ class Robot:
             "estimate": self._estimate(),
             "readout": self.readout,
             "rounds_completed": self.rounds_completed,
+            "agreed": self.agreed() if self.status == "done" else None,
+            "agreed_over": len(self.known),
             "dropped": dict(self.inbox.dropped),
             "state": [float(x) for x in self.h],
             "exit_code": code,

@@ -1,26 +1,38 @@
 """The exported weights file: one writer, one validating reader, no torch needed.
 
-Byte layout (all integers little-endian)::
+Byte layout (all integers little-endian), format version 2 (the one written)::
 
-    offset  size  field
-    0       8     magic  b"L2GNNWTS"
-    8       4     u32 format version (this module reads versions 1..FORMAT_VERSION)
-    12      4     u32 header length H
-    16      H     header: UTF-8 JSON object
-    16+H    P     payload: the tensors, float32 little-endian, C order, back to back
+    offset    size  field
+    0         8     magic  b"L2GNNWTS"
+    8         4     u32 format version (this module reads versions 1..FORMAT_VERSION)
+    12        4     u32 header length H
+    16        H     header: UTF-8 JSON object
+    16+H      P     payload: the tensors, float32 little-endian, C order, back to back
+    16+H+P    32    SHA-256 of bytes 0 .. 16+H+P (magic, version, header and payload)
+
+Version 1 (the files of the first three sessions) is the same without the trailing
+32 bytes: its checksum (``payload_sha256``) covers the payload only. Both are read.
 
 The header holds::
 
-    {"config": {...model config, see REQUIRED_CONFIG...},
+    {"config": {...model config: ModelConfig.to_dict()...},
      "provenance": {...free-form: data generator, epochs, validation error...},
+     "envelope": {...what the model was trained on, see ENVELOPE_KEYS...} | null,
      "tensors": [{"name": str, "shape": [int, ...], "offset": int, "nbytes": int}, ...],
      "payload_nbytes": int,
      "payload_sha256": str}
 
+``envelope`` (version 2; absent in version 1, where `Weights.envelope` derives it from the
+provenance's training data) is ``{"sizes": [lo, hi], "mean_degree": [lo, hi], "degree":
+[lo, hi], "families": [str, ...]}``: the team sizes, mean degrees, robot degrees and graph
+families of the training set, measured on it.
+
 `write_weights` is the only writer and `load_weights` the only reader. The reader
-checks magic, version, lengths, the checksum, every tensor's name and shape
-against the config, and finiteness; any failure raises `WeightsError` whose
-message is one line naming the file and the problem.
+checks magic, version, lengths, the checksums, every header field's type and range
+(`ModelConfig` validates its own: ``steps`` an int in 1..MAX_STEPS, ``readout`` a known
+name, ...), every tensor's name, shape, offset and size against the config, and
+finiteness; any failure raises `WeightsError` whose message is one line naming the file
+and the problem.
 """
 
 from __future__ import annotations
@@ -36,12 +48,24 @@ from typing import Any
 import numpy as np
 
 MAGIC = b"L2GNNWTS"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _PREFIX = struct.Struct("<8sII")
 _MAX_HEADER = 1 << 20
+_DIGEST = 32  # bytes of the version-2 trailer
+MAX_STEPS = 1024  # rounds of message passing a file may ask for
+MAX_SIZE = 4096  # hidden and readout sizes a file may ask for
+ENVELOPE_KEYS = ("sizes", "mean_degree", "degree", "families")
 
 READOUTS = ("local", "global")
-FEATURES = ("one", "degree")
+#: what a robot may observe locally to start h(0): a constant, its degree, ln(degree), and
+#: "random", a uniform [0, 1) value the robot draws from (run seed, robot id)
+#: (agent/inputs.py); "random" may be listed k times (k independent values), the others once
+FEATURES = ("one", "degree", "log_degree", "random")
+#: how a robot combines its neighbours' messages: their sum (the paper) or their mean
+AGGREGATIONS = ("sum", "mean")
+#: what the readout MLP outputs: lambda_2 itself (the paper) or ln(lambda_2), whose exp is
+#: the estimate (never negative)
+OUTPUTS = ("linear", "log")
 
 
 class WeightsError(ValueError):
@@ -62,11 +86,28 @@ class ModelConfig:
     steps: int = 8
     readout: str = "local"
     readout_hidden: int = 100
-    features: tuple[str, ...] = FEATURES
+    features: tuple[str, ...] = ("one", "degree")
     gate_order: str = "rzn"
     global_pool: str = "mean"
+    aggregation: str = "sum"
+    output: str = "linear"
 
     def __post_init__(self) -> None:
+        for name, hi in (
+            ("hidden_size", MAX_SIZE),
+            ("steps", MAX_STEPS),
+            ("readout_hidden", MAX_SIZE),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= hi:
+                raise ValueError(f"{name} must be an int in 1..{hi}, not {value!r}")
+        for name in ("readout", "gate_order", "global_pool", "aggregation", "output"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name} must be a string, not {getattr(self, name)!r}")
+        if not isinstance(self.features, tuple) or not all(
+            isinstance(f, str) for f in self.features
+        ):
+            raise ValueError(f"features must be a list of names, not {self.features!r}")
         if self.readout not in READOUTS:
             raise ValueError(f"readout must be one of {READOUTS}, not {self.readout!r}")
         if self.steps < 1 or self.hidden_size < len(self.features) or self.readout_hidden < 1:
@@ -74,10 +115,22 @@ class ModelConfig:
         unknown = [f for f in self.features if f not in FEATURES]
         if unknown:
             raise ValueError(f"unknown input features {unknown}; known: {FEATURES}")
+        twice = [f for f in set(self.features) if f != "random" and self.features.count(f) > 1]
+        if twice:
+            raise ValueError(f"input features {sorted(twice)} listed twice")
         if self.gate_order != "rzn":
             raise ValueError(f"gate_order must be 'rzn' (PyTorch GRU), not {self.gate_order!r}")
         if self.global_pool not in GLOBAL_POOLS:
             raise ValueError(f"global_pool must be one of {GLOBAL_POOLS}, not {self.global_pool!r}")
+        if self.aggregation not in AGGREGATIONS:
+            raise ValueError(f"aggregation must be one of {AGGREGATIONS}, not {self.aggregation!r}")
+        if self.output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, not {self.output!r}")
+
+    @property
+    def random_inputs(self) -> int:
+        """How many random inputs each robot draws (agent/inputs.py)."""
+        return self.features.count("random")
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -88,6 +141,8 @@ class ModelConfig:
             "features": list(self.features),
             "gate_order": self.gate_order,
             "global_pool": self.global_pool,
+            "aggregation": self.aggregation,
+            "output": self.output,
         }
 
     @classmethod
@@ -98,6 +153,8 @@ class ModelConfig:
             raise ValueError(f"unknown config keys {sorted(extra)}")
         kw = dict(d)
         if "features" in kw:
+            if not isinstance(kw["features"], list | tuple):
+                raise ValueError(f"features must be a list of names, not {kw['features']!r}")
             kw["features"] = tuple(kw["features"])
         return cls(**kw)
 
@@ -118,6 +175,56 @@ class ModelConfig:
         }
 
 
+def check_envelope(env: Any) -> dict[str, Any]:
+    """An envelope as written in a header, checked (ValueError naming the problem)."""
+    if not isinstance(env, dict) or set(env) != set(ENVELOPE_KEYS):
+        raise ValueError(f"envelope must be an object with keys {list(ENVELOPE_KEYS)}")
+    for name in ("sizes", "mean_degree", "degree"):
+        pair = env[name]
+        if (
+            not isinstance(pair, list)
+            or len(pair) != 2
+            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in pair)
+            or not 0 <= pair[0] <= pair[1]
+        ):
+            raise ValueError(f"envelope {name} must be [lo, hi] with 0 <= lo <= hi")
+    fams = env["families"]
+    if not isinstance(fams, list) or not all(isinstance(f, str) for f in fams):
+        raise ValueError("envelope families must be a list of names")
+    return dict(env)
+
+
+def _checked_envelope(envelope: Mapping[str, Any]) -> dict[str, Any]:
+    try:
+        return check_envelope(dict(envelope))
+    except ValueError as exc:
+        raise WeightsError(f"cannot write: {exc}") from None
+
+
+def _envelope_from_provenance(prov: Mapping[str, Any]) -> dict[str, Any] | None:
+    """A version-1 file's envelope: sizes and family from its recorded training data.
+
+    Degrees are not recorded there; for the paper's setting (rgg, radius 0.45, 9-11
+    robots, the only one version-1 files were trained on) they are PAPER_DEGREES."""
+    data = prov.get("train_data") if isinstance(prov, Mapping) else None
+    if not isinstance(data, Mapping):
+        return None
+    sizes, family = data.get("sizes"), data.get("family")
+    if not isinstance(sizes, list) or not sizes or not isinstance(family, str):
+        return None
+    env: dict[str, Any] = {"sizes": [min(sizes), max(sizes)], "families": [family]}
+    if family == "rgg" and data.get("radius") == 0.45 and env["sizes"] == [9, 11]:
+        env.update(PAPER_DEGREES)
+    else:
+        env.update({"mean_degree": [0.0, float(max(sizes) - 1)], "degree": [1, max(sizes) - 1]})
+    return env
+
+
+#: measured on the paper-setting training set: `python -m trainer data` (100,000 rgg
+#: graphs, 9-11 robots, radius 0.45, seed 0), then GraphSet.envelope()
+PAPER_DEGREES: dict[str, list[float]] = {"mean_degree": [1.7778, 9.0909], "degree": [1, 10]}
+
+
 @dataclass(frozen=True)
 class Weights:
     """A loaded, validated weights file."""
@@ -126,6 +233,14 @@ class Weights:
     tensors: dict[str, np.ndarray]
     provenance: dict[str, Any] = field(default_factory=dict)
     version: int = FORMAT_VERSION
+    envelope_: dict[str, Any] | None = None
+
+    @property
+    def envelope(self) -> dict[str, Any] | None:
+        """What the model was trained on (ENVELOPE_KEYS), or None when nobody knows."""
+        if self.envelope_ is not None:
+            return self.envelope_
+        return _envelope_from_provenance(self.provenance)
 
 
 def write_weights(
@@ -133,6 +248,7 @@ def write_weights(
     config: ModelConfig,
     tensors: Mapping[str, np.ndarray],
     provenance: Mapping[str, Any] | None = None,
+    envelope: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write a weights file; the tensors must match `config.tensor_shapes()` exactly."""
     path = Path(path)
@@ -152,6 +268,7 @@ def write_weights(
     header = {
         "config": config.to_dict(),
         "provenance": dict(provenance or {}),
+        "envelope": None if envelope is None else _checked_envelope(envelope),
         "tensors": entries,
         "payload_nbytes": len(payload),
         "payload_sha256": hashlib.sha256(payload).hexdigest(),
@@ -159,7 +276,8 @@ def write_weights(
     hbytes = json.dumps(header, sort_keys=True).encode("utf-8")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_bytes(_PREFIX.pack(MAGIC, FORMAT_VERSION, len(hbytes)) + hbytes + payload)
+    body = _PREFIX.pack(MAGIC, FORMAT_VERSION, len(hbytes)) + hbytes + payload
+    tmp.write_bytes(body + hashlib.sha256(body).digest())
     tmp.replace(path)
     return path
 
@@ -185,6 +303,12 @@ def load_weights(path: str | Path) -> Weights:
             f"format version {version} is not supported (this reader knows 1..{FORMAT_VERSION});"
             " upgrade the agent package"
         )
+    if version >= 2:
+        if len(data) < _PREFIX.size + _DIGEST:
+            raise fail(f"truncated: {len(data)} bytes, too short for a version-{version} file")
+        data, digest = data[:-_DIGEST], data[-_DIGEST:]
+        if hashlib.sha256(data).digest() != digest:
+            raise fail("corrupted or truncated: the file's checksum does not match its contents")
     if hlen > _MAX_HEADER or _PREFIX.size + hlen > len(data):
         raise fail(f"truncated or corrupt header (header length {hlen}, file {len(data)} bytes)")
     try:
@@ -197,6 +321,8 @@ def load_weights(path: str | Path) -> Weights:
     if missing:
         raise fail(f"header lacks {sorted(missing)}")
     payload = data[_PREFIX.size + hlen :]
+    if not _is_int(header["payload_nbytes"]) or not isinstance(header["payload_sha256"], str):
+        raise fail("corrupt header (payload_nbytes must be an int, payload_sha256 a string)")
     if len(payload) != header["payload_nbytes"]:
         raise fail(
             f"truncated or padded: payload is {len(payload)} bytes, header says "
@@ -208,16 +334,33 @@ def load_weights(path: str | Path) -> Weights:
         config = ModelConfig.from_dict(header["config"])
     except (TypeError, ValueError) as exc:
         raise fail(f"bad model config ({exc})") from None
+    envelope = header.get("envelope")
+    if envelope is not None:
+        try:
+            envelope = check_envelope(envelope)
+        except ValueError as exc:
+            raise fail(f"bad envelope ({exc})") from None
     shapes = config.tensor_shapes()
     tensors: dict[str, np.ndarray] = {}
+    if not isinstance(header["tensors"], list):
+        raise fail("corrupt header (tensors must be a list)")
     for entry in header["tensors"]:
+        if not isinstance(entry, dict):
+            raise fail("corrupt header (a tensor entry is not an object)")
         name = entry.get("name")
-        if name not in shapes:
+        if not isinstance(name, str) or name not in shapes:
             raise fail(f"unexpected tensor {name!r}")
-        shape = tuple(entry.get("shape", ()))
+        if name in tensors:
+            raise fail(f"tensor {name} is listed twice")
+        raw_shape = entry.get("shape")
+        if not isinstance(raw_shape, list) or not all(_is_int(x) for x in raw_shape):
+            raise fail(f"tensor {name} has a malformed shape {raw_shape!r}")
+        shape = tuple(raw_shape)
         if shape != shapes[name]:
             raise fail(f"tensor {name} has shape {shape}, config needs {shapes[name]}")
-        off, nbytes = int(entry["offset"]), int(entry["nbytes"])
+        off, nbytes = entry.get("offset"), entry.get("nbytes")
+        if not isinstance(off, int) or not isinstance(nbytes, int) or not _is_int(off + nbytes):
+            raise fail(f"tensor {name} has a non-integer offset or size")
         if nbytes != 4 * int(np.prod(shape)) or off < 0 or off + nbytes > len(payload):
             raise fail(f"tensor {name} has a bad offset/size")
         arr = np.frombuffer(payload, dtype="<f4", count=nbytes // 4, offset=off).reshape(shape)
@@ -228,4 +371,8 @@ def load_weights(path: str | Path) -> Weights:
     if absent:
         raise fail(f"missing tensors {sorted(absent)}")
     prov = header["provenance"] if isinstance(header["provenance"], dict) else {}
-    return Weights(config=config, tensors=tensors, provenance=prov, version=version)
+    return Weights(config, tensors, prov, version, envelope)
+
+
+def _is_int(x: object) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)

@@ -2,26 +2,37 @@
 
 Every message is one msgpack map (``use_bin_type``) with exactly these keys, in this order::
 
-    state     {"v": 1, "type": "state", "run": str, "from": str, "round": int,
+    state     {"v": 2, "type": "state", "run": str, "from": str, "round": int,
                "h": bin}
-    progress  {"v": 1, "type": "progress", "run": str, "from": str, "round": int}
-    result    {"v": 1, "type": "result", "run": str, "from": str, "status": str,
+    agree     {"v": 2, "type": "agree", "run": str, "from": str, "round": int,
+               "ids": [str, ...], "values": bin, "final": bool}
+    progress  {"v": 2, "type": "progress", "run": str, "from": str, "round": int}
+    result    {"v": 2, "type": "result", "run": str, "from": str, "status": str,
                "rounds": int, "estimate": float | nil, "readout": "local" | "global",
-               "h": bin}
+               "h": bin, "agreed": float | nil, "agreed_over": int}
 
-``v`` is ``WIRE_VERSION``; ``run`` and ``from`` are ids (keys.ID_PATTERN); ``round`` counts
-from 0; ``h`` is a state vector as float64 little-endian, 8 * hidden_size bytes (800 bytes at
-hidden size 100); ``rounds`` is how many rounds the sender completed; ``estimate`` is null for a
-global-readout model (the orchestrator applies the readout to the gathered ``h``). A message is
-at most ``MAX_MESSAGE_BYTES`` long and is put on the key ``key_of(message)`` (agent/keys.py).
+``v`` is ``WIRE_VERSION`` (2; version 1 had no ``agree`` message and no ``agreed``,
+``agreed_over`` in ``result``); ``run`` and ``from`` are ids (keys.ID_PATTERN); ``round``
+counts from 0 over the T model rounds (``state``, rounds 0..T-1) and then the agreement rounds
+(``agree``, rounds T, T+1, ...); ``h`` is a state vector as float64 little-endian, 8 *
+hidden_size bytes (800 bytes at hidden size 100). ``ids`` and ``values`` (float64 little-
+endian, 8 bytes per id) are the robots whose readouts the sender knows, its own included, with
+those readouts (at most ``MAX_AGREE_IDS``, no id twice); ``final`` true on the sender's last
+agreement message (it waits for nothing more and sends nothing after it). ``rounds`` is how
+many rounds (model and agreement) the sender completed; ``estimate`` its local estimate, null
+for a global-readout model (the orchestrator applies the readout to the gathered ``h``);
+``agreed`` the team estimate it agreed on (null without agreement) and ``agreed_over`` how many
+robots' readouts that mean holds. A message is at most ``MAX_MESSAGE_BYTES`` long and is put on
+the key ``key_of(message)`` (agent/keys.py): ``state`` and ``agree`` both on the sender's state
+key.
 
 `encode` is the only writer and `decode` the only reader; `decode` raises `WireError` whose
 ``reason`` is one of ``REASONS``. `Inbox` is the receiving robot's side: it decodes states,
 drops (and counts) what is malformed, oversized, of another version or run, forged (``from`` is
 not the key's robot), not from a neighbour, from a neighbour declared dead, of the wrong
-dimension, non-finite, for a round
-outside 0..T-1, stale (an earlier round than the robot's), a duplicate, or dropped by an
-injected fault (``injected``), and buffers the rest by round. It never raises.
+dimension, non-finite, for a round outside its phase (a state outside 0..T-1, an agree outside
+T..T+K-1), stale (an earlier round than the robot's), a duplicate, or dropped by an injected
+fault (``injected``), and buffers the rest by round. It never raises.
 """
 
 from __future__ import annotations
@@ -36,8 +47,9 @@ import numpy as np
 
 from agent import keys
 
-WIRE_VERSION = 1
+WIRE_VERSION = 2
 MAX_MESSAGE_BYTES = 1 << 16
+MAX_AGREE_IDS = 4096
 READOUTS = ("local", "global")
 
 #: why a message was dropped, as counted in the robot's log
@@ -59,9 +71,13 @@ REASONS = (
 
 _FIELDS = {
     "state": ("v", "type", "run", "from", "round", "h"),
+    "agree": ("v", "type", "run", "from", "round", "ids", "values", "final"),
     "progress": ("v", "type", "run", "from", "round"),
-    "result": ("v", "type", "run", "from", "status", "rounds", "estimate", "readout", "h"),
-}
+    "result": (
+        "v", "type", "run", "from", "status", "rounds", "estimate", "readout", "h",
+        "agreed", "agreed_over",
+    ),
+}  # fmt: skip
 
 
 class WireError(ValueError):
@@ -80,6 +96,17 @@ class State:
     sender: str
     round: int
     h: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Agree:
+    """The readouts a robot knows (its own included) in agreement round ``round`` (>= T)."""
+
+    run: str
+    sender: str
+    round: int
+    values: dict[str, float]
+    final: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,14 +129,16 @@ class Result:
     estimate: float | None
     readout: str
     h: np.ndarray
+    agreed: float | None = None
+    agreed_over: int = 0
 
 
-Message = State | Progress | Result
+Message = State | Agree | Progress | Result
 
 
 def key_of(msg: Message) -> str:
     """The key a message is put on."""
-    if isinstance(msg, State):
+    if isinstance(msg, State | Agree):
         return keys.state(msg.run, msg.sender)
     if isinstance(msg, Progress):
         return keys.progress(msg.run, msg.sender)
@@ -129,11 +158,21 @@ def encode(msg: Message) -> bytes:
     """Serialize a message; raises WireError for a message no decoder would accept."""
     keys.check_id(msg.run, "run id")
     keys.check_id(msg.sender)
-    kind = {State: "state", Progress: "progress", Result: "result"}[type(msg)]
+    kind = {State: "state", Agree: "agree", Progress: "progress", Result: "result"}[type(msg)]
     body: dict[str, Any] = {"v": WIRE_VERSION, "type": kind, "run": msg.run, "from": msg.sender}
     if isinstance(msg, State):
         body["round"] = int(msg.round)
         body["h"] = _vector_bytes(msg.h)
+    elif isinstance(msg, Agree):
+        ids = sorted(msg.values)
+        if len(ids) > MAX_AGREE_IDS:
+            raise WireError("oversized", f"{len(ids)} readouts > {MAX_AGREE_IDS}")
+        for i in ids:
+            keys.check_id(i)
+        body["round"] = int(msg.round)
+        body["ids"] = ids
+        body["values"] = _vector_bytes(np.array([msg.values[i] for i in ids], dtype=np.float64))
+        body["final"] = bool(msg.final)
     elif isinstance(msg, Progress):
         body["round"] = int(msg.round)
     else:
@@ -146,6 +185,10 @@ def encode(msg: Message) -> bytes:
         body["estimate"] = None if msg.estimate is None else float(msg.estimate)
         body["readout"] = msg.readout
         body["h"] = _vector_bytes(msg.h)
+        if msg.agreed is not None and not np.isfinite(msg.agreed):
+            raise WireError("nonfinite", "agreed estimate is NaN or inf")
+        body["agreed"] = None if msg.agreed is None else float(msg.agreed)
+        body["agreed_over"] = int(msg.agreed_over)
     data: bytes = msgpack.packb(body, use_bin_type=True)
     if len(data) > MAX_MESSAGE_BYTES:
         raise WireError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
@@ -179,7 +222,13 @@ def decode(
     if len(payload) > MAX_MESSAGE_BYTES:
         raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
     try:
-        body = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, max_map_len=16)
+        body = msgpack.unpackb(
+            bytes(payload),
+            raw=False,
+            strict_map_key=True,
+            max_map_len=16,
+            max_array_len=MAX_AGREE_IDS,
+        )
     except Exception as exc:  # msgpack raises several unrelated types on junk
         raise WireError("malformed", f"not msgpack ({exc.__class__.__name__})") from None
     if not isinstance(body, dict):
@@ -196,12 +245,15 @@ def decode(
         raise WireError("foreign", f"message of run {msg_run!r}, expected {run!r}")
     if not keys.ID_PATTERN.match(sender):
         raise WireError("malformed", f"bad sender id {sender!r}")
-    if key is not None and keys.parse(run, key) != (kind, sender):
+    key_kind = "state" if kind == "agree" else kind  # agree messages go on the state key
+    if key is not None and keys.parse(run, key) != (key_kind, sender):
         raise WireError("forged", f"sender {sender!r} does not match key {key!r}")
     if kind == "progress":
         if not _is_int(body["round"]) or body["round"] < 0:
             raise WireError("malformed", "round must be an int >= 0")
         return Progress(run, sender, body["round"])
+    if kind == "agree":
+        return _agree(run, sender, body)
     h = _vector(body["h"], hidden_size)
     if kind == "state":
         if not _is_int(body["round"]) or body["round"] < 0:
@@ -217,7 +269,36 @@ def decode(
     if est is not None and not np.isfinite(est):
         raise WireError("nonfinite", "estimate is NaN or inf")
     estimate = None if est is None else float(est)
-    return Result(run, sender, body["status"], rounds, estimate, body["readout"], h)
+    agreed, over = body["agreed"], body["agreed_over"]
+    if agreed is not None and (isinstance(agreed, bool) or not isinstance(agreed, int | float)):
+        raise WireError("malformed", "agreed must be a number or nil")
+    if agreed is not None and not np.isfinite(agreed):
+        raise WireError("nonfinite", "agreed is NaN or inf")
+    if not _is_int(over) or over < 0:
+        raise WireError("malformed", "agreed_over must be an int >= 0")
+    agreed_value = None if agreed is None else float(agreed)
+    return Result(
+        run, sender, body["status"], rounds, estimate, body["readout"], h, agreed_value, over
+    )
+
+
+def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
+    if not _is_int(body["round"]) or body["round"] < 0:
+        raise WireError("malformed", "round must be an int >= 0")
+    ids = body["ids"]
+    if not isinstance(ids, list) or not all(
+        isinstance(i, str) and keys.ID_PATTERN.match(i) for i in ids
+    ):
+        raise WireError("malformed", "ids must be a list of robot ids")
+    if len(set(ids)) != len(ids):
+        raise WireError("malformed", "ids lists a robot twice")
+    if sender not in ids:
+        raise WireError("malformed", "ids lacks the sender's own readout")
+    values = _vector(body["values"], len(ids))
+    if not isinstance(body["final"], bool):
+        raise WireError("malformed", "final must be a boolean")
+    values_by_id = dict(zip(ids, values.tolist(), strict=True))
+    return Agree(run, sender, body["round"], values_by_id, body["final"])
 
 
 class Inbox:
@@ -231,27 +312,43 @@ class Inbox:
         hidden_size: int,
         steps: int,
         drop: Callable[[str, int], bool] | None = None,
+        agree_rounds: int = 0,
     ) -> None:
         self.run, self.neighbors = run, neighbors
         self.dead: set[str] = set()
-        self.hidden_size, self.steps = hidden_size, steps
+        self.hidden_size, self.steps, self.agree_rounds = hidden_size, steps, agree_rounds
         self._drop = drop
         self.round = 0
         self.dropped: Counter[str] = Counter()
-        self._buffer: dict[int, dict[str, np.ndarray]] = {}
+        self._buffer: dict[int, dict[str, Any]] = {}
+        #: neighbours whose final agreement message arrived, with its round
+        self.finished: dict[str, int] = {}
+        #: set once the robot's rounds are over: later arrivals are ignored, not counted
+        self.closed = False
 
-    def offer(self, key: str, payload: bytes) -> State | None:
-        """Accept one received payload into the buffer, or count why it was dropped."""
+    def offer(self, key: str, payload: bytes) -> State | Agree | None:
+        """Accept one received payload into the buffer, or count why it was dropped.
+
+        A ``state`` must be for a model round 0..T-1, an ``agree`` for an agreement round
+        T..T+K-1 (K = agree_rounds); either is buffered under its round.
+        """
+        if self.closed:
+            return None
         try:
             msg = decode(payload, run=self.run, key=key, hidden_size=self.hidden_size)
-            if not isinstance(msg, State):
+            if not isinstance(msg, State | Agree):
                 raise WireError("malformed", f"a {type(msg).__name__} on a state key")
             if msg.sender not in self.neighbors:
                 raise WireError("not_neighbor", f"{msg.sender!r} is not a neighbour")
             if msg.sender in self.dead:
                 raise WireError("dead", f"{msg.sender!r} was declared dead")
-            if msg.round >= self.steps:
-                raise WireError("bad_round", f"round {msg.round} >= T = {self.steps}")
+            if isinstance(msg, State) and msg.round >= self.steps:
+                raise WireError("bad_round", f"state for round {msg.round} >= T = {self.steps}")
+            last = self.steps + self.agree_rounds
+            if isinstance(msg, Agree) and not self.steps <= msg.round < last:
+                raise WireError(
+                    "bad_round", f"agree for round {msg.round} not in {self.steps}..{last - 1}"
+                )
             if msg.round < self.round:
                 raise WireError("stale", f"round {msg.round} < current round {self.round}")
             slot = self._buffer.setdefault(msg.round, {})
@@ -265,11 +362,20 @@ class Inbox:
         except Exception:  # a decoder bug must not take the robot down
             self.dropped["malformed"] += 1
             return None
-        slot[msg.sender] = msg.h
+        slot[msg.sender] = msg.h if isinstance(msg, State) else msg.values
+        if isinstance(msg, Agree) and msg.final:
+            self.finished[msg.sender] = msg.round
         return msg
 
-    def states(self, round_: int) -> dict[str, np.ndarray]:
-        """The states buffered so far for ``round_``, by sender (a live view)."""
+    def finished_before(self, sender: str, round_: int) -> bool:
+        """True when ``sender``'s final agreement message was for a round before ``round_``:
+        it will send nothing for ``round_``."""
+        last = self.finished.get(sender)
+        return last is not None and last < round_
+
+    def states(self, round_: int) -> dict[str, Any]:
+        """What is buffered so far for ``round_``, by sender (a live view): state vectors
+        for a model round, readout maps for an agreement round."""
         return self._buffer.setdefault(round_, {})
 
     def mark_dead(self, sender: str) -> None:

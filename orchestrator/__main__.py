@@ -21,6 +21,7 @@ from dataclasses import fields
 from pathlib import Path
 from types import FrameType
 
+from agent.config import MAX_AGREE_ROUNDS
 from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
 from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
 from orchestrator.topology import TopologyError
@@ -65,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--ready-timeout-s", type=float, help=_HELP["ready_timeout_s"])
     run.add_argument("--run-timeout-s", type=float, help=_HELP["run_timeout_s"])
     run.add_argument("--seed", type=int, help=_HELP["seed"])
+    run.add_argument(
+        "--agree-rounds", type=int, default=RunOptions.agree_rounds, metavar="K",
+        help=_HELP["agree_rounds"] + f" (default {RunOptions.agree_rounds})",
+    )  # fmt: skip
     run.add_argument("--router", metavar="ENDPOINT", help=_HELP["router"])
     f = run.add_argument_group(
         "faults (one vocabulary with the scenario file, orchestrator/faults.py)"
@@ -128,14 +133,22 @@ def cmd_run(args: argparse.Namespace) -> int:
             ready_timeout_s=args.ready_timeout_s,
             run_timeout_s=args.run_timeout_s,
             seed=args.seed,
+            agree_rounds=args.agree_rounds,
             router=args.router,
             picture=not args.no_picture,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
         ).add(*faults)
-        load_weights(args.weights)
+        weights = load_weights(args.weights)
         plan = team.plan()
     except (TopologyError, FaultError, WeightsError) as exc:
         return _error(str(exc))
+    if not 0 <= args.agree_rounds <= MAX_AGREE_ROUNDS:
+        return _error(f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {args.agree_rounds}")
+    from orchestrator import envelope
+
+    warning = envelope.warning_line(envelope.check(team.topology, weights))
+    if warning is not None:
+        print(warning, file=sys.stderr, flush=True)
     if args.dry_run:
         print(dry_run_text(team, plan))
         return 0

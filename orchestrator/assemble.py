@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agent.model import NumpyGNN
-from orchestrator import report
+from orchestrator import envelope, report
 from orchestrator.faults import Delay, Drop, Partition, fault_to_dict
 from orchestrator.summary import Summary
 
@@ -95,6 +95,26 @@ def _estimates(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any]) -> f
     return None
 
 
+def _agreed(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any], truth: float) -> dict:
+    """Each robot's agreed team estimate (result message, else final record) and the team's
+    agreement: the spread between robots and the MAE of the agreed estimates."""
+    for rid, r in robots.items():
+        res, final = run.results.get(rid), stats[rid].final or {}
+        agreed = res.agreed if res is not None else final.get("agreed")
+        over = res.agreed_over if res is not None else final.get("agreed_over", 0)
+        r["agreed"] = float(agreed) if isinstance(agreed, (int, float)) else None
+        r["agreed_over"] = over if isinstance(over, int) else 0
+        r["agreed_error"] = None if r["agreed"] is None else r["agreed"] - truth
+    vals = [r["agreed"] for r in robots.values() if r["agreed"] is not None]
+    return {
+        "rounds": run.options.agree_rounds,
+        "robots": len(vals),
+        "estimate": float(np.mean(vals)) if vals else None,
+        "spread": float(max(vals) - min(vals)) if vals else None,
+        "mae": float(np.mean([abs(v - truth) for v in vals])) if vals else None,
+    }
+
+
 def _faults(run: TeamRun, stats: dict[str, Any]) -> list[dict[str, Any]]:
     out = []
     for k, fault in enumerate(run.plan.faults):
@@ -143,6 +163,8 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
     robots, stats = _robots(run, stopped)
     team_estimate = _estimates(run, robots, stats)
     truth = topo.lambda2()
+    agreement = _agreed(run, robots, stats, truth)
+    env = envelope.check(topo, run.weights)
     errs, mae = report.errors({r: v["estimate"] for r, v in robots.items()}, truth)
     for rid, e in errs.items():
         robots[rid]["error"] = e
@@ -186,6 +208,7 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
                 "period_ms": run.options.period_ms,
                 "round_timeout_ms": run.options.round_timeout_ms,
                 "seed": run.options.seed,
+                "agree_rounds": run.options.agree_rounds,
                 "router": run.router_endpoint,
             },
             "true_lambda2": truth,
@@ -201,6 +224,12 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
             "paper_l1": None if mae is None else mae / 2,
             "estimated": sum(1 for r in robots.values() if r["estimate"] is not None),
             "team_estimate": team_estimate,
+            "agreement": agreement,
+            "envelope": {
+                "outside": env["outside"],
+                "reasons": env["reasons"],
+                "trained_on": env["trained_on"],
+            },
             "faults": _faults(run, stats),
             "dropped": dropped,
             "timings": {

@@ -6,6 +6,8 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from agent.config import AGREE_ROUNDS
+
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "local-T8.l2w"
 
 
@@ -20,6 +22,13 @@ class RunOptions:
     run_id: str | None = field(default=None, metadata={"help": "run id (default: generated)"})
     period_ms: float = field(
         default=0.0, metadata={"help": "round period in ms; 0 = as fast as messages allow"}
+    )
+    agree_rounds: int = field(
+        default=AGREE_ROUNDS,
+        metadata={
+            "help": "most agreement rounds after the T model rounds (0: none); robots stop "
+            "sooner once a round teaches them nothing new"
+        },
     )
     round_timeout_ms: float = field(
         default=2000.0, metadata={"help": "round deadline: neighbours not heard are skipped"}
@@ -57,8 +66,9 @@ class RunOptions:
     def ready_timeout(self, robots: int) -> float:
         return self.ready_timeout_s if self.ready_timeout_s is not None else 20.0 + 0.5 * robots
 
-    def run_timeout(self, steps: int, stall_ms: float, delay_ms: float) -> float:
+    def run_timeout(self, rounds: int, stall_ms: float, delay_ms: float) -> float:
+        """The rounds' budget: ``rounds`` is T plus the agreement rounds that can run."""
         if self.run_timeout_s is not None:
             return self.run_timeout_s
         per_round = self.round_timeout_ms + self.period_ms + delay_ms
-        return 15.0 + 1.5 * steps * per_round / 1000.0 + stall_ms / 1000.0
+        return 15.0 + 1.5 * rounds * per_round / 1000.0 + stall_ms / 1000.0

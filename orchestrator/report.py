@@ -70,7 +70,7 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
             s.started = True
         elif kind == "ready":
             s.ready_time = rec.get("time")
-        elif kind == "round":
+        elif kind in ("round", "agree"):
             s.rounds_completed = max(s.rounds_completed, int(rec.get("round", -1)) + 1)
             late = set(rec.get("late") or [])
             s.missing += len(set(rec.get("missing") or []) | late)
@@ -171,14 +171,18 @@ def format_report(summary: Mapping[str, Any]) -> str:
     ]
     robots: Mapping[str, Mapping[str, Any]] = summary["robots"]
     width = max([5] + [len(r) for r in robots])
+    agree = summary.get("agreement") or {}
+    show_agreed = bool(agree.get("robots"))
     lines.append(
-        f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  {'rounds':>6}  "
-        f"{'missing':>7}  status"
+        f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  "
+        + (f"{'agreed':>9}  " if show_agreed else "")
+        + f"{'rounds':>6}  {'missing':>7}  status"
     )
     for rid, r in robots.items():
         lines.append(
             f"{rid.ljust(width)}  {_num(r['estimate'], 9)}  {_num(r['error'], 9, signed=True)}"
-            f"  {r['rounds_completed']:>6}  {r['missing']:>7}  {r['status']}"
+            + (f"  {_num(r.get('agreed'), 9)}" if show_agreed else "")
+            + f"  {r['rounds_completed']:>6}  {r['missing']:>7}  {r['status']}"
         )
     truth, surv = summary["true_lambda2"], summary["surviving"]
     mae = summary["mae"]
@@ -197,6 +201,14 @@ def format_report(summary: Mapping[str, Any]) -> str:
     if summary.get("team_estimate") is not None:
         line += f"; team estimate (global readout) {summary['team_estimate']:.4f}"
     lines.append(line)
+    if show_agreed:
+        lines.append(
+            f"agreed team estimate {agree['estimate']:.4f} on {agree['robots']} robots "
+            f"(spread {agree['spread']:.2e}), MAE {agree['mae']:.4f}"
+        )
+    env = summary.get("envelope") or {}
+    if env.get("outside"):
+        lines.append("warning: outside the model's training envelope: " + "; ".join(env["reasons"]))
     for f in summary["faults"]:
         fired = ", ".join(_fired(e) for e in f["fired"]) or "did not fire"
         lines.append(f"fault [{f['index']}] {f['description']}: {fired}")

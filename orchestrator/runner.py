@@ -91,8 +91,8 @@ def agent_argv(
     argv += ["-e", router, "--lease-ms", str(o.lease_ms)]
     argv += ["--round-timeout-ms", f"{o.round_timeout_ms:g}", "--period-ms", f"{o.period_ms:g}"]
     argv += ["--ready-timeout-s", f"{ready_timeout_s:g}"]
-    if o.seed is not None and ("--drop" in flags or "--delay-jitter-ms" in flags):
-        argv += ["--seed", str(o.seed * 100003 + topology.ids.index(rid))]
+    argv += ["--seed", str(o.seed if o.seed is not None else 0)]
+    argv += ["--agree-rounds", str(o.agree_rounds)]
     return argv + list(flags) + list(o.agent_args)
 
 
@@ -236,7 +236,8 @@ class TeamRun:
         assert self.t_start is not None
         stall_ms = sum(f.ms for f in self.plan.faults if isinstance(f, Stall))
         delay_ms = max([f.ms for f in self.plan.faults if isinstance(f, Delay)] + [0.0])
-        budget = timeout or self.options.run_timeout(self.steps, stall_ms, delay_ms)
+        rounds = self.steps + min(self.options.agree_rounds, len(self.topology))
+        budget = timeout or self.options.run_timeout(rounds, stall_ms, delay_ms)
         deadline, grace_until = self.t_start + budget, None
         try:
             while True:

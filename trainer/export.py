@@ -12,13 +12,16 @@ from trainer.model import GatedGNN
 
 
 def export_model(
-    model: GatedGNN, path: str | Path, provenance: Mapping[str, Any] | None = None
+    model: GatedGNN,
+    path: str | Path,
+    provenance: Mapping[str, Any] | None = None,
+    envelope: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write ``model`` with its config and provenance; returns the path."""
+    """Write ``model`` with its config, provenance and training envelope; returns the path."""
     tensors = {k: v.detach().cpu().float().numpy() for k, v in model.export_tensors().items()}
     prov = dict(provenance or {})
     prov.setdefault("exported_at", datetime.datetime.now(datetime.timezone.utc).isoformat())
-    return write_weights(path, model.config, tensors, prov)
+    return write_weights(path, model.config, tensors, prov, envelope)
 
 
 def model_from_weights(path: str | Path) -> GatedGNN:

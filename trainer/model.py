@@ -1,13 +1,16 @@
 """The gated GNN in PyTorch; agent/model.py mirrors it step for step in numpy.
 
-    h_v(0)   = initial_state(deg_v)            [1, deg, 0, ..., 0]  (local information only)
+    h_v(0)   = initial_state(deg_v, u_v)       [features, 0, ..., 0] (local information only:
+                                               1, deg, ln deg, a random u_v in [0, 1))
     msg      = message(h)                      W_m h + b_m          (linear transform of sender)
-    m_v      = aggregate(adj, msg)             sum over neighbours  (adj @ msg)
+    m_v      = aggregate(adj, msg)             sum (or mean) over neighbours (adj @ msg)
     h_v(t+1) = update(m_v, h_v(t))             torch.nn.GRUCell, gates (r, z, n)
     local:   y_v = readout_local(h_v(T))       Linear -> ReLU -> Linear, one value per robot
     global:  y   = readout_global(h(T))        mean over robots, then the same MLP
                                                (global_pool "readout_mean": the MLP on each
                                                robot, then the mean over robots)
+
+With ``output`` "log" the readout is ln(lambda_2) and the estimate its exp (`estimate`).
 
 Batches hold graphs of one size, so ``adj`` is dense [B, n, n] and needs no mask.
 The message matrix is tied across the T steps, as in the reference GGNN code.
@@ -40,21 +43,51 @@ class GatedGNN(nn.Module):
         self.readout_hidden = nn.Linear(h, r)
         self.readout_out = nn.Linear(r, 1)
 
-    def input_features(self, degree: torch.Tensor) -> torch.Tensor:
-        """The locally observable features [..., k] that start h(0)."""
-        feats = {"one": torch.ones_like(degree), "degree": degree}
-        return torch.stack([feats[name] for name in self.config.features], dim=-1)
+    @property
+    def uses_random(self) -> bool:
+        return self.config.random_inputs > 0
 
-    def initial_state(self, degree: torch.Tensor) -> torch.Tensor:
-        h = self.input_features(degree)
+    def input_features(
+        self, degree: torch.Tensor, rand: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The locally observable features [..., F] that start h(0).
+
+        ``rand`` [..., k]: each robot's k uniform [0, 1) inputs (agent/inputs.py), one per
+        "random" feature; drawn from torch's generator when the model needs them and none
+        are given.
+        """
+        k = self.config.random_inputs
+        if k and rand is None:
+            rand = torch.rand(degree.shape + (k,), dtype=degree.dtype)
+        cols, j = [], 0
+        for name in self.config.features:
+            if name == "one":
+                cols.append(torch.ones_like(degree))
+            elif name == "degree":
+                cols.append(degree)
+            elif name == "log_degree":
+                cols.append(torch.log(degree.clamp(min=1.0)))
+            else:
+                cols.append(rand[..., j].to(degree.dtype))  # type: ignore[index]
+                j += 1
+        return torch.stack(cols, dim=-1)
+
+    def initial_state(self, degree: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
+        h = self.input_features(degree, rand)
         return torch.nn.functional.pad(h, (0, self.config.hidden_size - h.shape[-1]))
 
     def message(self, h: torch.Tensor) -> torch.Tensor:
         return self.message_fn(h)
 
+    def operator(self, adj: torch.Tensor) -> torch.Tensor:
+        """The matrix that aggregates: adj (sum) or adj with rows divided by degree (mean)."""
+        if self.config.aggregation == "mean":
+            return adj / adj.sum(dim=-1, keepdim=True).clamp(min=1.0)
+        return adj
+
     @staticmethod
-    def aggregate(adj: torch.Tensor, msg: torch.Tensor) -> torch.Tensor:
-        return torch.bmm(adj, msg)
+    def aggregate(op: torch.Tensor, msg: torch.Tensor) -> torch.Tensor:
+        return torch.bmm(op, msg)
 
     def update(self, m: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         shape = h.shape
@@ -71,26 +104,44 @@ class GatedGNN(nn.Module):
             return self._mlp(h).mean(dim=-1)
         return self._mlp(h.mean(dim=-2))
 
-    def propagate_reference(self, adj: torch.Tensor) -> torch.Tensor:
+    def propagate_reference(
+        self, adj: torch.Tensor, rand: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """h(T) [B, n, H] by the step functions, one after another."""
-        h = self.initial_state(adj.sum(dim=-1))
+        h = self.initial_state(adj.sum(dim=-1), rand)
+        op = self.operator(adj)
         for _ in range(self.config.steps):
-            h = self.update(self.aggregate(adj, self.message(h)), h)
+            h = self.update(self.aggregate(op, self.message(h)), h)
         return h
 
-    def propagate(self, adj: torch.Tensor) -> torch.Tensor:
+    def propagate(self, adj: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
         """h(T) [B, n, H]: the fused path where it applies, else the reference loop."""
         if not self.fused or adj.requires_grad or torch.is_autocast_enabled("cpu"):
-            return self.propagate_reference(adj)
-        feats = self.input_features(adj.sum(dim=-1))
-        return fused_propagate(adj, feats, self.message_fn, self.gru, self.config.steps)
+            return self.propagate_reference(adj, rand)
+        feats = self.input_features(adj.sum(dim=-1), rand)
+        op = self.operator(adj)
+        return fused_propagate(op, feats, self.message_fn, self.gru, self.config.steps)
 
-    def forward(self, adj: torch.Tensor) -> torch.Tensor:
-        """adj [B, n, n] -> estimates [B, n] (local) or [B] (global)."""
-        h = self.propagate(adj)
+    def forward(self, adj: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
+        """adj [B, n, n] -> readouts [B, n] (local) or [B] (global): lambda_2, or its log."""
+        h = self.propagate(adj, rand)
         if self.config.readout == "global":
             return self.readout_global(h)
         return self.readout_local(h)
+
+    def to_estimate(self, out: torch.Tensor) -> torch.Tensor:
+        """Readout -> lambda_2 estimate (exp for a log-output model)."""
+        return out.exp() if self.config.output == "log" else out
+
+    def estimate(self, adj: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
+        """adj [B, n, n] -> lambda_2 estimates [B, n] (local) or [B] (global)."""
+        return self.to_estimate(self(adj, rand))
+
+    def loss(self, out: torch.Tensor, lam2: torch.Tensor) -> torch.Tensor:
+        """The paper's L2 on lambda_2, or the same on ln(lambda_2) for a log-output model."""
+        if self.config.output == "log":
+            return l2_loss(out, lam2.log())
+        return l2_loss(out, lam2)
 
     def export_tensors(self) -> dict[str, torch.Tensor]:
         """The tensors under the names of the weights file (agent/weights.py)."""

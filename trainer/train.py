@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from agent.weights import ModelConfig
 from trainer.data import GraphSet, GraphSpec, load_or_generate
-from trainer.model import GatedGNN, errors, l2_loss
+from trainer.model import GatedGNN, errors
 
 
 @dataclass
@@ -41,9 +41,19 @@ class TrainConfig:
     batch_size: int = 128  # graphs per step
     clip: float = 1.0  # gradient-norm clip (0 disables)
     seed: int = 0  # model init and batch order
-    family: str = "rgg"  # graph family: rgg or er
-    radius: float = 0.45  # rgg radio range in the unit square
-    p: float = 0.3  # er link probability
+    features: tuple[str, ...] = ("one", "degree")  # h(0) inputs: one degree log_degree random
+    aggregation: str = "sum"  # neighbour messages combined by their sum or mean
+    output: str = "linear"  # readout is lambda_2 (linear, the paper's L2 loss) or its log
+    family: str = "rgg"  # graph family: rgg, er, ws or mix (trainer/data.py)
+    sizes: tuple[int, ...] = (9, 10, 11)  # robots per graph (see --size-range)
+    size_range: tuple[int, ...] = ()  # LO HI: every size from LO to HI (replaces --sizes)
+    radius: float = 0.45  # rgg radio range in the unit square (without --degree)
+    p: float = 0.3  # er link probability (without --degree)
+    degree: tuple[float, ...] = ()  # LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)
+    aspect: float = 1.0  # rgg: largest arena width/height
+    rewire: float = 0.3  # ws: largest rewiring probability
+    batch_nodes: int = 0  # if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)
+    graph_weighted: bool = False  # every graph weighs the same in the loss, whatever its size
     train_count: int = 100_000  # training graphs
     val_count: int = 10_000  # validation graphs
     threads: int = 0  # torch threads (0 = torch default)
@@ -64,15 +74,35 @@ class TrainConfig:
             steps=self.steps,
             readout=self.readout,
             global_pool=self.global_pool,
+            features=tuple(self.features),
+            aggregation=self.aggregation,
+            output=self.output,
+        )
+
+    def graph_sizes(self) -> tuple[int, ...]:
+        if self.size_range:
+            lo, hi = self.size_range[0], self.size_range[-1]
+            return tuple(range(lo, hi + 1))
+        return tuple(self.sizes)
+
+    def _spec(self, count: int, seed: int) -> GraphSpec:
+        return GraphSpec(
+            self.family,
+            self.graph_sizes(),
+            count,
+            seed,
+            self.radius,
+            self.p,
+            tuple(self.degree),
+            self.aspect,
+            self.rewire,
         )
 
     def train_spec(self) -> GraphSpec:
-        return GraphSpec(self.family, (9, 10, 11), self.train_count, self.seed, self.radius, self.p)
+        return self._spec(self.train_count, self.seed)
 
     def val_spec(self) -> GraphSpec:
-        return GraphSpec(
-            self.family, (9, 10, 11), self.val_count, self.seed + 1_000_003, self.radius, self.p
-        )
+        return self._spec(self.val_count, self.seed + 1_000_003)
 
 
 class TorchGraphs:
@@ -85,33 +115,68 @@ class TorchGraphs:
     def __len__(self) -> int:
         return sum(len(y) for y in self.lam2.values())
 
+    @staticmethod
+    def per_batch(n: int, batch_size: int, batch_nodes: int = 0) -> int:
+        """Graphs of n robots per batch: batch_size, or batch_nodes // n when that is set."""
+        return max(1, batch_nodes // n) if batch_nodes > 0 else batch_size
+
     def batches(
-        self, batch_size: int, rng: np.random.Generator | None = None
+        self, batch_size: int, rng: np.random.Generator | None = None, batch_nodes: int = 0
     ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
         plan = []
         for n, y in self.lam2.items():
+            k = self.per_batch(n, batch_size, batch_nodes)
             idx = rng.permutation(len(y)) if rng is not None else np.arange(len(y))
-            plan += [(n, idx[i : i + batch_size]) for i in range(0, len(y), batch_size)]
+            plan += [(n, idx[i : i + k]) for i in range(0, len(y), k)]
         if rng is not None:
             plan = [plan[i] for i in rng.permutation(len(plan))]
         for n, idx in plan:
             ii = torch.from_numpy(idx)
             yield self.adj[n][ii], self.lam2[n][ii]
 
-    def num_batches(self, batch_size: int) -> int:
-        return sum(math.ceil(len(y) / batch_size) for y in self.lam2.values())
+    def num_batches(self, batch_size: int, batch_nodes: int = 0) -> int:
+        return sum(
+            math.ceil(len(y) / self.per_batch(n, batch_size, batch_nodes))
+            for n, y in self.lam2.items()
+        )
+
+
+def random_inputs(
+    adj: torch.Tensor, gen: torch.Generator | None, count: int
+) -> torch.Tensor | None:
+    """Uniform [0, 1) robot inputs [B, n, count] for a model with the "random" feature."""
+    if gen is None or count == 0:
+        return None
+    return torch.rand(adj.shape[:2] + (count,), generator=gen)
 
 
 @torch.no_grad()
 def evaluate(model: GatedGNN, data: TorchGraphs, batch_size: int = 1000) -> tuple[float, float]:
     """(paper L1, plain MAE) over a set; L1 = MAE / 2."""
+    l1, mae, _ = evaluate_rel(model, data, batch_size)
+    return l1, mae
+
+
+@torch.no_grad()
+def evaluate_rel(
+    model: GatedGNN, data: TorchGraphs, batch_size: int = 1000, batch_nodes: int = 20_000
+) -> tuple[float, float, float]:
+    """(paper L1, plain MAE, median relative error over robots) over a set.
+
+    Random inputs (if the model takes them) come from a generator seeded 0, so the
+    numbers repeat.
+    """
     model.eval()
-    total, count = 0.0, 0
-    for adj, y in data.batches(batch_size):
-        total += float(errors(model(adj), y).sum())
+    gen = torch.Generator().manual_seed(0) if model.uses_random else None
+    total, count, rel = 0.0, 0, []
+    for adj, y in data.batches(batch_size, batch_nodes=batch_nodes):
+        est = model.estimate(adj, random_inputs(adj, gen, model.config.random_inputs))
+        total += float(errors(est, y).sum())
         count += len(y)
+        yy = y if est.dim() == 1 else y[:, None]
+        rel.append(((est - yy).abs() / yy).reshape(-1))
     mae = total / count
-    return 0.5 * mae, mae
+    return 0.5 * mae, mae, float(torch.cat(rel).median())
 
 
 def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
@@ -146,19 +211,26 @@ def train_epoch(
     for group in opt.param_groups:
         group["lr"] = epoch_lr(cfg, epoch)
     rng = np.random.default_rng([cfg.seed, epoch])
+    gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + epoch) if model.uses_random else None
     bar = tqdm(
-        data.batches(cfg.batch_size, rng),
-        total=data.num_batches(cfg.batch_size),
+        data.batches(cfg.batch_size, rng, cfg.batch_nodes),
+        total=data.num_batches(cfg.batch_size, cfg.batch_nodes),
         desc=desc,
         disable=not cfg.progress,
         mininterval=0.5 if sys.stderr.isatty() else 10.0,
         leave=False,
     )
     total, count = 0.0, 0
+    # with --graph-weighted, a batch's loss (a mean over its graphs) is scaled by its share
+    # of graphs, so that over an epoch every graph counts once, a 4-robot one as much as a
+    # 100-robot one (batches of big graphs hold few graphs but are many)
+    per_graph = len(data) / data.num_batches(cfg.batch_size, cfg.batch_nodes)
     for adj, y in bar:
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-            pred = model(adj)
-        loss = l2_loss(pred.float(), y)
+            pred = model(adj, random_inputs(adj, gen, model.config.random_inputs))
+        loss = model.loss(pred.float(), y)
+        if cfg.graph_weighted:
+            loss = loss * (len(y) / per_graph)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.clip > 0:
@@ -185,7 +257,10 @@ def train(cfg: TrainConfig) -> Path:
     ckpt_path, csv_path = run_dir / "checkpoint.pt", run_dir / "metrics.csv"
 
     t0 = time.time()
-    train_set = TorchGraphs(load_or_generate(cfg.train_spec(), cfg.cache_dir))
+    train_graphs = load_or_generate(cfg.train_spec(), cfg.cache_dir)
+    envelope = train_graphs.envelope()
+    train_set = TorchGraphs(train_graphs)
+    del train_graphs
     val_set = TorchGraphs(load_or_generate(cfg.val_spec(), cfg.cache_dir))
     print(f"data: {len(train_set)} train, {len(val_set)} val graphs ({time.time() - t0:.1f}s)")
 
@@ -205,18 +280,19 @@ def train(cfg: TrainConfig) -> Path:
     for epoch in range(start, cfg.epochs):
         t = time.time()
         loss = train_epoch(model, opt, train_set, cfg, epoch, f"{cfg.run_name} ep {epoch + 1}")
-        l1, mae = evaluate(model, val_set)
+        l1, mae, rel = evaluate_rel(model, val_set)
         row = {
             "epoch": epoch + 1,
             "train_loss": loss,
             "val_l1": l1,
             "val_mae": mae,
+            "val_median_rel": rel,
             "seconds": time.time() - t,
         }
         history.append(row)
         print(
             f"{cfg.run_name} epoch {epoch + 1}/{cfg.epochs} loss {loss:.5f} "
-            f"val L1 {l1:.4f} MAE {mae:.4f} ({row['seconds']:.1f}s)",
+            f"val L1 {l1:.4f} MAE {mae:.4f} median rel {rel:.3f} ({row['seconds']:.1f}s)",
             flush=True,
         )
         with open(csv_path, "w", newline="") as f:
@@ -247,6 +323,6 @@ def train(cfg: TrainConfig) -> Path:
         "history": history,
         "torch": torch.__version__,
     }
-    export_model(model, out, provenance)
+    export_model(model, out, provenance, envelope)
     print(f"exported {out}")
     return out

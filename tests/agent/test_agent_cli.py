@@ -42,11 +42,16 @@ def test_flags_fill_the_config() -> None:
 def test_delay_rule_with_rounds_and_jitter() -> None:
     cfg = parse_args([*BASE, "--delay-ms", "40:2:3", "--delay-jitter-ms", "10", "--seed", "1"])
     assert cfg.delay_ms == DelayRule(40.0, 2, 3) and cfg.delay_jitter_ms == 10.0
-    delay = delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed)
+    delay = delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, "a")
     assert delay(0) == delay(1) == delay(4) == 0.0
     assert all(0.030 <= delay(r) <= 0.050 for r in (2, 3, 2, 3))
+    # drawn from (seed, robot, round): the same again, and another robot's differ
+    again = delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, "a")
+    other = delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, "b")
+    assert [delay(r) for r in (2, 3)] == [again(r) for r in (3, 2)][::-1]
+    assert [delay(r) for r in (2, 3)] != [other(r) for r in (2, 3)]
     assert parse_args([*BASE, "--delay-ms", "25"]).delay_ms == DelayRule(25.0, 0, None)
-    assert delay_function(None, 0.0, None)(5) == 0.0
+    assert delay_function(None, 0.0, 0, "a")(5) == 0.0
     for bad in ("x", "-5", "5:3:1", "5:1:2:3"):
         with pytest.raises(ConfigError, match="--delay-ms"):
             parse_args([*BASE, "--delay-ms", bad])
@@ -157,7 +162,9 @@ def test_bad_weights_stop_the_robot_before_joining(tmp_path: Path, make_weights)
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--exit-at-round", "2"], "past the last round"),
+        (["--exit-at-round", "2", "--agree-rounds", "0"], "past the last round"),
+        (["--exit-at-round", "7", "--agree-rounds", "5"], "past the last round"),
+        (["--agree-rounds", "-1"], "--agree-rounds"),
         (["--neighbors", "a"], "itself"),
         (["--log", "/proc/nope/x.jsonl"], "cannot open log"),
         (["-e", "not-an-endpoint"], "zenoh settings"),

@@ -20,6 +20,7 @@ pytestmark = pytest.mark.slow
 LINE = [(0, 1), (1, 2)]
 PAIR = [(0, 1)]
 SLOW_OK = ["--ready-timeout-s", "120"]
+NO_AGREE = ["--agree-rounds", "0"]  # the model rounds alone
 
 
 def _rounds(records: list[dict]) -> list[dict]:
@@ -34,7 +35,7 @@ def _proc_state(pid: int) -> str:
 
 
 def test_exit_at_round_dies_and_neighbours_drop_it_at_once(team: Team, make_weights) -> None:
-    common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK]
+    common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK, *NO_AGREE]
     team.spawn_graph(3, LINE, make_weights(6), common, extra={1: ["--exit-at-round", "2"]})
     codes = team.wait_all()
     assert codes == {"r0": 0, "r1": -signal.SIGKILL, "r2": 0}
@@ -59,6 +60,7 @@ def test_exit_at_round_dies_and_neighbours_drop_it_at_once(team: Team, make_weig
 def test_stop_at_round_stalls_until_sigcont_and_is_late(team: Team, make_weights) -> None:
     # a lease of 3 s keeps the stalled robot alive (late, not dead) past the 300 ms deadline
     common = ["--autostart", "--round-timeout-ms", "300", "--lease-ms", "3000", *SLOW_OK]
+    common += NO_AGREE
     team.spawn_graph(3, LINE, make_weights(6), common, extra={1: ["--stop-at-round", "1"]})
     stalled = team.robots["r1"]
     poll_for(lambda: stalled.has("fault", fault="stop"), what="the stop record")
@@ -77,6 +79,74 @@ def test_stop_at_round_stalls_until_sigcont_and_is_late(team: Team, make_weights
     assert stalled.final()["status"] == "done" and stalled.final()["rounds_completed"] == 6
     for rid in ("r0", "r2"):
         assert team.robots[rid].has("round", round=1)["late"] == ["r1"]
+
+
+QUAD = [(0, 1), (1, 2), (2, 3)]  # a line of four: r0 - r1 - r2 - r3
+
+
+def _agreement(robot) -> tuple[float | None, int]:
+    final = robot.final()
+    return final["agreed"], final["agreed_over"]
+
+
+def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(team: Team, make_weights):
+    """r3 dies at the start of the first agreement round (T = 2): its readout never leaves
+    it, so the survivors agree, exactly, on the mean of their own three readouts."""
+    weights = make_weights(2, seed=4)
+    common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK]
+    team.spawn_graph(4, QUAD, weights, common, extra={3: ["--exit-at-round", "2"]})
+    codes = team.wait_all()
+    assert codes == {"r0": 0, "r1": 0, "r2": 0, "r3": -signal.SIGKILL}
+    model = NumpyGNN(load_weights(weights))
+    readouts = {f"r{i}": e for i, e in enumerate(torch_estimates(weights, 4, QUAD))}
+    want = float(model.to_estimate(np.mean([readouts[r] for r in ("r0", "r1", "r2")])))
+    got = {_agreement(team.robots[r]) for r in ("r0", "r1", "r2")}
+    assert len(got) == 1  # the same bits on every survivor
+    agreed, over = got.pop()
+    assert over == 3 and abs(agreed - want) <= 1e-5
+    assert any(r["dead"] == ["r3"] for r in team.robots["r2"].records() if r["type"] == "agree")
+
+
+def test_a_robot_killed_after_flooding_its_readout_still_counts(team: Team, make_weights):
+    """r3 dies at the second agreement round, after r2 heard its readout: the survivors
+    agree on the mean of all four."""
+    weights = make_weights(2, seed=4)
+    common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK]
+    team.spawn_graph(4, QUAD, weights, common, extra={3: ["--exit-at-round", "3"]})
+    assert team.wait_all()["r3"] == -signal.SIGKILL
+    readouts = torch_estimates(weights, 4, QUAD)
+    want = float(NumpyGNN(load_weights(weights)).to_estimate(np.mean(readouts)))
+    got = {_agreement(team.robots[r]) for r in ("r0", "r1", "r2")}
+    assert len(got) == 1
+    agreed, over = got.pop()
+    assert over == 4 and abs(agreed - want) <= 1e-5
+
+
+def test_a_late_robot_in_the_agreement_delays_it_without_splitting_it(
+    team: Team, make_weights
+) -> None:
+    """r1 stalls 1.5 s in the first agreement round (deadline 300 ms, lease 3 s: late, not
+    dead). Its neighbours keep going (a round with a late neighbour is never the quiet one
+    that ends the agreement), r1 catches up from its buffer, and all four agree exactly."""
+    weights = make_weights(2, seed=4)
+    common = ["--autostart", "--round-timeout-ms", "300", "--lease-ms", "3000", *SLOW_OK]
+    team.spawn_graph(4, QUAD, weights, common, extra={1: ["--stop-at-round", "2"]})
+    stalled = team.robots["r1"]
+    poll_for(lambda: _proc_state(stalled.proc.pid) == "T", what="r1 to be stopped")
+    poll_for(
+        lambda: any(
+            r["late"] == ["r1"] for r in team.robots["r0"].records() if r["type"] == "agree"
+        ),
+        what="r0 to find r1 late",
+    )
+    os.kill(stalled.proc.pid, signal.SIGCONT)
+    assert team.wait_all() == {f"r{i}": 0 for i in range(4)}
+    readouts = torch_estimates(weights, 4, QUAD)
+    want = float(NumpyGNN(load_weights(weights)).to_estimate(np.mean(readouts)))
+    got = {_agreement(team.robots[f"r{i}"]) for i in range(4)}
+    assert len(got) == 1
+    agreed, over = got.pop()
+    assert over == 4 and abs(agreed - want) <= 1e-5
 
 
 def test_a_frozen_neighbour_does_not_hold_the_exit(team: Team, router: Router, make_weights):
@@ -188,7 +258,13 @@ def test_junk_and_forged_messages_are_dropped_and_counted(team: Team, router: Ro
     h0 = NumpyGNN(load_weights(weights)).initial_state(1.0)  # r1's true state for round 0
 
     def state(**over: object) -> bytes:
-        body: dict[str, object] = {"v": 1, "type": "state", "run": run, "from": "r1", "round": 3}
+        body: dict[str, object] = {
+            "v": wire.WIRE_VERSION,
+            "type": "state",
+            "run": run,
+            "from": "r1",
+            "round": 3,
+        }
         body["h"] = np.zeros(hidden).tobytes()
         body.update(over)
         return msgpack.packb(body, use_bin_type=True)

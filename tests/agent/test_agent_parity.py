@@ -33,6 +33,27 @@ def _adjacency() -> np.ndarray:
     return a
 
 
+def _distances() -> np.ndarray:
+    a = _adjacency() > 0
+    d = np.full((N, N), N)
+    for s in range(N):
+        d[s, s], frontier, k = 0, {s}, 0
+        while frontier:
+            k += 1
+            frontier = {int(w) for v in frontier for w in np.flatnonzero(a[v]) if d[s, w] == N}
+            for w in frontier:
+                d[s, w] = k
+    return d
+
+
+def _eccentricities() -> list[int]:
+    return [int(x) for x in _distances().max(axis=1)]
+
+
+def _ball(i: int, k: int) -> int:
+    return int((_distances()[i] <= k).sum())
+
+
 def _run_team(team: Team, router: Router, weights) -> None:
     team.spawn_graph(N, TEN_EDGES, weights, COMMON, router=router.endpoint)
     ids = [f"r{i}" for i in range(N)]
@@ -49,16 +70,26 @@ def test_local_readout_equals_batched_model(team: Team, router: Router, make_wei
     weights = make_weights(steps, "local", seed=steps)
     _run_team(team, router, weights)
     expected = torch_estimates(weights, N, TEN_EDGES)
+    ecc = _eccentricities()
+    agreed = set()
     for i in range(N):
         robot = team.robots[f"r{i}"]
         final = robot.final()
-        assert final["status"] == "done" and final["rounds_completed"] == steps
+        # flooding: the set stops growing after ecc rounds; the next, quiet round ends it
+        assert final["status"] == "done" and final["rounds_completed"] == steps + ecc[i] + 1
         assert final["dropped"] == {}
         rounds = [r for r in robot.records() if r["type"] == "round"]
         assert [r["round"] for r in rounds] == list(range(steps))
         assert all(r["missing"] == [] for r in rounds)
         assert abs(final["estimate"] - expected[i]) <= 1e-5, (i, final["estimate"], expected[i])
         assert abs(router.results[f"r{i}"].estimate - expected[i]) <= 1e-5
+        agree = [r for r in robot.records() if r["type"] == "agree"]
+        assert [r["round"] for r in agree] == list(range(steps, steps + ecc[i] + 1))
+        assert [r["known"] for r in agree] == [_ball(i, k + 1) for k in range(ecc[i] + 1)]
+        assert final["agreed_over"] == N and router.results[f"r{i}"].agreed == final["agreed"]
+        agreed.add(final["agreed"])
+    assert len(agreed) == 1  # every robot the same bits
+    assert abs(agreed.pop() - float(np.mean(expected))) <= 1e-5
 
 
 @pytest.mark.parametrize("pool", ["mean", "readout_mean"])
@@ -74,3 +105,9 @@ def test_global_readout_applied_to_gathered_states(
     team_estimate = NumpyGNN(load_weights(weights)).readout_global([r.h for r in results])
     expected = torch_estimates(weights, N, TEN_EDGES)
     assert abs(team_estimate - float(np.asarray(expected).reshape(-1)[0])) <= 1e-5
+    # a readout_mean pool is a mean of per-robot readouts: the robots agree on it themselves
+    agreed = {r.agreed for r in results}
+    if pool == "readout_mean":
+        assert len(agreed) == 1 and abs(agreed.pop() - team_estimate) <= 1e-9  # type: ignore
+    else:
+        assert agreed == {None} and all(r.agreed_over == 0 for r in results)

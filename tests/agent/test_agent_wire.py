@@ -16,7 +16,7 @@ RUN, H = "run1", 6
 
 def _state_body(**over: object) -> dict[str, object]:
     body: dict[str, object] = {
-        "v": 1,
+        "v": wire.WIRE_VERSION,
         "type": "state",
         "run": RUN,
         "from": "b",
@@ -118,7 +118,8 @@ BAD = {
     "malformed-h-type": _pack(_state_body(h=[0.0] * H)),
     "malformed-sender": _pack(_state_body(**{"from": "b/../c"})),
     "malformed-type": _pack(_state_body(type="gossip")),
-    "version": _pack(_state_body(v=2)),
+    "version": _pack(_state_body(v=1)),  # the first wire format: no agreement messages
+    "version-next": _pack(_state_body(v=wire.WIRE_VERSION + 1)),
     "foreign": _pack(_state_body(run="someone-else")),
     "forged": _pack(_state_body(**{"from": "c"})),  # put on b's key
     "dimension": _pack(_state_body(h=np.zeros(H + 1).tobytes())),
@@ -141,7 +142,7 @@ def test_decoder_rejects(name: str) -> None:
 
 def test_result_with_nan_estimate_is_rejected() -> None:
     body = {
-        "v": 1,
+        "v": wire.WIRE_VERSION,
         "type": "result",
         "run": RUN,
         "from": "a",
@@ -150,9 +151,85 @@ def test_result_with_nan_estimate_is_rejected() -> None:
         "estimate": math.nan,
         "readout": "local",
         "h": np.zeros(H).tobytes(),
+        "agreed": 0.5,
+        "agreed_over": 3,
     }
     with pytest.raises(wire.WireError, match="nonfinite"):
         wire.decode(_pack(body), run=RUN, key=keys.result(RUN, "a"))
+    body["estimate"] = 0.5
+    assert isinstance(wire.decode(_pack(body), run=RUN, key=keys.result(RUN, "a")), wire.Result)
+    for bad, reason in ((math.inf, "nonfinite"), ("x", "malformed"), (True, "malformed")):
+        with pytest.raises(wire.WireError, match=reason):
+            wire.decode(_pack({**body, "agreed": bad}), run=RUN, key=keys.result(RUN, "a"))
+    with pytest.raises(wire.WireError, match="malformed"):
+        wire.decode(_pack({**body, "agreed_over": -1}), run=RUN, key=keys.result(RUN, "a"))
+
+
+# -- agreement messages ---------------------------------------------------------------------
+
+
+def _agree_body(**over: object) -> dict[str, object]:
+    body: dict[str, object] = {
+        "v": wire.WIRE_VERSION,
+        "type": "agree",
+        "run": RUN,
+        "from": "b",
+        "round": 4,
+        "ids": ["a", "b"],
+        "values": np.array([0.5, -1.25], dtype="<f8").tobytes(),
+        "final": False,
+    }
+    body.update(over)
+    return body
+
+
+def test_agree_round_trip_and_documented_layout() -> None:
+    msg = wire.Agree(RUN, "b", 4, {"b": -1.25, "a": 0.5})
+    data = wire.encode(msg)
+    assert msgpack.unpackb(data) == _agree_body()  # ids sorted, values in their order
+    assert wire.key_of(msg) == keys.state(RUN, "b")
+    back = wire.decode(data, run=RUN, key=keys.state(RUN, "b"), hidden_size=H)
+    assert isinstance(back, wire.Agree) and back.values == {"a": 0.5, "b": -1.25}
+    assert not back.final
+    final = wire.decode(wire.encode(wire.Agree(RUN, "b", 5, {"b": 1.0}, final=True)), run=RUN)
+    assert isinstance(final, wire.Agree) and final.final
+
+
+BAD_AGREE = {
+    "malformed-ids": _pack(_agree_body(ids="a,b")),
+    "malformed-id": _pack(_agree_body(ids=["a", "b/c"])),
+    "malformed-twice": _pack(_agree_body(ids=["b", "b"])),
+    "malformed-not-own": _pack(_agree_body(ids=["a", "c"])),
+    "malformed-final": _pack(_agree_body(final=1)),
+    "dimension": _pack(_agree_body(values=np.zeros(3).tobytes())),
+    "nonfinite": _pack(_agree_body(values=np.array([0.0, math.nan]).tobytes())),
+    "forged": _pack(_agree_body(**{"from": "c"}, ids=["c"], values=np.zeros(1).tobytes())),
+    "oversized": _pack(_agree_body(ids=[f"r{i}" for i in range(wire.MAX_AGREE_IDS + 1)])),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_AGREE))
+def test_agree_decoder_rejects(name: str) -> None:
+    reason = name.split("-")[0]
+    inbox = _inbox(agree_rounds=3)
+    assert inbox.offer(keys.state(RUN, "b"), BAD_AGREE[name]) is None
+    assert set(inbox.dropped) <= {reason, "malformed"} and sum(inbox.dropped.values()) == 1
+    if reason != "oversized":
+        assert inbox.dropped == {reason: 1}
+
+
+def test_inbox_takes_agreement_rounds_only_after_the_model_rounds() -> None:
+    inbox = _inbox(agree_rounds=2)  # T = 4: agreement rounds 4 and 5
+    key_b = keys.state(RUN, "b")
+    assert inbox.offer(key_b, _pack(_agree_body(round=3))) is None  # a model round
+    assert inbox.offer(key_b, _pack(_agree_body(round=6))) is None  # past the last
+    assert inbox.offer(key_b, _pack(_agree_body(round=5, final=True))) is not None
+    assert inbox.offer(key_b, _pack(_agree_body(round=4))) is not None
+    assert inbox.states(4) == {"b": {"a": 0.5, "b": -1.25}}
+    assert inbox.dropped == {"bad_round": 2}
+    assert not inbox.finished_before("b", 5) and inbox.finished_before("b", 6)
+    inbox.closed = True  # the robot's rounds are over: nothing more is counted
+    assert inbox.offer(key_b, b"junk") is None and inbox.dropped == {"bad_round": 2}
 
 
 def test_inbox_buffers_future_rounds_and_drops_stale_duplicate_strangers() -> None:

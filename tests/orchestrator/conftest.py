@@ -23,8 +23,9 @@ def weights4(make_weights: Callable[..., Path]) -> Path:
 
 @pytest.fixture
 def orchestrator_options(weights4: Path) -> dict[str, Any]:  # noqa: F811 - overrides the default
-    """Every team of these tests: local T=4 test weights, generous ready deadline."""
-    return {"weights": weights4, "ready_timeout_s": WAIT_S}
+    """Every team of these tests: local T=4 test weights, generous ready deadline, and the
+    T model rounds alone (agreement rounds: tests/orchestrator/test_orch_agreement.py)."""
+    return {"weights": weights4, "ready_timeout_s": WAIT_S, "agree_rounds": 0}
 
 
 def child_command(name: str, *args: str) -> list[str]:

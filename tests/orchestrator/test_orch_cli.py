@@ -49,11 +49,17 @@ def test_run_a_shipped_topology_prints_the_table_and_fills_the_run_dir(
     )
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
-    assert lines[1].split() == ["robot", "estimate", "error", "rounds", "missing", "status"]
+    header = ["robot", "estimate", "error", "agreed", "rounds", "missing", "status"]
+    assert lines[1].split() == header
     rows = [ln.split() for ln in lines[2:12]]
     assert [r[0] for r in rows] == [str(i) for i in range(10)]
     assert rows[7][-1] == "killed" and all(r[-1] == "done" for i, r in enumerate(rows) if i != 7)
+    # the nine survivors agree on one team estimate (robot 7 died in model round 1)
+    assert len({r[3] for i, r in enumerate(rows) if i != 7}) == 1 and rows[7][3] == "-"
     assert "true lambda_2 0.3820" in res.stdout and "lost: 7" in res.stdout
+    assert "agreed team estimate" in res.stdout
+    # a ring: every robot has degree 2, and the test model has no random input
+    assert "outside the model's training envelope" in res.stderr
     d = tmp_path / "runs" / "cli-run"
     summary = json.loads((d / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["picture"] == str(d / "topology.png")

@@ -130,7 +130,7 @@ def junk_messages(run_id: str, hidden: int) -> list[tuple[str, bytes]]:
 
     nan = msgpack.packb(
         {
-            "v": 1,
+            "v": wire.WIRE_VERSION,
             "type": "state",
             "run": run_id,
             "from": "1",

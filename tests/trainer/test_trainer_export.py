@@ -121,3 +121,185 @@ def test_torch_and_numpy_agree_on_every_robot(
         spread = max(spread, float(ours.std()))
     assert worst < 1e-5, f"max |torch - numpy| = {worst:.2e}"
     assert spread > 1e-3, "outputs should vary between robots and graphs"
+
+
+# -- format version 2: the checksum covers the header; version 1 still reads ---------------
+
+
+def _split(data: bytes) -> tuple[int, dict, bytes]:
+    """(version, header, payload) of a version-2 file."""
+    import json
+
+    _, version, hlen = struct.unpack_from("<8sII", data)
+    header = json.loads(data[16 : 16 + hlen])
+    return version, header, data[16 + hlen : -32]
+
+
+def _join(version: int, header: dict, payload: bytes, digest: bool) -> bytes:
+    import hashlib
+    import json
+
+    hb = json.dumps(header).encode()
+    body = struct.pack("<8sII", b"L2GNNWTS", version, len(hb)) + hb + payload
+    return body + (hashlib.sha256(body).digest() if digest else b"")
+
+
+def test_version_1_files_still_load(weights_file: Path, tmp_path: Path) -> None:
+    """A version-1 file (no trailer, no envelope) reads; its envelope comes from provenance."""
+    _, header, payload = _split(weights_file.read_bytes())
+    del header["envelope"]
+    header["provenance"]["train_data"] = {"family": "rgg", "sizes": [9, 10, 11], "radius": 0.45}
+    old = tmp_path / "v1.l2w"
+    old.write_bytes(_join(1, header, payload, digest=False))
+    w = load_weights(old)
+    assert w.version == 1 and w.config == load_weights(weights_file).config
+    assert w.envelope == {
+        "sizes": [9, 11],
+        "families": ["rgg"],
+        "mean_degree": [1.7778, 9.0909],
+        "degree": [1, 10],
+    }
+
+
+def test_the_envelope_is_written_and_read_back(tmp_path: Path) -> None:
+    env = {"sizes": [4, 100], "mean_degree": [2.0, 14.5], "degree": [1, 30], "families": ["er"]}
+    path = export_model(lively_model(2, "local"), tmp_path / "e.l2w", {}, env)
+    assert load_weights(path).envelope == env
+    with pytest.raises(WeightsError, match="envelope"):
+        export_model(lively_model(2, "local"), tmp_path / "f.l2w", {}, {"sizes": [4]})
+
+
+def _tamper(header: dict, path: str, value: object) -> dict:
+    import copy
+
+    out = copy.deepcopy(header)
+    node = out
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node[k]
+    node[keys[-1] if not isinstance(node, list) else int(keys[-1])] = value
+    return out
+
+
+# (header field, new value, words the one-line error must hold when the header is NOT
+# covered by a checksum, i.e. in a version-1 file: every field is checked by type and range)
+TAMPER = [
+    ("config.steps", 3, None),  # plausible: only the version-2 checksum can catch it
+    ("config.readout", "global", None),
+    ("config.steps", True, "steps"),
+    ("config.steps", 8.5, "steps"),
+    ("config.steps", 100_000, "steps"),
+    ("config.steps", 0, "steps"),
+    ("config.readout", "sideways", "readout"),
+    ("config.features", "one", "features"),
+    ("config.hidden_size", "100", "hidden_size"),
+    ("tensors.0.offset", "0", "offset"),
+    ("tensors.0.nbytes", 1.5, "offset"),
+    ("tensors.0.shape", "100x100", "shape"),
+    ("tensors.0.name", 7, "unexpected tensor"),
+    ("payload_nbytes", "many", "payload_nbytes"),
+    ("envelope", {"sizes": [9]}, "envelope"),
+]
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "words"), TAMPER, ids=[f"{t[0]}={t[1]!r}" for t in TAMPER]
+)
+def test_a_changed_header_is_refused_in_one_line(
+    weights_file: Path, tmp_path: Path, field: str, value: object, words: str | None
+) -> None:
+    version, header, payload = _split(weights_file.read_bytes())
+    bad = _tamper(header, field, value)
+    # version 2: the trailing checksum no longer matches, whatever the change
+    v2 = tmp_path / "v2.l2w"
+    v2.write_bytes(_join(version, bad, payload, digest=False) + _digest_of(weights_file))
+    _fails(v2, "checksum")
+    # version 1 (no checksum over the header): the field checks catch all but the plausible
+    v1 = tmp_path / "v1.l2w"
+    v1.write_bytes(_join(1, bad, payload, digest=False))
+    if words is None:
+        assert load_weights(v1).version == 1
+    else:
+        _fails(v1, words.lower())
+
+
+def _digest_of(path: Path) -> bytes:
+    return path.read_bytes()[-32:]
+
+
+# -- the general model's parts: the numpy agent mirrors them exactly -----------------------
+
+GENERAL = [
+    ModelConfig(steps=3, aggregation="mean", output="log", features=("one", "degree", "log_degree")),  # noqa: E501
+    ModelConfig(steps=4, aggregation="mean", output="log", features=("one", "random", "random")),
+    ModelConfig(steps=2, aggregation="sum", output="log", features=("one", "degree", "random")),
+    ModelConfig(
+        steps=3, readout="global", global_pool="readout_mean", aggregation="mean", output="log",
+        features=("one", "log_degree", "random"),
+    ),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "cfg", GENERAL, ids=lambda c: f"{c.aggregation}-{c.output}-{c.readout}-{'+'.join(c.features)}"
+)
+def test_general_parts_torch_equals_numpy_and_fused_equals_loop(
+    cfg: ModelConfig, tmp_path: Path
+) -> None:
+    from agent.inputs import random_inputs
+
+    torch.manual_seed(7)
+    model = GatedGNN(cfg)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.mul_(1.5)
+    numpy_model = NumpyGNN(load_weights(export_model(model, tmp_path / "g.l2w")))
+    k = cfg.random_inputs
+    worst = spread = 0.0
+    for adj in parity_graphs():
+        n = adj.shape[1]
+        rand = np.stack([random_inputs(g, [str(i) for i in range(n)], k) for g in range(len(adj))])
+        rt = torch.from_numpy(rand).float() if k else None
+        with torch.no_grad():
+            a = torch.from_numpy(adj).float()
+            theirs = model.estimate(a, rt)
+            model.fused = False
+            loop = model.estimate(a, rt)
+            model.fused = True
+        torch.testing.assert_close(theirs, loop, atol=1e-5, rtol=1e-5)
+        theirs = theirs.numpy()
+        if cfg.readout == "global":
+            theirs = np.repeat(theirs[:, None], n, axis=1)
+        ours = np.stack(
+            [numpy_model.run_graph(a, r if k else None) for a, r in zip(adj, rand, strict=True)]
+        )
+        assert np.all(ours > 0), "a log-output model never estimates below 0"
+        worst = max(worst, float(np.max(np.abs(ours - theirs) / np.maximum(1.0, np.abs(ours)))))
+        spread = max(spread, float(ours.std()))
+    assert worst < 1e-5, f"max relative |torch - numpy| = {worst:.2e}"
+    assert spread > 1e-3
+
+
+def test_random_inputs_are_a_documented_hash_of_seed_and_id() -> None:
+    import hashlib
+
+    from agent.inputs import random_input
+
+    digest = hashlib.sha256(b"l2gnn-random-input:5:robot-7:1").digest()
+    want = int.from_bytes(digest[:8], "little") / 2**64
+    got = random_input(5, "robot-7", 2)
+    assert got[1] == want and got[0] != got[1] and 0 <= got.min() and got.max() < 1
+    assert np.array_equal(random_input(5, "robot-7", 2), got)  # no state: the same again
+    assert not np.array_equal(random_input(6, "robot-7", 2), got)
+
+
+def test_a_model_with_random_inputs_needs_them() -> None:
+    model = NumpyGNN.__new__(NumpyGNN)
+    model.config = ModelConfig(hidden_size=8, features=("one", "random"))
+    with pytest.raises(ValueError, match="random inputs"):
+        model.initial_state(2.0)
+    with pytest.raises(ValueError, match="shape"):
+        model.initial_state(2.0, np.zeros(3))
+    assert model.initial_state(2.0, np.array([0.25]))[:3].tolist() == [1.0, 0.25, 0.0]
+    with pytest.raises(ValueError, match="twice"):
+        ModelConfig(features=("one", "degree", "degree"))

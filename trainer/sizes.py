@@ -1,0 +1,211 @@
+"""Relative error of lambda_2 estimators by team size and graph family, on fresh graphs.
+
+    python -m trainer sizes weights/general.l2w weights/local-T8.l2w
+    python -m trainer sizes weights/general.l2w --sizes 10 50 --count-per-size 50 --csv out.csv
+
+The shared evaluation harness of the general model (weights/README.md's size table, the
+goal benchmark ``benchmarks/general_goal.py``). For each family and size it draws
+``count_per_size`` connected graphs with the general training distribution (mean degree
+from 1.2 ln n + 1 to min(14, n - 1), rgg arenas up to 4:1; trainer/data.py) from their own
+seed (``seed + 7919 n + 104729 family index``: never a training or validation seed), runs
+every estimator on every graph and reports, per robot and graph, the relative error
+|estimate - lambda_2| / lambda_2: its median and 90th percentile, and the MAE. Each weights
+file gives two rows: ``local`` (every robot's own estimate after T rounds) and ``agreed``
+(the team estimate the robots agree on by flooding: to_estimate of the mean readout, exact
+in a fault-free connected team; agent/runtime.py). ``constant`` predicts one value for every
+team. Graph g of a set gets the random inputs a real run with ``--seed g`` would draw
+(robots named "0".."n-1"; agent/inputs.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.data import FAMILY_CODE, GraphSet, GraphSpec, generate
+
+SIZES = (4, 6, 8, 10, 15, 20, 30, 50, 75, 100)
+#: lambda_2 -> (local [B, n], agreed [B]) for a batch of graphs of one size
+Estimate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass
+class SizeConfig:
+    """Options of `python -m trainer sizes` (each is a --flag)."""
+
+    sizes: tuple[int, ...] = SIZES  # team sizes to draw
+    family: tuple[str, ...] = ("rgg", "er", "ws")  # graph families
+    count_per_size: int = 100  # graphs per family and size
+    seed: int = 424242  # base seed of the fresh graphs
+    degree: tuple[float, ...] = (0.0, 14.0)  # mean degree LO HI (LO 0: 1.2 ln n + 1)
+    aspect: float = 4.0  # rgg: largest arena width/height
+    constant: float = 0.0  # the constant predictor's value (0: median of the graphs drawn)
+    csv: str = ""  # also write the rows to this CSV file
+
+
+@dataclass(frozen=True)
+class Row:
+    """One estimator (local or agreed) on the graphs of one family and size."""
+
+    family: str
+    size: int
+    estimator: str
+    median_rel: float
+    p90_rel: float
+    mae: float
+    graphs: int
+
+
+def fresh_sets(cfg: SizeConfig) -> dict[tuple[str, int], GraphSet]:
+    """The graphs, one set per (family, size)."""
+    out = {}
+    for family in cfg.family:
+        for n in cfg.sizes:
+            seed = cfg.seed + 7919 * n + 104729 * FAMILY_CODE[family]
+            spec = GraphSpec(
+                family, (n,), cfg.count_per_size, seed, degree=cfg.degree, aspect=cfg.aspect
+            )
+            out[(family, n)] = generate(spec)
+    return out
+
+
+def gnn_estimator(path: str | Path) -> Estimate:
+    """A weights file as a batch estimator (the torch model: equal to the agents' numpy one,
+    tests/agent/test_agent_parity.py); graph g gets the random inputs of run seed g."""
+    import torch
+
+    from agent.inputs import random_inputs
+    from trainer.export import model_from_weights
+
+    model = model_from_weights(path)
+    k = model.config.random_inputs
+
+    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = adj.shape[1]
+        ids = [str(i) for i in range(n)]
+        rand = None
+        if k:
+            rand = torch.from_numpy(np.stack([random_inputs(int(s), ids, k) for s in seeds]))
+        with torch.no_grad():
+            a = torch.from_numpy(adj.astype(np.float32))
+            out = model(a, None if rand is None else rand.float()).double()
+        if model.config.readout == "global":
+            team = model.to_estimate(out).numpy()
+            return np.repeat(team[:, None], n, axis=1), team
+        local = model.to_estimate(out).numpy()
+        agreed = model.to_estimate(out.mean(dim=1)).numpy()
+        return local, agreed
+
+    return run
+
+
+def constant_estimator(value: float) -> Estimate:
+    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return np.full(adj.shape[:2], value), np.full(adj.shape[0], value)
+
+    return run
+
+
+def rel_stats(est: np.ndarray, lam2: np.ndarray) -> tuple[float, float, float]:
+    """(median, 90th percentile of |est - lambda_2| / lambda_2, MAE) over all entries;
+    ``est`` is [B] or [B, n], ``lam2`` [B]."""
+    y = lam2 if est.ndim == 1 else lam2[:, None]
+    err = np.abs(est - y)
+    rel = err / y
+    return float(np.median(rel)), float(np.quantile(rel, 0.9)), float(err.mean())
+
+
+def evaluate(
+    estimators: dict[str, Estimate], sets: dict[tuple[str, int], GraphSet], seed: int = 0
+) -> list[Row]:
+    """Rows for every estimator (``name/local`` and ``name/agreed``) on every set."""
+    rows = []
+    for (family, n), gs in sets.items():
+        adj, lam2 = gs.adj[n], gs.lam2[n]
+        seeds = seed + np.arange(len(lam2))
+        for name, fn in estimators.items():
+            local, agreed = fn(adj, seeds)
+            for kind, est in (("local", local), ("agreed", agreed)):
+                med, p90, mae = rel_stats(est, lam2)
+                label = name if name == "constant" else f"{name}/{kind}"
+                if name == "constant" and kind == "agreed":
+                    continue
+                rows.append(Row(family, n, label, med, p90, mae, len(lam2)))
+    return rows
+
+
+def format_table(rows: Sequence[Row]) -> str:
+    """One block per family: a line per size; median / p90 relative error and MAE per column."""
+    names = list(dict.fromkeys(r.estimator for r in rows))
+    width = max(22, *(len(n) + 2 for n in names))
+    lines = []
+    for family in dict.fromkeys(r.family for r in rows):
+        cell = {(r.size, r.estimator): r for r in rows if r.family == family}
+        sizes = sorted({r.size for r in rows if r.family == family})
+        lines.append(
+            f"family {family}: median / p90 relative error, MAE ({rows[0].graphs} graphs per size)"
+        )
+        lines.append("size " + "".join(f"{n:>{width}s}" for n in names))
+        for s in sizes:
+            vals = [cell[(s, n)] for n in names]
+            lines.append(
+                f"{s:4d} "
+                + "".join(
+                    f"{f'{v.median_rel:.3f} / {v.p90_rel:.3f} {v.mae:.4f}':>{width}s}" for v in vals
+                )
+            )
+    return "\n".join(lines)
+
+
+def write_csv(rows: Sequence[Row], path: str | Path) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["family", "size", "estimator", "median_rel", "p90_rel", "mae", "graphs"])
+        for r in rows:
+            w.writerow(
+                [
+                    r.family,
+                    r.size,
+                    r.estimator,
+                    f"{r.median_rel:.6f}",
+                    f"{r.p90_rel:.6f}",
+                    f"{r.mae:.6f}",
+                    r.graphs,
+                ]
+            )
+
+
+def run_table(paths: Sequence[str | Path], cfg: SizeConfig) -> list[Row]:
+    """The rows for these weights files and the constant predictor."""
+    sets = fresh_sets(cfg)
+    value = cfg.constant or float(
+        np.median(np.concatenate([g.all_labels() for g in sets.values()]))
+    )
+    estimators: dict[str, Estimate] = {Path(p).stem: gnn_estimator(p) for p in paths}
+    estimators["constant"] = constant_estimator(value)
+    return evaluate(estimators, sets)
+
+
+def _cmd(ns: argparse.Namespace) -> int:
+    cfg = dataclass_from_args(SizeConfig, ns)
+    rows = run_table(ns.weights, cfg)
+    print(format_table(rows))
+    if cfg.csv:
+        write_csv(rows, cfg.csv)
+        print(f"wrote {cfg.csv}")
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "sizes", help="relative error by team size and family on fresh graphs (general model)"
+    )
+    p.add_argument("weights", nargs="*", help="weights files (.l2w)")
+    add_dataclass_args(p, SizeConfig)
+    p.set_defaults(fn=_cmd)
