@@ -12,8 +12,10 @@ robot's state needs no locks. Phases (docs/protocol.md):
    whose team estimate is a mean of per-robot readouts): round T+k: put every (robot,
    readout) pair I know, mine included; wait as in a model round (a neighbour whose final
    agreement message came in an earlier round is not waited for); keep the pairs I did
-   not know. After the first round in which every live neighbour was heard and I learnt
-   nothing new, I send my set once more, marked final, and stop: in a connected team
+   not know. After the first round in which every live neighbour was heard, every message
+   heard was "settled" (its sender's previous round had no late neighbour and heard only
+   settled messages) and I learnt nothing new, I send my set once more, marked final, and
+   stop: in a connected team
    without faults every robot then knows every readout (its ball stopped growing), after
    its eccentricity + 1 rounds, and the agreed estimate, to_estimate(mean of the readouts
    I know, summed in robot-id order), is the same on every robot, bit for bit;
@@ -352,19 +354,24 @@ class Robot:
             return
         cfg = self.cfg
         self.known = {cfg.id: float(self.model.readout_local(self.h))}
+        settled = True
         for k in range(self.agree_rounds):
             t = self.steps + k
-            payload = wire.encode(wire.Agree(cfg.run_id, cfg.id, t, dict(self.known)))
-            got, begin = self._exchange(t, payload)
+            msg = wire.Agree(cfg.run_id, cfg.id, t, dict(self.known), settled=settled)
+            got, begin = self._exchange(t, wire.encode(msg))
             before = len(self.known)
             for sender in sorted(got):
-                for robot, value in got[sender].items():
+                for robot, value in got[sender].values.items():
                     self.known.setdefault(robot, value)
+            for robot, value in self.inbox.take_late().items():  # a neighbour catching up
+                self.known.setdefault(robot, value)
             self.rounds_completed = t + 1
             record = self._round_record("agree", t, got, begin)
             record["known"] = len(self.known)
             record["agreed"] = self.agreed()
-            quiet = len(self.known) == before and not record["late"]
+            settled = not record["late"] and all(m.settled for m in got.values())
+            quiet = settled and len(self.known) == before
+            record["settled"] = settled
             record["final"] = quiet
             self.log.write(record)
             if quiet:

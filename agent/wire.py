@@ -5,7 +5,7 @@ Every message is one msgpack map (``use_bin_type``) with exactly these keys, in 
     state     {"v": 2, "type": "state", "run": str, "from": str, "round": int,
                "h": bin}
     agree     {"v": 2, "type": "agree", "run": str, "from": str, "round": int,
-               "ids": [str, ...], "values": bin, "final": bool}
+               "ids": [str, ...], "values": bin, "settled": bool, "final": bool}
     progress  {"v": 2, "type": "progress", "run": str, "from": str, "round": int}
     result    {"v": 2, "type": "result", "run": str, "from": str, "status": str,
                "rounds": int, "estimate": float | nil, "readout": "local" | "global",
@@ -17,8 +17,10 @@ counts from 0 over the T model rounds (``state``, rounds 0..T-1) and then the ag
 (``agree``, rounds T, T+1, ...); ``h`` is a state vector as float64 little-endian, 8 *
 hidden_size bytes (800 bytes at hidden size 100). ``ids`` and ``values`` (float64 little-
 endian, 8 bytes per id) are the robots whose readouts the sender knows, its own included, with
-those readouts (at most ``MAX_AGREE_IDS``, no id twice); ``final`` true on the sender's last
-agreement message (it waits for nothing more and sends nothing after it). ``rounds`` is how
+those readouts (at most ``MAX_AGREE_IDS``, no id twice); ``settled`` false when the sender's
+previous agreement round had a late neighbour or heard an unsettled message (its set may still
+be short of what a fault held back); ``final`` true on the sender's last agreement message (it
+waits for nothing more and sends nothing after it). ``rounds`` is how
 many rounds (model and agreement) the sender completed; ``estimate`` its local estimate, null
 for a global-readout model (the orchestrator applies the readout to the gathered ``h``);
 ``agreed`` the team estimate it agreed on (null without agreement) and ``agreed_over`` how many
@@ -31,8 +33,9 @@ key.
 drops (and counts) what is malformed, oversized, of another version or run, forged (``from`` is
 not the key's robot), not from a neighbour, from a neighbour declared dead, of the wrong
 dimension, non-finite, for a round outside its phase (a state outside 0..T-1, an agree outside
-T..T+K-1), stale (an earlier round than the robot's), a duplicate, or dropped by an injected
-fault (``injected``), and buffers the rest by round. It never raises.
+T..T+K-1), stale (a state for an earlier round than the robot's), a duplicate, or dropped by
+an injected fault (``injected``), and buffers the rest by round. An agree message for a past
+round is not dropped: its readouts are kept for the next merge (`take_late`). It never raises.
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ REASONS = (
 
 _FIELDS = {
     "state": ("v", "type", "run", "from", "round", "h"),
-    "agree": ("v", "type", "run", "from", "round", "ids", "values", "final"),
+    "agree": ("v", "type", "run", "from", "round", "ids", "values", "settled", "final"),
     "progress": ("v", "type", "run", "from", "round"),
     "result": (
         "v", "type", "run", "from", "status", "rounds", "estimate", "readout", "h",
@@ -107,6 +110,7 @@ class Agree:
     round: int
     values: dict[str, float]
     final: bool = False
+    settled: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,6 +176,7 @@ def encode(msg: Message) -> bytes:
         body["round"] = int(msg.round)
         body["ids"] = ids
         body["values"] = _vector_bytes(np.array([msg.values[i] for i in ids], dtype=np.float64))
+        body["settled"] = bool(msg.settled)
         body["final"] = bool(msg.final)
     elif isinstance(msg, Progress):
         body["round"] = int(msg.round)
@@ -295,10 +300,10 @@ def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
     if sender not in ids:
         raise WireError("malformed", "ids lacks the sender's own readout")
     values = _vector(body["values"], len(ids))
-    if not isinstance(body["final"], bool):
-        raise WireError("malformed", "final must be a boolean")
+    if not isinstance(body["final"], bool) or not isinstance(body["settled"], bool):
+        raise WireError("malformed", "final and settled must be booleans")
     values_by_id = dict(zip(ids, values.tolist(), strict=True))
-    return Agree(run, sender, body["round"], values_by_id, body["final"])
+    return Agree(run, sender, body["round"], values_by_id, body["final"], body["settled"])
 
 
 class Inbox:
@@ -325,6 +330,9 @@ class Inbox:
         self.finished: dict[str, int] = {}
         #: set once the robot's rounds are over: later arrivals are ignored, not counted
         self.closed = False
+        #: readouts from agree messages of rounds already past (a neighbour catching up):
+        #: knowledge only grows, so they still count (`take_late`), but not as heard
+        self._late_values: dict[str, float] = {}
 
     def offer(self, key: str, payload: bytes) -> State | Agree | None:
         """Accept one received payload into the buffer, or count why it was dropped.
@@ -350,6 +358,12 @@ class Inbox:
                     "bad_round", f"agree for round {msg.round} not in {self.steps}..{last - 1}"
                 )
             if msg.round < self.round:
+                if isinstance(msg, Agree):
+                    for robot, value in msg.values.items():
+                        self._late_values.setdefault(robot, value)
+                    if msg.final:
+                        self.finished[msg.sender] = msg.round
+                    return msg
                 raise WireError("stale", f"round {msg.round} < current round {self.round}")
             slot = self._buffer.setdefault(msg.round, {})
             if msg.sender in slot:
@@ -362,10 +376,15 @@ class Inbox:
         except Exception:  # a decoder bug must not take the robot down
             self.dropped["malformed"] += 1
             return None
-        slot[msg.sender] = msg.h if isinstance(msg, State) else msg.values
+        slot[msg.sender] = msg.h if isinstance(msg, State) else msg
         if isinstance(msg, Agree) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
+
+    def take_late(self) -> dict[str, float]:
+        """The readouts of past-round agree messages received since the last call."""
+        late, self._late_values = self._late_values, {}
+        return late
 
     def finished_before(self, sender: str, round_: int) -> bool:
         """True when ``sender``'s final agreement message was for a round before ``round_``:
@@ -375,7 +394,7 @@ class Inbox:
 
     def states(self, round_: int) -> dict[str, Any]:
         """What is buffered so far for ``round_``, by sender (a live view): state vectors
-        for a model round, readout maps for an agreement round."""
+        for a model round, `Agree` messages for an agreement round."""
         return self._buffer.setdefault(round_, {})
 
     def mark_dead(self, sender: str) -> None:

@@ -14,6 +14,9 @@ DATA=(--family mix --size-range 4 100 --degree 0 14 --aspect 4 --train-count 100
       --val-count 2000 --batch-nodes 1280 --epochs 15 --threads 1 --no-progress)
 # candidates whose name ends in -gw weigh every graph the same in the loss (--graph-weighted)
 declare -A CAND=(
+  [log-mean-inv]="--output log --aggregation mean --features one degree log_degree --steps 16 --size-weight inverse"
+  [rand4-inv]="--output log --aggregation mean --features one degree log_degree random random random random --steps 16 --size-weight inverse"
+  [log-mean-inv-T32]="--output log --aggregation mean --features one degree log_degree --steps 32 --size-weight inverse"
   [log-mean-gw]="--output log --aggregation mean --features one degree log_degree --steps 16 --graph-weighted"
   [rand4-gw]="--output log --aggregation mean --features one degree log_degree random random random random --steps 16 --graph-weighted"
   [paper-loss-gw]="--output linear --aggregation mean --features one degree log_degree --steps 16 --graph-weighted"
@@ -30,9 +33,10 @@ names=("$@")
 [ ${#names[@]} -gt 0 ] || names=(log-sum log-mean rand rand4 paper-loss rand4-T32)
 # build the shared data once, before two runs race to write the same cache file
 $PY -c "from trainer.data import load_or_generate as g; from trainer.train import TrainConfig
-c = TrainConfig(family='mix', size_range=(4, 100), degree=(0, 14), aspect=4,
-                train_count=10000, val_count=2000)
-g(c.train_spec()); g(c.val_spec())"
+for w in ('uniform', 'inverse'):
+    c = TrainConfig(family='mix', size_range=(4, 100), degree=(0, 14), aspect=4,
+                    train_count=10000, val_count=2000, size_weight=w)
+    g(c.train_spec()); g(c.val_spec())"
 run() {
   # shellcheck disable=SC2086
   $PY -m trainer train "${DATA[@]}" ${CAND[$1]} --name "search-$1" > "runs/search-$1.log" 2>&1

@@ -13,8 +13,12 @@ import numpy as np
 import pytest
 
 from agent.model import NumpyGNN
-from agent.weights import load_weights
+from agent.weights import FORMAT_VERSION, PAPER_DEGREES, load_weights
+from orchestrator import envelope
+from orchestrator.formats import load_topology
+from orchestrator.options import DEFAULT_WEIGHTS
 from trainer.data import GraphSpec, generate
+from trainer.sizes import SizeConfig, fresh_sets, gnn_estimator, rel_stats
 
 WEIGHTS = Path(__file__).resolve().parents[1] / "weights"
 NAMES = [f"{r}-T{t}" for r in ("local", "global") for t in (2, 4, 8)]
@@ -37,6 +41,9 @@ def test_shipped_file_loads_and_matches_its_name(name: str) -> None:
     w = load_weights(WEIGHTS / f"{name}.l2w")
     readout, steps = name.split("-T")
     assert (w.config.readout, w.config.steps, w.config.hidden_size) == (readout, int(steps), 100)
+    # version 2: the checksum covers the header; the envelope is the paper setting's
+    assert w.version == FORMAT_VERSION == 2
+    assert w.envelope == {"sizes": [9, 11], "families": ["rgg"], **PAPER_DEGREES}
     prov = w.provenance
     assert prov["train_data"]["count"] == 100_000 and prov["train_data"]["family"] == "rgg"
     assert prov["epochs_trained"] == prov["training"]["epochs"] == len(prov["history"])
@@ -60,3 +67,41 @@ def test_default_model_meets_the_target(fresh: list[tuple[np.ndarray, float]]) -
     """Issue 3's target for the local T = 8 model: MAE at most 0.03."""
     mae = _fresh_mae("local-T8", fresh)
     assert mae <= 0.03, mae
+
+
+# -- the general model, the default of `orchestrator run` (issue 10) -----------------------
+
+GENERAL = WEIGHTS / "general.l2w"
+
+
+def test_the_general_model_is_the_default_and_records_its_envelope() -> None:
+    assert DEFAULT_WEIGHTS == GENERAL
+    w = load_weights(GENERAL)
+    assert w.config.output == "log" and w.config.readout == "local"
+    env = w.envelope
+    assert env is not None and env["sizes"] == [4, 100]
+    assert env["families"] == ["rgg", "er", "ws"] and env["mean_degree"][1] >= 14.0
+    assert w.provenance["train_data"]["family"] == "mix"
+
+
+def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() -> None:
+    rgg50 = load_topology(Path(__file__).resolve().parents[1] / "topologies" / "rgg50.json")
+    assert envelope.check(rgg50, load_weights(WEIGHTS / "local-T8.l2w"))["outside"]
+    assert not envelope.check(rgg50, load_weights(GENERAL))["outside"]
+
+
+# a loose bound per size bucket on fresh rgg graphs: what the shipped file measured
+# (weights/README.md) with room for 30 graphs instead of 100; it fails if the file is
+# swapped for a worse one (the paper's local-T8 exceeds it above 15 robots)
+BOUND = {6: 1.0, 20: 0.9, 50: 0.6, 100: 0.8}
+
+
+@pytest.mark.parametrize("size", sorted(BOUND))
+def test_the_general_model_stays_within_a_loose_bound(size: int) -> None:
+    sets = fresh_sets(SizeConfig(sizes=(size,), family=("rgg",), count_per_size=30, seed=99))
+    gs = sets[("rgg", size)]
+    local, agreed = gnn_estimator(GENERAL)(gs.adj[size], np.arange(len(gs.lam2[size])))
+    for est in (local, agreed):
+        med, _, _ = rel_stats(est, gs.lam2[size])
+        assert med <= BOUND[size], (size, med)
+    assert np.all(local > 0) and np.all(agreed > 0)

@@ -18,6 +18,8 @@ random geometric team is rarely connected), hi(n) = min(HI, n - 1); rgg sets its
 it (the chance that two uniform points of the rectangle are within r, solved for r), er its
 p = d / (n - 1), ws its k = d rounded to an even number >= 2 and beta uniform in
 [0, ``rewire``]. ``aspect`` A > 1 draws each rgg arena's width/height log-uniform in [1, A].
+``size_weight`` "inverse" draws size n with probability proportional to 1/n (as many robots
+of every size) instead of uniformly (as many graphs).
 
 Disconnected draws are rejected. Labels are the second-smallest eigenvalue of the
 Laplacian L = D - A in float64, from one batched ``numpy.linalg.eigvalsh`` per chunk.
@@ -37,6 +39,9 @@ FAMILIES = ("rgg", "er", "ws", "mix")
 MIX = {"rgg": 0.5, "er": 0.25, "ws": 0.25}
 FAMILY_CODE = {"rgg": 0, "er": 1, "ws": 2}
 CONNECTED_TOL = 1e-9
+#: how sizes are drawn: uniformly (as many graphs of each size), or "inverse" (P(n) ~ 1/n:
+#: as many robots of each size, so small teams are not swamped by big ones in the loss)
+SIZE_WEIGHTS = ("uniform", "inverse")
 _CHUNK_ENTRIES = 8_000_000  # adjacency entries per eigvalsh chunk (64 MB of float64)
 
 
@@ -53,6 +58,7 @@ class GraphSpec:
     degree: tuple[float, ...] = ()  # mean degree LO HI per graph (LO 0: 1.2 ln n + 1)
     aspect: float = 1.0  # rgg: largest arena width/height (area 1)
     rewire: float = 0.3  # ws: largest rewiring probability
+    size_weight: str = "uniform"  # sizes drawn uniformly, or "inverse": P(n) ~ 1/n
 
     def __post_init__(self) -> None:
         # one spelling per value, so the cache key does not depend on 14 vs 14.0
@@ -70,6 +76,8 @@ class GraphSpec:
             raise ValueError(f"degree takes LO HI with 0 <= LO <= HI, got {list(self.degree)}")
         if self.family in ("ws", "mix") and not self.degree:
             raise ValueError(f"family {self.family} needs a degree range (--degree LO HI)")
+        if self.size_weight not in SIZE_WEIGHTS:
+            raise ValueError(f"size_weight must be one of {SIZE_WEIGHTS}")
         if not self.aspect >= 1.0 or not 0.0 <= self.rewire <= 1.0:
             raise ValueError("aspect must be >= 1 and rewire within [0, 1]")
 
@@ -233,7 +241,11 @@ def _draw_connected(
 def generate(spec: GraphSpec, chunk: int = 20_000) -> GraphSet:
     """Draw ``spec.count`` connected graphs, sizes uniform over ``spec.sizes``."""
     rng = np.random.default_rng(spec.seed)
-    sizes = rng.choice(np.asarray(spec.sizes), size=spec.count)
+    choices = np.asarray(spec.sizes)
+    if spec.size_weight == "inverse":
+        sizes = rng.choice(choices, size=spec.count, p=(1.0 / choices) / (1.0 / choices).sum())
+    else:
+        sizes = rng.choice(choices, size=spec.count)
     out = GraphSet(spec)
     if spec.family == "mix":
         names = list(MIX)

@@ -33,6 +33,7 @@ class GatedGNN(nn.Module):
     """Gated graph neural network estimating lambda_2 (local or global readout)."""
 
     fused: bool = True  # use trainer/propagate.py in forward (not a parameter)
+    bf16_gemm: bool = False  # bfloat16 GEMM operands inside the fused path (not a parameter)
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
@@ -120,7 +121,9 @@ class GatedGNN(nn.Module):
             return self.propagate_reference(adj, rand)
         feats = self.input_features(adj.sum(dim=-1), rand)
         op = self.operator(adj)
-        return fused_propagate(op, feats, self.message_fn, self.gru, self.config.steps)
+        return fused_propagate(
+            op, feats, self.message_fn, self.gru, self.config.steps, self.bf16_gemm
+        )
 
     def forward(self, adj: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
         """adj [B, n, n] -> readouts [B, n] (local) or [B] (global): lambda_2, or its log."""

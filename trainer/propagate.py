@@ -9,7 +9,9 @@ another order that does fewer, larger operations on CPU:
 * one operand ``Z = [A h; deg; 1; h]`` feeds three GEMMs per step
   (r and z gates, input part of n, hidden part of n) with the biases folded in;
 * step 0 uses only the nonzero rows of ``h(0)`` (its input features);
-* the backward pass is written by hand: about 10 elementwise ops per step instead of ~40.
+* the backward pass is written by hand: about 10 elementwise ops per step instead of ~40;
+* with ``low_precision`` the GEMMs take bfloat16 operands (AMX on this CPU) and accumulate
+  into the float32 state; everything else (gates, state, gradients' sums) stays float32.
 
 Results agree with the loop to float rounding (tests/trainer/test_trainer_model.py).
 """
@@ -27,6 +29,18 @@ def _aggregate_fm(x: torch.Tensor, adj_t: torch.Tensor, out: torch.Tensor) -> No
     bsz, n, _ = adj_t.shape
     res = torch.bmm(x.view(hs, bsz, n).transpose(0, 1), adj_t)
     out.view(hs, bsz, n).copy_(res.transpose(0, 1))
+
+
+def _mm(
+    a: torch.Tensor, b: torch.Tensor, low: bool, out: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``a @ b`` in float32, from bfloat16 operands when ``low`` (the result is float32)."""
+    if not low:
+        return torch.mm(a, b, out=out) if out is not None else torch.mm(a, b)
+    res = torch.mm(a.to(torch.bfloat16), b.to(torch.bfloat16))
+    if out is not None:
+        return out.copy_(res)
+    return res.float()
 
 
 def _rows0(hs: int, k0: int, device: torch.device) -> torch.Tensor:
@@ -51,6 +65,7 @@ class GatedPropagation(torch.autograd.Function):
         w_gin: torch.Tensor,
         w_ghn: torch.Tensor,
         steps: int,
+        low: bool = False,
     ) -> torch.Tensor:
         bsz, n, k0 = feats.shape
         hs, m = w_ghn.shape[0], bsz * n
@@ -74,9 +89,10 @@ class GatedPropagation(torch.autograd.Function):
                 torch.mm(w_gin.index_select(1, idx0[: k0 + 2]), z0[: k0 + 2], out=gin)
                 torch.mm(w_ghn[:, : k0 + 1], z0[k0 + 1 :], out=ghn[0])
             else:
-                torch.mm(w_rz, z[t], out=rz[t])
-                torch.mm(w_gin, z[t, : hs + 2], out=gin)
-                torch.mm(w_ghn, z[t, hs + 1 :], out=ghn[t])
+                zt = z[t].to(torch.bfloat16) if low else z[t]
+                _mm(w_rz, zt, low, out=rz[t])
+                _mm(w_gin, zt[: hs + 2], low, out=gin)
+                _mm(w_ghn, zt[hs + 1 :], low, out=ghn[t])
             rz[t].sigmoid_()
             r, u = rz[t, :hs], rz[t, hs:]
             nt = torch.addcmul(gin, r, ghn[t], out=nn_[t]).tanh_()
@@ -85,13 +101,13 @@ class GatedPropagation(torch.autograd.Function):
             if t + 1 < steps:
                 _aggregate_fm(z[t + 1, hs + 2 :], adj_t, z[t + 1, :hs])
         ctx.save_for_backward(adj, z, rz, nn_, ghn, diff, w_rz, w_gin, w_ghn)
-        ctx.steps, ctx.k0 = steps, k0
+        ctx.steps, ctx.k0, ctx.low = steps, k0, low
         return z[steps, hs + 2 :].t().reshape(bsz, n, hs)
 
     @staticmethod
     def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[Any, ...]:  # type: ignore[override]
         adj, z, rz, nn_, ghn, diff, w_rz, w_gin, w_ghn = ctx.saved_tensors
-        steps, k0 = ctx.steps, ctx.k0
+        steps, k0, low = ctx.steps, ctx.k0, ctx.low
         bsz, n, hs = grad_out.shape
         m = bsz * n
         wc_t = torch.cat([w_gin[:, :hs], w_rz[:, :hs]]).t()  # [H, 3H], gate rows (n, r, z)
@@ -116,13 +132,21 @@ class GatedPropagation(torch.autograd.Function):
                 dw_gin.index_add_(1, idx0[: k0 + 2], d[:hs].mm(z0[: k0 + 2].t()))
                 dw_ghn[:, : k0 + 1].add_(d[3 * hs :].mm(z0[k0 + 1 :].t()))
                 break
-            dw_rz.addmm_(d[hs : 3 * hs], z[t].t())
-            dw_gin.addmm_(d[:hs], z[t, : hs + 2].t())
-            dw_ghn.addmm_(d[3 * hs :], z[t, hs + 1 :].t())
-            dx = torch.addmm(dxu, whh_t, d[hs:])
-            _aggregate_fm(torch.mm(wc_t, d[: 3 * hs]), adj, back)
+            if low:
+                zt, dl = z[t].to(torch.bfloat16), d.to(torch.bfloat16)
+                dw_rz.add_(_mm(dl[hs : 3 * hs], zt.t(), low))
+                dw_gin.add_(_mm(dl[:hs], zt[: hs + 2].t(), low))
+                dw_ghn.add_(_mm(dl[3 * hs :], zt[hs + 1 :].t(), low))
+                dx = dxu.add_(_mm(whh_t, dl[hs:], low))
+                _aggregate_fm(_mm(wc_t, dl[: 3 * hs], low), adj, back)
+            else:
+                dw_rz.addmm_(d[hs : 3 * hs], z[t].t())
+                dw_gin.addmm_(d[:hs], z[t, : hs + 2].t())
+                dw_ghn.addmm_(d[3 * hs :], z[t, hs + 1 :].t())
+                dx = torch.addmm(dxu, whh_t, d[hs:])
+                _aggregate_fm(torch.mm(wc_t, d[: 3 * hs]), adj, back)
             dx.add_(back)
-        return None, None, dw_rz, dw_gin, dw_ghn, None
+        return None, None, dw_rz, dw_gin, dw_ghn, None, None
 
 
 def fold_weights(
@@ -149,10 +173,12 @@ def propagate(
     message: torch.nn.Linear,
     gru: torch.nn.GRUCell,
     steps: int,
+    low_precision: bool = False,
 ) -> torch.Tensor:
-    """h(T) [B, n, H] where h(0) = feats [B, n, k] zero-padded to the GRU's hidden size."""
+    """h(T) [B, n, H] where h(0) = feats [B, n, k] zero-padded to the GRU's hidden size;
+    ``low_precision``: bfloat16 GEMM operands (see the module docstring)."""
     w = fold_weights(
         message.weight, message.bias, gru.weight_ih, gru.weight_hh, gru.bias_ih, gru.bias_hh
     )
-    out: torch.Tensor = GatedPropagation.apply(adj, feats, *w, steps)
+    out: torch.Tensor = GatedPropagation.apply(adj, feats, *w, steps, low_precision)
     return out

@@ -52,12 +52,15 @@ class TrainConfig:
     degree: tuple[float, ...] = ()  # LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)
     aspect: float = 1.0  # rgg: largest arena width/height
     rewire: float = 0.3  # ws: largest rewiring probability
+    size_weight: str = "uniform"  # training sizes uniform, or inverse (P(n) ~ 1/n)
     batch_nodes: int = 0  # if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)
     graph_weighted: bool = False  # every graph weighs the same in the loss, whatever its size
+    gate_bias: float = 0.0  # added to the GRU update-gate bias at init (> 0: h(0) persists)
     train_count: int = 100_000  # training graphs
     val_count: int = 10_000  # validation graphs
     threads: int = 0  # torch threads (0 = torch default)
     bf16: bool = False  # bfloat16 autocast for forward/backward
+    bf16_gemm: bool = False  # bfloat16 GEMM operands inside the fused path (float32 state)
     name: str = ""  # run name (default: <readout>-T<steps>)
     runs_dir: str = "runs"  # where runs/<name>/ lives
     cache_dir: str = "data/cache"  # dataset cache
@@ -85,7 +88,7 @@ class TrainConfig:
             return tuple(range(lo, hi + 1))
         return tuple(self.sizes)
 
-    def _spec(self, count: int, seed: int) -> GraphSpec:
+    def _spec(self, count: int, seed: int, size_weight: str = "uniform") -> GraphSpec:
         return GraphSpec(
             self.family,
             self.graph_sizes(),
@@ -96,12 +99,14 @@ class TrainConfig:
             tuple(self.degree),
             self.aspect,
             self.rewire,
+            size_weight,
         )
 
     def train_spec(self) -> GraphSpec:
-        return self._spec(self.train_count, self.seed)
+        return self._spec(self.train_count, self.seed, self.size_weight)
 
     def val_spec(self) -> GraphSpec:
+        """Validation sizes are always uniform: every size counts the same in the score."""
         return self._spec(self.val_count, self.seed + 1_000_003)
 
 
@@ -266,6 +271,13 @@ def train(cfg: TrainConfig) -> Path:
 
     torch.manual_seed(cfg.seed)
     model = GatedGNN(cfg.model_config())
+    model.bf16_gemm = cfg.bf16_gemm
+    if cfg.gate_bias:
+        # z near 1 keeps h: at the default init z ~ 0.5 and after T = 16 steps the inputs
+        # (degrees) are damped to ~0.5^16, the readout sees a constant and training stalls
+        hs = cfg.hidden_size
+        with torch.no_grad():
+            model.gru.bias_hh[hs : 2 * hs] += cfg.gate_bias
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start, history = 0, []
     if ckpt_path.exists():

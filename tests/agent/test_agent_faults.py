@@ -89,6 +89,16 @@ def _agreement(robot) -> tuple[float | None, int]:
     return final["agreed"], final["agreed_over"]
 
 
+def _readout(robot, model: NumpyGNN) -> float:
+    """The readout the robot flooded: from its final state h(T), or (a robot killed during the
+    agreement has no final record) its last model round's estimate (linear test models)."""
+    final = robot.has("final")
+    if final is not None:
+        return float(model.readout_local(np.asarray(final["state"])))
+    last = [r for r in robot.records() if r["type"] == "round"][-1]
+    return float(last["estimate"])
+
+
 def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(team: Team, make_weights):
     """r3 dies at the start of the first agreement round (T = 2): its readout never leaves
     it, so the survivors agree, exactly, on the mean of their own three readouts."""
@@ -98,8 +108,10 @@ def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(team: Team, 
     codes = team.wait_all()
     assert codes == {"r0": 0, "r1": 0, "r2": 0, "r3": -signal.SIGKILL}
     model = NumpyGNN(load_weights(weights))
-    readouts = {f"r{i}": e for i, e in enumerate(torch_estimates(weights, 4, QUAD))}
-    want = float(model.to_estimate(np.mean([readouts[r] for r in ("r0", "r1", "r2")])))
+    # (each survivor's own readout: under load r3's last model-round state can be lost in
+    # its SIGKILL, which changes r2's readout, as any crash would)
+    mine = [_readout(team.robots[r], model) for r in ("r0", "r1", "r2")]
+    want = float(model.to_estimate(np.mean(mine)))
     got = {_agreement(team.robots[r]) for r in ("r0", "r1", "r2")}
     assert len(got) == 1  # the same bits on every survivor
     agreed, over = got.pop()
@@ -108,18 +120,24 @@ def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(team: Team, 
 
 
 def test_a_robot_killed_after_flooding_its_readout_still_counts(team: Team, make_weights):
-    """r3 dies at the second agreement round, after r2 heard its readout: the survivors
-    agree on the mean of all four."""
+    """r3 dies at the second agreement round, after putting its readout in the first: where
+    r2 heard it (almost always), the survivors agree on the mean of all four; where the put
+    was lost in the SIGKILL (as any crash may lose its last put), on the other three."""
     weights = make_weights(2, seed=4)
     common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK]
     team.spawn_graph(4, QUAD, weights, common, extra={3: ["--exit-at-round", "3"]})
     assert team.wait_all()["r3"] == -signal.SIGKILL
-    readouts = torch_estimates(weights, 4, QUAD)
-    want = float(NumpyGNN(load_weights(weights)).to_estimate(np.mean(readouts)))
+    model = NumpyGNN(load_weights(weights))
+    readouts = [_readout(team.robots[f"r{i}"], model) for i in range(4)]
+    np.testing.assert_allclose(readouts, torch_estimates(weights, 4, QUAD), atol=1e-5)
+    first = team.robots["r2"].has("agree", round=2)
+    assert first is not None
+    counted = 4 if "r3" in first["heard"] else 3
+    want = float(model.to_estimate(np.mean(readouts[:counted])))
     got = {_agreement(team.robots[r]) for r in ("r0", "r1", "r2")}
     assert len(got) == 1
     agreed, over = got.pop()
-    assert over == 4 and abs(agreed - want) <= 1e-5
+    assert over == counted and abs(agreed - want) <= 1e-5
 
 
 def test_a_late_robot_in_the_agreement_delays_it_without_splitting_it(
@@ -141,8 +159,11 @@ def test_a_late_robot_in_the_agreement_delays_it_without_splitting_it(
     )
     os.kill(stalled.proc.pid, signal.SIGCONT)
     assert team.wait_all() == {f"r{i}": 0 for i in range(4)}
-    readouts = torch_estimates(weights, 4, QUAD)
-    want = float(NumpyGNN(load_weights(weights)).to_estimate(np.mean(readouts)))
+    model = NumpyGNN(load_weights(weights))
+    # each robot's own readout (with a 300 ms deadline, a loaded machine can make a model
+    # round late too, so they need not equal the fault-free model's)
+    readouts = [_readout(team.robots[f"r{i}"], model) for i in range(4)]
+    want = float(model.to_estimate(np.mean(readouts)))
     got = {_agreement(team.robots[f"r{i}"]) for i in range(4)}
     assert len(got) == 1
     agreed, over = got.pop()

@@ -177,6 +177,7 @@ def _agree_body(**over: object) -> dict[str, object]:
         "round": 4,
         "ids": ["a", "b"],
         "values": np.array([0.5, -1.25], dtype="<f8").tobytes(),
+        "settled": True,
         "final": False,
     }
     body.update(over)
@@ -201,6 +202,7 @@ BAD_AGREE = {
     "malformed-twice": _pack(_agree_body(ids=["b", "b"])),
     "malformed-not-own": _pack(_agree_body(ids=["a", "c"])),
     "malformed-final": _pack(_agree_body(final=1)),
+    "malformed-settled": _pack(_agree_body(settled=None)),
     "dimension": _pack(_agree_body(values=np.zeros(3).tobytes())),
     "nonfinite": _pack(_agree_body(values=np.array([0.0, math.nan]).tobytes())),
     "forged": _pack(_agree_body(**{"from": "c"}, ids=["c"], values=np.zeros(1).tobytes())),
@@ -225,9 +227,15 @@ def test_inbox_takes_agreement_rounds_only_after_the_model_rounds() -> None:
     assert inbox.offer(key_b, _pack(_agree_body(round=6))) is None  # past the last
     assert inbox.offer(key_b, _pack(_agree_body(round=5, final=True))) is not None
     assert inbox.offer(key_b, _pack(_agree_body(round=4))) is not None
-    assert inbox.states(4) == {"b": {"a": 0.5, "b": -1.25}}
+    assert inbox.states(4)["b"].values == {"a": 0.5, "b": -1.25}
     assert inbox.dropped == {"bad_round": 2}
     assert not inbox.finished_before("b", 5) and inbox.finished_before("b", 6)
+    # an agree message for a round already past is knowledge, not a drop
+    inbox.advance(5)
+    late = _agree_body(round=4, ids=["b", "z"], values=np.array([1.0, 2.0]).tobytes())
+    assert inbox.offer(key_b, _pack(late)) is not None
+    assert inbox.take_late() == {"b": 1.0, "z": 2.0} and inbox.take_late() == {}
+    assert inbox.dropped == {"bad_round": 2}
     inbox.closed = True  # the robot's rounds are over: nothing more is counted
     assert inbox.offer(key_b, b"junk") is None and inbox.dropped == {"bad_round": 2}
 

@@ -130,3 +130,67 @@ def test_cache_hit_returns_the_same_arrays(tmp_path, monkeypatch) -> None:
 def test_bad_specs_are_refused(kw) -> None:
     with pytest.raises(ValueError):
         GraphSpec(**kw)
+
+
+# -- the general training distribution (issue 10): sizes 4-100, degrees, arenas, families --
+
+
+@pytest.fixture(scope="module")
+def mixed() -> trainer.data.GraphSet:
+    spec = GraphSpec("mix", (4, 5, 6, 20, 50, 100), 180, seed=9, degree=(0.0, 14.0), aspect=4.0)
+    return generate(spec)
+
+
+def test_the_mixed_set_covers_sizes_families_and_arenas(mixed) -> None:
+    assert sorted(mixed.adj) == [4, 5, 6, 20, 50, 100]
+    env = mixed.envelope()
+    assert env["sizes"] == [4, 100] and env["families"] == ["rgg", "er", "ws"]
+    assert 1.5 <= env["mean_degree"][0] <= 4.0 and 12.0 <= env["mean_degree"][1] <= 20.0
+    for n in mixed.adj:
+        assert mixed.adj[n].shape[1:] == (n, n) and len(mixed.fam[n]) == len(mixed.lam2[n])
+        for a in mixed.adj[n]:
+            assert is_connected(a) and np.array_equal(a, a.T) and not a.diagonal().any()
+    rgg = np.concatenate([mixed.pos[n][mixed.fam[n] == 0].reshape(-1, 2) for n in mixed.pos])
+    assert rgg[:, 0].max() > 1.2 or rgg[:, 1].max() > 1.2  # elongated arenas (area 1)
+
+
+def test_mixed_labels_match_an_independent_eigensolver(mixed) -> None:
+    import scipy.linalg
+
+    for n in (4, 50, 100):
+        for a, lam in zip(mixed.adj[n][:10], mixed.lam2[n][:10], strict=True):
+            lap = np.diag(a.sum(1)).astype(float) - a
+            ref = scipy.linalg.eigh(lap, eigvals_only=True, subset_by_index=[1, 1])[0]
+            assert abs(lam - ref) <= 1e-9 * max(1.0, ref)
+
+
+def test_mean_degree_follows_the_drawn_range_per_family() -> None:
+    """ER and WS hit the target mean degree [1.2 ln n + 1, min(14, n - 1)] closely; rgg (whose
+    range is solved from the arena's geometry) within a loose band."""
+    n = 60
+    lo, hi = trainer.data.degree_bounds(n, (0.0, 14.0))
+    assert lo == pytest.approx(1.2 * np.log(n) + 1) and hi == 14.0
+    for family, slack in (("er", 1.5), ("ws", 1.01), ("rgg", 3.0)):
+        gs = generate(GraphSpec(family, (n,), 150, seed=2, degree=(0.0, 14.0), aspect=3.0))
+        md = gs.adj[n].sum(axis=(1, 2)) / n
+        assert lo - slack <= md.min() and md.max() <= hi + slack, (family, md.min(), md.max())
+        assert md.max() - md.min() > 5.0, family  # the whole range is drawn
+
+
+def test_inverse_size_weight_draws_as_many_robots_of_each_size() -> None:
+    spec = GraphSpec("er", (4, 40), 2000, seed=1, degree=(0.0, 14.0), size_weight="inverse")
+    gs = generate(spec)
+    robots = {n: n * len(gs.lam2[n]) for n in gs.lam2}
+    assert 0.75 < robots[4] / robots[40] < 1.33 and len(gs.lam2[4]) > 7 * len(gs.lam2[40])
+
+
+def test_batches_hold_one_size_and_a_node_budget(mixed) -> None:
+    from trainer.train import TorchGraphs
+
+    data = TorchGraphs(mixed)
+    seen = 0
+    for adj, y in data.batches(64, np.random.default_rng(0), batch_nodes=400):
+        n = adj.shape[1]
+        assert adj.shape[0] == len(y) <= max(1, 400 // n)
+        seen += len(y)
+    assert seen == len(mixed) and data.num_batches(64, 400) >= len(mixed) * 100 // 400 // 6

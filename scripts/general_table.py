@@ -1,0 +1,156 @@
+"""The general model's tables and figure for weights/README.md (issue 10, point 5).
+
+    .venv/bin/python scripts/general_table.py [--weights weights/general.l2w] [--count 100]
+
+Fresh graphs (trainer/sizes.py: the general training distribution, never a training seed):
+median and 90th-percentile relative error |est - lambda_2| / lambda_2 over robots and graphs,
+and the MAE, at sizes 4 .. 100 and per family, for the default model (its local and its
+agreed estimate), the paper's local-T8 (local and agreed) and the constant predictor (one
+value for every team: the median lambda_2 of the general model's training set). Then one
+row per shipped topology (run seed 0, as `orchestrator run` uses), and the figure
+docs/figures/rel_vs_size.png (median relative error against team size, rgg, with the 90th
+percentile as a band). Prints markdown; ``--csv`` also writes the rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from agent.inputs import random_inputs
+from agent.model import NumpyGNN
+from agent.weights import load_weights
+from orchestrator.formats import load_topology
+from trainer.data import GraphSpec, load_or_generate
+from trainer.sizes import (
+    SIZES,
+    Row,
+    SizeConfig,
+    constant_estimator,
+    evaluate,
+    fresh_sets,
+    gnn_estimator,
+    write_csv,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+TOPOLOGIES = ("ring10", "line10", "grid3x3", "rgg10", "rgg50")
+
+
+def training_median(path: Path, cache_dir: str) -> float:
+    """The median lambda_2 of the training set recorded in a weights file's provenance."""
+    data = dict(load_weights(path).provenance["train_data"])
+    for key in ("sizes", "degree"):
+        data[key] = tuple(data.get(key, ()))
+    return float(np.median(load_or_generate(GraphSpec(**data), cache_dir).all_labels()))
+
+
+def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
+    lines = [
+        "| topology | robots | lambda_2 | "
+        + " | ".join(f"{n} local MAE | {n} agreed" for n in paths)
+        + " | constant |",
+        "|---|---:|---:|" + "---:|---:|" * len(paths) + "---:|",
+    ]
+    models = {n: NumpyGNN(load_weights(p)) for n, p in paths.items()}
+    for name in TOPOLOGIES:
+        topo = load_topology(REPO / "topologies" / f"{name}.json")
+        adj, lam = topo.adjacency(), topo.lambda2()
+        cells = []
+        for model in models.values():
+            k = model.config.random_inputs
+            rand = random_inputs(0, topo.ids, k) if k else None
+            h = model.final_states(adj, rand)
+            local = np.asarray(model.to_estimate(model.readout_local(h)))
+            agreed = float(model.to_estimate(float(np.mean(model.readout_local(h)))))
+            if model.config.readout == "global":
+                local = np.full(len(topo), model.readout_global(h))
+                agreed = float(local[0])
+            cells.append(f"{np.abs(local - lam).mean():.4f} | {agreed:.4f}")
+        lines.append(
+            f"| {name} | {len(topo)} | {lam:.4f} | " + " | ".join(cells) + f" | {constant:.4f} |"
+        )
+    return lines
+
+
+def markdown(rows: list[Row]) -> list[str]:
+    names = list(dict.fromkeys(r.estimator for r in rows))
+    out = []
+    for family in dict.fromkeys(r.family for r in rows):
+        cell = {(r.size, r.estimator): r for r in rows if r.family == family}
+        out.append(f"\n**{family}** (median / 90th percentile relative error; MAE)\n")
+        out.append("| robots | " + " | ".join(names) + " |")
+        out.append("|---:|" + "---:|" * len(names))
+        for s in sorted({r.size for r in rows if r.family == family}):
+            vals = [cell[(s, n)] for n in names]
+            out.append(
+                f"| {s} | "
+                + " | ".join(f"{v.median_rel:.3f} / {v.p90_rel:.3f}; {v.mae:.3f}" for v in vals)
+                + " |"
+            )
+    return out
+
+
+def figure(rows: list[Row], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name in dict.fromkeys(r.estimator for r in rows):
+        rs = sorted(
+            (r for r in rows if r.family == "rgg" and r.estimator == name), key=lambda r: r.size
+        )
+        sizes = [r.size for r in rs]
+        (line,) = ax.plot(sizes, [r.median_rel for r in rs], marker="o", label=name)
+        ax.fill_between(sizes, [r.median_rel for r in rs], [r.p90_rel for r in rs],
+                        color=line.get_color(), alpha=0.12)  # fmt: skip
+    ax.axhline(0.10, color="k", lw=0.8, ls="--", label="goal: median 10 %")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("robots")
+    ax.set_ylabel("relative error |est - lambda_2| / lambda_2")
+    ax.set_title("Random geometric teams (general distribution): median, band to p90")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--weights", type=Path, default=REPO / "weights" / "general.l2w")
+    p.add_argument("--paper", type=Path, default=REPO / "weights" / "local-T8.l2w")
+    p.add_argument("--count", type=int, default=100, help="graphs per family and size")
+    p.add_argument("--cache-dir", default="data/cache")
+    p.add_argument("--csv", default="", help="also write the rows here")
+    p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "rel_vs_size.png")
+    ns = p.parse_args()
+    constant = training_median(ns.weights, ns.cache_dir)
+    cfg = SizeConfig(sizes=SIZES, count_per_size=ns.count)
+    sets = fresh_sets(cfg)
+    estimators = {
+        ns.weights.stem: gnn_estimator(ns.weights),
+        ns.paper.stem: gnn_estimator(ns.paper),
+        "constant": constant_estimator(constant),
+    }
+    rows = evaluate(estimators, sets)
+    print(
+        f"constant predictor: {constant:.4f} (median lambda_2 of {ns.weights.name}'s training set)"
+    )
+    print("\n".join(markdown(rows)))
+    print()
+    print(
+        "\n".join(topology_rows({ns.weights.stem: ns.weights, ns.paper.stem: ns.paper}, constant))
+    )
+    if ns.csv:
+        write_csv(rows, ns.csv)
+    figure(rows, ns.figure)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""The team estimate the robots agree on (real processes), and the training-envelope check."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.model import NumpyGNN
+from agent.weights import load_weights
+from orchestrator import envelope, report
+from orchestrator.formats import load_topology
+from orchestrator.generate import random_geometric, ring
+from orchestrator.testing import TeamFactory
+
+REPO = Path(__file__).resolve().parents[2]
+PAPER = REPO / "weights" / "local-T8.l2w"
+
+
+def test_a_fault_free_team_agrees_on_the_mean_readout_to_the_bit(
+    team: TeamFactory, weights4: Path
+) -> None:
+    topo = random_geometric(9, 0.5, seed=4)
+    summary = team(topo, picture=False, agree_rounds=100).run()
+    assert summary.ok
+    model = NumpyGNN(load_weights(weights4))
+    want = float(model.to_estimate(np.mean(model.run_graph(topo.adjacency()))))
+    agreed = {r["agreed"] for r in summary.robots.values()}
+    assert len(agreed) == 1 and abs(agreed.pop() - want) <= 1e-9
+    agreement = summary["agreement"]
+    assert agreement["spread"] == 0.0 and agreement["robots"] == 9
+    assert agreement["mae"] == pytest.approx(abs(want - topo.lambda2()), abs=1e-9)
+    assert all(r["agreed_over"] == 9 for r in summary.robots.values())
+    text = report.format_report(summary)
+    assert "agreed team estimate" in text and "spread 0.00e+00" in text
+
+
+def test_agreement_can_be_turned_off(team: TeamFactory) -> None:
+    summary = team(ring(5), picture=False, agree_rounds=0).run()
+    assert summary.ok and summary["agreement"]["robots"] == 0
+    assert all(r["agreed"] is None and r["rounds_completed"] == 4 for r in summary.robots.values())
+    assert "agreed" not in report.format_report(summary).splitlines()[1]
+
+
+def test_the_envelope_warning_fires_on_rgg50_with_the_paper_model() -> None:
+    result = envelope.check(load_topology(REPO / "topologies" / "rgg50.json"), load_weights(PAPER))
+    assert result["outside"] and any("50 robots, trained on 9-11" in r for r in result["reasons"])
+    line = envelope.warning_line(result)
+    assert line is not None and "\n" not in line and line.startswith("warning:")
+
+
+def test_a_team_like_the_training_teams_is_inside() -> None:
+    result = envelope.check(load_topology(REPO / "topologies" / "rgg10.json"), load_weights(PAPER))
+    assert result == {"outside": False, "reasons": [], "trained_on": result["trained_on"]}
+    assert envelope.warning_line(result) is None
+
+
+def test_a_regular_team_is_outside_for_a_model_without_random_inputs() -> None:
+    ring10 = load_topology(REPO / "topologies" / "ring10.json")
+    reasons = envelope.check(ring10, load_weights(PAPER))["reasons"]
+    assert any("2-regular" in r for r in reasons)
