@@ -72,12 +72,12 @@ def real_runs(weights: Path) -> list[str]:
         for n in (10, 50, 100):
             topo = random_geometric(n, math.sqrt(8.0 / (math.pi * n)), seed=n, max_tries=10_000)
             s = Team(topo, weights=weights, runs_dir=Path(tmp), picture=False).run()
-            agree = s["agreement"]
+            agree, t = s["agreement"], s["timings"]
+            agreed_mae = agree["mae"] if agree["mae"] is not None else float("nan")
             out.append(
-                f"  real team of {n}: status {s.status}, rounds {s['timings']['rounds_s']:.2f} s "
-                f"(median round {s['timings']['round_median_ms']:.1f} ms), local MAE {s['mae']:.4f}, "
-                f"agreed MAE {agree['mae'] if agree['mae'] is not None else float('nan'):.4f}, "
-                f"true lambda_2 {s['true_lambda2']:.4f}"
+                f"  real team of {n}: status {s.status}, rounds {t['rounds_s']:.2f} s "
+                f"(median round {t['round_median_ms']:.1f} ms), local MAE {s['mae']:.4f}, "
+                f"agreed MAE {agreed_mae:.4f}, true lambda_2 {s['true_lambda2']:.4f}"
             )
             print(out[-1], flush=True)
     return out
