@@ -22,7 +22,7 @@ import numpy as np
 
 from agent.weights import ModelConfig, write_weights
 from orchestrator.generate import random_geometric
-from orchestrator.options import DEFAULT_WEIGHTS
+from orchestrator.options import PAPER_WEIGHTS as DEFAULT_WEIGHTS
 from orchestrator.team import Team
 
 REPO = Path(__file__).resolve().parents[1]

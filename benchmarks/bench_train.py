@@ -10,6 +10,8 @@ Adam) over the first ``--epoch-fraction`` of the batches of epoch 0 of the defau
 and the time is extrapolated to the whole epoch. Variants:
 
   fused      trainer.model.GatedGNN as shipped (forward through trainer/propagate.py)
+  fused-bf16gemm  the same with bfloat16 GEMM operands inside the fused path (float32 state,
+             gates and sums; `trainer train --bf16-gemm`)
   reference  the same model through its step-function loop (GatedGNN.fused = False)
   compile    the reference loop under torch.compile (slow to start; needs a C++ compiler)
   pyg        trainer/pyg_model.py: PyG GatedGraphConv, tied weight, no message bias
@@ -41,7 +43,7 @@ from trainer.data import load_or_generate
 from trainer.model import GatedGNN, l2_loss
 from trainer.train import TorchGraphs, TrainConfig
 
-VARIANTS = ("fused", "reference", "compile", "pyg", "pyg-spmm")
+VARIANTS = ("fused", "fused-bf16gemm", "reference", "compile", "pyg", "pyg-spmm")
 
 
 @dataclass
@@ -89,7 +91,8 @@ def build(variant: str, cfg: ModelConfig) -> tuple[torch.nn.Module, Callable]:
     """(module whose parameters train, forward callable) for a variant; same init seed."""
     torch.manual_seed(0)
     model = GatedGNN(cfg)
-    if variant == "fused":
+    if variant in ("fused", "fused-bf16gemm"):
+        model.bf16_gemm = variant == "fused-bf16gemm"
         return model, model
     if variant in ("reference", "compile"):
         model.fused = False

@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--weights",
         type=Path,
         default=DEFAULT_WEIGHTS,
-        help=_HELP["weights"] + " (default: weights/local-T8.l2w, the shipped local T = 8)",
+        help=_HELP["weights"] + " (default: auto)",
     )
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help=_HELP["runs_dir"])
     run.add_argument("--run-id", help=_HELP["run_id"])
@@ -138,14 +138,18 @@ def cmd_run(args: argparse.Namespace) -> int:
             picture=not args.no_picture,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
         ).add(*faults)
-        weights = load_weights(args.weights)
+        from orchestrator import envelope
+
+        chosen, why = envelope.resolve(args.weights, team.topology)
+        team.configure(weights=chosen)
+        weights = load_weights(chosen)
         plan = team.plan()
     except (TopologyError, FaultError, WeightsError) as exc:
         return _error(str(exc))
+    if why is not None:
+        print(f"weights auto: {chosen.name} ({why})", file=sys.stderr, flush=True)
     if not 0 <= args.agree_rounds <= MAX_AGREE_ROUNDS:
         return _error(f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {args.agree_rounds}")
-    from orchestrator import envelope
-
     warning = envelope.warning_line(envelope.check(team.topology, weights))
     if warning is not None:
         print(warning, file=sys.stderr, flush=True)

@@ -203,7 +203,12 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
                 "robots": len(topo),
                 "links": len(topo.links),
             },
-            "weights": {"file": str(run.options.weights), "readout": w.readout, "steps": w.steps},
+            "weights": {
+                "file": str(run.options.weights),
+                "readout": w.readout,
+                "steps": w.steps,
+                "auto": run.weights_choice,  # why --weights auto chose this file (or null)
+            },
             "options": {
                 "period_ms": run.options.period_ms,
                 "round_timeout_ms": run.options.round_timeout_ms,

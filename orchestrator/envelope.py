@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from agent.weights import Weights
+from pathlib import Path
+
+from agent.weights import Weights, load_weights
 from orchestrator.topology import Topology
 
 
@@ -54,3 +56,17 @@ def warning_line(result: dict[str, Any]) -> str | None:
         + "; ".join(result["reasons"])
         + "): its estimates may be far off"
     )
+
+
+def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None]:
+    """``(file, why)``: ``weights`` itself (why None), or for ``auto`` the first file of
+    options.AUTO_ORDER whose envelope holds the team, else the last, with the reason."""
+    from orchestrator.options import AUTO, AUTO_ORDER
+
+    if Path(weights) != AUTO:
+        return Path(weights), None
+    for path in AUTO_ORDER[:-1]:
+        if not check(topology, load_weights(path))["outside"]:
+            return path, f"the team is inside {path.name}'s training envelope"
+    last = AUTO_ORDER[-1]
+    return last, f"the team is outside {', '.join(p.name for p in AUTO_ORDER[:-1])}'s envelope"

@@ -8,7 +8,16 @@ from pathlib import Path
 
 from agent.config import AGREE_ROUNDS
 
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "local-T8.l2w"
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
+#: the general model (issue 10): trained on teams of 4-100 robots of three families
+GENERAL_WEIGHTS = WEIGHTS_DIR / "general.l2w"
+#: the paper's local T = 8 model: the most accurate inside its envelope (rgg, 9-11 robots)
+PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
+#: ``--weights auto`` (the default): the first of these whose training envelope holds the
+#: team (orchestrator/envelope.py), else the last
+AUTO_ORDER = (PAPER_WEIGHTS, GENERAL_WEIGHTS)
+AUTO = Path("auto")
+DEFAULT_WEIGHTS = AUTO
 
 
 @dataclass(frozen=True)
@@ -16,7 +25,11 @@ class RunOptions:
     """How a team is run (the faults are separate: orchestrator/faults.py)."""
 
     weights: Path = field(
-        default=DEFAULT_WEIGHTS, metadata={"help": "exported weights file (local or global)"}
+        default=DEFAULT_WEIGHTS,
+        metadata={
+            "help": "exported weights file, or auto: the paper's local-T8 for a team inside "
+            "its training envelope, else the general model"
+        },
     )
     runs_dir: Path = field(default=Path("runs"), metadata={"help": "where runs/<run-id>/ goes"})
     run_id: str | None = field(default=None, metadata={"help": "run id (default: generated)"})

@@ -19,11 +19,12 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from agent import keys, wire
 from agent.weights import Weights, load_weights
-from orchestrator import report
+from orchestrator import envelope, report
 from orchestrator.assemble import build_summary
 from orchestrator.control import Control
 from orchestrator.faults import Delay, Fault, Stall, fault_to_dict
@@ -104,7 +105,9 @@ class TeamRun:
     ) -> None:
         self.t_created = time.monotonic()
         self.topology = topology
-        self.options = options = options or RunOptions()
+        options = options or RunOptions()
+        chosen, self.weights_choice = envelope.resolve(options.weights, topology)
+        self.options = options = replace(options, weights=chosen)
         self.weights: Weights = load_weights(options.weights)
         self.steps = self.weights.config.steps
         self.plan = FaultPlan(tuple(faults), topology, self.steps)

@@ -134,7 +134,9 @@ class Team:
         from agent.weights import load_weights
         from orchestrator.inject import FaultPlan
 
-        steps = load_weights(self.options.weights).config.steps
+        from orchestrator.envelope import resolve
+
+        steps = load_weights(resolve(self.options.weights, self.topology)[0]).config.steps
         return FaultPlan(tuple(self.faults), self.topology, steps).lines
 
     def start(self) -> TeamRun:

@@ -14,6 +14,7 @@ DATA=(--family mix --size-range 4 100 --degree 0 14 --aspect 4 --train-count 100
       --val-count 2000 --batch-nodes 1280 --epochs 15 --threads 1 --no-progress)
 # candidates whose name ends in -gw weigh every graph the same in the loss (--graph-weighted)
 declare -A CAND=(
+  [log-mean-inv-gb3]="--output log --aggregation mean --features one degree log_degree --steps 16 --size-weight inverse --gate-bias 3"
   [log-mean-inv]="--output log --aggregation mean --features one degree log_degree --steps 16 --size-weight inverse"
   [rand4-inv]="--output log --aggregation mean --features one degree log_degree random random random random --steps 16 --size-weight inverse"
   [log-mean-inv-T32]="--output log --aggregation mean --features one degree log_degree --steps 32 --size-weight inverse"

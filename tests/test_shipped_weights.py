@@ -16,7 +16,7 @@ from agent.model import NumpyGNN
 from agent.weights import FORMAT_VERSION, PAPER_DEGREES, load_weights
 from orchestrator import envelope
 from orchestrator.formats import load_topology
-from orchestrator.options import DEFAULT_WEIGHTS
+from orchestrator.options import AUTO, DEFAULT_WEIGHTS
 from trainer.data import GraphSpec, generate
 from trainer.sizes import SizeConfig, fresh_sets, gnn_estimator, rel_stats
 
@@ -74,8 +74,16 @@ def test_default_model_meets_the_target(fresh: list[tuple[np.ndarray, float]]) -
 GENERAL = WEIGHTS / "general.l2w"
 
 
-def test_the_general_model_is_the_default_and_records_its_envelope() -> None:
-    assert DEFAULT_WEIGHTS == GENERAL
+def test_auto_picks_the_paper_model_inside_its_envelope_else_the_general_one() -> None:
+    assert DEFAULT_WEIGHTS == AUTO
+    tops = Path(__file__).resolve().parents[1] / "topologies"
+    for name, want in (("rgg10", "local-T8"), ("rgg50", "general"), ("ring10", "general")):
+        chosen, why = envelope.resolve(AUTO, load_topology(tops / f"{name}.json"))
+        assert chosen.stem == want and why, name
+    assert envelope.resolve(WEIGHTS / "local-T4.l2w", load_topology(tops / "rgg50.json"))[1] is None
+
+
+def test_the_general_model_records_its_envelope() -> None:
     w = load_weights(GENERAL)
     assert w.config.output == "log" and w.config.readout == "local"
     env = w.envelope
