@@ -10,11 +10,10 @@ the 1-WL limit). The graph family of a team cannot be read from its links, so it
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from pathlib import Path
 
 from agent.weights import Weights, load_weights
 from orchestrator.topology import Topology

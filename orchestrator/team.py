@@ -132,9 +132,8 @@ class Team:
     def plan(self) -> list[str]:
         """What would happen (``--dry-run``): one line per fault, with its mechanism."""
         from agent.weights import load_weights
-        from orchestrator.inject import FaultPlan
-
         from orchestrator.envelope import resolve
+        from orchestrator.inject import FaultPlan
 
         steps = load_weights(resolve(self.options.weights, self.topology)[0]).config.steps
         return FaultPlan(tuple(self.faults), self.topology, steps).lines
