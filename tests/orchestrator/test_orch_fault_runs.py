@@ -196,3 +196,32 @@ def test_the_fixture_stops_what_a_test_left_running(tmp_path: Path, weights4: Pa
     assert all(pid for pid, _ in factory.pids())
     assert factory.close() == []  # close() stops them: nothing is left
     assert run.summary is not None and run.summary.status == "not-ready"
+
+
+def test_the_same_seed_drops_the_same_states_and_gives_the_same_estimates(
+    team: TeamFactory,
+) -> None:
+    """Drop coins are hashes of (seed, receiver, sender, round), not draws in arrival order.
+
+    Clocked rounds (--period-ms) make the run depend on the coins alone: without a period, a
+    dropped state makes its receiver wait out the deadline, which can make that robot's own
+    next state late at a neighbour, and then timing decides (docs/orchestrator.md)."""
+    runs = [
+        team(ring(6), picture=False, period_ms=600, seed=seed).drop(0.3).run()
+        for seed in (3, 3, 4)
+    ]
+    first, again, other = runs
+    assert first.ok and again.ok and other.ok
+
+    def dropped(s) -> dict:
+        out = {}
+        for rid, r in s.robots.items():
+            for rec in rounds(r["log"]):
+                out[(rid, rec["round"])] = tuple(sorted(rec["missing"]))
+        return out
+
+    assert dropped(first) == dropped(again) and first["dropped"] == again["dropped"]
+    assert {r: v["estimate"] for r, v in first.robots.items()} == {
+        r: v["estimate"] for r, v in again.robots.items()
+    }
+    assert first["dropped"]["injected"] > 0 and dropped(other) != dropped(first)
