@@ -18,7 +18,9 @@ from __future__ import annotations
 import re
 
 ROOT = "gnnl2"
-ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+#: ids: letters, digits, "_" and "-", 1-64 characters, not starting with "-" (an id is also
+#: a command-line value: "--help" must not be one)
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]{0,63}$")
 
 #: kinds of per-robot keys, in the order of the table above
 ROBOT_KINDS = ("state", "alive", "ready", "done", "progress", "result")

@@ -21,7 +21,6 @@ from dataclasses import fields
 from pathlib import Path
 from types import FrameType
 
-from agent.config import MAX_AGREE_ROUNDS
 from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
 from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
 from orchestrator.topology import TopologyError
@@ -148,8 +147,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _error(str(exc))
     if why is not None:
         print(f"weights auto: {chosen.name} ({why})", file=sys.stderr, flush=True)
-    if not 0 <= args.agree_rounds <= MAX_AGREE_ROUNDS:
-        return _error(f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {args.agree_rounds}")
+    try:
+        team.options.validate()
+    except ValueError as exc:  # every option checked before anything starts
+        return _error(str(exc))
     warning = envelope.warning_line(envelope.check(team.topology, weights))
     if warning is not None:
         print(warning, file=sys.stderr, flush=True)

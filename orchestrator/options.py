@@ -6,7 +6,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agent.config import AGREE_ROUNDS
+from agent.config import AGREE_ROUNDS, MAX_AGREE_ROUNDS
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 #: the general model (issue 10): trained on teams of 4-100 robots of three families
@@ -59,7 +59,8 @@ class RunOptions:
     term_timeout_s: float = field(default=2.0, metadata={"help": "SIGTERM -> SIGKILL after this"})
     lease_ms: int = field(default=1000, metadata={"help": "zenoh lease of every process"})
     seed: int | None = field(
-        default=None, metadata={"help": "seed of the drop coin flips and the delay jitter"}
+        default=None,
+        metadata={"help": "run seed (default 0): drop coins, delay jitter, random inputs"},
     )
     router: str | None = field(
         default=None, metadata={"help": "router listen endpoint (default: a free loopback port)"}
@@ -75,6 +76,45 @@ class RunOptions:
     die_with_parent: bool = field(
         default=True, metadata={"help": "agents get SIGKILL if the orchestrator dies (setpriv)"}
     )
+
+    def validate(self) -> RunOptions:
+        """Check every value before anything starts; ValueError naming the option (one line)."""
+        import math
+        import re
+
+        def flag(name: str) -> str:
+            return "--" + name.replace("_", "-")
+
+        for name, positive in (
+            ("round_timeout_ms", True),
+            ("period_ms", False),
+            ("ready_timeout_s", True),
+            ("run_timeout_s", True),
+            ("exit_grace_s", False),
+            ("int_timeout_s", False),
+            ("term_timeout_s", False),
+        ):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{flag(name)} must be a number, not {value!r}")
+            if not math.isfinite(value) or value < 0 or (positive and value == 0):
+                want = "> 0" if positive else ">= 0"
+                raise ValueError(f"{flag(name)} must be a finite number {want}, not {value}")
+        for name, lo, hi in (("agree_rounds", 0, MAX_AGREE_ROUNDS), ("lease_ms", 1, 3_600_000)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f"{flag(name)} must be an integer in {lo}..{hi}, not {value!r}")
+        if self.seed is not None and (
+            isinstance(self.seed, bool) or not isinstance(self.seed, int)
+        ):
+            raise ValueError(f"--seed must be an integer, not {self.seed!r}")
+        if self.router is not None and not re.fullmatch(
+            r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}", self.router
+        ):
+            raise ValueError(f"--router {self.router!r} is not an endpoint like tcp/127.0.0.1:7447")
+        return self
 
     def ready_timeout(self, robots: int) -> float:
         return self.ready_timeout_s if self.ready_timeout_s is not None else 20.0 + 0.5 * robots

@@ -105,7 +105,7 @@ class TeamRun:
     ) -> None:
         self.t_created = time.monotonic()
         self.topology = topology
-        options = options or RunOptions()
+        options = (options or RunOptions()).validate()
         chosen, self.weights_choice = envelope.resolve(options.weights, topology)
         self.options = options = replace(options, weights=chosen)
         self.weights: Weights = load_weights(options.weights)

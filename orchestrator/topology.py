@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+from agent.keys import ID_PATTERN  # noqa: E402  (one id rule, agent/keys.py)
+
 ENDPOINT_PATTERN = re.compile(r"^[a-z0-9]+/\S+:\d{1,5}$")
 FORMAT = "gnnl2-topology"
 FORMAT_VERSION = 1
@@ -182,7 +183,8 @@ def robot_id(value: object, source: str, what: str = "robot id") -> str:
     rid = str(value)
     if not ID_PATTERN.match(rid):
         raise TopologyError(
-            f"{source}: {what} {rid!r} is not valid (letters, digits, '_' or '-', 1-64 characters)"
+            f"{source}: {what} {rid!r} is not valid (letters, digits, '_' or '-', 1-64 "
+            "characters, not starting with '-')"
         )
     return rid
 

@@ -168,3 +168,37 @@ def test_dry_run_shows_remote_robots_and_who_dials_whom(tmp_path: Path, weights4
     assert "<port-" not in cmds["2 (remote"]  # it dials the router only
     res = cli("run", str(path), "--weights", str(weights4), "--kill", "robot=2,time=1")
     assert res.returncode == 2 and "run on other hosts" in res.stderr
+
+
+BAD_OPTIONS = [
+    (["--round-timeout-ms", "0"], "--round-timeout-ms"),
+    (["--round-timeout-ms", "-5"], "--round-timeout-ms"),
+    (["--round-timeout-ms", "nan"], "--round-timeout-ms"),
+    (["--round-timeout-ms", "inf"], "--round-timeout-ms"),
+    (["--period-ms", "-1"], "--period-ms"),
+    (["--ready-timeout-s", "0"], "--ready-timeout-s"),
+    (["--run-timeout-s", "0"], "--run-timeout-s"),
+    (["--router", "nonsense"], "--router"),
+    (["--agree-rounds", "-1"], "--agree-rounds"),
+]
+
+
+@pytest.mark.parametrize(("extra", "name"), BAD_OPTIONS, ids=[" ".join(b[0]) for b in BAD_OPTIONS])
+def test_a_bad_option_exits_2_naming_it_before_anything_starts(
+    tmp_path: Path, weights4: Path, extra: list[str], name: str
+) -> None:
+    runs = tmp_path / "runs"
+    res = cli(
+        "run", "topologies/rgg10.json", "--weights", str(weights4), "--runs-dir", str(runs), *extra
+    )
+    assert res.returncode == 2
+    errors = [ln for ln in res.stderr.splitlines() if ln.startswith("orchestrator: error:")]
+    assert len(errors) == 1 and name in errors[0], res.stderr
+    assert "Traceback" not in res.stderr and not runs.exists()  # nothing spawned, no run dir
+
+
+def test_ids_may_not_start_with_a_dash(tmp_path: Path) -> None:
+    topo = tmp_path / "t.json"
+    topo.write_text(json.dumps({"robots": ["a", "--help"], "links": [["a", "--help"]]}))
+    res = cli("validate", str(topo))
+    assert res.returncode == 2 and "'--help' is not valid" in res.stderr

@@ -207,8 +207,7 @@ def test_the_same_seed_drops_the_same_states_and_gives_the_same_estimates(
     dropped state makes its receiver wait out the deadline, which can make that robot's own
     next state late at a neighbour, and then timing decides (docs/orchestrator.md)."""
     runs = [
-        team(ring(6), picture=False, period_ms=600, seed=seed).drop(0.3).run()
-        for seed in (3, 3, 4)
+        team(ring(6), picture=False, period_ms=600, seed=seed).drop(0.3).run() for seed in (3, 3, 4)
     ]
     first, again, other = runs
     assert first.ok and again.ok and other.ok
