@@ -115,6 +115,7 @@ class Robot:
         self._terminating = False
         self._t0 = self._t_rounds = time.monotonic()
         self._counted: Counter[str] = Counter()  # drops already in a round record
+        self._injected_logged = 0  # injected drops already in a round record
         self._session: zenoh.Session | None = None
         self._state_pub: zenoh.Publisher | None = None
         self._declared: list[object] = []  # subscribers and tokens live as long as this list
@@ -323,6 +324,9 @@ class Robot:
             "dead": [n for n in silent if n not in self.alive],
             "dropped": dict(self.inbox.dropped - self._counted),
         }
+        if len(self.inbox.injected) > self._injected_logged:  # which fault dropped what
+            record["injected"] = [list(x) for x in self.inbox.injected[self._injected_logged :]]
+            self._injected_logged = len(self.inbox.injected)
         self._counted = Counter(self.inbox.dropped)
         return record
 

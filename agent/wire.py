@@ -330,6 +330,8 @@ class Inbox:
         self.finished: dict[str, int] = {}
         #: set once the robot's rounds are over: later arrivals are ignored, not counted
         self.closed = False
+        #: (sender, round) of every state an injected fault dropped, in arrival order
+        self.injected: list[tuple[str, int]] = []
         #: readouts from agree messages of rounds already past (a neighbour catching up):
         #: knowledge only grows, so they still count (`take_late`), but not as heard
         self._late_values: dict[str, float] = {}
@@ -369,6 +371,7 @@ class Inbox:
             if msg.sender in slot:
                 raise WireError("duplicate", f"second state of {msg.sender!r} for {msg.round}")
             if self._drop is not None and self._drop(msg.sender, msg.round):
+                self.injected.append((msg.sender, msg.round))
                 raise WireError("injected", f"dropped by a fault hook ({msg.sender!r})")
         except WireError as exc:
             self.dropped[exc.reason] += 1

@@ -133,10 +133,13 @@ def _faults(run: TeamRun, stats: dict[str, Any]) -> list[dict[str, Any]]:
                     }
                 )
         if isinstance(fault, (Drop, Partition)):
-            receivers = [r for r in run.topology.ids if "--drop" in run.plan.agent_flags(r)]
-            n = sum(stats[r].dropped.get("injected", 0) for r in receivers)
+            # credited from the receivers' logs: the (sender, round) of each injected drop
+            # that falls under this fault's own rules, not every injected drop
+            n, receivers = run.plan.credited_drops(
+                k, {rid: st.injected for rid, st in stats.items()}
+            )
             event = f"{n} state(s) dropped at {len(receivers)} receiving robot(s)"
-            fired.append({"fault": k, "robot": ",".join(receivers), "event": event})
+            fired.append({"fault": k, "robot": ",".join(receivers), "event": event, "dropped": n})
         if isinstance(fault, Delay) and fault.robot in run.commands:
             flags = run.plan.agent_flags(fault.robot)
             at = flags.index("--delay-ms")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import signal
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,10 +46,14 @@ class FaultPlan:
     flags: dict[str, list[str]] = field(default_factory=dict)
     actions: list[SignalAction] = field(default_factory=list)
     lines: list[str] = field(default_factory=list)
+    #: per drop or partition fault (by index): its (receiver, sender, first, last) rules,
+    #: rounds inclusive, so its effect can be credited to it from the receivers' logs
+    drop_rules: dict[int, list[tuple[str, str, int, int]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.flags = {rid: [] for rid in self.topology.ids}
         for k, fault in enumerate(self.faults):
+            self._k = k
             self._check(fault)
             self.lines.append(f"[{k}] {fault.describe()}: {self._apply(k, fault)}")
         remote = sorted(self.signalled() & self.topology.remote())
@@ -112,7 +116,26 @@ class FaultPlan:
         last = self.steps - 1 if until is None else until - 1
         flag = f"{sender}:{p:g}:{start}:{last}"
         self.flags[receiver] += ["--drop", flag]
+        self.drop_rules.setdefault(self._k, []).append((receiver, sender, start, last))
         return flag
+
+    def credited_drops(
+        self, k: int, injected: Mapping[str, Iterable[Sequence[Any]]]
+    ) -> tuple[int, list[str]]:
+        """(states dropped by fault k, its receivers that dropped any) from each receiver's
+        logged injected drops ``[sender, round]`` (docs/protocol.md, round record)."""
+        total, receivers = 0, []
+        for receiver in dict.fromkeys(r for r, _, _, _ in self.drop_rules.get(k, [])):
+            rules = [(s, a, b) for r, s, a, b in self.drop_rules[k] if r == receiver]
+            n = sum(
+                1
+                for sender, rnd in injected.get(receiver, [])
+                if any(sender == s and a <= rnd <= b for s, a, b in rules)
+            )
+            if n:
+                total += n
+                receivers.append(receiver)
+        return total, receivers
 
     def _apply(self, k: int, f: Fault) -> str:
         if isinstance(f, Kill):

@@ -54,6 +54,7 @@ class LogStats:
     dropped: dict[str, int] = field(default_factory=dict)
     round_ms: list[float] = field(default_factory=list)
     faults: list[dict[str, Any]] = field(default_factory=list)
+    injected: list[tuple[str, int]] = field(default_factory=list)  # (sender, round) dropped
     final: dict[str, Any] | None = None
     last_time: float | None = None
 
@@ -82,6 +83,9 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
                 s.round_ms.append(float(rec["duration_ms"]))
             for reason, n in (rec.get("dropped") or {}).items():
                 dropped[reason] += int(n)  # per-round counts; the final record has the totals
+            for pair in rec.get("injected") or []:
+                if isinstance(pair, list) and len(pair) == 2 and isinstance(pair[1], int):
+                    s.injected.append((str(pair[0]), pair[1]))
         elif kind == "fault":
             s.faults.append(dict(rec))
         elif kind == "final":

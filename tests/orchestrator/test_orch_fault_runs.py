@@ -224,3 +224,20 @@ def test_the_same_seed_drops_the_same_states_and_gives_the_same_estimates(
         r: v["estimate"] for r, v in again.robots.items()
     }
     assert first["dropped"]["injected"] > 0 and dropped(other) != dropped(first)
+
+
+def test_each_drop_fault_is_credited_with_its_own_drops(team: TeamFactory) -> None:
+    """Issue 11: `--drop robot=1,p=1 --drop robot=5,p=1,from=2` reported the sum for both."""
+    topo = ring(8)
+    summary = (
+        team(topo, picture=False, period_ms=300)
+        .drop(1.0, robot=1)
+        .drop(1.0, robot=5, from_round=2)
+        .run()
+    )
+    assert summary.ok
+    first, second = (f["fired"][-1] for f in summary["faults"])
+    # robot 1 drops both neighbours' states in all 4 rounds; robot 5 in rounds 2 and 3
+    assert first["dropped"] == 8 and first["robot"] == "1"
+    assert second["dropped"] == 4 and second["robot"] == "5"
+    assert summary["dropped"]["injected"] == 12
