@@ -22,6 +22,7 @@ from pathlib import Path
 from types import FrameType
 
 from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
+from orchestrator.formats import MAX_ROBOTS
 from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
 from orchestrator.topology import TopologyError
 
@@ -76,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--scenario", type=Path, help='JSON scenario file: {"faults": [...]}')
     for kind, text in _FAULT_HELP.items():
         f.add_argument(f"--{kind}", action="append", default=[], metavar="K=V,...", help=text)
+    run.add_argument(
+        "--max-robots", type=int, default=MAX_ROBOTS,
+        help=f"refuse a team of more robots (default {MAX_ROBOTS})",
+    )  # fmt: skip
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
     run.add_argument("--no-picture", action="store_true", help="do not write topology.png")
     run.add_argument(
@@ -88,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check topology files; exit 2 on the first bad one")
     val.add_argument("files", nargs="+", type=Path)
+    val.add_argument(
+        "--max-robots", type=int, default=MAX_ROBOTS,
+        help=f"refuse a team of more robots (default {MAX_ROBOTS})",
+    )  # fmt: skip
 
     rnd = sub.add_parser("random", help="write a random geometric team (connected)")
     rnd.add_argument("--robots", type=int, required=True, help="number of robots")
@@ -120,7 +129,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from orchestrator.team import Team
 
     try:
-        team = Team.from_file(args.topology)
+        team = Team.from_file(args.topology, max_robots=args.max_robots)
         faults, scenario_period = _faults(args)
         period = args.period_ms if args.period_ms is not None else (scenario_period or 0.0)
         team.configure(
@@ -222,7 +231,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     for path in args.files:
         try:
-            topo = load_topology(path)
+            topo = load_topology(path, max_robots=args.max_robots)
         except TopologyError as exc:
             return _error(str(exc))
         print(

@@ -3,6 +3,11 @@
 `load_topology(path)` picks the reader by content (a JSON object with ``nodes`` is
 node-link, one with ``robots`` is ours, anything else not starting with ``{`` is an edge
 list) and returns a validated `Topology` or raises a one-line `TopologyError`.
+
+Limits, checked before parsing (raise them with the keyword arguments): the file must be a
+regular file (a FIFO or a device would hang or never end) of at most ``MAX_FILE_BYTES``;
+JSON may nest at most ``MAX_DEPTH`` levels (deeper input would exhaust Python's stack); a
+team has at most ``MAX_ROBOTS`` robots. A UTF-8 byte-order mark is skipped.
 """
 
 from __future__ import annotations
@@ -14,29 +19,77 @@ from typing import Any
 
 from orchestrator.topology import FORMAT, FORMAT_VERSION, Robot, Topology, TopologyError, robot_id
 
+MAX_FILE_BYTES = 64 << 20
+MAX_DEPTH = 64
+MAX_ROBOTS = 1000
 _OURS_KEYS = {"format", "version", "name", "robots", "links", "meta"}
 _ROBOT_KEYS = {"id", "pos", "endpoint"}
 _NODE_LINK_KEYS = {"directed", "multigraph", "graph", "nodes", "links", "edges"}
 _NODE_LINK_EDGE_KEYS = {"source", "target"}
 
 
-def load_topology(path: str | Path) -> Topology:
-    """Read and validate a topology file in any supported format."""
+def _depth(text: str) -> int:
+    """The deepest nesting of brackets outside strings (a cheap pre-check, no recursion)."""
+    depth = deepest = 0
+    in_str = esc = False
+    for ch in text:
+        if in_str:
+            if esc:
+                esc = False
+            elif ch == "\\":
+                esc = True
+            elif ch == '"':
+                in_str = False
+        elif ch == '"':
+            in_str = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def load_topology(
+    path: str | Path,
+    *,
+    max_bytes: int = MAX_FILE_BYTES,
+    max_depth: int = MAX_DEPTH,
+    max_robots: int = MAX_ROBOTS,
+) -> Topology:
+    """Read and validate a topology file in any supported format (limits: module docstring)."""
+    import stat
+
     src = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        st = Path(path).stat()
+        if not stat.S_ISREG(st.st_mode):
+            raise TopologyError(f"{src}: not a regular file (a FIFO, device or directory)")
+        if st.st_size > max_bytes:
+            raise TopologyError(
+                f"{src}: {st.st_size} bytes is over the {max_bytes}-byte limit (max_bytes)"
+            )
+        text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise TopologyError(f"{src}: cannot read topology file ({why})") from None
     if text.lstrip().startswith(("{", "[")):
+        if _depth(text) > max_depth:
+            raise TopologyError(f"{src}: JSON nested deeper than {max_depth} levels")
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise TopologyError(
                 f"{src}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}"
             ) from None
-        return topology_from_json(data, src, default_name=Path(path).stem)
-    return parse_edge_list(text, src, name=Path(path).stem)
+        topo = topology_from_json(data, src, default_name=Path(path).stem)
+    else:
+        topo = parse_edge_list(text, src, name=Path(path).stem)
+    if len(topo) > max_robots:
+        raise TopologyError(
+            f"{src}: {len(topo)} robots is over the limit of {max_robots} (max_robots)"
+        )
+    return topo
 
 
 def topology_from_json(data: Any, source: str, default_name: str = "") -> Topology:

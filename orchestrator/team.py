@@ -47,9 +47,11 @@ class Team:
         self.runs: list[TeamRun] = []  # every run started, for the pytest fixture
 
     @classmethod
-    def from_file(cls, path: str | Path, **options: Any) -> Team:
-        """Load (and validate) a topology file; raises TopologyError naming the file."""
-        return cls(load_topology(path), **options)
+    def from_file(cls, path: str | Path, max_robots: int | None = None, **options: Any) -> Team:
+        """Load (and validate) a topology file; raises TopologyError naming the file.
+        ``max_robots`` raises the robot limit (orchestrator/formats.py MAX_ROBOTS)."""
+        limit = {} if max_robots is None else {"max_robots": max_robots}
+        return cls(load_topology(path, **limit), **options)
 
     # -- options --------------------------------------------------------------------------
     def configure(self, **options: Any) -> Team:

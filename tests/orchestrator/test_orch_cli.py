@@ -202,3 +202,25 @@ def test_ids_may_not_start_with_a_dash(tmp_path: Path) -> None:
     topo.write_text(json.dumps({"robots": ["a", "--help"], "links": [["a", "--help"]]}))
     res = cli("validate", str(topo))
     assert res.returncode == 2 and "'--help' is not valid" in res.stderr
+
+
+def test_files_that_are_not_plain_or_too_deep_or_too_big_are_refused(tmp_path: Path) -> None:
+    import os
+
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    bom = tmp_path / "bom.txt"
+    bom.write_bytes(b"\xef\xbb\xbf0 1\n1 2\n")  # an edge list with a UTF-8 byte-order mark
+    big = tmp_path / "big.txt"
+    big.write_text("".join(f"{i} {i + 1}\n" for i in range(1200)))
+    for path, words in (
+        (fifo, "not a regular file"),
+        (deep, "nested deeper"),
+        (big, "limit of 1000"),
+    ):
+        res = cli("validate", str(path))
+        assert res.returncode == 2 and words in res.stderr and "Traceback" not in res.stderr
+    assert cli("validate", str(bom)).returncode == 0
+    assert cli("validate", str(big), "--max-robots", "2000").returncode == 0
