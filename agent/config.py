@@ -82,6 +82,13 @@ class AgentConfig:
     autostart: bool = field(
         default=False, metadata={"help": "start when all neighbours are ready (no orchestrator)"}
     )
+    parent_pid: int | None = field(
+        default=None,
+        metadata={
+            "help": "exit (status terminated) within 0.5 s once this process is no longer my "
+            "parent: the orchestrator that spawned me died"
+        },
+    )
     agree_rounds: int = field(
         default=AGREE_ROUNDS,
         metadata={
@@ -207,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--ready-timeout-s", type=float, help=h("ready_timeout_s"))
     r.add_argument("--autostart", action="store_true", help=helps["autostart"])
     r.add_argument("--agree-rounds", type=int, metavar="K", help=h("agree_rounds"))
+    r.add_argument("--parent-pid", type=int, metavar="PID", help=h("parent_pid"))
     f = p.add_argument_group("fault hooks")
     f.add_argument("--exit-at-round", type=int, metavar="R", help=h("exit_at_round"))
     f.add_argument("--stop-at-round", type=int, metavar="R", help=h("stop_at_round"))
@@ -224,6 +232,7 @@ _TYPES: dict[str, Any] = {
     "period_ms": (int, float), "ready_timeout_s": (int, float), "autostart": bool,
     "exit_at_round": (int, type(None)), "stop_at_round": (int, type(None)),
     "delay_jitter_ms": (int, float), "seed": (int,), "agree_rounds": (int,),
+    "parent_pid": (int, type(None)),
 }  # fmt: skip
 
 

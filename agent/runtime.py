@@ -67,6 +67,21 @@ def step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.
     return model.update(model.aggregate(msgs), h)
 
 
+def watch_parent(pid: int, every_s: float = 0.25) -> threading.Thread:
+    """A daemon thread that SIGTERMs this process once ``pid`` is no longer its parent (the
+    orchestrator died, even by SIGKILL: the robot is re-parented); the SIGTERM handler then
+    ends the run the usual way (final record, session closed)."""
+
+    def watch() -> None:
+        while os.getppid() == pid:
+            time.sleep(every_s)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    thread = threading.Thread(target=watch, name="parent-watch", daemon=True)
+    thread.start()
+    return thread
+
+
 class Terminated(BaseException):
     """Raised in the main thread by SIGTERM or SIGINT (once), so the session gets closed."""
 
@@ -159,6 +174,8 @@ class Robot:
         # signals wait until the session is held, so no path leaves it open
         signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
         previous = {s: signal.signal(s, self._on_signal) for s in _SIGNALS}
+        if cfg.parent_pid is not None:  # after the handlers: its SIGTERM ends the run cleanly
+            watch_parent(cfg.parent_pid)
         try:
             self._t0 = time.monotonic()
             session = self._session = zenoh.open(self.zconf)

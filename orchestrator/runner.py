@@ -94,6 +94,8 @@ def agent_argv(
     argv += ["--ready-timeout-s", f"{ready_timeout_s:g}"]
     argv += ["--seed", str(o.seed if o.seed is not None else 0)]
     argv += ["--agree-rounds", str(o.agree_rounds)]
+    if remote is None or rid not in remote:  # spawned here: it dies with the orchestrator
+        argv += ["--parent-pid", str(os.getpid())]
     return argv + list(flags) + list(o.agent_args)
 
 

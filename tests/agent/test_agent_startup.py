@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+from pathlib import Path
 
 import pytest
 from agent_harness import Router, Team, endpoint, free_ports, torch_estimates
@@ -50,3 +53,39 @@ def test_client_mode_through_a_router(team: Team, router: Router, make_weights) 
     expected = torch_estimates(weights, 2, PAIR)
     for i in range(2):
         assert abs(team.robots[f"r{i}"].final()["estimate"] - expected[i]) <= 1e-5
+
+
+def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weights) -> None:
+    """--parent-pid: the orchestrator died (here: a parent that exits at once); the robot,
+    waiting for a neighbour that never comes, ends within about a second, status
+    terminated, instead of waiting out its ready timeout."""
+    import subprocess
+    import sys
+    import time
+
+    log = tmp_path / "a.jsonl"
+    script = (
+        "import os, subprocess, sys\n"
+        "p = subprocess.Popen([sys.executable, '-m', 'agent', '--id', 'a', '--neighbors', 'b',"
+        f" '--weights', {str(make_weights(2))!r}, '--run-id', 'orphan', '--log', {str(log)!r},"
+        " '--ready-timeout-s', '60', '-l', 'tcp/127.0.0.1:0', '--parent-pid', str(os.getpid())])\n"
+        "print(p.pid, flush=True)\n"
+    )
+    parent = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    pid = int(parent.stdout.split()[0])
+    t0 = time.monotonic()
+    try:
+        while time.monotonic() - t0 < 30 and Path(f"/proc/{pid}").exists():
+            stat = Path(f"/proc/{pid}/stat").read_text() if Path(f"/proc/{pid}").exists() else ""
+            if stat and stat.rsplit(")", 1)[1].split()[0] == "Z":
+                break
+            time.sleep(0.05)
+        gone = time.monotonic() - t0
+        final = [json.loads(x) for x in log.read_text().splitlines()][-1]
+        assert final["type"] == "final" and final["status"] == "terminated", final
+        assert gone < 15.0  # about 1 s here; generous for a loaded machine (ready timeout: 60)
+    finally:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
