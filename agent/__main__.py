@@ -15,8 +15,15 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import signal
 import sys
 from collections.abc import Sequence
+
+# until the robot has a log and a session to close (Robot.run installs its own handlers), a
+# SIGINT or SIGTERM ends the process at once and quietly: no KeyboardInterrupt traceback
+# from inside an import in robots/<id>.out that would read like a crash
+signal.signal(signal.SIGINT, lambda signum, frame: os._exit(128 + signum))
+signal.signal(signal.SIGTERM, lambda signum, frame: os._exit(128 + signum))
 
 # one robot, one core: BLAS worker threads only cost memory and contend with the other robots
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):

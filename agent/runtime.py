@@ -153,6 +153,10 @@ class Robot:
     def run(self) -> int:
         """Live the whole run; every path closes the session and writes a final record."""
         cfg = self.cfg
+        # signals wait until the session is held, so no path leaves it open (blocked before
+        # the first record: from here on every path ends with a final record)
+        signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        previous = {s: signal.signal(s, self._on_signal) for s in _SIGNALS}
         self.log.write(
             {
                 "type": "start",
@@ -171,9 +175,6 @@ class Robot:
         self._check_envelope()
         code, error = EXIT_ERROR, None
         session: zenoh.Session | None = None
-        # signals wait until the session is held, so no path leaves it open
-        signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        previous = {s: signal.signal(s, self._on_signal) for s in _SIGNALS}
         if cfg.parent_pid is not None:  # after the handlers: its SIGTERM ends the run cleanly
             watch_parent(cfg.parent_pid)
         try:

@@ -10,6 +10,7 @@ leaves no agent behind. Children are only ever signalled by PID, never by name.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 import shutil
 import signal
@@ -17,7 +18,7 @@ import subprocess
 import threading
 import time
 import weakref
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -92,6 +93,30 @@ class Child:
         return rss_bytes(self.pid) if self.running else None
 
 
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM (main thread only) until the block ends, then act on the
+    first that came with the handler that was in place. The handlers, not the signal mask,
+    are swapped, so a child spawned meanwhile starts with the usual signals."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in sigs}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if pending:
+            handler = old[signal.Signals(pending[0])]
+            if callable(handler):
+                handler(pending[0], None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), pending[0])
+
+
 class Supervisor:
     """Starts children with `subprocess` and guarantees they are gone at the end."""
 
@@ -119,23 +144,27 @@ class Supervisor:
         if output is not None:
             output.parent.mkdir(parents=True, exist_ok=True)
             out = open(output, "wb")  # noqa: SIM115 - handed to the child, closed below
-        try:
-            popen = subprocess.Popen(
-                cmd,
-                stdin=subprocess.DEVNULL,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                env=dict(env) if env is not None else None,
-                cwd=cwd,
-                start_new_session=True,
-                close_fds=True,
-            )
-        finally:
-            if not isinstance(out, int):
-                out.close()
-        child = Child(name, list(argv), popen, time.monotonic(), proc_start_ticks(popen.pid))
-        with self._lock:
-            self.children[name] = child
+        # SIGINT / SIGTERM wait (in the main thread) until the child is recorded: a Ctrl-C
+        # that lands between "the process exists" and "it is in self.children" would
+        # otherwise leave a robot nobody stops
+        with _signals_deferred():
+            try:
+                popen = subprocess.Popen(
+                    cmd,
+                    stdin=subprocess.DEVNULL,
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    env=dict(env) if env is not None else None,
+                    cwd=cwd,
+                    start_new_session=True,
+                    close_fds=True,
+                )
+            finally:
+                if not isinstance(out, int):
+                    out.close()
+            child = Child(name, list(argv), popen, time.monotonic(), proc_start_ticks(popen.pid))
+            with self._lock:
+                self.children[name] = child
         return child
 
     def __getitem__(self, name: str) -> Child:
