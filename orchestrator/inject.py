@@ -147,6 +147,10 @@ class FaultPlan:
             self.actions.append(SignalAction(k, f.robot, "SIGKILL", time=f.time))
             return f"orchestrator SIGKILLs {f.robot} at t = {f.time} s"
         if isinstance(f, Stall):
+            stalled = {a.robot for a in self.actions if a.signal == "SIGSTOP"}
+            if f.robot in stalled:
+                # one SIGCONT would end both: overlapping stalls cannot be composed by signals
+                raise FaultError(f"stall: robot {f.robot!r} has two stalls (one per robot)")
             if f.round is not None:
                 if "--stop-at-round" in self.flags[f.robot]:
                     raise FaultError(f"stall: robot {f.robot!r} has two stalls at a round")
@@ -209,6 +213,9 @@ class Injector:
         self.fired: list[dict[str, Any]] = []
         self._todo = list(plan.actions)
         self._resume: list[tuple[float, SignalAction]] = []
+        #: robots whose result is in (kept current by the runner): a time fault that falls
+        #: due after its robot finished is reported as not fired, and no signal is sent
+        self.finished: set[str] = set()
 
     def start(self, t0: float) -> None:
         self.t0 = t0
@@ -225,6 +232,17 @@ class Injector:
             }
         )
 
+    def close(self) -> None:
+        """The run is over: every time fault still waiting is reported as not fired."""
+        if self.t0 is None:
+            return
+        now = self.clock()
+        for action in self._todo:
+            if action.time is not None:
+                self._record(action, "not fired: the robot had finished before it was due", now)
+                self.fired[-1]["not_fired"] = True
+        self._todo = []
+
     @property
     def pending(self) -> bool:
         return bool(self._todo or self._resume)
@@ -239,6 +257,9 @@ class Injector:
             child = self.children.get(action.robot)
             if child is None or not child.running:
                 self._todo.remove(action)
+                if child is not None and action.time is not None:
+                    self._record(action, "not fired: the robot had exited", now)
+                    self.fired[-1]["not_fired"] = True
                 continue
             if action.time is None:  # agent hook: resume once it is seen frozen
                 if is_frozen(child.pid):
@@ -253,6 +274,10 @@ class Injector:
                 wake.append(due)
                 continue
             self._todo.remove(action)
+            if action.robot in self.finished:
+                self._record(action, "not fired: the robot had finished its rounds", now)
+                self.fired[-1]["not_fired"] = True
+                continue
             if child.send(signal.Signals[action.signal]):
                 self._record(action, action.signal, now)
                 if action.resume_ms is not None:

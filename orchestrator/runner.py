@@ -246,8 +246,9 @@ class TeamRun:
         deadline, grace_until = self.t_start + budget, None
         try:
             while True:
-                wake = self.injector.tick()
                 alive, _, progress, results = ctl.snapshot()
+                self.injector.finished = set(results)
+                wake = self.injector.tick()
                 running = {c.name for c in self.sup.children.values() if c.running}
                 waiting_remote = {r for r in self.remote if r not in results and r in alive}
                 now = time.monotonic()
@@ -302,6 +303,7 @@ class TeamRun:
         if self.summary is not None:
             return self.summary
         with _signals_ignored():
+            self.injector.close()
             stopped = self.stop()
             if self.control is not None:
                 self.ready_seen = self.control.seen_ready()

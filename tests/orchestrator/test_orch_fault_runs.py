@@ -241,3 +241,10 @@ def test_each_drop_fault_is_credited_with_its_own_drops(team: TeamFactory) -> No
     assert first["dropped"] == 8 and first["robot"] == "1"
     assert second["dropped"] == 4 and second["robot"] == "5"
     assert summary["dropped"]["injected"] == 12
+
+
+def test_a_time_fault_after_its_robot_finished_is_reported_as_not_fired(team: TeamFactory) -> None:
+    summary = team(line(3), picture=False).kill(1, at_time=30.0).run()
+    fired = summary["faults"][0]["fired"]
+    assert summary.robot(1)["status"] == "done" and summary.robot(1)["exit_signal"] is None
+    assert len(fired) == 1 and fired[0]["not_fired"] and "not fired" in fired[0]["event"]

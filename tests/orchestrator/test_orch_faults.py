@@ -180,3 +180,19 @@ def test_injector_kills_and_stalls_on_time_and_resumes_a_self_stopped_child(
     finally:
         sup.stop_all()
         assert not sup.leftover()
+
+
+def test_two_stalls_on_one_robot_are_refused_in_one_line() -> None:
+    from orchestrator.faults import FaultError, Stall
+    from orchestrator.generate import ring
+    from orchestrator.inject import FaultPlan
+
+    topo = ring(4)
+    for a, b in (
+        (Stall("1", 500.0, round=1), Stall("1", 500.0, time=0.2)),
+        (Stall("1", 500.0, time=0.1), Stall("1", 900.0, time=0.3)),
+    ):
+        with pytest.raises(FaultError, match="two stalls") as info:
+            FaultPlan((a, b), topo, 4)
+        assert "\n" not in str(info.value)
+    FaultPlan((Stall("1", 500.0, time=0.1), Stall("2", 500.0, time=0.1)), topo, 4)  # two robots
