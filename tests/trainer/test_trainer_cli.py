@@ -25,7 +25,7 @@ def test_module_help_lists_every_subcommand() -> None:
         timeout=120,
         check=True,
     ).stdout
-    for cmd in ("data", "train", "evaluate", "figures"):
+    for cmd in ("data", "train", "evaluate", "figures", "sizes"):
         assert cmd in out
 
 
@@ -34,7 +34,8 @@ def test_module_help_lists_every_subcommand() -> None:
     [
         ("evaluate", ["--sizes", "--family", "--count-per-size", "--seed", "--csv"]),
         ("figures", ["--weights-dir", "--runs-dir", "--out"]),
-        ("train", ["--readout", "--steps", "--bf16"]),
+        ("train", ["--readout", "--steps", "--bf16", "--output", "--aggregation", "--gate-bias"]),
+        ("sizes", ["--sizes", "--family", "--count-per-size", "--degree", "--csv"]),
     ],
 )
 def test_subcommand_help(cmd: str, flags: list[str], capsys) -> None:
@@ -153,3 +154,32 @@ def test_example_team_is_connected_with_eight_robots() -> None:
     assert float(algebraic_connectivity(adj)) > 1e-9
     d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + 9 * np.eye(8)
     assert d.min() >= 0.15
+
+
+def test_the_general_flags_train_and_export_a_log_model_with_its_envelope(
+    tmp_path: Path, capsys
+) -> None:
+    """Every general-model flag path at a tiny budget (the cleanrl habit): mixed data,
+    log output, mean aggregation, random inputs, node-budget batches, gate bias, graph
+    weighting; the file records the measured envelope, and `sizes` reads it."""
+    from agent.weights import load_weights
+
+    out = tmp_path / "g.l2w"
+    args = ["train", "--family", "mix", "--size-range", "4", "12", "--degree", "0", "6",
+            "--aspect", "2", "--train-count", "80", "--val-count", "20", "--epochs", "1",
+            "--steps", "2", "--hidden-size", "8", "--output", "log", "--aggregation", "mean",
+            "--features", "one", "degree", "log_degree", "random", "--batch-nodes", "64",
+            "--gate-bias", "2", "--graph-weighted", "--size-weight", "inverse",
+            "--runs-dir", str(tmp_path / "runs"), "--cache-dir", str(tmp_path / "cache"),
+            "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(args) == 0
+    w = load_weights(out)
+    cfg = w.config
+    assert (cfg.output, cfg.aggregation, cfg.random_inputs) == ("log", "mean", 1)
+    assert w.envelope is not None and w.envelope["sizes"][0] >= 4
+    assert w.envelope["sizes"][1] <= 12 and set(w.envelope["families"]) <= {"rgg", "er", "ws"}
+    assert w.provenance["train_data"]["size_weight"] == "inverse"
+    assert "median rel" in capsys.readouterr().out
+    assert main(["sizes", str(out), "--sizes", "5", "--count-per-size", "4"]) == 0
+    table = capsys.readouterr().out
+    assert "g/local" in table and "g/agreed" in table and "constant" in table
