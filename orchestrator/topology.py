@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from agent.keys import ID_PATTERN  # noqa: E402  (one id rule, agent/keys.py)
+from agent.graphs import lambda2  # one place for the graph math
+from agent.keys import ID_PATTERN  # one id rule
 
 ENDPOINT_PATTERN = re.compile(r"^[a-z0-9]+/\S+:\d{1,5}$")
 FORMAT = "gnnl2-topology"
@@ -167,13 +168,8 @@ class Topology:
 
 
 def algebraic_connectivity(adj: np.ndarray) -> float:
-    """lambda_2 of one graph from its adjacency matrix; 0 for fewer than two robots."""
-    a = np.asarray(adj, dtype=np.float64)
-    if a.shape[0] < 2:
-        return 0.0
-    lap = np.diag(a.sum(axis=1)) - a
-    ev = np.linalg.eigvalsh(lap)
-    return float(max(ev[1], 0.0)) if ev[1] > 1e-9 else 0.0
+    """lambda_2 of one graph from its adjacency matrix; 0 when disconnected (agent/graphs.py)."""
+    return lambda2(adj)
 
 
 def robot_id(value: object, source: str, what: str = "robot id") -> str:

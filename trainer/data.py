@@ -35,10 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
+# the graph math lives in agent/graphs.py; re-exported here for the trainer's callers
+from agent.graphs import CONNECTED_TOL, algebraic_connectivity, laplacian  # noqa: F401
+
 FAMILIES = ("rgg", "er", "ws", "mix")
 MIX = {"rgg": 0.5, "er": 0.25, "ws": 0.25}
 FAMILY_CODE = {"rgg": 0, "er": 1, "ws": 2}
-CONNECTED_TOL = 1e-9
 #: how sizes are drawn: uniformly (as many graphs of each size), or "inverse" (P(n) ~ 1/n:
 #: as many robots of each size, so small teams are not swamped by big ones in the loss)
 SIZE_WEIGHTS = ("uniform", "inverse")
@@ -118,19 +120,6 @@ class GraphSet:
             "degree": [int(min(d.min() for d in deg)), int(max(d.max() for d in deg))],
             "families": [names[c] for c in codes],
         }
-
-
-def laplacian(adj: np.ndarray) -> np.ndarray:
-    """L = D - A for one [n, n] or a batch [B, n, n] of adjacency matrices."""
-    a = np.asarray(adj, dtype=np.float64)
-    deg = a.sum(axis=-1)
-    return deg[..., :, None] * np.eye(a.shape[-1]) - a
-
-
-def algebraic_connectivity(adj: np.ndarray) -> np.ndarray:
-    """lambda_2 of each graph (float64); 0 for a disconnected graph up to rounding."""
-    ev = np.linalg.eigvalsh(laplacian(adj))
-    return ev[..., 1]
 
 
 def degree_bounds(n: int, degree: tuple[float, ...]) -> tuple[float, float]:

@@ -1,0 +1,35 @@
+"""Graph math, numpy only, in one place: the Laplacian and lambda_2 (trainer and orchestrator).
+
+``algebraic_connectivity(adj)`` is the raw second-smallest eigenvalue of L = D - A for one
+[n, n] or a batch [B, n, n] of adjacency matrices (float64, ``numpy.linalg.eigvalsh``): it is
+0 up to rounding for a disconnected graph, which is how the trainer rejects those.
+``lambda2(adj)`` is the value of one graph as reported: exactly 0.0 for a disconnected graph
+(below ``CONNECTED_TOL``) and for fewer than two robots.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CONNECTED_TOL = 1e-9
+
+
+def laplacian(adj: np.ndarray) -> np.ndarray:
+    """L = D - A for one [n, n] or a batch [B, n, n] of adjacency matrices."""
+    a = np.asarray(adj, dtype=np.float64)
+    deg = a.sum(axis=-1)
+    return deg[..., :, None] * np.eye(a.shape[-1]) - a
+
+
+def algebraic_connectivity(adj: np.ndarray) -> np.ndarray:
+    """lambda_2 of each graph (float64); 0 for a disconnected graph up to rounding."""
+    return np.linalg.eigvalsh(laplacian(adj))[..., 1]
+
+
+def lambda2(adj: np.ndarray) -> float:
+    """lambda_2 of one graph: 0.0 when disconnected or when it has fewer than two robots."""
+    a = np.asarray(adj, dtype=np.float64)
+    if a.shape[0] < 2:
+        return 0.0
+    value = float(algebraic_connectivity(a))
+    return value if value > CONNECTED_TOL else 0.0
