@@ -99,6 +99,34 @@ def agent_argv(
     return argv + list(flags) + list(o.agent_args)
 
 
+#: proportional memory (PSS) of one `python -m agent` process, measured on this machine kind
+#: (issue 15: about 34 MB each at 100 robots; RSS 42-46 MB, of it 18 MB private)
+AGENT_PSS_MB = 34.0
+
+
+def available_mb() -> float | None:
+    """MemAvailable from /proc/meminfo, in MB (None where there is no such file)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def check_memory(robots: int, per_robot_mb: float = AGENT_PSS_MB) -> None:
+    """Refuse (ValueError, one line) a team whose agents would not fit in memory."""
+    free = available_mb()
+    need = robots * per_robot_mb
+    if free is not None and need > free:
+        raise ValueError(
+            f"{robots} local robots need about {need:.0f} MB ({per_robot_mb:g} MB each), but "
+            f"only {free:.0f} MB are available: run fewer robots here (start some by hand "
+            "on other hosts: an 'endpoint' in the topology)"
+        )
+
+
 class TeamRun:
     """A team being run; see the module docstring for the life cycle."""
 
@@ -108,6 +136,7 @@ class TeamRun:
         self.t_created = time.monotonic()
         self.topology = topology
         options = (options or RunOptions()).validate()
+        check_memory(len(topology) - len(topology.remote()))
         chosen, self.weights_choice = envelope.resolve(options.weights, topology)
         self.options = options = replace(options, weights=chosen)
         self.weights: Weights = load_weights(options.weights)

@@ -224,3 +224,14 @@ def test_files_that_are_not_plain_or_too_deep_or_too_big_are_refused(tmp_path: P
         assert res.returncode == 2 and words in res.stderr and "Traceback" not in res.stderr
     assert cli("validate", str(bom)).returncode == 0
     assert cli("validate", str(big), "--max-robots", "2000").returncode == 0
+
+
+def test_a_team_that_would_not_fit_in_memory_is_refused_before_spawning() -> None:
+    from orchestrator.runner import available_mb, check_memory
+
+    free = available_mb()
+    assert free is not None and free > 0
+    check_memory(10)  # a small team fits
+    with pytest.raises(ValueError, match="MB are available") as info:
+        check_memory(int(free / 34.0) + 100)
+    assert "\n" not in str(info.value)
