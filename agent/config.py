@@ -156,6 +156,37 @@ class AgentConfig:
                 raise ConfigError(f"--drop names {rule.sender!r}, which is not a neighbour")
         return self
 
+    def to_argv(self) -> list[str]:
+        """The command line that `parse_args` turns back into this config: the one writer
+        of an agent's flags (the orchestrator builds every robot's argv with it). Options
+        at their default are left out; floats are written with ``repr`` (exact)."""
+        default = AgentConfig()
+        argv: list[str] = []
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value == getattr(default, f.name) and f.name not in _ALWAYS:
+                continue
+            flag = "--" + f.name.replace("_", "-")
+            if f.name == "neighbors":
+                argv += [flag, ",".join(value)]
+            elif f.name in ("listen", "connect"):
+                for endpoint in value:
+                    argv += [flag, endpoint]
+            elif f.name == "drop":
+                for rule in value:
+                    argv += [flag, rule.to_text()]
+            elif f.name == "delay_ms":
+                argv += [flag, value.to_text()]
+            elif f.name == "multicast_scouting":
+                argv.append(flag if value else "--no-multicast-scouting")
+            elif f.name == "autostart":
+                argv.append(flag)
+            elif isinstance(value, float):
+                argv += [flag, repr(value)]
+            else:
+                argv += [flag, str(value)]
+        return argv
+
     def check_steps(self, steps: int) -> None:
         """Fault rounds must fall inside the T model rounds and the agreement rounds."""
         last = steps + self.agree_rounds
@@ -165,6 +196,10 @@ class AgentConfig:
                 raise ConfigError(
                     f"--{name.replace('_', '-')} {value} is past the last round ({last - 1})"
                 )
+
+
+#: written by `to_argv` even at their default (a robot's identity and model)
+_ALWAYS = ("id", "neighbors", "weights", "run_id")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -32,6 +32,11 @@ class DropRule:
     first: int = 0
     last: int | None = None
 
+    def to_text(self) -> str:
+        """The rule as the agent's ``--drop`` flag takes it (parse_drop reads it back)."""
+        tail = "" if self.last is None else f":{self.last}"
+        return f"{self.sender}:{self.p!r}:{self.first}{tail}"
+
     def applies(self, sender: str, round_: int) -> bool:
         """Whether this rule covers a state of ``sender`` for ``round_``."""
         in_range = self.first <= round_ and (self.last is None or round_ <= self.last)
@@ -61,6 +66,11 @@ class DelayRule:
     ms: float
     first: int = 0
     last: int | None = None
+
+    def to_text(self) -> str:
+        """The rule as the agent's ``--delay-ms`` flag takes it (parse_delay reads it back)."""
+        tail = "" if self.last is None else f":{self.last}"
+        return f"{self.ms!r}:{self.first}{tail}"
 
     def applies(self, round_: int) -> bool:
         """Whether this rule covers my state for ``round_``."""

@@ -23,6 +23,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from agent import keys, wire
+from agent.config import AgentConfig
 from agent.weights import Weights, load_weights
 from orchestrator import envelope, report
 from orchestrator.assemble import build_summary
@@ -80,22 +81,32 @@ def agent_argv(
     flags: Sequence[str] = (),
     remote: set[str] | None = None,
     ready_timeout_s: float = 30.0,
+    parent_pid: int | None = None,
 ) -> list[str]:
-    """The `python -m agent` command line of one robot (docs/protocol.md, agent flags)."""
+    """The `python -m agent` command line of one robot (docs/protocol.md, agent flags),
+    written by `AgentConfig.to_argv` (the one writer of agent flags), then the fault plan's
+    hook flags and any extra ``agent_args``."""
     o = options
-    near = topology.neighbors(rid)
-    argv = [*o.agent_command, "--id", rid, "--neighbors", ",".join(near)]
-    argv += ["--weights", str(Path(o.weights).resolve()), "--run-id", run_id]
-    argv += ["--log", str(log), "--mode", "peer", "-l", endpoints[rid]]
-    for n in dials(topology, rid, remote or set()):
-        argv += ["-e", endpoints[n]]
-    argv += ["-e", router, "--lease-ms", str(o.lease_ms)]
-    argv += ["--round-timeout-ms", f"{o.round_timeout_ms:g}", "--period-ms", f"{o.period_ms:g}"]
-    argv += ["--ready-timeout-s", f"{ready_timeout_s:g}"]
-    argv += ["--seed", str(o.seed if o.seed is not None else 0)]
-    argv += ["--agree-rounds", str(o.agree_rounds)]
-    if remote is None or rid not in remote:  # spawned here: it dies with the orchestrator
-        argv += ["--parent-pid", str(os.getpid())]
+    dial = [endpoints[n] for n in dials(topology, rid, remote or set())]
+    cfg = AgentConfig(
+        id=rid,
+        neighbors=topology.neighbors(rid),
+        weights=str(Path(o.weights).resolve()),
+        run_id=run_id,
+        log=str(log),
+        mode="peer",
+        listen=(endpoints[rid],),
+        connect=(*dial, router),
+        lease_ms=o.lease_ms,
+        round_timeout_ms=float(o.round_timeout_ms),
+        period_ms=float(o.period_ms),
+        ready_timeout_s=float(ready_timeout_s),
+        seed=o.seed if o.seed is not None else 0,
+        agree_rounds=o.agree_rounds,
+        # spawned by this orchestrator: it watches it and ends when it dies
+        parent_pid=parent_pid if remote is None or rid not in remote else None,
+    )
+    argv = [*o.agent_command, *cfg.to_argv()]
     return argv + list(flags) + list(o.agent_args)
 
 
@@ -212,6 +223,7 @@ class TeamRun:
             flags=self.plan.agent_flags(rid),
             remote=self.remote,
             ready_timeout_s=self._ready_timeout() + 10,
+            parent_pid=os.getpid(),
         )
 
     def _env(self) -> dict[str, str]:

@@ -176,3 +176,51 @@ def test_bad_flags_exit_2_with_one_line(tmp_path: Path, make_weights, extra, mes
     out = _agent(*args, "--log", str(tmp_path / "a.jsonl"), *extra)
     assert out.returncode == 2, out.stderr
     assert out.stderr.count("\n") == 1 and message in out.stderr, out.stderr
+
+
+def test_every_option_round_trips_through_to_argv() -> None:
+    """AgentConfig.to_argv is the one writer of an agent's command line: every field, at a
+    value other than its default, comes back equal from parse_args."""
+    from dataclasses import fields
+
+    cfg = AgentConfig(
+        id="a",
+        neighbors=("b", "c"),
+        weights="w.l2w",
+        run_id="r1",
+        log="a.jsonl",
+        mode="client",
+        listen=("tcp/127.0.0.1:7001",),
+        connect=("tcp/127.0.0.1:7002", "tcp/127.0.0.1:7003"),
+        config="z.json5",
+        multicast_scouting=True,
+        lease_ms=3000,
+        round_timeout_ms=123.456789,
+        period_ms=0.1 + 0.2,  # a float whose shortest repr has 17 digits
+        ready_timeout_s=7.5,
+        autostart=True,
+        parent_pid=4242,
+        agree_rounds=17,
+        exit_at_round=3,
+        stop_at_round=2,
+        delay_ms=DelayRule(12.5, 1, 4),
+        delay_jitter_ms=2.25,
+        drop=(DropRule("b", 0.3, 1, 2), DropRule("c", 1.0, 0, None)),
+        seed=99,
+    )
+    default = AgentConfig()
+    changed = [f.name for f in fields(cfg) if getattr(cfg, f.name) == getattr(default, f.name)]
+    assert changed == [], f"set every option in this test: {changed}"
+    assert parse_args(cfg.to_argv()) == cfg
+    minimal = AgentConfig(id="a", neighbors=(), weights="w.l2w", run_id="r1")
+    assert parse_args(minimal.to_argv()) == minimal
+    assert minimal.to_argv() == [
+        "--id",
+        "a",
+        "--neighbors",
+        "",
+        "--weights",
+        "w.l2w",
+        "--run-id",
+        "r1",
+    ]

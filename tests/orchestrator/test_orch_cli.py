@@ -162,9 +162,15 @@ def test_dry_run_shows_remote_robots_and_who_dials_whom(tmp_path: Path, weights4
     cmds = {ln.split(":")[0].strip(): ln for ln in res.stdout.splitlines() if ln.startswith("  ")}
     assert "remote: start it by hand" in cmds["2 (remote"]
     # the later robot of a link dials the earlier one; local robots dial the remote one
-    assert "-e tcp/127.0.0.1:<port-0>" in cmds["1"] and "-e tcp/10.0.0.7:7447" in cmds["1"]
-    assert "-e tcp/10.0.0.7:7447" in cmds["0"] and "<port-1>" not in cmds["0"]
-    assert "-l tcp/127.0.0.1:7999" in cmds["3"] and "-e tcp/127.0.0.1:<port-1>" in cmds["3"]
+    assert (
+        "--connect tcp/127.0.0.1:<port-0>" in cmds["1"]
+        and "--connect tcp/10.0.0.7:7447" in cmds["1"]
+    )
+    assert "--connect tcp/10.0.0.7:7447" in cmds["0"] and "<port-1>" not in cmds["0"]
+    assert (
+        "--listen tcp/127.0.0.1:7999" in cmds["3"]
+        and "--connect tcp/127.0.0.1:<port-1>" in cmds["3"]
+    )
     assert "<port-" not in cmds["2 (remote"]  # it dials the router only
     res = cli("run", str(path), "--weights", str(weights4), "--kill", "robot=2,time=1")
     assert res.returncode == 2 and "run on other hosts" in res.stderr
