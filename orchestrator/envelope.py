@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.weights import Weights, load_weights
+from agent.weights import Weights
 from orchestrator.topology import Topology
 
 
@@ -58,14 +58,20 @@ def warning_line(result: dict[str, Any]) -> str | None:
 
 
 def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None]:
-    """``(file, why)``: ``weights`` itself (why None), or for ``auto`` the first file of
-    options.AUTO_ORDER whose envelope holds the team, else the last, with the reason."""
-    from orchestrator.options import AUTO, AUTO_ORDER
+    """``(file, why)``: ``weights`` itself (why None), or for ``auto`` the paper's local-T8
+    for a team of up to options.AUTO_PAPER_MAX_ROBOTS robots and the general model above,
+    with the reason."""
+    from orchestrator.options import AUTO, AUTO_PAPER_MAX_ROBOTS, GENERAL_WEIGHTS, PAPER_WEIGHTS
 
     if Path(weights) != AUTO:
         return Path(weights), None
-    for path in AUTO_ORDER[:-1]:
-        if not check(topology, load_weights(path))["outside"]:
-            return path, f"the team is inside {path.name}'s training envelope"
-    last = AUTO_ORDER[-1]
-    return last, f"the team is outside {', '.join(p.name for p in AUTO_ORDER[:-1])}'s envelope"
+    n, cut = len(topology), AUTO_PAPER_MAX_ROBOTS
+    if n <= cut:
+        return PAPER_WEIGHTS, (
+            f"{n} robots: up to {cut}, {PAPER_WEIGHTS.name} measured closer than "
+            f"{GENERAL_WEIGHTS.name} (weights/README.md)"
+        )
+    return GENERAL_WEIGHTS, (
+        f"{n} robots: above {cut}, {GENERAL_WEIGHTS.name} measured closer than "
+        f"{PAPER_WEIGHTS.name} (weights/README.md)"
+    )

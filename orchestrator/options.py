@@ -13,9 +13,11 @@ WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 GENERAL_WEIGHTS = WEIGHTS_DIR / "general.l2w"
 #: the paper's local T = 8 model: the most accurate inside its envelope (rgg, 9-11 robots)
 PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
-#: ``--weights auto`` (the default): the first of these whose training envelope holds the
-#: team (orchestrator/envelope.py), else the last
-AUTO_ORDER = (PAPER_WEIGHTS, GENERAL_WEIGHTS)
+#: ``--weights auto`` (the default) runs the paper's local-T8 on teams of up to this many
+#: robots and the general model on bigger ones: the size below which local-T8's measured
+#: median relative error on fresh random geometric teams is the lower of the two
+#: (weights/README.md, "The general model"; `scripts/general_table.py` measures it)
+AUTO_PAPER_MAX_ROBOTS = 20
 AUTO = Path("auto")
 DEFAULT_WEIGHTS = AUTO
 
@@ -27,8 +29,8 @@ class RunOptions:
     weights: Path = field(
         default=DEFAULT_WEIGHTS,
         metadata={
-            "help": "exported weights file, or auto: the paper's local-T8 for a team inside "
-            "its training envelope, else the general model"
+            "help": "exported weights file, or auto: the paper's local-T8 for a team of up "
+            "to 20 robots, the general model above"
         },
     )
     runs_dir: Path = field(default=Path("runs"), metadata={"help": "where runs/<run-id>/ goes"})

@@ -74,10 +74,10 @@ def test_default_model_meets_the_target(fresh: list[tuple[np.ndarray, float]]) -
 GENERAL = WEIGHTS / "general.l2w"
 
 
-def test_auto_picks_the_paper_model_inside_its_envelope_else_the_general_one() -> None:
+def test_auto_picks_the_paper_model_for_small_teams_and_the_general_one_above() -> None:
     assert DEFAULT_WEIGHTS == AUTO
     tops = Path(__file__).resolve().parents[1] / "topologies"
-    for name, want in (("rgg10", "local-T8"), ("rgg50", "general"), ("ring10", "general")):
+    for name, want in (("rgg10", "local-T8"), ("rgg50", "general"), ("ring10", "local-T8")):
         chosen, why = envelope.resolve(AUTO, load_topology(tops / f"{name}.json"))
         assert chosen.stem == want and why, name
     assert envelope.resolve(WEIGHTS / "local-T4.l2w", load_topology(tops / "rgg50.json"))[1] is None
