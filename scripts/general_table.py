@@ -50,7 +50,7 @@ def training_median(path: Path, cache_dir: str) -> float:
 def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
     lines = [
         "| topology | robots | lambda_2 | "
-        + " | ".join(f"{n} local MAE | {n} agreed" for n in paths)
+        + " | ".join(f"{n} local MAE | {n} agreed abs error" for n in paths)
         + " | constant |",
         "|---|---:|---:|" + "---:|---:|" * len(paths) + "---:|",
     ]
@@ -68,9 +68,11 @@ def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
             if model.config.readout == "global":
                 local = np.full(len(topo), model.readout_global(h))
                 agreed = float(local[0])
-            cells.append(f"{np.abs(local - lam).mean():.4f} | {agreed:.4f}")
+            cells.append(f"{np.abs(local - lam).mean():.4f} | {abs(agreed - lam):.4f}")
         lines.append(
-            f"| {name} | {len(topo)} | {lam:.4f} | " + " | ".join(cells) + f" | {constant:.4f} |"
+            f"| {name} | {len(topo)} | {lam:.4f} | "
+            + " | ".join(cells)
+            + f" | {abs(constant - lam):.4f} |"
         )
     return lines
 

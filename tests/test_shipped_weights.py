@@ -98,10 +98,12 @@ def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() ->
     assert not envelope.check(rgg50, load_weights(GENERAL))["outside"]
 
 
-# a loose bound per size bucket on fresh rgg graphs: what the shipped file measured
-# (weights/README.md) with room for 30 graphs instead of 100; it fails if the file is
-# swapped for a worse one (the paper's local-T8 exceeds it above 15 robots)
-BOUND = {6: 1.0, 20: 0.9, 50: 0.6, 100: 0.8}
+# a loose bound per size bucket on 30 fresh rgg graphs (seed 99): the shipped file measured
+# median relative error 0.84 / 0.83 (local / agreed) at 6 robots, 0.70 / 0.69 at 20,
+# 0.52 / 0.50 at 50, 0.60 / 0.42 at 100; the bounds leave room for a retrained file of the
+# same quality, and fail for a worse one (the paper's local-T8: 1.19 at 20, 7.3 at 50,
+# 25 at 100). At 6 robots no shipped model is good: the bound only guards against worse.
+BOUND = {6: 0.95, 20: 0.85, 50: 0.7, 100: 0.8}
 
 
 @pytest.mark.parametrize("size", sorted(BOUND))
