@@ -9,6 +9,7 @@ from agent/keys.py and agent/wire.py only.
 from __future__ import annotations
 
 import json
+import queue
 import threading
 from collections import Counter
 from typing import Any
@@ -37,13 +38,16 @@ def router_config(listen: str) -> zenoh.Config:
 
 
 class Control:
-    """Router session of one run; its state is updated from Zenoh threads under a lock."""
+    """Router session of one run. Zenoh threads only enqueue what arrived; the caller's
+    thread applies it to the state when it reads (`snapshot`, `seen_ready`). No Python lock
+    is shared with the main thread, so a Ctrl-C (a KeyboardInterrupt anywhere in the main
+    thread) can never leave one held and hang the zenoh threads and the close."""
 
     def __init__(self, run_id: str, listen: str) -> None:
         self.run_id = run_id
         self.listen = listen
         self.changed = threading.Event()
-        self._lock = threading.Lock()
+        self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
         self.ready: set[str] = set()
         self.ever_ready: set[str] = set()
@@ -74,14 +78,8 @@ class Control:
         parsed = keys.parse(self.run_id, str(sample.key_expr))
         if parsed is None or parsed[1] is None:
             return
-        kind, robot = parsed[0], parsed[1]
         present = sample.kind == zenoh.SampleKind.PUT
-        with self._lock:
-            target = self.alive if kind == "alive" else self.ready if kind == "ready" else None
-            if target is not None:
-                (target.add if present else target.discard)(robot)
-            if kind == "ready" and present:
-                self.ever_ready.add(robot)
+        self._inbox.put(("token", (parsed[0], parsed[1], present)))
         self.changed.set()
 
     def _on_put(self, sample: Any) -> None:
@@ -89,25 +87,41 @@ class Control:
         try:
             msg = wire.decode(sample.payload.to_bytes(), run=self.run_id, key=key)
         except wire.WireError as exc:
-            with self._lock:
-                self.rejected[exc.reason] += 1
+            self._inbox.put(("rejected", exc.reason))
             return
-        with self._lock:
-            if isinstance(msg, wire.Progress):
-                self.progress[msg.sender] = max(msg.round, self.progress.get(msg.sender, -1))
-            elif isinstance(msg, wire.Result):
-                self.results.setdefault(msg.sender, msg)
+        self._inbox.put(("msg", msg))
         self.changed.set()
+
+    def _apply(self) -> None:
+        """Apply what the zenoh threads enqueued (caller's thread only)."""
+        while True:
+            try:
+                what, data = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            if what == "token":
+                kind, robot, present = data
+                target = self.alive if kind == "alive" else self.ready if kind == "ready" else None
+                if target is not None:
+                    (target.add if present else target.discard)(robot)
+                if kind == "ready" and present:
+                    self.ever_ready.add(robot)
+            elif what == "rejected":
+                self.rejected[data] += 1
+            elif isinstance(data, wire.Progress):
+                self.progress[data.sender] = max(data.round, self.progress.get(data.sender, -1))
+            elif isinstance(data, wire.Result):
+                self.results.setdefault(data.sender, data)
 
     def snapshot(self) -> tuple[set[str], set[str], dict[str, int], dict[str, wire.Result]]:
         """Copies of (alive, ready, progress, results)."""
-        with self._lock:
-            return set(self.alive), set(self.ready), dict(self.progress), dict(self.results)
+        self._apply()
+        return set(self.alive), set(self.ready), dict(self.progress), dict(self.results)
 
     def seen_ready(self) -> set[str]:
         """Robots whose ready token was ever seen."""
-        with self._lock:
-            return set(self.ever_ready)
+        self._apply()
+        return set(self.ever_ready)
 
     def start(self) -> None:
         """Declare the start token: the team begins round 0."""

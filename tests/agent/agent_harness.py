@@ -231,7 +231,11 @@ class Router:
         self._handles.append(self.session.liveliness().declare_token(keys.start(self.run_id)))
 
     def put(self, key: str, payload: bytes) -> None:
-        self.session.put(key, payload)
+        # BLOCK, not zenoh's default DROP: right after a 64 KiB put the queue can be full, and
+        # a dropped put would make a test that counts every message flaky
+        import zenoh
+
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def close(self) -> None:
         self._handles.clear()
