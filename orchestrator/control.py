@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import queue
-import threading
+import time
 from collections import Counter
 from typing import Any
 
@@ -46,7 +46,6 @@ class Control:
     def __init__(self, run_id: str, listen: str) -> None:
         self.run_id = run_id
         self.listen = listen
-        self.changed = threading.Event()
         self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -80,7 +79,6 @@ class Control:
             return
         present = sample.kind == zenoh.SampleKind.PUT
         self._inbox.put(("token", (parsed[0], parsed[1], present)))
-        self.changed.set()
 
     def _on_put(self, sample: Any) -> None:
         key = str(sample.key_expr)
@@ -90,7 +88,6 @@ class Control:
             self._inbox.put(("rejected", exc.reason))
             return
         self._inbox.put(("msg", msg))
-        self.changed.set()
 
     def _apply(self) -> None:
         """Apply what the zenoh threads enqueued (caller's thread only)."""
@@ -129,9 +126,15 @@ class Control:
             self._start_token = self._session.liveliness().declare_token(keys.start(self.run_id))
 
     def wait_changed(self, timeout: float) -> None:
-        """Block until an update arrives or ``timeout`` seconds pass."""
-        if self.changed.wait(max(0.0, timeout)):
-            self.changed.clear()
+        """Return once an update is queued or ``timeout`` seconds pass. It polls the queue
+        (every 2 ms) instead of waiting on a threading.Event: a KeyboardInterrupt inside an
+        Event's wait can leave its lock held, and the next zenoh callback would hang on it."""
+        deadline = time.monotonic() + max(0.0, timeout)
+        while self._inbox.empty():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(min(0.002, left))
 
     def close(self) -> None:
         if self._session is None:
