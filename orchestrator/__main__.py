@@ -174,6 +174,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:  # a bad --run-id, a run directory that exists...
         return _error(str(exc))
     signal.signal(signal.SIGTERM, _terminate)
+    # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
+    # ignored (a shell script's background job: `orchestrator run ... &`)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         summary = run.run(picture=False)
     except KeyboardInterrupt:
