@@ -49,3 +49,11 @@ def dataclass_from_args(cls: type[T], ns: argparse.Namespace) -> T:
         value = getattr(ns, f.name)
         kw[f.name] = tuple(value) if isinstance(value, list) else value
     return cls(**kw)
+
+
+def print_table(table: str, csv_path: str, write_csv: Any) -> None:
+    """Print a subcommand's table; with a CSV path, also write the rows there and say so."""
+    print(table)
+    if csv_path:
+        write_csv(csv_path)
+        print(f"wrote {csv_path}")

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, dataclass_from_args, print_table
 from trainer.data import GraphSet, GraphSpec, generate
 
 CONSTANT_LAMBDA2 = 0.7522893763406557
@@ -144,10 +144,7 @@ def _cmd(ns: argparse.Namespace) -> int:
     except WeightsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(format_table(rows))
-    if cfg.csv:
-        write_csv(rows, cfg.csv)
-        print(f"wrote {cfg.csv}")
+    print_table(format_table(rows), cfg.csv, lambda path: write_csv(rows, path))
     return 0
 
 

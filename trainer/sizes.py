@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, dataclass_from_args, print_table
 from trainer.data import FAMILY_CODE, GraphSet, GraphSpec, generate
 
 SIZES = (4, 6, 8, 10, 15, 20, 30, 50, 75, 100)
@@ -195,10 +195,7 @@ def run_table(paths: Sequence[str | Path], cfg: SizeConfig) -> list[Row]:
 def _cmd(ns: argparse.Namespace) -> int:
     cfg = dataclass_from_args(SizeConfig, ns)
     rows = run_table(ns.weights, cfg)
-    print(format_table(rows))
-    if cfg.csv:
-        write_csv(rows, cfg.csv)
-        print(f"wrote {cfg.csv}")
+    print_table(format_table(rows), cfg.csv, lambda path: write_csv(rows, path))
     return 0
 
 

@@ -8,7 +8,7 @@ import signal
 from pathlib import Path
 
 import pytest
-from agent_harness import Router, Team, endpoint, free_ports, torch_estimates
+from agent_harness import Router, Team, endpoint, free_ports, poll_for, torch_estimates
 
 pytestmark = pytest.mark.slow
 PAIR = [(0, 1)]
@@ -73,13 +73,16 @@ def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weight
     )
     parent = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     pid = int(parent.stdout.split()[0])
+
+    def ended() -> bool:  # gone, or a zombie nobody has reaped yet
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+        except OSError:
+            return True
+
     t0 = time.monotonic()
     try:
-        while time.monotonic() - t0 < 30 and Path(f"/proc/{pid}").exists():
-            stat = Path(f"/proc/{pid}/stat").read_text() if Path(f"/proc/{pid}").exists() else ""
-            if stat and stat.rsplit(")", 1)[1].split()[0] == "Z":
-                break
-            time.sleep(0.05)
+        poll_for(ended, 30.0, what="the orphaned agent to end")
         gone = time.monotonic() - t0
         final = [json.loads(x) for x in log.read_text().splitlines()][-1]
         assert final["type"] == "final" and final["status"] == "terminated", final

@@ -6,6 +6,7 @@ agents); agents are found by PID through their ``--parent-pid`` argument (never 
 
 from __future__ import annotations
 
+import functools
 import os
 import random
 import signal
@@ -16,6 +17,8 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO
+
+from orchestrator.testing import poll_for
 
 
 def agents_of(orchestrator: int) -> list[int]:
@@ -33,6 +36,10 @@ def agents_of(orchestrator: int) -> list[int]:
             if at + 1 < len(args) and args[at + 1] == str(orchestrator).encode():
                 found.append(int(entry.name))
     return found
+
+
+def no_agents_of(orchestrator: int) -> bool:
+    return not agents_of(orchestrator)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
@@ -54,12 +61,10 @@ def test_no_agent_is_left_3_s_after_the_orchestrator_is_signalled(
             time.sleep(rng.uniform(0.3, 1.2))  # deliberate: a random moment, aimed at spawning
             os.kill(proc.pid, sig)
             proc.wait(60)
-            deadline = time.monotonic() + 3.0
-            while agents_of(proc.pid) and time.monotonic() < deadline:
-                time.sleep(0.05)
-            remaining = agents_of(proc.pid)
-            if remaining:
-                left.append((i, remaining))
+            try:
+                poll_for(functools.partial(no_agents_of, proc.pid), 3.0, 0.05, "agents to end")
+            except AssertionError:
+                left.append((i, agents_of(proc.pid)))
         finally:
             if proc.poll() is None:
                 proc.kill()
