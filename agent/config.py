@@ -12,12 +12,15 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
-from typing import Any
+from typing import Any, cast
 
 from agent import keys
 from agent.faults import DelayRule, DropRule, FaultError, parse_delay, parse_drop
 
 MODES = ("peer", "client")
+#: defaults the orchestrator shares (orchestrator/options.py): declared once, here
+ROUND_TIMEOUT_MS = 2000.0
+LEASE_MS = 1000
 #: default cap on agreement rounds: exact flooding needs (team eccentricity + 1) rounds, which
 #: is under 100 for every connected team of up to 100 robots (the diameter is at most n - 1)
 AGREE_ROUNDS = 100
@@ -42,83 +45,132 @@ def _drop(text: str) -> DropRule:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _id_list(text: str) -> tuple[str, ...]:
+    return tuple(x.strip() for x in text.split(",") if x.strip())
+
+
+@dataclass(frozen=True)
+class Kind:
+    """How one option is written on the command line and in a robot config file."""
+
+    name: str
+    parse: Any = str  # argparse ``type`` (text -> value)
+    file_types: tuple[type, ...] = (str,)  # JSON types a robot config file may give
+    repeat: bool = False  # flag repeatable; the field is a tuple of values
+    boolean: bool = False  # a switch, no value
+
+
+STR = Kind("str")
+INT = Kind("int", int, (int,))
+FLOAT = Kind("float", float, (int, float))
+SWITCH = Kind("switch", file_types=(bool,), boolean=True)
+IDS = Kind("ids", _id_list, (list, str))
+ENDPOINTS = Kind("endpoints", str, (list,), repeat=True)
+DELAY = Kind("delay", _delay, (int, float, str))
+DROPS = Kind("drops", _drop, (list,), repeat=True)
+
+
+def opt(
+    default: Any,
+    help: str,
+    kind: Kind = STR,
+    *,
+    group: str = "",
+    metavar: str | None = None,
+    short: str | None = None,
+    choices: tuple[str, ...] | None = None,
+    optional: bool = False,
+) -> Any:
+    """One option, declared once: its default, help, kind, and where --help shows it.
+    ``optional``: None is a valid value (the option is unset)."""
+    meta = {"help": help, "kind": kind, "group": group, "metavar": metavar, "short": short}
+    meta["choices"] = choices
+    meta["optional"] = optional or default is None
+    return field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class AgentConfig:
-    """Everything one robot needs; `parse_args` fills it from flags and a robot config file."""
+    """Everything one robot needs; `parse_args` fills it from flags and a robot config file.
+    Each field is one option: argparse (`build_parser`), the robot config file (`_from_file`)
+    and the command-line writer (`to_argv`) are all built from these declarations."""
 
-    id: str = field(default="", metadata={"help": "this robot's id (required)"})
-    neighbors: tuple[str, ...] = field(
-        default=(), metadata={"help": "neighbour ids, comma separated ('' for none; required)"}
+    id: str = opt("", "this robot's id (required)")
+    neighbors: tuple[str, ...] = opt(
+        (), "neighbour ids, comma separated ('' for none; required)", IDS, metavar="A,B,..."
     )
-    weights: str = field(default="", metadata={"help": "exported weights file (required)"})
-    run_id: str = field(default="", metadata={"help": "run id; namespaces every key (required)"})
-    log: str = field(default="-", metadata={"help": "JSON-lines log file; '-' is stdout"})
-    mode: str = field(default="peer", metadata={"help": "zenoh mode: peer or client"})
-    listen: tuple[str, ...] = field(
-        default=(), metadata={"help": "zenoh endpoint to listen on (repeatable)"}
+    weights: str = opt("", "exported weights file (required)", metavar="FILE")
+    run_id: str = opt("", "run id; namespaces every key (required)")
+    log: str = opt("-", "JSON-lines log file; '-' is stdout", metavar="FILE")
+    mode: str = opt("peer", "zenoh mode: peer or client", group="zenoh", choices=MODES)
+    listen: tuple[str, ...] = opt(
+        (), "zenoh endpoint to listen on (repeatable)", ENDPOINTS,
+        group="zenoh", metavar="ENDPOINT", short="-l",
+    )  # fmt: skip
+    connect: tuple[str, ...] = opt(
+        (), "zenoh endpoint to dial: neighbours, router (repeatable)", ENDPOINTS,
+        group="zenoh", metavar="ENDPOINT", short="-e",
+    )  # fmt: skip
+    config: str | None = opt(
+        None, "zenoh JSON5 config file; the flags above override it",
+        group="zenoh", metavar="FILE", short="-c",
+    )  # fmt: skip
+    multicast_scouting: bool = opt(
+        False, "zenoh multicast scouting (off: robots dial explicitly)", SWITCH, group="zenoh"
     )
-    connect: tuple[str, ...] = field(
-        default=(), metadata={"help": "zenoh endpoint to dial: neighbours, router (repeatable)"}
+    lease_ms: int = opt(LEASE_MS, "zenoh link lease (keep_alive 4)", INT, group="zenoh")
+    round_timeout_ms: float = opt(
+        ROUND_TIMEOUT_MS, "round deadline: skip neighbours not heard by then", FLOAT,
+        group="rounds",
+    )  # fmt: skip
+    period_ms: float = opt(
+        0.0, "fixed round period; 0 = as fast as messages allow", FLOAT, group="rounds"
     )
-    config: str | None = field(
-        default=None, metadata={"help": "zenoh JSON5 config file; the flags above override it"}
+    ready_timeout_s: float = opt(
+        30.0, "exit 3 if not ready this long after joining, or not started after ready",
+        FLOAT, group="rounds",
+    )  # fmt: skip
+    autostart: bool = opt(
+        False, "start when all neighbours are ready (no orchestrator)", SWITCH, group="rounds"
     )
-    multicast_scouting: bool = field(
-        default=False, metadata={"help": "zenoh multicast scouting (off: robots dial explicitly)"}
-    )
-    lease_ms: int = field(default=1000, metadata={"help": "zenoh link lease (keep_alive 4)"})
-    round_timeout_ms: float = field(
-        default=2000.0, metadata={"help": "round deadline: skip neighbours not heard by then"}
-    )
-    period_ms: float = field(
-        default=0.0, metadata={"help": "fixed round period; 0 = as fast as messages allow"}
-    )
-    ready_timeout_s: float = field(
-        default=30.0,
-        metadata={
-            "help": "exit 3 if not ready this long after joining, or not started after ready"
-        },
-    )
-    autostart: bool = field(
-        default=False, metadata={"help": "start when all neighbours are ready (no orchestrator)"}
-    )
-    parent_pid: int | None = field(
-        default=None,
-        metadata={
-            "help": "exit (status terminated) within 0.5 s once this process is no longer my "
-            "parent: the orchestrator that spawned me died"
-        },
-    )
-    agree_rounds: int = field(
-        default=AGREE_ROUNDS,
-        metadata={
-            "help": "most agreement rounds after the T model rounds (0: none); a robot stops "
-            "sooner, once a round with every live neighbour heard teaches it nothing new"
-        },
-    )
-    exit_at_round: int | None = field(
-        default=None, metadata={"help": "fault: log, then SIGKILL itself at the start of round R"}
-    )
-    stop_at_round: int | None = field(
-        default=None, metadata={"help": "fault: log, then SIGSTOP itself at the start of round R"}
-    )
-    delay_ms: DelayRule | None = field(
-        default=None, metadata={"help": "fault: hold outgoing states D ms in rounds R0..R1"}
-    )
-    delay_jitter_ms: float = field(
-        default=0.0, metadata={"help": "fault: add a uniform -J..+J ms to each delay"}
-    )
-    drop: tuple[DropRule, ...] = field(
-        default=(),
-        metadata={"help": "fault: drop states from FROM with probability P in rounds R0..R1"},
-    )
-    seed: int = field(
-        default=0,
-        metadata={
-            "help": "run seed, the same for every robot: drop coins, delay jitter and the "
-            "random input derive from it and the robot ids (agent/inputs.py)"
-        },
-    )
+    agree_rounds: int = opt(
+        AGREE_ROUNDS,
+        "most agreement rounds after the T model rounds (0: none); a robot stops sooner, "
+        "once a round with every live neighbour heard teaches it nothing new",
+        INT, group="rounds", metavar="K",
+    )  # fmt: skip
+    parent_pid: int | None = opt(
+        None,
+        "exit (status terminated) within 0.5 s once this process is no longer my parent: "
+        "the orchestrator that spawned me died",
+        INT, group="rounds", metavar="PID",
+    )  # fmt: skip
+    exit_at_round: int | None = opt(
+        None, "fault: log, then SIGKILL itself at the start of round R", INT,
+        group="fault hooks", metavar="R",
+    )  # fmt: skip
+    stop_at_round: int | None = opt(
+        None, "fault: log, then SIGSTOP itself at the start of round R", INT,
+        group="fault hooks", metavar="R",
+    )  # fmt: skip
+    delay_ms: DelayRule | None = opt(
+        None, "fault: hold outgoing states D ms in rounds FROM..UNTIL-1", DELAY,
+        group="fault hooks", metavar="D[:FROM[:UNTIL]]",
+    )  # fmt: skip
+    delay_jitter_ms: float = opt(
+        0.0, "fault: add a uniform -J..+J ms to each delay", FLOAT,
+        group="fault hooks", metavar="J",
+    )  # fmt: skip
+    drop: tuple[DropRule, ...] = opt(
+        (), "fault: drop states from SENDER with probability P in rounds FROM..UNTIL-1 "
+        "(repeatable)", DROPS, group="fault hooks", metavar="SENDER:P[:FROM[:UNTIL]]",
+    )  # fmt: skip
+    seed: int = opt(
+        0,
+        "run seed, the same for every robot: drop coins, delay jitter and the random input "
+        "derive from it and the robot ids (agent/inputs.py)",
+        INT, group="rounds",
+    )  # fmt: skip
 
     def validate(self) -> AgentConfig:
         """Check ids, ranges and cross-field rules; raise ConfigError naming the problem."""
@@ -163,28 +215,19 @@ class AgentConfig:
         default = AgentConfig()
         argv: list[str] = []
         for f in fields(self):
-            value = getattr(self, f.name)
+            value, kind = getattr(self, f.name), f.metadata["kind"]
             if value == getattr(default, f.name) and f.name not in _ALWAYS:
                 continue
             flag = "--" + f.name.replace("_", "-")
-            if f.name == "neighbors":
+            if kind.boolean:
+                argv.append(flag if value else "--no-" + flag[2:])
+            elif kind.repeat:
+                for item in value:
+                    argv += [flag, _text(item)]
+            elif kind is IDS:
                 argv += [flag, ",".join(value)]
-            elif f.name in ("listen", "connect"):
-                for endpoint in value:
-                    argv += [flag, endpoint]
-            elif f.name == "drop":
-                for rule in value:
-                    argv += [flag, rule.to_text()]
-            elif f.name == "delay_ms":
-                argv += [flag, value.to_text()]
-            elif f.name == "multicast_scouting":
-                argv.append(flag if value else "--no-multicast-scouting")
-            elif f.name == "autostart":
-                argv.append(flag)
-            elif isinstance(value, float):
-                argv += [flag, repr(value)]
             else:
-                argv += [flag, str(value)]
+                argv += [flag, _text(value)]
         return argv
 
     def check_steps(self, steps: int) -> None:
@@ -202,73 +245,52 @@ class AgentConfig:
 _ALWAYS = ("id", "neighbors", "weights", "run_id")
 
 
+def _text(value: Any) -> str:
+    if isinstance(value, DelayRule | DropRule):
+        return value.to_text()
+    return repr(value) if isinstance(value, float) else str(value)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> Any:  # one line, no usage dump
         raise ConfigError(message)
 
 
-def _id_list(text: str) -> tuple[str, ...]:
-    return tuple(x.strip() for x in text.split(",") if x.strip())
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """The argparse parser; every flag defaults to 'not given' so the file can fill it."""
+    """The argparse parser, built from the fields of `AgentConfig`; every flag defaults to
+    'not given' so the robot config file can fill it."""
     p = _Parser(
         prog="gnn-agent",
         description="One robot: exchange states with its neighbours over Zenoh for T rounds "
         "and estimate lambda_2 with the exported gated GNN (see docs/protocol.md).",
         argument_default=argparse.SUPPRESS,
     )
-    helps = {f.name: f.metadata["help"] for f in fields(AgentConfig)}
-    defaults = AgentConfig()
-
-    def h(name: str) -> str:
-        d = getattr(defaults, name)
-        return helps[name] + ("" if d in ("", (), None) else f" (default: {d})")
-
     p.add_argument("--robot-config", metavar="FILE", help="JSON file holding any of these keys")
-    p.add_argument("--id", help=h("id"))
-    p.add_argument("--neighbors", type=_id_list, metavar="A,B,...", help=h("neighbors"))
-    p.add_argument("--weights", metavar="FILE", help=h("weights"))
-    p.add_argument("--run-id", help=h("run_id"))
-    p.add_argument("--log", metavar="FILE", help=h("log"))
-    z = p.add_argument_group("zenoh")
-    z.add_argument("--mode", choices=MODES, help=h("mode"))
-    z.add_argument("-l", "--listen", action="append", metavar="ENDPOINT", help=h("listen"))
-    z.add_argument("-e", "--connect", action="append", metavar="ENDPOINT", help=h("connect"))
-    z.add_argument("-c", "--config", metavar="FILE", help=h("config"))
-    z.add_argument(
-        "--multicast-scouting",
-        action=argparse.BooleanOptionalAction,
-        help=helps["multicast_scouting"] + " (default: off)",
-    )
-    z.add_argument("--lease-ms", type=int, help=h("lease_ms"))
-    r = p.add_argument_group("rounds")
-    r.add_argument("--round-timeout-ms", type=float, help=h("round_timeout_ms"))
-    r.add_argument("--period-ms", type=float, help=h("period_ms"))
-    r.add_argument("--ready-timeout-s", type=float, help=h("ready_timeout_s"))
-    r.add_argument("--autostart", action="store_true", help=helps["autostart"])
-    r.add_argument("--agree-rounds", type=int, metavar="K", help=h("agree_rounds"))
-    r.add_argument("--parent-pid", type=int, metavar="PID", help=h("parent_pid"))
-    f = p.add_argument_group("fault hooks")
-    f.add_argument("--exit-at-round", type=int, metavar="R", help=h("exit_at_round"))
-    f.add_argument("--stop-at-round", type=int, metavar="R", help=h("stop_at_round"))
-    f.add_argument("--delay-ms", type=_delay, metavar="D[:R0[:R1]]", help=h("delay_ms"))
-    f.add_argument("--delay-jitter-ms", type=float, metavar="J", help=h("delay_jitter_ms"))
-    f.add_argument("--drop", action="append", type=_drop, metavar="FROM:P[:R0[:R1]]",
-                   help=helps["drop"] + " (repeatable)")  # fmt: skip
-    f.add_argument("--seed", type=int, help=h("seed"))
+    groups: dict[str, Any] = {"": p}
+    defaults = AgentConfig()
+    for f in fields(AgentConfig):
+        meta, kind = f.metadata, f.metadata["kind"]
+        group = meta["group"]
+        if group not in groups:
+            groups[group] = p.add_argument_group(group)
+        d = getattr(defaults, f.name)
+        shown = "off" if d is False else ("" if d in ("", (), None) or d is True else d)
+        text = meta["help"] + (f" (default: {shown})" if shown != "" else "")
+        names = [meta["short"]] if meta["short"] else []
+        names.append("--" + f.name.replace("_", "-"))
+        kw: dict[str, Any] = {"help": text}
+        if kind.boolean:
+            kw["action"] = argparse.BooleanOptionalAction
+        else:
+            kw["type"] = kind.parse
+            if meta["metavar"]:
+                kw["metavar"] = meta["metavar"]
+            if meta["choices"]:
+                kw["choices"] = meta["choices"]
+            if kind.repeat:
+                kw["action"] = "append"
+        groups[group].add_argument(*names, **kw)
     return p
-
-
-_TYPES: dict[str, Any] = {
-    "id": str, "weights": str, "run_id": str, "log": str, "mode": str, "config": (str, type(None)),
-    "multicast_scouting": bool, "lease_ms": int, "round_timeout_ms": (int, float),
-    "period_ms": (int, float), "ready_timeout_s": (int, float), "autostart": bool,
-    "exit_at_round": (int, type(None)), "stop_at_round": (int, type(None)),
-    "delay_jitter_ms": (int, float), "seed": (int,), "agree_rounds": (int,),
-    "parent_pid": (int, type(None)),
-}  # fmt: skip
 
 
 def _from_file(path: str) -> dict[str, Any]:
@@ -281,38 +303,38 @@ def _from_file(path: str) -> dict[str, Any]:
         raise ConfigError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: robot config must be a JSON object")
-    known = {f.name for f in fields(AgentConfig)}
-    unknown = sorted(set(data) - known)
+    declared = {f.name: f for f in fields(AgentConfig)}
+    unknown = sorted(set(data) - set(declared))
     if unknown:
-        raise ConfigError(f"{path}: unknown keys {unknown}; known: {sorted(known)}")
+        raise ConfigError(f"{path}: unknown keys {unknown}; known: {sorted(declared)}")
     out: dict[str, Any] = {}
     for name, value in data.items():
-        if name in ("neighbors", "listen", "connect"):
-            if isinstance(value, str) and name == "neighbors":
-                value = _id_list(value)
-            if not isinstance(value, list | tuple) or not all(isinstance(x, str) for x in value):
-                raise ConfigError(f"{path}: {name!r} must be a list of strings")
-            out[name] = tuple(value)
-        elif name == "delay_ms":
-            if isinstance(value, bool) or not isinstance(value, int | float | str):
-                raise ConfigError(f"{path}: 'delay_ms' must be a number or 'D[:R0[:R1]]'")
-            try:
+        meta = declared[name].metadata
+        kind: Kind = meta["kind"]
+        if value is None and meta["optional"]:
+            out[name] = None
+            continue
+        if isinstance(value, bool) != (kind.file_types == (bool,)) or not isinstance(
+            value, kind.file_types
+        ):
+            raise ConfigError(f"{path}: {name!r} has the wrong type ({type(value).__name__})")
+        value = cast(Any, value)  # a JSON value of one of the kind's types
+        try:
+            if kind.repeat:
+                if not all(isinstance(x, str) for x in value):
+                    raise ConfigError(f"{path}: {name!r} must be a list of strings")
+                out[name] = tuple(kind.parse(x) for x in value)
+            elif kind is IDS:
+                items = _id_list(value) if isinstance(value, str) else value
+                if not all(isinstance(x, str) for x in items):
+                    raise ConfigError(f"{path}: {name!r} must be a list of strings")
+                out[name] = tuple(items)
+            elif kind is DELAY:
                 out[name] = parse_delay(str(value))
-            except FaultError as exc:
-                raise ConfigError(f"{path}: delay_ms {exc}") from None
-        elif name == "drop":
-            if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
-                raise ConfigError(f"{path}: 'drop' must be a list of 'FROM:P[:R0[:R1]]' strings")
-            try:
-                out[name] = tuple(parse_drop(x) for x in value)
-            except FaultError as exc:
-                raise ConfigError(f"{path}: drop {exc}") from None
-        else:
-            want = _TYPES[name]
-            bad_bool = isinstance(value, bool) and want is not bool and bool not in (want,)
-            if not isinstance(value, want) or bad_bool:
-                raise ConfigError(f"{path}: {name!r} has the wrong type ({type(value).__name__})")
-            out[name] = value
+            else:
+                out[name] = value
+        except (FaultError, argparse.ArgumentTypeError) as exc:
+            raise ConfigError(f"{path}: {name} {exc}") from None
     return out
 
 
@@ -323,9 +345,9 @@ def parse_args(argv: Sequence[str] | None = None) -> AgentConfig:
     file_path = ns.pop("robot_config", None)
     if file_path is not None:
         values.update(_from_file(file_path))
-    for name in ("listen", "connect", "drop"):
-        if name in ns:
-            ns[name] = tuple(ns[name])
+    for f in fields(AgentConfig):
+        if f.metadata["kind"].repeat and f.name in ns:
+            ns[f.name] = tuple(ns[f.name])
     values.update(ns)
     missing = [n for n in ("id", "weights", "run_id") if not values.get(n)]
     if "neighbors" not in values:

@@ -1,10 +1,15 @@
 """Fault hooks a robot can be started with: small frozen data, applied by agent/runtime.py.
 
 ``--exit-at-round R`` and ``--stop-at-round R`` act at the start of round R (after the log
-record is flushed); ``--delay-ms D[:R0[:R1]]`` holds each outgoing state of rounds R0..R1
-for D ms, plus or minus ``--delay-jitter-ms J`` (uniform; never below 0);
-``--drop FROM:P[:R0[:R1]]`` drops incoming states from neighbour FROM with probability P in
-rounds R0..R1. Round ranges are inclusive; R1 omitted means to the end.
+record is flushed); ``--delay-ms D[:FROM[:UNTIL]]`` holds each outgoing state of rounds
+FROM..UNTIL-1 for D ms, plus or minus ``--delay-jitter-ms J`` (uniform; never below 0);
+``--drop SENDER:P[:FROM[:UNTIL]]`` drops incoming states from neighbour SENDER with
+probability P in rounds FROM..UNTIL-1.
+
+One round convention end to end (the orchestrator's faults, these rules, the logs): ``from``
+is the first affected round, ``until`` the first round no longer affected (half-open), and
+an omitted ``until`` means to the end of the run. In code the fields are ``from_round`` and
+``until_round``.
 """
 
 from __future__ import annotations
@@ -25,79 +30,85 @@ class FaultError(ValueError):
 
 @dataclass(frozen=True)
 class DropRule:
-    """Drop incoming states from ``sender`` with probability ``p`` in rounds first..last."""
+    """Drop incoming states from ``sender`` with probability ``p`` in rounds
+    ``from_round`` .. ``until_round`` - 1 (to the end when ``until_round`` is None)."""
 
     sender: str
     p: float
-    first: int = 0
-    last: int | None = None
+    from_round: int = 0
+    until_round: int | None = None
 
     def to_text(self) -> str:
         """The rule as the agent's ``--drop`` flag takes it (parse_drop reads it back)."""
-        tail = "" if self.last is None else f":{self.last}"
-        return f"{self.sender}:{self.p!r}:{self.first}{tail}"
+        tail = "" if self.until_round is None else f":{self.until_round}"
+        return f"{self.sender}:{self.p!r}:{self.from_round}{tail}"
 
     def applies(self, sender: str, round_: int) -> bool:
         """Whether this rule covers a state of ``sender`` for ``round_``."""
-        in_range = self.first <= round_ and (self.last is None or round_ <= self.last)
-        return sender == self.sender and in_range
+        return sender == self.sender and _covers(self.from_round, self.until_round, round_)
+
+
+def _covers(from_round: int, until_round: int | None, round_: int) -> bool:
+    return from_round <= round_ and (until_round is None or round_ < until_round)
 
 
 def parse_drop(text: str) -> DropRule:
-    """Parse ``FROM:P[:R0[:R1]]`` (R1 inclusive; open-ended when omitted)."""
+    """Parse ``SENDER:P[:FROM[:UNTIL]]`` (UNTIL the first round not affected; open-ended
+    when omitted)."""
     parts = text.split(":")
     if not 2 <= len(parts) <= 4:
-        raise FaultError(f"{text!r}: expected FROM:P[:R0[:R1]]")
+        raise FaultError(f"{text!r}: expected SENDER:P[:FROM[:UNTIL]]")
     try:
         sender = keys.check_id(parts[0])
         p = float(parts[1])
-        first, last = _rounds(parts[2:])
+        start, until = _rounds(parts[2:])
     except ValueError as exc:
         raise FaultError(f"{text!r}: {exc}") from None
     if not 0.0 <= p <= 1.0:
         raise FaultError(f"{text!r}: need 0 <= P <= 1")
-    return DropRule(sender, p, first, last)
+    return DropRule(sender, p, start, until)
 
 
 @dataclass(frozen=True)
 class DelayRule:
-    """Hold outgoing states ``ms`` milliseconds in rounds first..last."""
+    """Hold outgoing states ``ms`` milliseconds in rounds ``from_round`` .. ``until_round`` - 1."""
 
     ms: float
-    first: int = 0
-    last: int | None = None
+    from_round: int = 0
+    until_round: int | None = None
 
     def to_text(self) -> str:
         """The rule as the agent's ``--delay-ms`` flag takes it (parse_delay reads it back)."""
-        tail = "" if self.last is None else f":{self.last}"
-        return f"{self.ms!r}:{self.first}{tail}"
+        tail = "" if self.until_round is None else f":{self.until_round}"
+        return f"{self.ms!r}:{self.from_round}{tail}"
 
     def applies(self, round_: int) -> bool:
         """Whether this rule covers my state for ``round_``."""
-        return self.first <= round_ and (self.last is None or round_ <= self.last)
+        return _covers(self.from_round, self.until_round, round_)
 
 
 def _rounds(parts: Sequence[str]) -> tuple[int, int | None]:
-    first = int(parts[0]) if parts else 0
-    last = int(parts[1]) if len(parts) > 1 else None
-    if first < 0 or (last is not None and last < first):
-        raise ValueError("need 0 <= R0 <= R1")
-    return first, last
+    start = int(parts[0]) if parts else 0
+    until = int(parts[1]) if len(parts) > 1 else None
+    if start < 0 or (until is not None and until <= start):
+        raise ValueError("need 0 <= FROM < UNTIL")
+    return start, until
 
 
 def parse_delay(text: str) -> DelayRule:
-    """Parse ``D[:R0[:R1]]`` (milliseconds, rounds inclusive; open-ended when R1 is omitted)."""
+    """Parse ``D[:FROM[:UNTIL]]`` (milliseconds; UNTIL the first round not affected,
+    open-ended when omitted)."""
     parts = text.split(":")
     if not 1 <= len(parts) <= 3:
-        raise FaultError(f"{text!r}: expected D[:R0[:R1]]")
+        raise FaultError(f"{text!r}: expected D[:FROM[:UNTIL]]")
     try:
         ms = float(parts[0])
-        first, last = _rounds(parts[1:])
+        start, until = _rounds(parts[1:])
     except ValueError as exc:
         raise FaultError(f"{text!r}: {exc}") from None
     if not math.isfinite(ms) or ms < 0:
         raise FaultError(f"{text!r}: the delay must be >= 0 ms")
-    return DelayRule(ms, first, last)
+    return DelayRule(ms, start, until)
 
 
 def delay_function(

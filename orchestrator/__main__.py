@@ -61,8 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-id", help=_HELP["run_id"])
     run.add_argument("--period-ms", type=float, help=_HELP["period_ms"] + " (default 0)")
     run.add_argument(
-        "--round-timeout-ms", type=float, default=2000.0, help=_HELP["round_timeout_ms"]
-    )
+        "--round-timeout-ms", type=float, default=RunOptions.round_timeout_ms,
+        help=_HELP["round_timeout_ms"] + f" (default {RunOptions.round_timeout_ms:g})",
+    )  # fmt: skip
     run.add_argument("--ready-timeout-s", type=float, help=_HELP["ready_timeout_s"])
     run.add_argument("--run-timeout-s", type=float, help=_HELP["run_timeout_s"])
     run.add_argument("--seed", type=int, help=_HELP["seed"])
@@ -71,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=_HELP["agree_rounds"] + f" (default {RunOptions.agree_rounds})",
     )  # fmt: skip
     run.add_argument("--router", metavar="ENDPOINT", help=_HELP["router"])
+    run.add_argument(
+        "--lease-ms", type=int, default=RunOptions.lease_ms, metavar="MS",
+        help=_HELP["lease_ms"] + f" (default {RunOptions.lease_ms})",
+    )  # fmt: skip
     f = run.add_argument_group(
         "faults (one vocabulary with the scenario file, orchestrator/faults.py)"
     )
@@ -125,10 +130,10 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from agent.weights import WeightsError, load_weights
+    from agent.weights import WeightsError
     from orchestrator.team import Team
 
-    try:
+    try:  # every input is checked here, in one plan, before anything starts
         team = Team.from_file(args.topology, max_robots=args.max_robots)
         faults, scenario_period = _faults(args)
         period = args.period_ms if args.period_ms is not None else (scenario_period or 0.0)
@@ -143,35 +148,30 @@ def cmd_run(args: argparse.Namespace) -> int:
             seed=args.seed,
             agree_rounds=args.agree_rounds,
             router=args.router,
+            lease_ms=args.lease_ms,
             picture=not args.no_picture,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
         ).add(*faults)
-        from orchestrator import envelope
-
-        chosen, why = envelope.resolve(args.weights, team.topology)
-        team.configure(weights=chosen)
-        weights = load_weights(chosen)
         plan = team.plan()
-    except (TopologyError, FaultError, WeightsError) as exc:
+    except (TopologyError, FaultError, WeightsError, ValueError) as exc:
         return _error(str(exc))
-    if why is not None:
-        print(f"weights auto: {chosen.name} ({why})", file=sys.stderr, flush=True)
-    try:
-        team.options.validate()
-    except ValueError as exc:  # every option checked before anything starts
-        return _error(str(exc))
-    warning = envelope.warning_line(envelope.check(team.topology, weights))
+    from orchestrator import envelope
+
+    if plan.weights_choice is not None:
+        print(f"weights auto: {plan.options.weights.name} ({plan.weights_choice})",
+              file=sys.stderr, flush=True)  # fmt: skip
+    warning = envelope.warning_line(plan.envelope())
     if warning is not None:
         print(warning, file=sys.stderr, flush=True)
     if args.dry_run:
-        print(dry_run_text(team, plan))
+        print(plan.dry_run_text())
         return 0
     from orchestrator.report import format_report
     from orchestrator.runner import TeamRun
 
     try:
-        run = TeamRun(team.topology, team.faults, team.options)
-    except (ValueError, OSError) as exc:  # a bad --run-id, a run directory that exists...
+        run = TeamRun(plan)
+    except OSError as exc:  # a run directory that cannot be made
         return _error(str(exc))
     signal.signal(signal.SIGTERM, _terminate)
     # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
@@ -183,50 +183,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary = run.finish()
 
     print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
-    if team.options.picture:
+    if plan.options.picture:
         run.draw_picture()
     return summary.exit_status
-
-
-def dry_run_text(team: object, plan: Sequence[str]) -> str:
-    """The plan: topology, truth, weights, faults with their mechanism, agent commands."""
-    from agent.weights import load_weights
-    from orchestrator.runner import agent_argv
-    from orchestrator.team import Team
-
-    assert isinstance(team, Team)
-    topo, o = team.topology, team.options
-    cfg = load_weights(o.weights).config
-    remote = topo.remote()
-    lines = [
-        f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} links, "
-        f"true lambda_2 {topo.lambda2():.4f}",
-        f"weights {o.weights} ({cfg.readout}, T = {cfg.steps}); period {o.period_ms:g} ms, "
-        f"round timeout {o.round_timeout_ms:g} ms",
-        f"faults: {len(plan)}" + ("" if plan else " (fault-free run)"),
-        *(f"  {line}" for line in plan),
-        "agents (ports are chosen when the run starts):",
-    ]
-    from orchestrator.inject import FaultPlan
-
-    fp = FaultPlan(tuple(team.faults), topo, cfg.steps)
-    endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
-    for rid in topo.ids:
-        argv = agent_argv(
-            topo,
-            rid,
-            run_id="<run-id>",
-            options=o,
-            endpoints=endpoints,
-            router=o.router or "tcp/127.0.0.1:<router-port>",
-            log=Path(o.runs_dir) / "<run-id>" / "robots" / f"{rid}.jsonl",
-            flags=fp.agent_flags(rid),
-            remote=remote,
-        )
-        where = " (remote: start it by hand)" if rid in remote else ""
-        shown = ["python", *argv[1:]] if argv[0] == sys.executable else argv
-        lines.append(f"  {rid}{where}: {' '.join(shown)}")
-    return "\n".join(lines)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:

@@ -1,19 +1,61 @@
-"""Assemble summary.json from a finished run: logs, processes, results, faults, truth."""
+"""Assemble summary.json from a run's plan and the record of what happened in it.
+
+`build_summary(plan, record)`: the plan (orchestrator/plan.py) says what was meant, the
+`RunRecord` (returned by runner.TeamRun) what happened: processes, results, signals, times.
+The robots' logs (in the run directory) give each robot's rounds and each fault's effect.
+Nothing here reads a command line back or imports the runner.
+"""
 
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from agent import wire
 from agent.model import NumpyGNN
-from orchestrator import envelope, report
+from orchestrator import report
 from orchestrator.faults import Delay, Drop, Partition, fault_to_dict
+from orchestrator.plan import Plan
+from orchestrator.rundir import RunDir
 from orchestrator.summary import Summary
 
-if TYPE_CHECKING:
-    from orchestrator.runner import TeamRun
+
+@dataclass(frozen=True)
+class ProcessRecord:
+    """One spawned agent process as it ended."""
+
+    pid: int
+    returncode: int | None
+    exit_signal: str | None
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """What happened in one run (times are time.monotonic() unless named epoch)."""
+
+    run_dir: RunDir
+    router: str
+    commands: dict[str, list[str]]
+    processes: dict[str, ProcessRecord]
+    stopped: dict[str, str]  # robot -> the signal that ended it at the stop
+    results: dict[str, wire.Result]
+    ready_seen: set[str]
+    rss_max: dict[str, int]
+    fired: list[dict[str, Any]]  # the orchestrator's own signals (inject.Injector)
+    leftover: list[int]
+    interrupted: bool
+    timed_out: bool
+    t_created: float
+    t_spawned: float | None
+    t_ready: float | None
+    t_start: float | None
+    t_end: float | None
+    t0_epoch: float
+    start_epoch: float | None
+
 
 _HOOK_EVENTS = {"exit": "kill", "stop": "stall", "resume": "stall"}
 
@@ -24,14 +66,15 @@ def _rel(t: Any, origin: float | None) -> float | None:
     return round(float(t) - origin, 6)
 
 
-def _robots(run: TeamRun, stopped: dict[str, str]) -> tuple[dict[str, Any], dict[str, Any]]:
+def _robots(plan: Plan, run: RunRecord) -> tuple[dict[str, Any], dict[str, Any]]:
     """Per-robot entries (without estimates) and the per-robot log stats."""
-    doomed = run.plan.doomed()
+    doomed = plan.schedule.doomed()
+    stopped = run.stopped
     robots: dict[str, Any] = {}
     stats: dict[str, report.LogStats] = {}
-    for rid in run.topology.ids:
-        st = stats[rid] = report.log_stats(report.read_log(run.dir.robot_log(rid)))
-        child = run.sup.children.get(rid)
+    for rid in plan.topology.ids:
+        st = stats[rid] = report.log_stats(report.read_log(run.run_dir.robot_log(rid)))
+        child = run.processes.get(rid)
         res = run.results.get(rid)
         final = st.final or {}
         finished = (res is not None and res.status == "done") or final.get("status") == "done"
@@ -63,18 +106,20 @@ def _robots(run: TeamRun, stopped: dict[str, str]) -> tuple[dict[str, Any], dict
             "ready_s": _rel(st.ready_time, run.t0_epoch),
             "round_ms_median": report.median(st.round_ms),
             "rss_mb": None if rss is None else round(rss / 2**20, 1),
-            "remote": rid in run.remote,
-            "log": str(run.dir.robot_log(rid)),
-            "output": str(run.dir.robot_output(rid)),
+            "remote": rid in plan.remote,
+            "log": str(run.run_dir.robot_log(rid)),
+            "output": str(run.run_dir.robot_output(rid)),
             "command": run.commands.get(rid, []),
         }
     return robots, stats
 
 
-def _estimates(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any]) -> float | None:
+def _estimates(
+    plan: Plan, run: RunRecord, robots: dict[str, Any], stats: dict[str, Any]
+) -> float | None:
     """Fill each robot's estimate; for a global model apply the readout; the team estimate."""
     done = [rid for rid, r in robots.items() if r["status"] == "done"]
-    if run.weights.config.readout == "global":
+    if plan.weights.config.readout == "global":
         states = []
         for rid in done:  # the result message, or the final record's copy of h(T)
             res, final = run.results.get(rid), stats[rid].final or {}
@@ -84,7 +129,7 @@ def _estimates(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any]) -> f
                 states.append(np.asarray(final["state"], dtype=np.float64))
         if not states:
             return None
-        team = NumpyGNN(run.weights).readout_global(states)
+        team = NumpyGNN(plan.weights).readout_global(states)
         for rid in done:
             robots[rid]["estimate"] = team
         return team
@@ -95,7 +140,9 @@ def _estimates(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any]) -> f
     return None
 
 
-def _agreed(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any], truth: float) -> dict:
+def _agreed(
+    plan: Plan, run: RunRecord, robots: dict[str, Any], stats: dict[str, Any], truth: float
+) -> dict[str, Any]:
     """Each robot's agreed team estimate (result message, else final record) and the team's
     agreement: the spread between robots and the MAE of the agreed estimates."""
     for rid, r in robots.items():
@@ -107,7 +154,7 @@ def _agreed(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any], truth: 
         r["agreed_error"] = None if r["agreed"] is None else r["agreed"] - truth
     vals = [r["agreed"] for r in robots.values() if r["agreed"] is not None]
     return {
-        "rounds": run.options.agree_rounds,
+        "rounds": plan.options.agree_rounds,
         "robots": len(vals),
         "estimate": float(np.mean(vals)) if vals else None,
         "spread": float(max(vals) - min(vals)) if vals else None,
@@ -115,10 +162,10 @@ def _agreed(run: TeamRun, robots: dict[str, Any], stats: dict[str, Any], truth: 
     }
 
 
-def _faults(run: TeamRun, stats: dict[str, Any]) -> list[dict[str, Any]]:
+def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str, Any]]:
     out = []
-    for k, fault in enumerate(run.plan.faults):
-        fired = [dict(e) for e in run.injector.fired if e["fault"] == k]
+    for k, fault in enumerate(plan.faults):
+        fired = [dict(e) for e in run.fired if e["fault"] == k]
         robot = getattr(fault, "robot", None)
         for rec in stats[robot].faults if robot in stats else []:
             if _HOOK_EVENTS.get(str(rec.get("fault"))) == fault.kind:
@@ -135,17 +182,20 @@ def _faults(run: TeamRun, stats: dict[str, Any]) -> list[dict[str, Any]]:
         if isinstance(fault, (Drop, Partition)):
             # credited from the receivers' logs: the (sender, round) of each injected drop
             # that falls under this fault's own rules, not every injected drop
-            n, receivers = run.plan.credited_drops(
+            n, receivers = plan.schedule.credited_drops(
                 k, {rid: st.injected for rid, st in stats.items()}
             )
             event = f"{n} state(s) dropped at {len(receivers)} receiving robot(s)"
             fired.append({"fault": k, "robot": ",".join(receivers), "event": event, "dropped": n})
         if isinstance(fault, Delay) and fault.robot in run.commands:
-            flags = run.plan.agent_flags(fault.robot)
-            at = flags.index("--delay-ms")
-            hook = flags[at : at + (4 if "--delay-jitter-ms" in flags[at:] else 2)]
-            event = f"agent started with {' '.join(hook)}"
-            fired.append({"fault": k, "robot": fault.robot, "event": event, "round": fault.start})
+            hooks = plan.schedule.hooks[fault.robot]
+            assert hooks.delay_ms is not None
+            event = f"agent started with --delay-ms {hooks.delay_ms.to_text()}"
+            if hooks.delay_jitter_ms:
+                event += f" --delay-jitter-ms {hooks.delay_jitter_ms:g}"
+            fired.append(
+                {"fault": k, "robot": fault.robot, "event": event, "round": fault.from_round}
+            )
         fired.sort(key=lambda e: (e.get("time_s") is None, e.get("time_s") or 0.0))
         out.append(
             {
@@ -153,28 +203,28 @@ def _faults(run: TeamRun, stats: dict[str, Any]) -> list[dict[str, Any]]:
                 "kind": fault.kind,
                 "fault": fault_to_dict(fault),
                 "description": fault.describe(),
-                "plan": run.plan.lines[k],
+                "plan": plan.lines[k],
                 "fired": fired,
             }
         )
     return out
 
 
-def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
-    """The whole summary.json of ``run`` (see orchestrator/report.py for its fields)."""
-    topo = run.topology
-    robots, stats = _robots(run, stopped)
-    team_estimate = _estimates(run, robots, stats)
+def build_summary(plan: Plan, run: RunRecord) -> Summary:
+    """The whole summary.json of a run (see orchestrator/report.py for its fields)."""
+    topo = plan.topology
+    robots, stats = _robots(plan, run)
+    team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
-    agreement = _agreed(run, robots, stats, truth)
-    env = envelope.check(topo, run.weights)
+    agreement = _agreed(plan, run, robots, stats, truth)
+    env = plan.envelope()
     errs, mae = report.errors({r: v["estimate"] for r, v in robots.items()}, truth)
     for rid, e in errs.items():
         robots[rid]["error"] = e
     statuses = {rid: r["status"] for rid, r in robots.items()}
     status = report.run_status(
         statuses,
-        run.plan.doomed(),
+        plan.schedule.doomed(),
         interrupted=run.interrupted,
         started=run.t_start is not None,
         timed_out=run.timed_out,
@@ -191,15 +241,15 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
     rss = [r["rss_mb"] for r in robots.values() if r["rss_mb"] is not None]
     t = run
     end = t.t_end or time.monotonic()
-    w = run.weights.config
+    w = plan.weights.config
     return Summary(
         {
             "format": report.SUMMARY_FORMAT,
             "version": report.SUMMARY_VERSION,
-            "run_id": run.run_id,
+            "run_id": plan.run_id,
             "status": status,
             "exit_status": report.EXIT_STATUS[status],
-            "run_dir": str(run.dir.root),
+            "run_dir": str(run.run_dir.root),
             "topology": {
                 "name": topo.name,
                 "file": topo.source,
@@ -207,17 +257,17 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
                 "links": len(topo.links),
             },
             "weights": {
-                "file": str(run.options.weights),
+                "file": str(plan.options.weights),
                 "readout": w.readout,
                 "steps": w.steps,
-                "auto": run.weights_choice,  # why --weights auto chose this file (or null)
+                "auto": plan.weights_choice,  # why --weights auto chose this file (or null)
             },
             "options": {
-                "period_ms": run.options.period_ms,
-                "round_timeout_ms": run.options.round_timeout_ms,
-                "seed": run.options.seed,
-                "agree_rounds": run.options.agree_rounds,
-                "router": run.router_endpoint,
+                "period_ms": plan.options.period_ms,
+                "round_timeout_ms": plan.options.round_timeout_ms,
+                "seed": plan.options.seed,
+                "agree_rounds": plan.options.agree_rounds,
+                "router": run.router,
             },
             "true_lambda2": truth,
             "surviving": {
@@ -238,7 +288,7 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
                 "reasons": env["reasons"],
                 "trained_on": env["trained_on"],
             },
-            "faults": _faults(run, stats),
+            "faults": _faults(plan, run, stats),
             "dropped": dropped,
             "timings": {
                 "spawn_s": None if t.t_spawned is None else t.t_spawned - t.t_created,
@@ -251,7 +301,7 @@ def build_summary(run: TeamRun, stopped: dict[str, str]) -> Summary:
                 "rss_mb_mean": sum(rss) / len(rss) if rss else None,
                 "rss_mb_max": max(rss) if rss else None,
             },
-            "leftover_pids": run.sup.leftover(),
+            "leftover_pids": run.leftover,
             "picture": None,
             "robots": robots,
         }

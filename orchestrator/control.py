@@ -17,20 +17,20 @@ from typing import Any
 import zenoh
 
 from agent import keys, wire
+from agent.config import LEASE_MS
+from agent.transport import KEEP_ALIVE
 
-LEASE_MS = 1000
-KEEP_ALIVE = 4
 
-
-def router_config(listen: str) -> zenoh.Config:
-    """Router on ``listen``: multicast scouting off, no scouting delay, short lease."""
+def router_config(listen: str, lease_ms: int = LEASE_MS) -> zenoh.Config:
+    """Router on ``listen``: multicast scouting off, no scouting delay, the run's lease
+    (``--lease-ms``, the same as every agent's) with the agents' keep-alive."""
     conf = zenoh.Config()
     for key, value in (
         ("mode", "router"),
         ("listen/endpoints", [listen]),
         ("scouting/multicast/enabled", False),
         ("scouting/delay", 0),
-        ("transport/link/tx/lease", LEASE_MS),
+        ("transport/link/tx/lease", lease_ms),
         ("transport/link/tx/keep_alive", KEEP_ALIVE),
     ):
         conf.insert_json5(key, json.dumps(value))
@@ -43,9 +43,10 @@ class Control:
     is shared with the main thread, so a Ctrl-C (a KeyboardInterrupt anywhere in the main
     thread) can never leave one held and hang the zenoh threads and the close."""
 
-    def __init__(self, run_id: str, listen: str) -> None:
+    def __init__(self, run_id: str, listen: str, lease_ms: int = LEASE_MS) -> None:
         self.run_id = run_id
         self.listen = listen
+        self.lease_ms = lease_ms
         self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -58,7 +59,7 @@ class Control:
         self._start_token: Any = None
 
     def open(self) -> Control:
-        self._session = zenoh.open(router_config(self.listen))
+        self._session = zenoh.open(router_config(self.listen, self.lease_ms))
         run = self.run_id
         live = self._session.liveliness()
         self._handles = [

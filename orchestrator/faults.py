@@ -72,8 +72,8 @@ class Delay:
     robot: str
     ms: float
     jitter: float = 0.0
-    start: int = 0
-    until: int | None = None
+    from_round: int = 0
+    until_round: int | None = None
 
     def describe(self) -> str:
         jit = f" +- {self.jitter:g}" if self.jitter else ""
@@ -88,8 +88,8 @@ class Drop:
     p: float
     robot: str | None = None
     link: tuple[str, str] | None = None
-    start: int = 0
-    until: int | None = None
+    from_round: int = 0
+    until_round: int | None = None
 
     def describe(self) -> str:
         if self.link is not None:
@@ -107,8 +107,8 @@ class Partition:
 
     kind: ClassVar[str] = "partition"
     groups: tuple[tuple[str, ...], ...]
-    start: int = 0
-    until: int | None = None
+    from_round: int = 0
+    until_round: int | None = None
 
     def describe(self) -> str:
         gs = " | ".join(",".join(g) for g in self.groups)
@@ -117,14 +117,15 @@ class Partition:
 
 Fault = Kill | Stall | Delay | Drop | Partition
 KINDS: dict[str, type[Fault]] = {c.kind: c for c in (Kill, Stall, Delay, Drop, Partition)}
-# File/flag key -> dataclass field, where they differ ("from" is a Python keyword).
-_ALIASES = {"from": "start"}
+# File/flag key -> dataclass field, where they differ ("from" is a Python keyword); the
+# fields' names are the ones of the agent's rules (agent/faults.py), one convention end to end.
+_ALIASES = {"from": "from_round", "until": "until_round"}
 _FIELD_NAMES = {v: k for k, v in _ALIASES.items()}
 
 
 def _span(f: Delay | Drop | Partition) -> str:
-    end = "the end" if f.until is None else f"round {f.until - 1}"
-    return f"from round {f.start} to {end}"
+    end = "the end" if f.until_round is None else f"round {f.until_round - 1}"
+    return f"from round {f.from_round} to {end}"
 
 
 def _robot(value: Any, key: str, allow_every: bool = False) -> str:
@@ -183,7 +184,7 @@ def _convert(kind: str, key: str, value: Any) -> Any:
         if not isinstance(raw, (list, tuple)) or not raw:
             raise FaultError(f"groups={value!r}: expected groups such as 0:1:2/3:4:5")
         return tuple(_ids(g, key) for g in raw)
-    if key in ("round", "start", "until"):
+    if key in ("round", "from_round", "until_round"):
         return _round(value, _FIELD_NAMES.get(key, key))
     if key == "p":
         p = _number(value, key, percent=True)
@@ -219,7 +220,7 @@ def make_fault(kind: str, items: Mapping[str, Any]) -> Fault:
         raise FaultError(f"{kind}: give exactly one of round=R or time=SECONDS")
     if kind == "drop" and ("robot" in kw) == ("link" in kw):
         raise FaultError("drop: give exactly one of robot=ID (or robot=*) or link=A:B")
-    start, until = kw.get("start", 0), kw.get("until")
+    start, until = kw.get("from_round", 0), kw.get("until_round")
     if until is not None and until <= start:
         raise FaultError(f"{kind}: until={until} must be after from={start}")
     return cls(**kw)
@@ -248,7 +249,7 @@ def fault_to_dict(fault: Fault) -> dict[str, Any]:
     out: dict[str, Any] = {"kind": fault.kind}
     for f in fields(fault):
         value = getattr(fault, f.name)
-        if value is None or (f.name in ("start", "jitter") and value == 0):
+        if value is None or (f.name in ("from_round", "jitter") and value == 0):
             continue
         if isinstance(value, tuple):
             value = [list(v) if isinstance(v, tuple) else v for v in value]

@@ -1,14 +1,21 @@
-"""The one place faults act: agent hook flags at spawn, and signals sent during the run.
+"""The one place faults act: agent hooks at spawn, and signals sent during the run.
 
-kill  at round r   agent --exit-at-round r (it SIGKILLs itself at the start of round r)
+`FaultSchedule` turns (faults, topology, T) into data: per robot the `Hooks` its
+`AgentConfig` gets (agent/faults.py rules, no flag strings), the signals the orchestrator
+sends, and per fault the rules it owns (so its effect is credited to it). Round ranges are
+half-open everywhere, ``from_round`` .. ``until_round`` - 1 (agent/faults.py); a fault
+without ``until`` lasts to the last model round, T - 1 (the agreement rounds after it are
+not affected).
+
+kill  at round r   hook exit_at_round r (the agent SIGKILLs itself at the start of round r)
 kill  at time t    SIGKILL from the orchestrator t s after the start signal
-stall at round r   agent --stop-at-round r (it SIGSTOPs itself); SIGCONT d ms after the
+stall at round r   hook stop_at_round r (it SIGSTOPs itself); SIGCONT d ms after the
                    orchestrator sees it stopped
 stall at time t    SIGSTOP t s after the start, SIGCONT d ms later
-delay              agent --delay-ms D:R0:R1 [--delay-jitter-ms J] (its outgoing states)
-drop               agent --drop FROM:P:R0:R1 (R1 inclusive) on the receiving end; a link
+delay              hook delay_ms DelayRule(D, from, until) [delay_jitter_ms J] (outgoing)
+drop               hook drop DropRule(sender, P, from, until) on the receiving end; a link
                    gets it on both ends
-partition          --drop FROM:1:R0:R1 on both ends of every link across the cut
+partition          DropRule(sender, 1, from, until) on both ends of every link across the cut
 """
 
 from __future__ import annotations
@@ -16,9 +23,11 @@ from __future__ import annotations
 import signal
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+from agent.config import AgentConfig
+from agent.faults import DelayRule, DropRule
 from orchestrator.faults import EVERY, Delay, Drop, Fault, FaultError, Kill, Partition, Stall
 from orchestrator.procstate import is_frozen
 from orchestrator.supervisor import Child
@@ -36,24 +45,44 @@ class SignalAction:
     resume_ms: float | None = None  # stall: SIGCONT this long after it is seen stopped
 
 
+@dataclass(frozen=True)
+class Hooks:
+    """The fault hooks one robot is started with (fields of the same name in AgentConfig)."""
+
+    exit_at_round: int | None = None
+    stop_at_round: int | None = None
+    delay_ms: DelayRule | None = None
+    delay_jitter_ms: float = 0.0
+    drop: tuple[DropRule, ...] = ()
+
+    def apply(self, cfg: AgentConfig) -> AgentConfig:
+        return replace(
+            cfg,
+            exit_at_round=self.exit_at_round,
+            stop_at_round=self.stop_at_round,
+            delay_ms=self.delay_ms,
+            delay_jitter_ms=self.delay_jitter_ms,
+            drop=self.drop,
+        )
+
+
 @dataclass
-class FaultPlan:
-    """Faults checked against a topology and T, turned into agent flags and signal actions."""
+class FaultSchedule:
+    """Faults checked against a topology and T, turned into hooks and signal actions."""
 
     faults: tuple[Fault, ...]
     topology: Topology
     steps: int
-    flags: dict[str, list[str]] = field(default_factory=dict)
+    hooks: dict[str, Hooks] = field(default_factory=dict)
     actions: list[SignalAction] = field(default_factory=list)
     lines: list[str] = field(default_factory=list)
-    #: per drop or partition fault (by index): its (receiver, sender, first, last) rules,
-    #: rounds inclusive, so its effect can be credited to it from the receivers' logs
-    drop_rules: dict[int, list[tuple[str, str, int, int]]] = field(default_factory=dict)
+    #: per drop or partition fault (by index): its (receiver, rule) pairs, so its effect can
+    #: be credited to it from the receivers' logs
+    drop_rules: dict[int, list[tuple[str, DropRule]]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.flags = {rid: [] for rid in self.topology.ids}
+        self.hooks = {rid: Hooks() for rid in self.topology.ids}
         for k, fault in enumerate(self.faults):
-            self._k = k
             self._check(fault)
             self.lines.append(f"[{k}] {fault.describe()}: {self._apply(k, fault)}")
         remote = sorted(self.signalled() & self.topology.remote())
@@ -62,10 +91,6 @@ class FaultPlan:
                 f"robot(s) {remote} run on other hosts: the orchestrator cannot signal them"
             )
 
-    def agent_flags(self, robot: str) -> list[str]:
-        """The hook flags robot ``robot`` is started with."""
-        return list(self.flags.get(robot, []))
-
     def signalled(self) -> set[str]:
         """Robots the orchestrator may signal during the run (they must be local)."""
         return {a.robot for a in self.actions}
@@ -73,6 +98,12 @@ class FaultPlan:
     def doomed(self) -> set[str]:
         """Robots a kill fault takes out of the team."""
         return {f.robot for f in self.faults if isinstance(f, Kill)}
+
+    def stall_ms(self) -> float:
+        return sum(f.ms for f in self.faults if isinstance(f, Stall))
+
+    def delay_ms(self) -> float:
+        return max([f.ms for f in self.faults if isinstance(f, Delay)] + [0.0])
 
     # -- checks ---------------------------------------------------------------------------
     def _robot(self, rid: str, what: str) -> None:
@@ -90,9 +121,9 @@ class FaultPlan:
             self._round(f.round, what)
         elif isinstance(f, Delay):
             self._robot(f.robot, what)
-            self._round(f.start, what)
+            self._round(f.from_round, what)
         elif isinstance(f, Drop):
-            self._round(f.start, what)
+            self._round(f.from_round, what)
             if f.link is not None:
                 for end in f.link:
                     self._robot(end, what)
@@ -102,7 +133,7 @@ class FaultPlan:
                 assert f.robot is not None
                 self._robot(f.robot, what)
         elif isinstance(f, Partition):
-            self._round(f.start, what)
+            self._round(f.from_round, what)
             seen: set[str] = set()
             for g in f.groups:
                 for rid in g:
@@ -112,12 +143,19 @@ class FaultPlan:
                     seen.add(rid)
 
     # -- effects --------------------------------------------------------------------------
-    def _drop(self, receiver: str, sender: str, p: float, start: int, until: int | None) -> str:
-        last = self.steps - 1 if until is None else until - 1
-        flag = f"{sender}:{p:g}:{start}:{last}"
-        self.flags[receiver] += ["--drop", flag]
-        self.drop_rules.setdefault(self._k, []).append((receiver, sender, start, last))
-        return flag
+    def _until(self, until: int | None) -> int:
+        """A fault without ``until`` ends with the model rounds (round T - 1 is the last)."""
+        return self.steps if until is None else until
+
+    def _hook(self, rid: str, **changes: Any) -> None:
+        self.hooks[rid] = replace(self.hooks[rid], **changes)
+
+    def _drop(
+        self, k: int, receiver: str, sender: str, p: float, start: int, until: int | None
+    ) -> None:
+        rule = DropRule(sender, p, start, self._until(until))
+        self._hook(receiver, drop=(*self.hooks[receiver].drop, rule))
+        self.drop_rules.setdefault(k, []).append((receiver, rule))
 
     def credited_drops(
         self, k: int, injected: Mapping[str, Iterable[Sequence[Any]]]
@@ -125,12 +163,12 @@ class FaultPlan:
         """(states dropped by fault k, its receivers that dropped any) from each receiver's
         logged injected drops ``[sender, round]`` (docs/protocol.md, round record)."""
         total, receivers = 0, []
-        for receiver in dict.fromkeys(r for r, _, _, _ in self.drop_rules.get(k, [])):
-            rules = [(s, a, b) for r, s, a, b in self.drop_rules[k] if r == receiver]
+        for receiver in dict.fromkeys(r for r, _ in self.drop_rules.get(k, [])):
+            rules = [rule for r, rule in self.drop_rules[k] if r == receiver]
             n = sum(
                 1
                 for sender, rnd in injected.get(receiver, [])
-                if any(sender == s and a <= rnd <= b for s, a, b in rules)
+                if any(rule.applies(sender, rnd) for rule in rules)
             )
             if n:
                 total += n
@@ -140,9 +178,9 @@ class FaultPlan:
     def _apply(self, k: int, f: Fault) -> str:
         if isinstance(f, Kill):
             if f.round is not None:
-                if "--exit-at-round" in self.flags[f.robot]:
+                if self.hooks[f.robot].exit_at_round is not None:
                     raise FaultError(f"kill: robot {f.robot!r} is killed at two rounds")
-                self.flags[f.robot] += ["--exit-at-round", str(f.round)]
+                self._hook(f.robot, exit_at_round=f.round)
                 return f"agent {f.robot} --exit-at-round {f.round}"
             self.actions.append(SignalAction(k, f.robot, "SIGKILL", time=f.time))
             return f"orchestrator SIGKILLs {f.robot} at t = {f.time} s"
@@ -152,9 +190,7 @@ class FaultPlan:
                 # one SIGCONT would end both: overlapping stalls cannot be composed by signals
                 raise FaultError(f"stall: robot {f.robot!r} has two stalls (one per robot)")
             if f.round is not None:
-                if "--stop-at-round" in self.flags[f.robot]:
-                    raise FaultError(f"stall: robot {f.robot!r} has two stalls at a round")
-                self.flags[f.robot] += ["--stop-at-round", str(f.round)]
+                self._hook(f.robot, stop_at_round=f.round)
                 self.actions.append(SignalAction(k, f.robot, "SIGSTOP", resume_ms=f.ms))
                 return (
                     f"agent {f.robot} --stop-at-round {f.round}; orchestrator SIGCONTs it "
@@ -163,14 +199,12 @@ class FaultPlan:
             self.actions.append(SignalAction(k, f.robot, "SIGSTOP", time=f.time, resume_ms=f.ms))
             return f"orchestrator SIGSTOPs {f.robot} at t = {f.time} s, SIGCONT {f.ms:g} ms later"
         if isinstance(f, Delay):
-            if "--delay-ms" in self.flags[f.robot]:
+            if self.hooks[f.robot].delay_ms is not None:
                 raise FaultError(f"delay: robot {f.robot!r} is delayed twice (one hook each)")
-            last = self.steps - 1 if f.until is None else f.until - 1
-            flags = ["--delay-ms", f"{f.ms:g}:{f.start}:{last}"]
-            if f.jitter:
-                flags += ["--delay-jitter-ms", f"{f.jitter:g}"]
-            self.flags[f.robot] += flags
-            return f"agent {f.robot} {' '.join(flags)}"
+            rule = DelayRule(f.ms, f.from_round, self._until(f.until_round))
+            self._hook(f.robot, delay_ms=rule, delay_jitter_ms=f.jitter)
+            jitter = f" --delay-jitter-ms {f.jitter:g}" if f.jitter else ""
+            return f"agent {f.robot} --delay-ms {rule.to_text()}{jitter}"
         if isinstance(f, Drop):
             pairs: list[tuple[str, str]]
             if f.link is not None:
@@ -180,7 +214,7 @@ class FaultPlan:
                 receivers = self.topology.ids if f.robot == EVERY else (str(f.robot),)
                 pairs = [(r, s) for r in receivers for s in self.topology.neighbors(r)]
             for receiver, sender in pairs:
-                self._drop(receiver, sender, f.p, f.start, f.until)
+                self._drop(k, receiver, sender, f.p, f.from_round, f.until_round)
             return f"--drop on {len(pairs)} receiving end(s)"
         assert isinstance(f, Partition)
         groups = [set(g) for g in f.groups]
@@ -189,11 +223,11 @@ class FaultPlan:
             groups.append(rest)
         if len(groups) < 2:
             raise FaultError("partition: needs at least two groups")
-        side = {rid: k for k, g in enumerate(groups) for rid in g}
+        side = {rid: i for i, g in enumerate(groups) for rid in g}
         cut = [(a, b) for a, b in self.topology.links if side[a] != side[b]]
         for a, b in cut:
-            self._drop(a, b, 1.0, f.start, f.until)
-            self._drop(b, a, 1.0, f.start, f.until)
+            self._drop(k, a, b, 1.0, f.from_round, f.until_round)
+            self._drop(k, b, a, 1.0, f.from_round, f.until_round)
         return f"--drop p=1 on both ends of {len(cut)} link(s) across the cut"
 
 
@@ -202,7 +236,7 @@ class Injector:
 
     def __init__(
         self,
-        plan: FaultPlan,
+        plan: FaultSchedule,
         children: Mapping[str, Child],
         clock: Callable[[], float] = time.monotonic,
     ) -> None:

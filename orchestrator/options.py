@@ -6,7 +6,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agent.config import AGREE_ROUNDS, MAX_AGREE_ROUNDS
+from agent.config import AGREE_ROUNDS, LEASE_MS, MAX_AGREE_ROUNDS, ROUND_TIMEOUT_MS
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 #: the general model (issue 10): trained on teams of 4-100 robots of three families
@@ -46,7 +46,8 @@ class RunOptions:
         },
     )
     round_timeout_ms: float = field(
-        default=2000.0, metadata={"help": "round deadline: neighbours not heard are skipped"}
+        default=ROUND_TIMEOUT_MS,
+        metadata={"help": "round deadline: neighbours not heard are skipped"},
     )
     ready_timeout_s: float | None = field(
         default=None, metadata={"help": "give up if not all ready by then (default 20 + N/2 s)"}
@@ -59,7 +60,9 @@ class RunOptions:
     )
     int_timeout_s: float = field(default=2.0, metadata={"help": "SIGINT -> SIGTERM after this"})
     term_timeout_s: float = field(default=2.0, metadata={"help": "SIGTERM -> SIGKILL after this"})
-    lease_ms: int = field(default=1000, metadata={"help": "zenoh lease of every process"})
+    lease_ms: int = field(
+        default=LEASE_MS, metadata={"help": "zenoh lease of every process (router included)"}
+    )
     seed: int | None = field(
         default=None,
         metadata={"help": "run seed (default 0): drop coins, delay jitter, random inputs"},

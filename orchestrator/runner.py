@@ -18,26 +18,22 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from dataclasses import replace
+from collections.abc import Iterator
 from pathlib import Path
 
-from agent import keys, wire
-from agent.config import AgentConfig
-from agent.weights import Weights, load_weights
-from orchestrator import envelope, report
-from orchestrator.assemble import build_summary
+from agent import wire
+from orchestrator import report
+from orchestrator.assemble import ProcessRecord, RunRecord, build_summary
 from orchestrator.control import Control
-from orchestrator.faults import Delay, Fault, Stall, fault_to_dict
-from orchestrator.inject import FaultPlan, Injector
-from orchestrator.options import RunOptions
+from orchestrator.faults import fault_to_dict
+from orchestrator.inject import Injector
+from orchestrator.plan import Plan
 from orchestrator.plot import draw
 from orchestrator.ports import PortPool
 from orchestrator.progress import Progress
-from orchestrator.rundir import RunDir, new_run_id
+from orchestrator.rundir import RunDir
 from orchestrator.summary import Summary
 from orchestrator.supervisor import Supervisor
-from orchestrator.topology import Topology
 
 
 @contextlib.contextmanager
@@ -54,130 +50,36 @@ def _signals_ignored() -> Iterator[None]:
             signal.signal(sig, handler)
 
 
-def dials(topology: Topology, rid: str, remote: set[str]) -> list[str]:
-    """Neighbours ``rid`` dials: on each link the robot listed later dials the earlier one
-    (it is started later, so its peer is already listening), except that the local end of a
-    link to a robot on another host dials (remote robots cannot reach a loopback endpoint)."""
-    index = {r: k for k, r in enumerate(topology.ids)}
-    out = []
-    for n in topology.neighbors(rid):
-        if (rid in remote) != (n in remote):
-            if n in remote:
-                out.append(n)
-        elif index[n] < index[rid]:
-            out.append(n)
-    return out
-
-
-def agent_argv(
-    topology: Topology,
-    rid: str,
-    *,
-    run_id: str,
-    options: RunOptions,
-    endpoints: dict[str, str],
-    router: str,
-    log: Path,
-    flags: Sequence[str] = (),
-    remote: set[str] | None = None,
-    ready_timeout_s: float = 30.0,
-    parent_pid: int | None = None,
-) -> list[str]:
-    """The `python -m agent` command line of one robot (docs/protocol.md, agent flags),
-    written by `AgentConfig.to_argv` (the one writer of agent flags), then the fault plan's
-    hook flags and any extra ``agent_args``."""
-    o = options
-    dial = [endpoints[n] for n in dials(topology, rid, remote or set())]
-    cfg = AgentConfig(
-        id=rid,
-        neighbors=topology.neighbors(rid),
-        weights=str(Path(o.weights).resolve()),
-        run_id=run_id,
-        log=str(log),
-        mode="peer",
-        listen=(endpoints[rid],),
-        connect=(*dial, router),
-        lease_ms=o.lease_ms,
-        round_timeout_ms=float(o.round_timeout_ms),
-        period_ms=float(o.period_ms),
-        ready_timeout_s=float(ready_timeout_s),
-        seed=o.seed if o.seed is not None else 0,
-        agree_rounds=o.agree_rounds,
-        # spawned by this orchestrator: it watches it and ends when it dies
-        parent_pid=parent_pid if remote is None or rid not in remote else None,
-    )
-    argv = [*o.agent_command, *cfg.to_argv()]
-    return argv + list(flags) + list(o.agent_args)
-
-
-#: proportional memory (PSS) of one `python -m agent` process, measured on this machine kind
-#: (issue 15: about 34 MB each at 100 robots; RSS 42-46 MB, of it 18 MB private)
-AGENT_PSS_MB = 34.0
-
-
-def available_mb() -> float | None:
-    """MemAvailable from /proc/meminfo, in MB (None where there is no such file)."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
-
-
-def check_memory(robots: int, per_robot_mb: float = AGENT_PSS_MB) -> None:
-    """Refuse (ValueError, one line) a team whose agents would not fit in memory."""
-    free = available_mb()
-    need = robots * per_robot_mb
-    if free is not None and need > free:
-        raise ValueError(
-            f"{robots} local robots need about {need:.0f} MB ({per_robot_mb:g} MB each), but "
-            f"only {free:.0f} MB are available: run fewer robots here (start some by hand "
-            "on other hosts: an 'endpoint' in the topology)"
-        )
-
-
 class TeamRun:
-    """A team being run; see the module docstring for the life cycle."""
+    """A team being run from its `Plan`; see the module docstring for the life cycle."""
 
-    def __init__(
-        self, topology: Topology, faults: Sequence[Fault], options: RunOptions | None = None
-    ) -> None:
+    def __init__(self, plan: Plan) -> None:
         self.t_created = time.monotonic()
-        self.topology = topology
-        options = (options or RunOptions()).validate()
-        check_memory(len(topology) - len(topology.remote()))
-        chosen, self.weights_choice = envelope.resolve(options.weights, topology)
-        self.options = options = replace(options, weights=chosen)
-        self.weights: Weights = load_weights(options.weights)
-        self.steps = self.weights.config.steps
-        self.plan = FaultPlan(tuple(faults), topology, self.steps)
-        self.remote = topology.remote()
-        run_id = options.run_id or new_run_id(topology.name or "team")
-        keys.check_id(run_id, "run id")
-        self.dir = RunDir.create(options.runs_dir, run_id)
-        self.run_id = run_id
-        self.sup = Supervisor(die_with_parent=options.die_with_parent)
-        self.injector = Injector(self.plan, self.sup.children)
+        self.plan = plan
+        self.topology = plan.topology
+        self.options = plan.options
+        self.run_id = plan.run_id
+        self.steps = plan.steps
+        self.remote = plan.remote
+        self.dir = RunDir.create(plan.options.runs_dir, plan.run_id)
+        self.sup = Supervisor(die_with_parent=plan.options.die_with_parent)
+        self.injector = Injector(plan.schedule, self.sup.children)
         self.control: Control | None = None
-        self.progress = Progress(options.progress)
+        self.progress = Progress(plan.options.progress)
         self.endpoints: dict[str, str] = {}
         self.router_endpoint = ""
         self.commands: dict[str, list[str]] = {}
         self.summary: Summary | None = None
         self.rss_max: dict[str, int] = {}
+        self._rss_at = 0.0
         self.t_spawned = self.t_ready = self.t_start = self.t_end = None  # type: float | None
-        self.never_ready: set[str] = set()
-        self.ready_seen: set[str] = set()
-        self.results: dict[str, wire.Result] = {}
         self.t0_epoch = time.time()
         self.start_epoch: float | None = None
         self.interrupted = self.timed_out = False
-        self.dir.write_json(self.dir.topology, topology.to_dict())
+        self.dir.write_json(self.dir.topology, plan.topology.to_dict())
         self.dir.write_json(
             self.dir.faults,
-            {"faults": [fault_to_dict(f) for f in faults], "plan": self.plan.lines},
+            {"faults": [fault_to_dict(f) for f in plan.faults], "plan": plan.lines},
         )
 
     # -- life cycle -----------------------------------------------------------------------
@@ -190,7 +92,9 @@ class TeamRun:
                 port = pool.reserve()
                 self.router_endpoint = f"tcp/127.0.0.1:{port}"
                 pool.release(port)
-            self.control = Control(self.run_id, self.router_endpoint).open()
+            self.control = Control(
+                self.run_id, self.router_endpoint, lease_ms=self.options.lease_ms
+            ).open()
             ports: dict[str, int] = {}
             for r in self.topology.robots:
                 if r.endpoint is not None:
@@ -211,19 +115,12 @@ class TeamRun:
             print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
 
     def agent_argv(self, rid: str) -> list[str]:
-        """The command line of robot ``rid``."""
-        return agent_argv(
-            self.topology,
+        """The command line of robot ``rid`` (the plan writes it)."""
+        return self.plan.agent_argv(
             rid,
-            run_id=self.run_id,
-            options=self.options,
             endpoints=self.endpoints,
             router=self.router_endpoint,
             log=self.dir.robot_log(rid).resolve(),
-            flags=self.plan.agent_flags(rid),
-            remote=self.remote,
-            ready_timeout_s=self._ready_timeout() + 10,
-            parent_pid=os.getpid(),
         )
 
     def _env(self) -> dict[str, str]:
@@ -233,7 +130,7 @@ class TeamRun:
         return env
 
     def _ready_timeout(self) -> float:
-        return self.options.ready_timeout(len(self.topology))
+        return self.plan.ready_timeout()
 
     def _ctl(self) -> Control:
         if self.control is None:
@@ -280,10 +177,7 @@ class TeamRun:
         if self.t_start is None:
             self.start()
         assert self.t_start is not None
-        stall_ms = sum(f.ms for f in self.plan.faults if isinstance(f, Stall))
-        delay_ms = max([f.ms for f in self.plan.faults if isinstance(f, Delay)] + [0.0])
-        rounds = self.steps + min(self.options.agree_rounds, len(self.topology))
-        budget = timeout or self.options.run_timeout(rounds, stall_ms, delay_ms)
+        budget = timeout or self.plan.run_timeout()
         deadline, grace_until = self.t_start + budget, None
         try:
             while True:
@@ -346,12 +240,14 @@ class TeamRun:
         with _signals_ignored():
             self.injector.close()
             stopped = self.stop()
+            ready_seen: set[str] = set()
+            results: dict[str, wire.Result] = {}
             if self.control is not None:
-                self.ready_seen = self.control.seen_ready()
-                self.results = self.control.snapshot()[3]
+                ready_seen = self.control.seen_ready()
+                results = self.control.snapshot()[3]
                 self.control.close()
             self.progress.close()
-            self.summary = build_summary(self, stopped)
+            self.summary = build_summary(self.plan, self._record(stopped, ready_seen, results))
             self.summary.path = report.write_summary(self.dir.summary, self.summary)
         return self.summary
 
@@ -369,9 +265,38 @@ class TeamRun:
             report.write_summary(self.dir.summary, s)
         return path
 
+    def _record(
+        self, stopped: dict[str, str], ready_seen: set[str], results: dict[str, wire.Result]
+    ) -> RunRecord:
+        """What happened: the processes, results, signals and times (for the summary)."""
+        return RunRecord(
+            run_dir=self.dir,
+            router=self.router_endpoint,
+            commands=dict(self.commands),
+            processes={
+                c.name: ProcessRecord(c.pid, c.returncode, c.exit_signal)
+                for c in self.sup.children.values()
+            },
+            stopped=stopped,
+            results=results,
+            ready_seen=ready_seen,
+            rss_max=dict(self.rss_max),
+            fired=list(self.injector.fired),
+            leftover=self.sup.leftover(),
+            interrupted=self.interrupted,
+            timed_out=self.timed_out,
+            t_created=self.t_created,
+            t_spawned=self.t_spawned,
+            t_ready=self.t_ready,
+            t_start=self.t_start,
+            t_end=self.t_end,
+            t0_epoch=self.t0_epoch,
+            start_epoch=self.start_epoch,
+        )
+
     def _sample_rss(self) -> None:
         now = time.monotonic()
-        if now - getattr(self, "_rss_at", 0.0) < 0.1:
+        if now - self._rss_at < 0.1:
             return
         self._rss_at = now
         for c in self.sup.children.values():

@@ -32,6 +32,7 @@ from orchestrator.faults import (
 )
 from orchestrator.formats import load_topology
 from orchestrator.options import RunOptions
+from orchestrator.plan import Plan, make_plan
 from orchestrator.runner import TeamRun
 from orchestrator.summary import Summary
 from orchestrator.topology import Topology
@@ -131,18 +132,15 @@ class Team:
         return self.add(Partition(gs, from_round, until_round))
 
     # -- running --------------------------------------------------------------------------
-    def plan(self) -> list[str]:
-        """What would happen (``--dry-run``): one line per fault, with its mechanism."""
-        from agent.weights import load_weights
-        from orchestrator.envelope import resolve
-        from orchestrator.inject import FaultPlan
-
-        steps = load_weights(resolve(self.options.weights, self.topology)[0]).config.steps
-        return FaultPlan(tuple(self.faults), self.topology, steps).lines
+    def plan(self) -> Plan:
+        """Check everything and freeze what would happen (orchestrator/plan.py): the loaded
+        weights, the fault schedule (`plan.lines`: one line per fault, with its mechanism)
+        and every agent's configuration. Raises a one-line error; spawns nothing."""
+        return make_plan(self.topology, self.faults, self.options)
 
     def start(self) -> TeamRun:
         """A live run, launched (agents spawning); use it as a context manager."""
-        run = TeamRun(self.topology, self.faults, self.options)
+        run = TeamRun(self.plan())
         self.runs.append(run)
         try:
             run.launch()
@@ -153,6 +151,6 @@ class Team:
 
     def run(self, picture: bool | None = None) -> Summary:
         """Run the team to the end and return the summary (also in runs/<id>/summary.json)."""
-        run = TeamRun(self.topology, self.faults, self.options)
+        run = TeamRun(self.plan())
         self.runs.append(run)
         return run.run(picture=picture)

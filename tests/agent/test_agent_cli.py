@@ -40,8 +40,9 @@ def test_flags_fill_the_config() -> None:
 
 
 def test_delay_rule_with_rounds_and_jitter() -> None:
-    cfg = parse_args([*BASE, "--delay-ms", "40:2:3", "--delay-jitter-ms", "10", "--seed", "1"])
-    assert cfg.delay_ms == DelayRule(40.0, 2, 3) and cfg.delay_jitter_ms == 10.0
+    # FROM:UNTIL is half-open, as every round range (agent/faults.py): rounds 2 and 3
+    cfg = parse_args([*BASE, "--delay-ms", "40:2:4", "--delay-jitter-ms", "10", "--seed", "1"])
+    assert cfg.delay_ms == DelayRule(40.0, 2, 4) and cfg.delay_jitter_ms == 10.0
     delay = delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, "a")
     assert delay(0) == delay(1) == delay(4) == 0.0
     assert all(0.030 <= delay(r) <= 0.050 for r in (2, 3, 2, 3))
@@ -52,7 +53,7 @@ def test_delay_rule_with_rounds_and_jitter() -> None:
     assert [delay(r) for r in (2, 3)] != [other(r) for r in (2, 3)]
     assert parse_args([*BASE, "--delay-ms", "25"]).delay_ms == DelayRule(25.0, 0, None)
     assert delay_function(None, 0.0, 0, "a")(5) == 0.0
-    for bad in ("x", "-5", "5:3:1", "5:1:2:3"):
+    for bad in ("x", "-5", "5:3:1", "5:2:2", "5:1:2:3"):
         with pytest.raises(ConfigError, match="--delay-ms"):
             parse_args([*BASE, "--delay-ms", bad])
 
@@ -110,7 +111,7 @@ def test_robot_config_file_errors(tmp_path: Path, content: object, message: str)
         ([*BASE, "--delay-ms", "-1"], ">= 0"),
         ([*BASE, "--drop", "z:0.5"], "not a neighbour"),
         ([*BASE, "--drop", "b:1.5"], "0 <= P <= 1"),
-        ([*BASE, "--drop", "b"], "FROM:P"),
+        ([*BASE, "--drop", "b"], "SENDER:P"),
         ([*BASE, "--exit-at-round", "-2"], ">= 0"),
         ([*BASE, "--bogus"], "unrecognized"),
     ],

@@ -217,8 +217,9 @@ def test_delayed_states_slow_the_rounds_but_not_the_result(team: Team, make_weig
 
 
 def test_drop_hook_discards_states_in_its_rounds(team: Team, make_weights) -> None:
+    """--drop SENDER:P:FROM:UNTIL, half-open: rounds 1 and 2."""
     common = ["--autostart", "--round-timeout-ms", "300", *SLOW_OK]
-    team.spawn_graph(3, LINE, make_weights(4), common, extra={1: ["--drop", "r0:1:1:2"]})
+    team.spawn_graph(3, LINE, make_weights(4), common, extra={1: ["--drop", "r0:1:1:3"]})
     assert team.wait_all() == {"r0": 0, "r1": 0, "r2": 0}
     rounds = _rounds(team.robots["r1"].records())
     for r in rounds:

@@ -86,7 +86,7 @@ def test_dry_run_prints_the_plan_and_spawns_nothing(tmp_path: Path, weights4: Pa
     assert res.returncode == 0, res.stderr
     out = res.stdout
     assert "true lambda_2 1.0000" in out and "faults: 3" in out
-    assert "--exit-at-round 2" in out and "--drop 1:0.5:0:3" in out and "--drop 3:1:1:3" in out
+    assert "--exit-at-round 2" in out and "--drop 1:0.5:0:4" in out and "--drop 3:1.0:1:4" in out
     assert not runs.exists()
 
 
@@ -233,7 +233,7 @@ def test_files_that_are_not_plain_or_too_deep_or_too_big_are_refused(tmp_path: P
 
 
 def test_a_team_that_would_not_fit_in_memory_is_refused_before_spawning() -> None:
-    from orchestrator.runner import available_mb, check_memory
+    from orchestrator.plan import available_mb, check_memory
 
     free = available_mb()
     assert free is not None and free > 0

@@ -78,7 +78,7 @@ def test_delay_holds_one_robots_states_and_changes_no_estimate(
     waits = [rec["duration_ms"] for rec in rounds(summary.robot(2)["log"])]
     assert sum(waits) >= 50  # robot 2 waits for robot 3's delayed states (rounds pipeline)
     event = summary["faults"][0]["fired"][0]["event"]
-    assert event == "agent started with --delay-ms 60:1:3 --delay-jitter-ms 5"
+    assert event == "agent started with --delay-ms 60.0:1:4 --delay-jitter-ms 5"
 
 
 def test_drop_20_percent_completes_and_counts_the_drops(team: TeamFactory) -> None:

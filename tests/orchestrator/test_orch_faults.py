@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 from conftest import WAIT_S, child_command
 
+from agent.config import AgentConfig
+from agent.faults import DelayRule, DropRule
 from orchestrator.faults import (
     Delay,
     Drop,
@@ -22,7 +24,8 @@ from orchestrator.faults import (
     parse_flag,
 )
 from orchestrator.generate import line, ring
-from orchestrator.inject import FaultPlan, Injector
+from orchestrator.inject import FaultSchedule as FaultPlan
+from orchestrator.inject import Hooks, Injector
 from orchestrator.procstate import is_frozen
 from orchestrator.supervisor import Supervisor
 from orchestrator.testing import poll_for
@@ -35,8 +38,12 @@ FLAGS = [
     ("delay", "robot=3,ms=20", Delay("3", 20.0)),
     ("delay", "robot=3,ms=20,jitter=5,from=1,until=3", Delay("3", 20.0, 5.0, 1, 3)),
     ("drop", "robot=*,p=20%", Drop(0.2, robot="*")),
-    ("drop", "link=3:4,p=0.5,from=1,until=3", Drop(0.5, link=("3", "4"), start=1, until=3)),
-    ("partition", "groups=0:1/2:3,from=2", Partition((("0", "1"), ("2", "3")), start=2)),
+    (
+        "drop",
+        "link=3:4,p=0.5,from=1,until=3",
+        Drop(0.5, link=("3", "4"), from_round=1, until_round=3),
+    ),
+    ("partition", "groups=0:1/2:3,from=2", Partition((("0", "1"), ("2", "3")), from_round=2)),
 ]
 
 
@@ -92,8 +99,8 @@ def test_scenario_file_uses_the_same_vocabulary(tmp_path: Path) -> None:
     assert sc.period_ms == 20.0 and sc.name == "chaos"
     assert sc.faults == (
         Kill("3", round=2),
-        Drop(0.2, link=("1", "2"), start=1),
-        Partition((("0", "1"), ("2",)), until=3),
+        Drop(0.2, link=("1", "2"), from_round=1),
+        Partition((("0", "1"), ("2",)), until_round=3),
     )
     path.write_text(json.dumps({"faults": [{"kind": "kill", "robot": 1, "round": 1, "x": 0}]}))
     with pytest.raises(FaultError, match=r"s\.json: fault 0: kill: unknown key 'x'"):
@@ -110,23 +117,28 @@ def test_plan_turns_faults_into_agent_hooks_on_the_right_ends() -> None:
             Kill("1", round=2),
             Stall("2", 500.0, round=1),
             Delay("3", 25.0),
-            Drop(0.2, link=("4", "5"), start=1, until=3),
-            Partition((("0", "1", "2"),), start=2),
+            Drop(0.2, link=("4", "5"), from_round=1, until_round=3),
+            Partition((("0", "1", "2"),), from_round=2),
         ),
         topo,
         steps=4,
     )
-    assert plan.agent_flags("1") == ["--exit-at-round", "2"]
-    assert plan.agent_flags("0") == ["--drop", "5:1:2:3"]
-    assert plan.agent_flags("2")[:2] == ["--stop-at-round", "1"]
-    assert plan.agent_flags("3") == ["--delay-ms", "25:0:3", "--drop", "2:1:2:3"]
-    # link 4-5 both ways, rounds 1..2 (until is exclusive, the agent's R1 inclusive)
-    assert ["--drop", "5:0.2:1:2"] == plan.agent_flags("4")[:2]
-    assert ["--drop", "4:0.2:1:2"] == plan.agent_flags("5")[:2]
+    h = plan.hooks
+    assert h["1"] == Hooks(exit_at_round=2)
+    # without until a fault ends with the model rounds: until_round = T = 4
+    assert h["0"] == Hooks(drop=(DropRule("5", 1.0, 2, 4),))
+    assert h["2"].stop_at_round == 1
+    assert h["3"] == Hooks(delay_ms=DelayRule(25.0, 0, 4), drop=(DropRule("2", 1.0, 2, 4),))
+    # link 4-5 both ways, rounds 1..2: one half-open convention, the fault's own
+    assert h["4"].drop[0] == DropRule("5", 0.2, 1, 3) and h["5"].drop[0] == DropRule("4", 0.2, 1, 3)
     # the cut of {0,1,2} | {3,4,5} on a ring: links 2-3 and 5-0, p = 1 from round 2
-    assert ["--drop", "3:1:2:3"] == plan.agent_flags("2")[-2:]
-    assert "--drop" in plan.agent_flags("3") and "0:1:2:3" in plan.agent_flags("5")
+    assert h["2"].drop[-1] == DropRule("3", 1.0, 2, 4)
+    assert DropRule("0", 1.0, 2, 4) in h["5"].drop
     assert plan.doomed() == {"1"} and len(plan.lines) == 5
+    # the fault's rules, by fault: what its effect is credited from
+    assert plan.drop_rules[3] == [("4", DropRule("5", 0.2, 1, 3)), ("5", DropRule("4", 0.2, 1, 3))]
+    cfg = h["3"].apply(AgentConfig(id="3", neighbors=("2", "4"), weights="w", run_id="r"))
+    assert "--delay-ms" in cfg.to_argv() and cfg.drop == h["3"].drop
 
 
 @pytest.mark.parametrize(
@@ -137,7 +149,7 @@ def test_plan_turns_faults_into_agent_hooks_on_the_right_ends() -> None:
         (Drop(0.5, link=("0", "2")), "no link 0-2"),
         (Partition((("0", "1"), ("1", "2"))), "in two groups"),
         (Partition((("0", "1", "2", "3"),)), "at least two groups"),
-        (Delay("1", 10.0, start=4), "past the last round"),
+        (Delay("1", 10.0, from_round=4), "past the last round"),
     ],
 )
 def test_plan_rejects_faults_that_do_not_fit_the_team(fault, problem: str) -> None:
@@ -185,7 +197,7 @@ def test_injector_kills_and_stalls_on_time_and_resumes_a_self_stopped_child(
 def test_two_stalls_on_one_robot_are_refused_in_one_line() -> None:
     from orchestrator.faults import FaultError, Stall
     from orchestrator.generate import ring
-    from orchestrator.inject import FaultPlan
+    from orchestrator.inject import FaultSchedule as FaultPlan
 
     topo = ring(4)
     for a, b in (

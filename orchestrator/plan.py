@@ -1,0 +1,214 @@
+"""One plan: (topology, faults, options) checked and frozen before anything starts.
+
+`make_plan` is the single step between the inputs and a run. It validates every option,
+checks that the team fits in memory, resolves ``--weights auto`` and loads the weights file
+once, turns the faults into a `FaultSchedule` (data: per-robot hooks and the orchestrator's
+signals), picks the run id, and writes each robot's `AgentConfig`. `run` (runner.TeamRun)
+and `--dry-run` both use the same plan; nothing after it reads a file again::
+
+    plan = make_plan(topology, faults, options)   # ValueError / FaultError / WeightsError
+    plan.lines                                    # the faults with their mechanism
+    plan.agent_argv("3", endpoints=..., router=..., log=...)   # the one argv writer
+    TeamRun(plan).run()
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from agent import keys
+from agent.config import AgentConfig
+from agent.weights import Weights, load_weights
+from orchestrator import envelope
+from orchestrator.faults import Fault
+from orchestrator.inject import FaultSchedule
+from orchestrator.options import RunOptions
+from orchestrator.rundir import new_run_id
+from orchestrator.topology import Topology
+
+#: proportional memory (PSS) of one `python -m agent` process, measured on this machine kind
+#: (issue 15: about 34 MB each at 100 robots; RSS 42-46 MB, of it 18 MB private)
+AGENT_PSS_MB = 34.0
+
+
+def available_mb() -> float | None:
+    """MemAvailable from /proc/meminfo, in MB (None where there is no such file)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def check_memory(robots: int, per_robot_mb: float = AGENT_PSS_MB) -> None:
+    """Refuse (ValueError, one line) a team whose agents would not fit in memory."""
+    free = available_mb()
+    need = robots * per_robot_mb
+    if free is not None and need > free:
+        raise ValueError(
+            f"{robots} local robots need about {need:.0f} MB ({per_robot_mb:g} MB each), but "
+            f"only {free:.0f} MB are available: run fewer robots here (start some by hand "
+            "on other hosts: an 'endpoint' in the topology)"
+        )
+
+
+def dials(topology: Topology, rid: str, remote: set[str]) -> list[str]:
+    """Neighbours ``rid`` dials: on each link the robot listed later dials the earlier one
+    (it is started later, so its peer is already listening), except that the local end of a
+    link to a robot on another host dials (remote robots cannot reach a loopback endpoint)."""
+    index = {r: k for k, r in enumerate(topology.ids)}
+    out = []
+    for n in topology.neighbors(rid):
+        if (rid in remote) != (n in remote):
+            if n in remote:
+                out.append(n)
+        elif index[n] < index[rid]:
+            out.append(n)
+    return out
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Everything a run needs, checked; see the module docstring."""
+
+    topology: Topology
+    options: RunOptions  # validated, ``weights`` resolved to a file
+    weights: Weights  # loaded once
+    weights_choice: str | None  # why ``--weights auto`` chose the file (None: given)
+    faults: tuple[Fault, ...]
+    schedule: FaultSchedule
+    run_id: str
+    #: every robot's configuration except what the launch decides (endpoints, log file)
+    agents: Mapping[str, AgentConfig]
+
+    @property
+    def steps(self) -> int:
+        return self.weights.config.steps
+
+    @property
+    def lines(self) -> list[str]:
+        """One line per fault, with its mechanism (``--dry-run`` prints them)."""
+        return list(self.schedule.lines)
+
+    @property
+    def remote(self) -> set[str]:
+        return self.topology.remote()
+
+    def envelope(self) -> dict[str, Any]:
+        return envelope.check(self.topology, self.weights)
+
+    def ready_timeout(self) -> float:
+        return self.options.ready_timeout(len(self.topology))
+
+    def run_timeout(self) -> float:
+        rounds = self.steps + min(self.options.agree_rounds, len(self.topology))
+        return self.options.run_timeout(rounds, self.schedule.stall_ms(), self.schedule.delay_ms())
+
+    def agent_config(
+        self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
+    ) -> AgentConfig:
+        """Robot ``rid``'s full configuration, once its endpoints and log file are known."""
+        dial = [endpoints[n] for n in dials(self.topology, rid, self.remote)]
+        return replace(
+            self.agents[rid],
+            log=str(log),
+            listen=(endpoints[rid],),
+            connect=(*dial, router),
+        )
+
+    def agent_argv(
+        self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
+    ) -> list[str]:
+        """The `python -m agent` command line of robot ``rid``: `AgentConfig.to_argv` (the
+        one writer of agent flags), then any extra ``agent_args``."""
+        cfg = self.agent_config(rid, endpoints=endpoints, router=router, log=log)
+        return [*self.options.agent_command, *cfg.to_argv(), *self.options.agent_args]
+
+    def dry_run_text(self) -> str:
+        """The plan as ``--dry-run`` prints it: topology, truth, weights, faults with their
+        mechanism, and every agent's command line (ports are chosen when the run starts)."""
+        topo, o, cfg = self.topology, self.options, self.weights.config
+        lines = [
+            f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} "
+            f"links, true lambda_2 {topo.lambda2():.4f}",
+            f"weights {o.weights} ({cfg.readout}, T = {cfg.steps}); period {o.period_ms:g} ms, "
+            f"round timeout {o.round_timeout_ms:g} ms",
+            f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
+            *(f"  {line}" for line in self.lines),
+            "agents (ports are chosen when the run starts):",
+        ]
+        endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
+        router = o.router or "tcp/127.0.0.1:<router-port>"
+        for rid in topo.ids:
+            log = Path(o.runs_dir) / self.run_id / "robots" / f"{rid}.jsonl"
+            argv = self.agent_argv(rid, endpoints=endpoints, router=router, log=log)
+            where = " (remote: start it by hand)" if rid in self.remote else ""
+            shown = ["python", *argv[1:]] if argv[0] == sys.executable else argv
+            lines.append(f"  {rid}{where}: {' '.join(shown)}")
+        return "\n".join(lines)
+
+
+def make_plan(
+    topology: Topology,
+    faults: Sequence[Fault] = (),
+    options: RunOptions | None = None,
+    *,
+    parent_pid: int | None = None,
+) -> Plan:
+    """Check every input and freeze the run's plan (nothing is spawned or written).
+
+    Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
+    does not fit the team) or WeightsError (a weights file). ``parent_pid`` is the process
+    the agents watch (default: this one)."""
+    options = (options or RunOptions()).validate()
+    check_memory(len(topology) - len(topology.remote()))
+    chosen, why = envelope.resolve(options.weights, topology)
+    options = replace(options, weights=Path(chosen).resolve())
+    weights = load_weights(options.weights)
+    schedule = FaultSchedule(tuple(faults), topology, weights.config.steps)
+    run_id = options.run_id or new_run_id(topology.name or "team")
+    keys.check_id(run_id, "run id")
+    if (Path(options.runs_dir) / run_id).exists():
+        raise ValueError(
+            f"run directory {Path(options.runs_dir) / run_id} exists: pick another --run-id"
+        )
+    remote = topology.remote()
+    watch = os.getpid() if parent_pid is None else parent_pid
+    agents = {}
+    for rid in topology.ids:
+        base = AgentConfig(
+            id=rid,
+            neighbors=topology.neighbors(rid),
+            weights=str(options.weights),
+            run_id=run_id,
+            mode="peer",
+            lease_ms=options.lease_ms,
+            round_timeout_ms=float(options.round_timeout_ms),
+            period_ms=float(options.period_ms),
+            # the orchestrator gives up first (its own deadline), then the agents
+            ready_timeout_s=float(options.ready_timeout(len(topology)) + 10),
+            seed=options.seed if options.seed is not None else 0,
+            agree_rounds=options.agree_rounds,
+            # spawned by this orchestrator: it watches it and ends when it dies; a robot
+            # started by hand on another host keeps its own ready timeout
+            parent_pid=None if rid in remote else watch,
+        )
+        agents[rid] = schedule.hooks[rid].apply(base).validate()
+    return Plan(
+        topology=topology,
+        options=options,
+        weights=weights,
+        weights_choice=why,
+        faults=tuple(faults),
+        schedule=schedule,
+        run_id=run_id,
+        agents=MappingProxyType(agents),
+    )
