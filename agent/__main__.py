@@ -43,7 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         cfg = parse_args(argv)
         weights = load_weights(cfg.weights)
-        cfg.check_steps(weights.config.steps)
+        cfg.check_model(weights.config)
         from agent.transport import zenoh_config
 
         zconf = zenoh_config(cfg)

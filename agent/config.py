@@ -133,6 +133,12 @@ class AgentConfig:
     autostart: bool = opt(
         False, "start when all neighbours are ready (no orchestrator)", SWITCH, group="rounds"
     )
+    team_size: int | None = opt(
+        None,
+        "robots in the team (the roster): the input of a model with the log_size feature "
+        "(the orchestrator passes it; needed by such a model)",
+        INT, group="rounds", metavar="N",
+    )  # fmt: skip
     agree_rounds: int = opt(
         AGREE_ROUNDS,
         "most agreement rounds after the T model rounds (0: none); a robot stops sooner, "
@@ -199,6 +205,8 @@ class AgentConfig:
             raise ConfigError(
                 f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {self.agree_rounds}"
             )
+        if self.team_size is not None and not 1 <= self.team_size <= 1_000_000:
+            raise ConfigError(f"--team-size must be in 1..1000000, not {self.team_size}")
         for name in ("exit_at_round", "stop_at_round"):
             value = getattr(self, name)
             if value is not None and value < 0:
@@ -229,6 +237,19 @@ class AgentConfig:
             else:
                 argv += [flag, _text(value)]
         return argv
+
+    def check_model(self, config: Any) -> None:
+        """What this robot's options must give the model (a weights.ModelConfig): the fault
+        rounds inside its rounds, and the team size if it takes one."""
+        self.check_steps(config.steps)
+        if "log_size" in config.features:
+            if self.team_size is None:
+                raise ConfigError("this model takes the team size: give --team-size N")
+            if self.team_size < len(self.neighbors) + 1:
+                raise ConfigError(
+                    f"--team-size {self.team_size} is smaller than me and my "
+                    f"{len(self.neighbors)} neighbours"
+                )
 
     def check_steps(self, steps: int) -> None:
         """Fault rounds must fall inside the T model rounds and the agreement rounds."""

@@ -47,15 +47,25 @@ class NumpyGNN:
     def uses_random(self) -> bool:
         return self.config.random_inputs > 0
 
+    @property
+    def uses_size(self) -> bool:
+        return "log_size" in self.config.features
+
     def initial_state(
-        self, degree: np.ndarray | float, rand: np.ndarray | None = None
+        self,
+        degree: np.ndarray | float,
+        rand: np.ndarray | None = None,
+        size: int | None = None,
     ) -> np.ndarray:
         """h(0) from what a robot observes locally: its feature vector, zero-padded.
 
         ``rand`` [..., k]: the robot's k random inputs (agent/inputs.py), for a model that
         lists the "random" feature k times; the j-th "random" feature takes ``rand[..., j]``.
+        ``size``: the team size n, for a model with the "log_size" input.
         """
         deg = np.asarray(degree, dtype=np.float64)
+        if self.uses_size and (size is None or size < 1):
+            raise ValueError("this model takes the team size (the agent's --team-size)")
         k = self.config.random_inputs
         if k:
             if rand is None:
@@ -72,6 +82,8 @@ class NumpyGNN:
                 h[..., i] = deg
             elif name == "log_degree":
                 h[..., i] = np.log(np.maximum(deg, 1.0))
+            elif name == "log_size":
+                h[..., i] = np.log(float(size))  # type: ignore[arg-type]
             else:
                 h[..., i] = rand[..., j]  # type: ignore[index]
                 j += 1
@@ -137,7 +149,7 @@ class NumpyGNN:
     def final_states(self, adjacency: np.ndarray, rand: np.ndarray | None = None) -> np.ndarray:
         """h(T) [n, H] of every robot of one graph at once (the batch form of the rounds)."""
         a = np.asarray(adjacency, dtype=np.float64)
-        h = self.initial_state(a.sum(axis=1), rand)
+        h = self.initial_state(a.sum(axis=1), rand, size=a.shape[0])
         op = self.operator(a)
         for _ in range(self.config.steps):
             h = self.update(op @ self.message(h), h)

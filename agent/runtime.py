@@ -124,7 +124,9 @@ class Robot:
         self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, cfg.id)
         k = weights.config.random_inputs
         self.random_input = random_input(cfg.seed, cfg.id, k) if k else None
-        self.h = self.model.initial_state(float(len(self.neighbors)), self.random_input)
+        self.h = self.model.initial_state(
+            float(len(self.neighbors)), self.random_input, size=cfg.team_size
+        )
         self.rounds_completed = 0
         self.status = "error"
         self._terminating = False
@@ -168,6 +170,7 @@ class Robot:
                 "steps": self.steps,
                 "hidden_size": self.model.hidden_size,
                 "seed": cfg.seed,
+                "team_size": cfg.team_size,
                 "random_input": None if self.random_input is None else self.random_input.tolist(),
                 "agree_rounds": self.agree_rounds,
             }

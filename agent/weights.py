@@ -57,10 +57,12 @@ MAX_SIZE = 4096  # hidden and readout sizes a file may ask for
 ENVELOPE_KEYS = ("sizes", "mean_degree", "degree", "families")
 
 READOUTS = ("local", "global")
-#: what a robot may observe locally to start h(0): a constant, its degree, ln(degree), and
+#: what a robot may observe locally to start h(0): a constant, its degree, ln(degree),
 #: "random", a uniform [0, 1) value the robot draws from (run seed, robot id)
-#: (agent/inputs.py); "random" may be listed k times (k independent values), the others once
-FEATURES = ("one", "degree", "log_degree", "random")
+#: (agent/inputs.py), and "log_size", ln n of the team size n that every robot is told (its
+#: team's roster, as it is told its own id: the agent's --team-size); "random" may be listed
+#: k times (k independent values), the others once
+FEATURES = ("one", "degree", "log_degree", "random", "log_size")
 #: how a robot combines its neighbours' messages: their sum (the paper) or their mean
 AGGREGATIONS = ("sum", "mean")
 #: what the readout MLP outputs: lambda_2 itself (the paper) or ln(lambda_2), whose exp is

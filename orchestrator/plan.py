@@ -170,9 +170,9 @@ def make_plan(
     the agents watch (default: this one)."""
     options = (options or RunOptions()).validate()
     check_memory(len(topology) - len(topology.remote()))
-    chosen, why = envelope.resolve(options.weights, topology)
+    chosen, why, loaded = envelope.resolve(options.weights, topology)
     options = replace(options, weights=Path(chosen).resolve())
-    weights = load_weights(options.weights)
+    weights = loaded if loaded is not None else load_weights(options.weights)
     schedule = FaultSchedule(tuple(faults), topology, weights.config.steps)
     run_id = options.run_id or new_run_id(topology.name or "team")
     keys.check_id(run_id, "run id")
@@ -197,11 +197,13 @@ def make_plan(
             ready_timeout_s=float(options.ready_timeout(len(topology)) + 10),
             seed=options.seed if options.seed is not None else 0,
             agree_rounds=options.agree_rounds,
+            team_size=len(topology),  # the roster: input of a model with log_size
             # spawned by this orchestrator: it watches it and ends when it dies; a robot
             # started by hand on another host keeps its own ready timeout
             parent_pid=None if rid in remote else watch,
         )
         agents[rid] = schedule.hooks[rid].apply(base).validate()
+        agents[rid].check_model(weights.config)
     return Plan(
         topology=topology,
         options=options,

@@ -10,7 +10,8 @@ import pytest
 
 @pytest.fixture(scope="session")
 def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path]:
-    """``make_weights(steps, readout="local", seed=0, pool="mean")``: a trainer-exported file.
+    """``make_weights(steps, readout="local", seed=0, pool="mean", **config)``: a
+    trainer-exported file; ``config``: other ModelConfig fields (features, aggregation, ...).
 
     Randomly initialised (seeded) models: tests never depend on the shipped weights.
     """
@@ -21,14 +22,18 @@ def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path
     from trainer.model import GatedGNN
 
     root = tmp_path_factory.mktemp("weights")
-    cache: dict[tuple[int, str, int, str], Path] = {}
+    cache: dict[tuple[object, ...], Path] = {}
 
-    def make(steps: int, readout: str = "local", seed: int = 0, pool: str = "mean") -> Path:
-        key = (steps, readout, seed, pool)
+    def make(
+        steps: int, readout: str = "local", seed: int = 0, pool: str = "mean", **config: object
+    ) -> Path:
+        key = (steps, readout, seed, pool, *sorted(config.items()))
         if key not in cache:
             torch.manual_seed(seed)
-            model = GatedGNN(ModelConfig(steps=steps, readout=readout, global_pool=pool))
-            cache[key] = export_model(model, root / f"{readout}-T{steps}-s{seed}-{pool}.l2w")
+            cfg = ModelConfig(steps=steps, readout=readout, global_pool=pool, **config)  # type: ignore[arg-type]
+            extra = "".join(f"-{v}" for _, v in sorted(config.items())).replace(" ", "")
+            name = f"{readout}-T{steps}-s{seed}-{pool}{extra}".replace("'", "").replace(",", "+")
+            cache[key] = export_model(GatedGNN(cfg), root / f"{name}.l2w")
         return cache[key]
 
     return make

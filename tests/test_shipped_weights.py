@@ -74,13 +74,22 @@ def test_default_model_meets_the_target(fresh: list[tuple[np.ndarray, float]]) -
 GENERAL = WEIGHTS / "general.l2w"
 
 
-def test_auto_picks_the_paper_model_for_small_teams_and_the_general_one_above() -> None:
+def test_auto_picks_the_most_specialised_model_whose_envelope_holds_the_team() -> None:
+    from orchestrator.generate import random_geometric
+
     assert DEFAULT_WEIGHTS == AUTO
     tops = Path(__file__).resolve().parents[1] / "topologies"
-    for name, want in (("rgg10", "local-T8"), ("rgg50", "general"), ("ring10", "local-T8")):
-        chosen, why = envelope.resolve(AUTO, load_topology(tops / f"{name}.json"))
-        assert chosen.stem == want and why, name
-    assert envelope.resolve(WEIGHTS / "local-T4.l2w", load_topology(tops / "rgg50.json"))[1] is None
+    teams = {name: load_topology(tops / f"{name}.json") for name in ("rgg10", "rgg50", "ring10")}
+    teams["rgg6"] = random_geometric(6, 0.6, seed=1)  # below local-T8's 9-11 robots
+    teams["rgg16"] = random_geometric(16, 0.45, seed=1)
+    want = {"rgg10": "local-T8", "ring10": "local-T8", "rgg6": "small", "rgg16": "small",
+            "rgg50": "general"}  # fmt: skip
+    for name, topo in teams.items():
+        chosen, why, loaded = envelope.resolve(AUTO, topo)
+        assert chosen.stem == want[name] and why, name
+        assert loaded is None or loaded.config == load_weights(chosen).config  # handed to the plan
+    given = envelope.resolve(WEIGHTS / "local-T4.l2w", teams["rgg50"])
+    assert given[1] is None and given[2] is None
 
 
 def test_the_general_model_records_its_envelope() -> None:

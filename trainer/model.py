@@ -1,7 +1,8 @@
 """The gated GNN in PyTorch; agent/model.py mirrors it step for step in numpy.
 
     h_v(0)   = initial_state(deg_v, u_v)       [features, 0, ..., 0] (local information only:
-                                               1, deg, ln deg, a random u_v in [0, 1))
+                                               1, deg, ln deg, a random u_v in [0, 1),
+                                               ln n of the team size n)
     msg      = message(h)                      W_m h + b_m          (linear transform of sender)
     m_v      = aggregate(adj, msg)             sum (or mean) over neighbours (adj @ msg)
     h_v(t+1) = update(m_v, h_v(t))             torch.nn.GRUCell, gates (r, z, n)
@@ -21,6 +22,8 @@ on CPU, equal to float rounding) unless ``fused`` is False or bfloat16 autocast 
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -68,6 +71,8 @@ class GatedGNN(nn.Module):
                 cols.append(degree)
             elif name == "log_degree":
                 cols.append(torch.log(degree.clamp(min=1.0)))
+            elif name == "log_size":  # batches hold graphs of one size, unpadded: n robots
+                cols.append(torch.full_like(degree, math.log(degree.shape[-1])))
             else:
                 cols.append(rand[..., j].to(degree.dtype))  # type: ignore[index]
                 j += 1

@@ -201,6 +201,7 @@ def test_every_option_round_trips_through_to_argv() -> None:
         ready_timeout_s=7.5,
         autostart=True,
         parent_pid=4242,
+        team_size=12,
         agree_rounds=17,
         exit_at_round=3,
         stop_at_round=2,
@@ -225,3 +226,13 @@ def test_every_option_round_trips_through_to_argv() -> None:
         "--run-id",
         "r1",
     ]
+
+
+def test_a_team_size_model_without_team_size_exits_2_in_one_line(make_weights) -> None:
+    weights = make_weights(2, features=("one", "degree", "log_size"), aggregation="mean")
+    args = ["--id", "a", "--neighbors", "b", "--weights", str(weights), "--run-id", "r1"]
+    res = _agent(*args)
+    assert res.returncode == 2 and "--team-size" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    res = _agent(*args, "--team-size", "1")  # smaller than me and my neighbour
+    assert res.returncode == 2 and "smaller than me" in res.stderr

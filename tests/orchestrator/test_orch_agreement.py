@@ -36,6 +36,25 @@ def test_a_fault_free_team_agrees_on_the_mean_readout_to_the_bit(
     assert "agreed team estimate" in text and "spread 0.00e+00" in text
 
 
+def test_a_model_with_the_team_size_input_gets_it_from_the_plan(
+    team: TeamFactory, make_weights
+) -> None:
+    """A log_size model (issue 10): every agent is told n (--team-size), and the real team
+    gives the batch model's estimates, which use n = the graph's size."""
+    weights = make_weights(
+        3, features=("one", "degree", "log_size"), aggregation="mean", output="log"
+    )
+    topo = random_geometric(7, 0.55, seed=2)
+    summary = team(topo, picture=False, weights=weights, agree_rounds=0).run()
+    assert summary.ok
+    want = NumpyGNN(load_weights(weights)).run_graph(topo.adjacency())
+    for k, rid in enumerate(topo.ids):
+        assert summary.robots[rid]["estimate"] == pytest.approx(want[k], abs=1e-9), rid
+        assert "--team-size 7" in " ".join(summary.robots[rid]["command"])
+    other = NumpyGNN(load_weights(weights)).initial_state(2.0, size=8)
+    assert other[2] != NumpyGNN(load_weights(weights)).initial_state(2.0, size=7)[2]
+
+
 def test_agreement_can_be_turned_off(team: TeamFactory) -> None:
     summary = team(ring(5), picture=False, agree_rounds=0).run()
     assert summary.ok and summary["agreement"]["robots"] == 0

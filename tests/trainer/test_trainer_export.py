@@ -237,6 +237,7 @@ GENERAL = [
         steps=3, readout="global", global_pool="readout_mean", aggregation="mean", output="log",
         features=("one", "log_degree", "random"),
     ),
+    ModelConfig(steps=3, aggregation="mean", output="log", features=("one", "log_degree", "log_size")),  # noqa: E501
 ]  # fmt: skip
 
 
@@ -291,6 +292,14 @@ def test_random_inputs_are_a_documented_hash_of_seed_and_id() -> None:
     assert got[1] == want and got[0] != got[1] and 0 <= got.min() and got.max() < 1
     assert np.array_equal(random_input(5, "robot-7", 2), got)  # no state: the same again
     assert not np.array_equal(random_input(6, "robot-7", 2), got)
+
+
+def test_a_model_with_the_team_size_input_needs_it_and_sees_ln_n() -> None:
+    model = NumpyGNN.__new__(NumpyGNN)
+    model.config = ModelConfig(hidden_size=8, features=("one", "log_size"))
+    with pytest.raises(ValueError, match="team size"):
+        model.initial_state(2.0)
+    assert model.initial_state(2.0, size=20)[:3].tolist() == [1.0, float(np.log(20)), 0.0]
 
 
 def test_a_model_with_random_inputs_needs_them() -> None:
