@@ -4,7 +4,9 @@
 [n, n] or a batch [B, n, n] of adjacency matrices (float64, ``numpy.linalg.eigvalsh``): it is
 0 up to rounding for a disconnected graph, which is how the trainer rejects those.
 ``lambda2(adj)`` is the value of one graph as reported: exactly 0.0 for a disconnected graph
-(below ``CONNECTED_TOL``) and for fewer than two robots.
+(below ``CONNECTED_TOL``) and for fewer than two robots. ``geometric_links(pos, r)`` is the
+one random-geometric link rule (the trainer's batches and ``orchestrator random`` both use
+it): a link where the squared distance is below r squared, never a self-link.
 """
 
 from __future__ import annotations
@@ -12,6 +14,18 @@ from __future__ import annotations
 import numpy as np
 
 CONNECTED_TOL = 1e-9
+
+
+def geometric_links(pos: np.ndarray, radius: np.ndarray | float) -> np.ndarray:
+    """Boolean adjacency [..., n, n] of robots at ``pos`` [..., n, 2]: linked where their
+    squared distance is below ``radius`` squared (one radius per graph of a batch [...])."""
+    p = np.asarray(pos)
+    d2 = ((p[..., :, None, :] - p[..., None, :, :]) ** 2).sum(-1)
+    r = np.asarray(radius, dtype=np.float64)
+    adj = d2 < (r**2)[..., None, None]
+    n = p.shape[-2]
+    adj[..., np.arange(n), np.arange(n)] = False
+    return adj
 
 
 def laplacian(adj: np.ndarray) -> np.ndarray:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from agent.graphs import geometric_links
 from orchestrator.topology import Robot, Topology, TopologyError
 
 
@@ -58,8 +59,8 @@ def random_geometric(
     rng = np.random.default_rng(seed)
     for tries in range(1, max_tries + 1):
         pos = np.round(rng.uniform(0.0, side, size=(n, 2)), 4)
-        dist = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-        links = [(str(i), str(j)) for i in range(n) for j in range(i + 1, n) if dist[i, j] < radius]
+        adj = geometric_links(pos, radius)  # the one link rule (agent/graphs.py)
+        links = [(str(i), str(j)) for i in range(n) for j in range(i + 1, n) if adj[i, j]]
         robots = [Robot(str(i), (float(pos[i, 0]), float(pos[i, 1]))) for i in range(n)]
         meta = {
             "generator": "rgg",

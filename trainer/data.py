@@ -36,7 +36,12 @@ from pathlib import Path
 import numpy as np
 
 # the graph math lives in agent/graphs.py; re-exported here for the trainer's callers
-from agent.graphs import CONNECTED_TOL, algebraic_connectivity, laplacian  # noqa: F401
+from agent.graphs import (  # noqa: F401
+    CONNECTED_TOL,
+    algebraic_connectivity,
+    geometric_links,
+    laplacian,
+)
 
 FAMILIES = ("rgg", "er", "ws", "mix")
 MIX = {"rgg": 0.5, "er": 0.25, "ws": 0.25}
@@ -163,8 +168,7 @@ def _draw_rgg(spec: GraphSpec, n: int, k: int, rng: np.random.Generator):
         w = h = np.ones(k)
         r = np.full(k, spec.radius)
     pos = rng.random((k, n, 2)) * np.stack([w, h], -1)[:, None, :]
-    d2 = ((pos[:, :, None, :] - pos[:, None, :, :]) ** 2).sum(-1)
-    return d2 < (r**2)[:, None, None], pos
+    return geometric_links(pos, r), pos
 
 
 def _draw_er(spec: GraphSpec, n: int, k: int, rng: np.random.Generator):

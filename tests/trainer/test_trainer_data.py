@@ -194,3 +194,23 @@ def test_batches_hold_one_size_and_a_node_budget(mixed) -> None:
         assert adj.shape[0] == len(y) <= max(1, 400 // n)
         seen += len(y)
     assert seen == len(mixed) and data.num_batches(64, 400) >= len(mixed) * 100 // 400 // 6
+
+
+def test_one_geometric_link_rule_for_trainer_and_orchestrator() -> None:
+    """agent/graphs.py geometric_links: squared distance below r squared, no self-links;
+    `orchestrator random` teams re-derive from their positions with it (issue 11)."""
+    from agent.graphs import geometric_links
+    from orchestrator.generate import random_geometric
+
+    rng = np.random.default_rng(5)
+    pos = rng.random((3, 9, 2))
+    radius = np.array([0.2, 0.4, 0.6])
+    adj = geometric_links(pos, radius)
+    for g in range(3):
+        for i in range(9):
+            for j in range(9):
+                d2 = float(((pos[g, i] - pos[g, j]) ** 2).sum())
+                assert adj[g, i, j] == (i != j and d2 < radius[g] ** 2)
+    topo = random_geometric(12, 0.45, seed=3)
+    xy = np.array([r.pos for r in topo.robots])
+    np.testing.assert_array_equal(geometric_links(xy, 0.45), topo.adjacency() > 0)
