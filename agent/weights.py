@@ -177,6 +177,27 @@ class ModelConfig:
         }
 
 
+def range_reasons(adj: np.ndarray, env: dict[str, Any] | None) -> list[str]:
+    """Why a team (its adjacency matrix) has a size or degrees outside a recorded envelope
+    (empty: inside)."""
+    if env is None:
+        return ["the weights file records no training envelope"]
+    deg = np.asarray(adj).sum(axis=1)
+    n = len(deg)
+    reasons: list[str] = []
+    lo, hi = env["sizes"]
+    if not lo <= n <= hi:
+        reasons.append(f"{n} robots, trained on {lo}-{hi}")
+    mean = float(deg.mean())
+    lo, hi = env["mean_degree"]
+    if not lo <= mean <= hi:
+        reasons.append(f"mean degree {mean:.2f}, trained on {lo:g}-{hi:g}")
+    lo, hi = env["degree"]
+    if deg.min() < lo or deg.max() > hi:
+        reasons.append(f"robot degrees {int(deg.min())}-{int(deg.max())}, trained on {lo}-{hi}")
+    return reasons
+
+
 def check_envelope(env: Any) -> dict[str, Any]:
     """An envelope as written in a header, checked (ValueError naming the problem)."""
     if not isinstance(env, dict) or set(env) != set(ENVELOPE_KEYS):

@@ -12,6 +12,8 @@ separately, the agreed one:
 * the paper's validation set (10,000 rgg graphs of 9-11 robots, radius 0.45, seed 1,000,003):
   MAE no worse than 1.5 x the paper-faithful local-T8's 0.0123.
 
+``--auto`` scores what ``orchestrator run --weights auto`` (the default) gives: the paper's
+local-T8 on the graphs inside its training envelope, the ``--weights`` model on the others.
 ``--real`` also runs real teams (one process per robot, default settings) of 10, 50 and 100
 robots and prints the wall time per estimate: the rounds' time from the start signal to the
 last result (model rounds and agreement rounds), beside the error.
@@ -31,11 +33,12 @@ from agent.model import NumpyGNN
 from agent.weights import load_weights
 from orchestrator.formats import load_topology
 from trainer.data import GraphSpec, load_or_generate
-from trainer.sizes import SizeConfig, evaluate, fresh_sets, gnn_estimator
+from trainer.sizes import Estimate, SizeConfig, auto_estimator, evaluate, fresh_sets, gnn_estimator
 
 REPO = Path(__file__).resolve().parents[1]
 SIZES = (4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 60, 75, 100)
 PAPER_LOCAL_T8 = 0.0123
+PAPER = REPO / "weights" / "local-T8.l2w"
 
 
 def topology_mae(weights: Path, name: str) -> tuple[float, float]:
@@ -51,9 +54,15 @@ def topology_mae(weights: Path, name: str) -> tuple[float, float]:
     return float(np.abs(local - lam).mean()), abs(agreed - lam)
 
 
-def paper_val_mae(weights: Path, cache_dir: str) -> tuple[float, float]:
+def estimator(weights: Path, auto: bool) -> Estimate:
+    if not auto:
+        return gnn_estimator(weights)
+    return auto_estimator([(PAPER, gnn_estimator(PAPER))], gnn_estimator(weights))
+
+
+def paper_val_mae(weights: Path, cache_dir: str, auto: bool) -> tuple[float, float]:
     gs = load_or_generate(GraphSpec(count=10_000, seed=1_000_003), cache_dir)
-    fn = gnn_estimator(weights)
+    fn = estimator(weights, auto)
     errs_l, errs_a, count = 0.0, 0.0, 0
     for n in gs.adj:
         local, agreed = fn(gs.adj[n], np.arange(len(gs.lam2[n])))
@@ -90,10 +99,11 @@ def main() -> None:
     p.add_argument("--count", type=int, default=100, help="graphs per family and size")
     p.add_argument("--cache-dir", default="data/cache")
     p.add_argument("--real", action="store_true", help="also time real teams of 10, 50, 100")
+    p.add_argument("--auto", action="store_true", help="score --weights auto (the default)")
     ns = p.parse_args()
     cfg = SizeConfig(sizes=tuple(ns.sizes), count_per_size=ns.count)
-    name = ns.weights.stem
-    rows = evaluate({name: gnn_estimator(ns.weights)}, fresh_sets(cfg))
+    name = "auto" if ns.auto else ns.weights.stem
+    rows = evaluate({name: estimator(ns.weights, ns.auto)}, fresh_sets(cfg))
     verdict: list[str] = []
     for kind in ("local", "agreed"):
         print(f"\n{kind} estimate ({ns.count} graphs per family and size)")
@@ -120,7 +130,7 @@ def main() -> None:
     for label, v in (("local", local_mae), ("agreed", agreed_err)):
         if v > 0.03:
             verdict.append(f"rgg50 {label} {v:.4f} > 0.03")
-    pl, pa = paper_val_mae(ns.weights, ns.cache_dir)
+    pl, pa = paper_val_mae(ns.weights, ns.cache_dir, ns.auto)
     bound = 1.5 * PAPER_LOCAL_T8
     print(f"paper validation set: local MAE {pl:.4f}, agreed MAE {pa:.4f} (goal <= {bound:.4f})")
     for label, v in (("local", pl), ("agreed", pa)):
@@ -128,7 +138,7 @@ def main() -> None:
             verdict.append(f"paper validation {label} MAE {v:.4f} > {bound:.4f}")
     if ns.real:
         print("\nwall time per estimate (real processes):")
-        real_runs(ns.weights)
+        real_runs(Path("auto") if ns.auto else ns.weights)
     print(f"\ngoals not met: {len(verdict)}")
     for line in verdict:
         print(f"  {line}")

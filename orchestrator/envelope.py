@@ -15,29 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from agent.weights import Weights
+from agent.weights import Weights, range_reasons
 from orchestrator.topology import Topology
-
-
-def range_reasons(adj: np.ndarray, env: dict[str, Any] | None) -> list[str]:
-    """Why a team (its adjacency matrix) has a size or degrees outside a recorded envelope
-    (empty: inside)."""
-    if env is None:
-        return ["the weights file records no training envelope"]
-    deg = np.asarray(adj).sum(axis=1)
-    n = len(deg)
-    reasons: list[str] = []
-    lo, hi = env["sizes"]
-    if not lo <= n <= hi:
-        reasons.append(f"{n} robots, trained on {lo}-{hi}")
-    mean = float(deg.mean())
-    lo, hi = env["mean_degree"]
-    if not lo <= mean <= hi:
-        reasons.append(f"mean degree {mean:.2f}, trained on {lo:g}-{hi:g}")
-    lo, hi = env["degree"]
-    if deg.min() < lo or deg.max() > hi:
-        reasons.append(f"robot degrees {int(deg.min())}-{int(deg.max())}, trained on {lo}-{hi}")
-    return reasons
 
 
 def check(topology: Topology, weights: Weights) -> dict[str, Any]:
@@ -67,46 +46,23 @@ def warning_line(result: dict[str, Any]) -> str | None:
 
 def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None, Weights | None]:
     """``(file, why, loaded)``: ``weights`` itself (why and loaded None), or for ``auto`` the
-    most specialised shipped model whose envelope holds the team, in the order measured best
-    (weights/README.md): the paper's local-T8 inside its envelope (9-11 robots of its
-    degrees), then the small-team model up to its largest size, then the general model.
-    ``loaded`` is the chosen file's weights when choosing had to read it (so a plan reads
-    each file once)."""
+    paper's local-T8 when the team is inside its training envelope (9-11 robots of its
+    degrees: there it is the most accurate, weights/README.md) and the general model
+    otherwise. ``loaded`` is the chosen file's weights when choosing had to read it (so a
+    plan reads each file once)."""
     from agent.weights import load_weights
-    from orchestrator.options import AUTO, GENERAL_WEIGHTS, PAPER_WEIGHTS, SMALL_WEIGHTS
+    from orchestrator.options import AUTO, GENERAL_WEIGHTS, PAPER_WEIGHTS
 
     if Path(weights) != AUTO:
         return Path(weights), None, None
     n = len(topology)
     paper = load_weights(PAPER_WEIGHTS)
-    if not range_reasons(topology.adjacency(), paper.envelope):
-        return (
-            PAPER_WEIGHTS,
-            (
-                f"{n} robots inside {PAPER_WEIGHTS.name}'s training envelope: the paper model, "
-                "the most accurate there (weights/README.md)"
-            ),
-            paper,
+    outside = range_reasons(topology.adjacency(), paper.envelope)
+    if not outside:
+        why = (
+            f"{n} robots inside {PAPER_WEIGHTS.name}'s training envelope: the paper model, "
+            "the most accurate there (weights/README.md)"
         )
-    small = load_weights(SMALL_WEIGHTS)
-    assert small.envelope is not None
-    lo, hi = small.envelope["sizes"]
-    if lo <= n <= hi:
-        return (
-            SMALL_WEIGHTS,
-            (
-                f"{n} robots: outside {PAPER_WEIGHTS.name}'s envelope, within "
-                f"{SMALL_WEIGHTS.name}'s sizes {lo}-{hi}, where it measured closer than "
-                f"{GENERAL_WEIGHTS.name} "
-                "(weights/README.md)"
-            ),
-            small,
-        )
-    return (
-        GENERAL_WEIGHTS,
-        (
-            f"{n} robots: outside {PAPER_WEIGHTS.name}'s and {SMALL_WEIGHTS.name}'s sizes, "
-            f"{GENERAL_WEIGHTS.name} (trained on 4-100 robots)"
-        ),
-        None,
-    )
+        return PAPER_WEIGHTS, why, paper
+    why = f"outside {PAPER_WEIGHTS.name}'s envelope ({'; '.join(outside)})"
+    return GENERAL_WEIGHTS, why, None

@@ -13,11 +13,9 @@ WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 GENERAL_WEIGHTS = WEIGHTS_DIR / "general.l2w"
 #: the paper's local T = 8 model: the most accurate inside its envelope (rgg, 9-11 robots)
 PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
-#: the small-team model: sum aggregation, trained on teams of 4-20 robots of three families
-SMALL_WEIGHTS = WEIGHTS_DIR / "small.l2w"
-#: ``--weights auto`` (the default): the most specialised of these three whose envelope holds
-#: the team, in the order measured best (orchestrator/envelope.py resolve; weights/README.md,
-#: `scripts/general_table.py` measures it)
+#: ``--weights auto`` (the default): the paper's local-T8 inside its training envelope (where
+#: it measured best), the general model everywhere else (orchestrator/envelope.py resolve;
+#: weights/README.md, `scripts/general_table.py` measures it)
 AUTO = Path("auto")
 DEFAULT_WEIGHTS = AUTO
 
@@ -29,8 +27,8 @@ class RunOptions:
     weights: Path = field(
         default=DEFAULT_WEIGHTS,
         metadata={
-            "help": "exported weights file, or auto: the paper's local-T8 inside its envelope "
-            "(9-11 robots), the small-team model up to 20 robots, the general model above"
+            "help": "exported weights file, or auto: the paper's local-T8 inside its training "
+            "envelope (9-11 robots of its degrees), the general model for every other team"
         },
     )
     runs_dir: Path = field(default=Path("runs"), metadata={"help": "where runs/<run-id>/ goes"})

@@ -22,14 +22,13 @@ import numpy as np
 from agent.inputs import random_inputs
 from agent.model import NumpyGNN
 from agent.weights import load_weights
-from orchestrator.envelope import range_reasons
 from orchestrator.formats import load_topology
 from trainer.data import GraphSpec, load_or_generate
 from trainer.sizes import (
     SIZES,
-    Estimate,
     Row,
     SizeConfig,
+    auto_estimator,
     constant_estimator,
     evaluate,
     fresh_sets,
@@ -77,25 +76,6 @@ def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
             + f" | {abs(constant - lam):.4f} |"
         )
     return lines
-
-
-def auto_estimator(specialised: list[tuple[Path, Estimate]], fallback: Estimate) -> Estimate:
-    """What ``orchestrator run --weights auto`` gives: per graph the first of
-    ``specialised`` whose envelope holds it (orchestrator/envelope.py, the same test), else
-    ``fallback`` (the general model)."""
-    envs = [load_weights(path).envelope for path, _ in specialised]
-
-    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        outs = [fn(adj, seeds) for _, fn in specialised] + [fallback(adj, seeds)]
-        local, agreed = outs[-1][0].copy(), outs[-1][1].copy()
-        for g in range(adj.shape[0]):
-            for k, env in enumerate(envs):
-                if not range_reasons(adj[g], env):
-                    local[g], agreed[g] = outs[k][0][g], outs[k][1][g]
-                    break
-        return local, agreed
-
-    return run
 
 
 def markdown(rows: list[Row]) -> list[str]:
@@ -148,7 +128,6 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights", type=Path, default=REPO / "weights" / "general.l2w")
     p.add_argument("--paper", type=Path, default=REPO / "weights" / "local-T8.l2w")
-    p.add_argument("--small", type=Path, default=REPO / "weights" / "small.l2w")
     p.add_argument("--count", type=int, default=100, help="graphs per family and size")
     p.add_argument("--cache-dir", default="data/cache")
     p.add_argument("--csv", default="", help="also write the rows here")
@@ -157,16 +136,9 @@ def main() -> None:
     constant = training_median(ns.weights, ns.cache_dir)
     cfg = SizeConfig(sizes=SIZES, count_per_size=ns.count)
     sets = fresh_sets(cfg)
-    models = {
-        ns.weights.stem: gnn_estimator(ns.weights),
-        ns.paper.stem: gnn_estimator(ns.paper),
-        ns.small.stem: gnn_estimator(ns.small),
-    }
+    models = {ns.weights.stem: gnn_estimator(ns.weights), ns.paper.stem: gnn_estimator(ns.paper)}
     estimators = {
-        "auto": auto_estimator(
-            [(ns.paper, models[ns.paper.stem]), (ns.small, models[ns.small.stem])],
-            models[ns.weights.stem],
-        ),
+        "auto": auto_estimator([(ns.paper, models[ns.paper.stem])], models[ns.weights.stem]),
         **models,
         "constant": constant_estimator(constant),
     }
@@ -179,7 +151,7 @@ def main() -> None:
     print(
         "\n".join(
             topology_rows(
-                {ns.weights.stem: ns.weights, ns.paper.stem: ns.paper, ns.small.stem: ns.small},
+                {ns.weights.stem: ns.weights, ns.paper.stem: ns.paper},
                 constant,
             )
         )

@@ -74,7 +74,7 @@ def test_default_model_meets_the_target(fresh: list[tuple[np.ndarray, float]]) -
 GENERAL = WEIGHTS / "general.l2w"
 
 
-def test_auto_picks_the_most_specialised_model_whose_envelope_holds_the_team() -> None:
+def test_auto_picks_the_paper_model_inside_its_envelope_and_the_general_one_elsewhere() -> None:
     from orchestrator.generate import random_geometric
 
     assert DEFAULT_WEIGHTS == AUTO
@@ -82,7 +82,7 @@ def test_auto_picks_the_most_specialised_model_whose_envelope_holds_the_team() -
     teams = {name: load_topology(tops / f"{name}.json") for name in ("rgg10", "rgg50", "ring10")}
     teams["rgg6"] = random_geometric(6, 0.6, seed=1)  # below local-T8's 9-11 robots
     teams["rgg16"] = random_geometric(16, 0.45, seed=1)
-    want = {"rgg10": "local-T8", "ring10": "local-T8", "rgg6": "small", "rgg16": "small",
+    want = {"rgg10": "local-T8", "ring10": "local-T8", "rgg6": "general", "rgg16": "general",
             "rgg50": "general"}  # fmt: skip
     for name, topo in teams.items():
         chosen, why, loaded = envelope.resolve(AUTO, topo)
@@ -99,6 +99,7 @@ def test_the_general_model_records_its_envelope() -> None:
     assert env is not None and env["sizes"] == [4, 100]
     assert env["families"] == ["rgg", "er", "ws"] and env["mean_degree"][1] >= 14.0
     assert w.provenance["train_data"]["family"] == "mix"
+    assert "log_size" in w.config.features  # robots are told the team size (--team-size)
 
 
 def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() -> None:
@@ -107,12 +108,13 @@ def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() ->
     assert not envelope.check(rgg50, load_weights(GENERAL))["outside"]
 
 
-# a loose bound per size bucket on 30 fresh rgg graphs (seed 99): the shipped file measured
-# median relative error 0.84 / 0.83 (local / agreed) at 6 robots, 0.70 / 0.69 at 20,
-# 0.52 / 0.50 at 50, 0.60 / 0.42 at 100; the bounds leave room for a retrained file of the
-# same quality, and fail for a worse one (the paper's local-T8: 1.19 at 20, 7.3 at 50,
-# 25 at 100). At 6 robots no shipped model is good: the bound only guards against worse.
-BOUND = {6: 0.95, 20: 0.85, 50: 0.7, 100: 0.8}
+# a loose bound per size bucket on 30 fresh rgg graphs (seed 99): the shipped file (session 5,
+# inputs [1, deg, ln deg, ln n]) measured median relative error 0.021 / 0.021 (local /
+# agreed) at 6 robots, 0.158 / 0.155 at 20, 0.241 / 0.221 at 50, 0.284 / 0.315 at 100; the
+# bounds leave room for a retrained file of the same quality and fail for a worse one: the
+# session-4 general model (0.84, 0.70, 0.52, 0.60) and the paper's local-T8 (0.94 at 6,
+# 0.89 at 20, 7.3 at 50, 25 at 100).
+BOUND = {6: 0.15, 20: 0.35, 50: 0.45, 100: 0.5}
 
 
 @pytest.mark.parametrize("size", sorted(BOUND))

@@ -105,6 +105,29 @@ def gnn_estimator(path: str | Path) -> Estimate:
     return run
 
 
+def auto_estimator(
+    specialised: Sequence[tuple[str | Path, Estimate]], fallback: Estimate
+) -> Estimate:
+    """What ``orchestrator run --weights auto`` gives: per graph the first of ``specialised``
+    (weights file, its estimator) whose training envelope holds the graph (the same test as
+    orchestrator/envelope.py), else ``fallback`` (the general model)."""
+    from agent.weights import load_weights, range_reasons
+
+    envs = [load_weights(path).envelope for path, _ in specialised]
+
+    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        outs = [fn(adj, seeds) for _, fn in specialised] + [fallback(adj, seeds)]
+        local, agreed = outs[-1][0].copy(), outs[-1][1].copy()
+        for g in range(adj.shape[0]):
+            for k, env in enumerate(envs):
+                if not range_reasons(adj[g], env):
+                    local[g], agreed[g] = outs[k][0][g], outs[k][1][g]
+                    break
+        return local, agreed
+
+    return run
+
+
 def constant_estimator(value: float) -> Estimate:
     def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.full(adj.shape[:2], value), np.full(adj.shape[0], value)
