@@ -150,6 +150,8 @@ class Plan:
         for rid in topo.ids:
             log = Path(o.runs_dir) / self.run_id / "robots" / f"{rid}.jsonl"
             argv = self.agent_argv(rid, endpoints=endpoints, router=router, log=log)
+            if "--parent-pid" in argv:  # the pid of the orchestrator that will run it
+                argv[argv.index("--parent-pid") + 1] = "<orchestrator-pid>"
             where = " (remote: start it by hand)" if rid in self.remote else ""
             shown = ["python", *argv[1:]] if argv[0] == sys.executable else argv
             lines.append(f"  {rid}{where}: {' '.join(shown)}")
