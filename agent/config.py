@@ -49,6 +49,13 @@ def _id_list(text: str) -> tuple[str, ...]:
     return tuple(x.strip() for x in text.split(",") if x.strip())
 
 
+def _text(value: Any) -> str:
+    """One value as a flag takes it: floats exact (repr), rules in their own text form."""
+    if isinstance(value, DelayRule | DropRule):
+        return value.to_text()
+    return repr(value) if isinstance(value, float) else str(value)
+
+
 @dataclass(frozen=True)
 class Kind:
     """How one option is written on the command line and in a robot config file."""
@@ -58,13 +65,14 @@ class Kind:
     file_types: tuple[type, ...] = (str,)  # JSON types a robot config file may give
     repeat: bool = False  # flag repeatable; the field is a tuple of values
     boolean: bool = False  # a switch, no value
+    text: Any = _text  # how `to_argv` writes a value (each item, for a repeatable flag)
 
 
 STR = Kind("str")
 INT = Kind("int", int, (int,))
 FLOAT = Kind("float", float, (int, float))
 SWITCH = Kind("switch", file_types=(bool,), boolean=True)
-IDS = Kind("ids", _id_list, (list, str))
+IDS = Kind("ids", _id_list, (list, str), text=",".join)
 ENDPOINTS = Kind("endpoints", str, (list,), repeat=True)
 DELAY = Kind("delay", _delay, (int, float, str))
 DROPS = Kind("drops", _drop, (list,), repeat=True)
@@ -79,13 +87,12 @@ def opt(
     metavar: str | None = None,
     short: str | None = None,
     choices: tuple[str, ...] | None = None,
-    optional: bool = False,
 ) -> Any:
-    """One option, declared once: its default, help, kind, and where --help shows it.
-    ``optional``: None is a valid value (the option is unset)."""
+    """One option, declared once: its default, help, kind, and where --help shows it. An
+    option whose default is None may be None (unset) in a robot config file."""
     meta = {"help": help, "kind": kind, "group": group, "metavar": metavar, "short": short}
     meta["choices"] = choices
-    meta["optional"] = optional or default is None
+    meta["optional"] = default is None
     return field(default=default, metadata=meta)
 
 
@@ -231,11 +238,9 @@ class AgentConfig:
                 argv.append(flag if value else "--no-" + flag[2:])
             elif kind.repeat:
                 for item in value:
-                    argv += [flag, _text(item)]
-            elif kind is IDS:
-                argv += [flag, ",".join(value)]
+                    argv += [flag, kind.text(item)]
             else:
-                argv += [flag, _text(value)]
+                argv += [flag, kind.text(value)]
         return argv
 
     def check_model(self, config: Any) -> None:
@@ -264,12 +269,6 @@ class AgentConfig:
 
 #: written by `to_argv` even at their default (a robot's identity and model)
 _ALWAYS = ("id", "neighbors", "weights", "run_id")
-
-
-def _text(value: Any) -> str:
-    if isinstance(value, DelayRule | DropRule):
-        return value.to_text()
-    return repr(value) if isinstance(value, float) else str(value)
 
 
 class _Parser(argparse.ArgumentParser):

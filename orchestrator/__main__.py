@@ -160,7 +160,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if plan.weights_choice is not None:
         print(f"weights auto: {plan.options.weights.name} ({plan.weights_choice})",
               file=sys.stderr, flush=True)  # fmt: skip
-    warning = envelope.warning_line(plan.envelope())
+    warning = envelope.warning_line(plan.envelope)
     if warning is not None:
         print(warning, file=sys.stderr, flush=True)
     if args.dry_run:

@@ -217,7 +217,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)
-    env = plan.envelope()
+    env = plan.envelope
     errs, mae = report.errors({r: v["estimate"] for r, v in robots.items()}, truth)
     for rid, e in errs.items():
         robots[rid]["error"] = e

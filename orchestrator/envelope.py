@@ -22,9 +22,10 @@ from orchestrator.topology import Topology
 def check(topology: Topology, weights: Weights) -> dict[str, Any]:
     """``{"outside": bool, "reasons": [str, ...], "trained_on": envelope | None}``."""
     env = weights.envelope
-    deg = topology.adjacency().sum(axis=1)
+    adj = topology.adjacency()
+    deg = adj.sum(axis=1)
     n = len(topology)
-    reasons = range_reasons(topology.adjacency(), env)
+    reasons = range_reasons(adj, env)
     if n > 1 and np.all(deg == deg[0]) and "random" not in weights.config.features:
         reasons.append(
             f"every robot has degree {int(deg[0])} and the model has no random input, so it "

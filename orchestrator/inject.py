@@ -162,13 +162,15 @@ class FaultSchedule:
     ) -> tuple[int, list[str]]:
         """(states dropped by fault k, its receivers that dropped any) from each receiver's
         logged injected drops ``[sender, round]`` (docs/protocol.md, round record)."""
+        rules: dict[str, list[DropRule]] = {}  # by receiver, in the order they were made
+        for receiver, rule in self.drop_rules.get(k, []):
+            rules.setdefault(receiver, []).append(rule)
         total, receivers = 0, []
-        for receiver in dict.fromkeys(r for r, _ in self.drop_rules.get(k, [])):
-            rules = [rule for r, rule in self.drop_rules[k] if r == receiver]
+        for receiver, mine in rules.items():
             n = sum(
                 1
                 for sender, rnd in injected.get(receiver, [])
-                if any(rule.applies(sender, rnd) for rule in rules)
+                if any(rule.applies(sender, rnd) for rule in mine)
             )
             if n:
                 total += n

@@ -18,6 +18,7 @@ import os
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -29,7 +30,7 @@ from orchestrator import envelope
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
 from orchestrator.options import RunOptions
-from orchestrator.rundir import new_run_id
+from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology
 
 #: proportional memory (PSS) of one `python -m agent` process, measured on this machine kind
@@ -60,17 +61,19 @@ def check_memory(robots: int, per_robot_mb: float = AGENT_PSS_MB) -> None:
         )
 
 
-def dials(topology: Topology, rid: str, remote: set[str]) -> list[str]:
-    """Neighbours ``rid`` dials: on each link the robot listed later dials the earlier one
-    (it is started later, so its peer is already listening), except that the local end of a
-    link to a robot on another host dials (remote robots cannot reach a loopback endpoint)."""
-    index = {r: k for k, r in enumerate(topology.ids)}
+def dials(
+    rid: str, neighbors: Sequence[str], order: Mapping[str, int], remote: set[str]
+) -> list[str]:
+    """Neighbours ``rid`` dials: on each link the robot listed later (``order``: each robot's
+    index in the topology) dials the earlier one (it is started later, so its peer is already
+    listening), except that the local end of a link to a robot on another host dials (remote
+    robots cannot reach a loopback endpoint)."""
     out = []
-    for n in topology.neighbors(rid):
+    for n in neighbors:
         if (rid in remote) != (n in remote):
             if n in remote:
                 out.append(n)
-        elif index[n] < index[rid]:
+        elif order[n] < order[rid]:
             out.append(n)
     return out
 
@@ -98,11 +101,17 @@ class Plan:
         """One line per fault, with its mechanism (``--dry-run`` prints them)."""
         return list(self.schedule.lines)
 
-    @property
+    @cached_property
     def remote(self) -> set[str]:
         return self.topology.remote()
 
+    @cached_property
+    def _order(self) -> dict[str, int]:
+        return {rid: k for k, rid in enumerate(self.topology.ids)}
+
+    @cached_property
     def envelope(self) -> dict[str, Any]:
+        """Whether the team is inside the weights' training envelope (envelope.check)."""
         return envelope.check(self.topology, self.weights)
 
     def ready_timeout(self) -> float:
@@ -116,9 +125,10 @@ class Plan:
         self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
     ) -> AgentConfig:
         """Robot ``rid``'s full configuration, once its endpoints and log file are known."""
-        dial = [endpoints[n] for n in dials(self.topology, rid, self.remote)]
+        base = self.agents[rid]
+        dial = [endpoints[n] for n in dials(rid, base.neighbors, self._order, self.remote)]
         return replace(
-            self.agents[rid],
+            base,
             log=str(log),
             listen=(endpoints[rid],),
             connect=(*dial, router),
@@ -147,8 +157,9 @@ class Plan:
         ]
         endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
         router = o.router or "tcp/127.0.0.1:<router-port>"
+        run_dir = RunDir(Path(o.runs_dir) / self.run_id)  # the paths the run will use
         for rid in topo.ids:
-            log = Path(o.runs_dir) / self.run_id / "robots" / f"{rid}.jsonl"
+            log = run_dir.robot_log(rid)
             argv = self.agent_argv(rid, endpoints=endpoints, router=router, log=log)
             if "--parent-pid" in argv:  # the pid of the orchestrator that will run it
                 argv[argv.index("--parent-pid") + 1] = "<orchestrator-pid>"
@@ -184,6 +195,8 @@ def make_plan(
         )
     remote = topology.remote()
     watch = os.getpid() if parent_pid is None else parent_pid
+    # the orchestrator gives up first (its own deadline), then the agents
+    agent_ready_s = float(options.ready_timeout(len(topology)) + 10)
     agents = {}
     for rid in topology.ids:
         base = AgentConfig(
@@ -195,8 +208,7 @@ def make_plan(
             lease_ms=options.lease_ms,
             round_timeout_ms=float(options.round_timeout_ms),
             period_ms=float(options.period_ms),
-            # the orchestrator gives up first (its own deadline), then the agents
-            ready_timeout_s=float(options.ready_timeout(len(topology)) + 10),
+            ready_timeout_s=agent_ready_s,
             seed=options.seed if options.seed is not None else 0,
             agree_rounds=options.agree_rounds,
             team_size=len(topology),  # the roster: input of a model with log_size

@@ -12,13 +12,10 @@ Every wait has a deadline. Ctrl-C (KeyboardInterrupt) inside a wait stops the te
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 from agent import wire
@@ -33,21 +30,7 @@ from orchestrator.ports import PortPool
 from orchestrator.progress import Progress
 from orchestrator.rundir import RunDir
 from orchestrator.summary import Summary
-from orchestrator.supervisor import Supervisor
-
-
-@contextlib.contextmanager
-def _signals_ignored() -> Iterator[None]:
-    """Ignore SIGINT and SIGTERM in the block (main thread only; elsewhere a no-op)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
+from orchestrator.supervisor import Supervisor, signals_handled_by
 
 
 class TeamRun:
@@ -237,7 +220,7 @@ class TeamRun:
         A second Ctrl-C (or SIGTERM) meanwhile is ignored: the escalation is bounded."""
         if self.summary is not None:
             return self.summary
-        with _signals_ignored():
+        with signals_handled_by(signal.SIG_IGN):  # the escalation is bounded
             self.injector.close()
             stopped = self.stop()
             ready_seen: set[str] = set()

@@ -21,7 +21,7 @@ import weakref
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 from orchestrator.procstate import ProcState, is_alive, is_frozen, proc_start_ticks, rss_bytes
 
@@ -94,27 +94,35 @@ class Child:
 
 
 @contextlib.contextmanager
+def signals_handled_by(handler: Any) -> Iterator[dict[signal.Signals, Any] | None]:
+    """SIGINT and SIGTERM go to ``handler`` inside the block (main thread only; elsewhere a
+    no-op that yields None); the handlers in place before are restored at its end, and
+    yielded (by signal) so the caller can act on them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield None
+        return
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield old
+    finally:
+        for s, previous in old.items():
+            signal.signal(s, previous)
+
+
+@contextlib.contextmanager
 def _signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM (main thread only) until the block ends, then act on the
     first that came with the handler that was in place. The handlers, not the signal mask,
     are swapped, so a child spawned meanwhile starts with the usual signals."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
     pending: list[int] = []
-    sigs = (signal.SIGINT, signal.SIGTERM)
-    old = {s: signal.signal(s, lambda signum, frame: pending.append(signum)) for s in sigs}
-    try:
+    with signals_handled_by(lambda signum, frame: pending.append(signum)) as old:
         yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if pending:
-            handler = old[signal.Signals(pending[0])]
-            if callable(handler):
-                handler(pending[0], None)
-            elif handler == signal.SIG_DFL:
-                os.kill(os.getpid(), pending[0])
+    if pending and old is not None:
+        handler = old[signal.Signals(pending[0])]
+        if callable(handler):
+            handler(pending[0], None)
+        elif handler == signal.SIG_DFL:
+            os.kill(os.getpid(), pending[0])
 
 
 class Supervisor:

@@ -31,9 +31,9 @@ def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path
         if key not in cache:
             torch.manual_seed(seed)
             cfg = ModelConfig(steps=steps, readout=readout, global_pool=pool, **config)  # type: ignore[arg-type]
-            extra = "".join(f"-{v}" for _, v in sorted(config.items())).replace(" ", "")
-            name = f"{readout}-T{steps}-s{seed}-{pool}{extra}".replace("'", "").replace(",", "+")
-            cache[key] = export_model(GatedGNN(cfg), root / f"{name}.l2w")
+            extra = f"-c{len(cache)}" if config else ""  # a file per distinct config
+            name = f"{readout}-T{steps}-s{seed}-{pool}{extra}.l2w"
+            cache[key] = export_model(GatedGNN(cfg), root / name)
         return cache[key]
 
     return make
