@@ -1,6 +1,7 @@
 """Run one robot: ``python -m agent --help`` (entry point ``gnn-agent``).
 
-Example, two robots on one machine with no orchestrator::
+Example, two robots on one machine with no orchestrator (``--estimator classical`` instead of
+``--weights FILE`` runs the classical power iteration, agent/classical.py)::
 
     python -m agent --id a --neighbors b --weights weights/local-T4.l2w --run-id demo \\
         -l tcp/127.0.0.1:7501 --autostart --log a.jsonl
@@ -36,14 +37,18 @@ if "hashlib" not in sys.modules and any(importlib.util.find_spec(m) for m in ("_
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse flags, load and check everything, then run the robot; returns the exit status."""
-    from agent.config import ConfigError, parse_args
+    from agent.config import CLASSICAL_ROUNDS, ConfigError, parse_args
     from agent.log import JsonLog, LogError
     from agent.weights import WeightsError, load_weights
 
     try:
         cfg = parse_args(argv)
-        weights = load_weights(cfg.weights)
-        cfg.check_model(weights.config)
+        if cfg.estimator == "gnn":
+            weights = load_weights(cfg.weights)
+            cfg.check_model(weights.config)
+        else:  # the classical estimator: no weights file (agent/classical.py)
+            weights = None
+            cfg.check_steps(cfg.rounds or CLASSICAL_ROUNDS)
         from agent.transport import zenoh_config
 
         zconf = zenoh_config(cfg)

@@ -18,6 +18,10 @@ from agent import keys
 from agent.faults import DelayRule, DropRule, FaultError, parse_delay, parse_drop
 
 MODES = ("peer", "client")
+ESTIMATORS = ("gnn", "classical")
+#: the classical estimator's default and least rounds (agent/classical.py)
+CLASSICAL_ROUNDS, CLASSICAL_MIN_ROUNDS = 200, 3
+MAX_ROUNDS = 1_000_000
 #: defaults the orchestrator shares (orchestrator/options.py): declared once, here
 ROUND_TIMEOUT_MS = 2000.0
 LEASE_MS = 1000
@@ -106,7 +110,21 @@ class AgentConfig:
     neighbors: tuple[str, ...] = opt(
         (), "neighbour ids, comma separated ('' for none; required)", IDS, metavar="A,B,..."
     )
-    weights: str = opt("", "exported weights file (required)", metavar="FILE")
+    weights: str = opt(
+        "", "exported weights file (required with --estimator gnn)", metavar="FILE"
+    )
+    estimator: str = opt(
+        "gnn",
+        "the robot's algorithm: gnn (the exported weights) or classical (distributed power "
+        "iteration, agent/classical.py: no weights file)",
+        choices=ESTIMATORS,
+    )
+    rounds: int | None = opt(
+        None,
+        f"--estimator classical: communication rounds in all (default {CLASSICAL_ROUNDS}; at "
+        f"least {CLASSICAL_MIN_ROUNDS}); a GNN's T is in its weights file",
+        INT, metavar="N",
+    )  # fmt: skip
     run_id: str = opt("", "run id; namespaces every key (required)")
     log: str = opt("-", "JSON-lines log file; '-' is stdout", metavar="FILE")
     mode: str = opt("peer", "zenoh mode: peer or client", group="zenoh", choices=MODES)
@@ -194,8 +212,22 @@ class AgentConfig:
                 keys.check_id(n, "neighbour id")
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-        if not self.weights:
-            raise ConfigError("--weights is required")
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(f"--estimator must be one of {ESTIMATORS}, not {self.estimator!r}")
+        if self.estimator == "gnn":
+            if not self.weights:
+                raise ConfigError("--weights is required")
+            if self.rounds is not None:
+                raise ConfigError(
+                    "--rounds is for --estimator classical (a GNN's T is in its weights file)"
+                )
+        else:
+            if self.weights:
+                raise ConfigError("--weights is for --estimator gnn (classical needs none)")
+            if self.rounds is not None and not CLASSICAL_MIN_ROUNDS <= self.rounds <= MAX_ROUNDS:
+                raise ConfigError(
+                    f"--rounds must be in {CLASSICAL_MIN_ROUNDS}..{MAX_ROUNDS}, not {self.rounds}"
+                )
         if self.id in self.neighbors:
             raise ConfigError(f"robot {self.id!r} lists itself as a neighbour")
         if len(set(self.neighbors)) != len(self.neighbors):
@@ -232,6 +264,8 @@ class AgentConfig:
         for f in fields(self):
             value, kind = getattr(self, f.name), f.metadata["kind"]
             if value == getattr(default, f.name) and f.name not in _ALWAYS:
+                continue
+            if f.name == "weights" and not value:  # the classical estimator has none
                 continue
             flag = "--" + f.name.replace("_", "-")
             if kind.boolean:
@@ -369,7 +403,10 @@ def parse_args(argv: Sequence[str] | None = None) -> AgentConfig:
         if f.metadata["kind"].repeat and f.name in ns:
             ns[f.name] = tuple(ns[f.name])
     values.update(ns)
-    missing = [n for n in ("id", "weights", "run_id") if not values.get(n)]
+    required = ["id", "weights", "run_id"]
+    if values.get("estimator") == "classical":
+        required.remove("weights")
+    missing = [n for n in required if not values.get(n)]
     if "neighbors" not in values:
         missing.insert(1, "neighbors")
     if missing:

@@ -7,7 +7,9 @@ robot's state needs no locks. Phases (docs/protocol.md):
 2. ready once every neighbour's ``alive`` token is visible: declare ``ready``;
 3. wait for the ``start`` token (or, with ``--autostart``, every live neighbour's ``ready``);
 4. round t: put h(t); wait until every live neighbour's h(t) is in or the deadline passes;
-   h(t+1) = update(sum of message(h_w(t)) over the neighbours heard, h(t));
+   h(t+1) = step(h(t), the neighbours' h(t) heard): for the GNN, update(sum of
+   message(h_w(t)), h(t)); for the classical estimator, one power-iteration step
+   (agent/algorithms.py, agent/classical.py);
 4b. agreement (after the T model rounds, at most ``--agree-rounds`` K rounds, for models
    whose team estimate is a mean of per-robot readouts): round T+k: put every (robot,
    readout) pair I know, mine included; wait as in a model round (a neighbour whose final
@@ -46,7 +48,7 @@ import zenoh
 
 from agent import faults, keys, wire
 from agent.config import AgentConfig
-from agent.inputs import random_input
+from agent.algorithms import gnn_step, make_algorithm
 from agent.log import JsonLog
 from agent.model import NumpyGNN
 from agent.transport import one_line
@@ -59,12 +61,8 @@ CLOSE_TIMEOUT_S = 2.0
 
 
 def step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
-    """One round: h(t+1) = update(sum of message(h_w) over the neighbours heard, h(t))."""
-    if heard:
-        msgs = model.message(np.stack([heard[n] for n in sorted(heard)]))
-    else:
-        msgs = np.zeros((0, model.hidden_size))
-    return model.update(model.aggregate(msgs), h)
+    """One GNN round (agent/algorithms.gnn_step; kept here for benchmarks/bench_agent.py)."""
+    return gnn_step(model, h, heard)
 
 
 def watch_parent(pid: int, every_s: float = 0.25) -> threading.Thread:
@@ -94,22 +92,22 @@ class Robot:
     """A robot with its config, model and log; `run` returns the process exit status."""
 
     def __init__(
-        self, cfg: AgentConfig, weights: Weights, log: JsonLog, zconf: zenoh.Config
+        self, cfg: AgentConfig, weights: Weights | None, log: JsonLog, zconf: zenoh.Config
     ) -> None:
+        """``weights``: the loaded weights file for ``--estimator gnn``, None for classical."""
         self.cfg, self.log, self.zconf = cfg, log, zconf
-        self.model = NumpyGNN(weights)
-        self.steps = weights.config.steps
-        self.readout = weights.config.readout
+        self.algo = make_algorithm(cfg, weights)  # agent/algorithms.py
+        self.steps = self.algo.steps
+        self.readout = self.algo.readout
         self.neighbors = frozenset(cfg.neighbors)
-        # agreement: for models whose team estimate is a mean of per-robot readouts
-        self.agreeable = self.readout == "local" or weights.config.global_pool == "readout_mean"
-        self.agree_rounds = cfg.agree_rounds if self.agreeable else 0
+        # agreement: for algorithms whose team estimate is a mean of per-robot readouts
+        self.agree_rounds = cfg.agree_rounds if self.algo.agreeable else 0
         self.known: dict[str, float] = {}  # readouts learnt in the agreement, by robot
-        self.envelope = weights.envelope
+        self.envelope = self.algo.envelope
         self.inbox = wire.Inbox(
             run=cfg.run_id,
             neighbors=self.neighbors,
-            hidden_size=self.model.hidden_size,
+            hidden_size=self.algo.hidden_size,
             steps=self.steps,
             drop=faults.drop_predicate(cfg.drop, cfg.seed, cfg.id),
             agree_rounds=self.agree_rounds,
@@ -122,11 +120,8 @@ class Robot:
         self.going = False  # rounds have begun
         self.outbox: list[tuple[float, int, bytes]] = []  # heap of (due, round, state)
         self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, cfg.id)
-        k = weights.config.random_inputs
-        self.random_input = random_input(cfg.seed, cfg.id, k) if k else None
-        self.h = self.model.initial_state(
-            float(len(self.neighbors)), self.random_input, size=cfg.team_size
-        )
+        self.h = self.algo.start(cfg)
+        self.random_input = self.algo.random_input
         self.rounds_completed = 0
         self.status = "error"
         self._terminating = False
@@ -165,10 +160,11 @@ class Robot:
                 "robot": cfg.id,
                 "run": cfg.run_id,
                 "neighbors": sorted(self.neighbors),
-                "weights": cfg.weights,
+                "estimator": self.algo.name,
+                "weights": cfg.weights or None,
                 "readout": self.readout,
                 "steps": self.steps,
-                "hidden_size": self.model.hidden_size,
+                "hidden_size": self.algo.hidden_size,
                 "seed": cfg.seed,
                 "team_size": cfg.team_size,
                 "random_input": None if self.random_input is None else self.random_input.tolist(),
@@ -359,13 +355,14 @@ class Robot:
             payload = wire.encode(wire.State(cfg.run_id, cfg.id, t, self.h))
             got, begin = self._exchange(t, payload)
             c0 = time.perf_counter()
-            self.h = step(self.model, self.h, got)
+            self.h = self.algo.step(self.h, got)
             compute_ms = 1e3 * (time.perf_counter() - c0)
             self.rounds_completed = t + 1
             record = self._round_record("round", t, got, begin)
             record["compute_ms"] = compute_ms
-            if t == self.steps - 1 and self.readout == "local":
-                record["estimate"] = self.model.estimate_local(self.h)
+            estimate = self.algo.round_estimate(t, self.h)
+            if estimate is not None:
+                record["estimate"] = estimate
             self.log.write(record)
         self._agreement()
         self.inbox.closed = True
@@ -378,7 +375,7 @@ class Robot:
         if not self.agree_rounds:
             return
         cfg = self.cfg
-        self.known = {cfg.id: float(self.model.readout_local(self.h))}
+        self.known = {cfg.id: float(self.algo.readout_local(self.h))}
         settled = True
         for k in range(self.agree_rounds):
             t = self.steps + k
@@ -412,7 +409,7 @@ class Robot:
         # summed in robot-id order, so every robot that knows the same readouts gets the
         # same bits
         mean = float(np.mean([self.known[r] for r in sorted(self.known)]))
-        return float(self.model.to_estimate(mean))
+        return float(self.algo.to_estimate(mean))
 
     def _check_envelope(self) -> None:
         """Log (and keep going) when my own degree is outside what the model was trained on."""
@@ -482,7 +479,7 @@ class Robot:
     def _estimate(self) -> float | None:
         if self.status != "done" or self.readout != "local":
             return None
-        return self.model.estimate_local(self.h)
+        return self.algo.estimate_local(self.h)
 
     def _publish_result(self) -> None:
         """Best effort: the log's final record is the authoritative copy."""

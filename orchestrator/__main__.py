@@ -3,6 +3,7 @@
     orchestrator run topologies/ring10.json                       # fault-free, local T=8
     orchestrator run topologies/rgg10.json --kill robot=3,round=2 --drop robot=*,p=20%
     orchestrator run topologies/grid3x3.json --scenario scenario.json --dry-run
+    orchestrator run topologies/rgg50.json --estimator classical --rounds 1000
     orchestrator validate topologies/*.json
     orchestrator random --robots 20 --range 0.4 --seed 7 -o topologies/rgg20.json
 
@@ -57,6 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_WEIGHTS,
         help=_HELP["weights"] + " (default: auto)",
     )
+    run.add_argument(
+        "--estimator", choices=("gnn", "classical"), default="gnn",
+        help=_HELP["estimator"] + " (default: gnn)",
+    )  # fmt: skip
+    run.add_argument("--rounds", type=int, metavar="N", help=_HELP["rounds"])
     run.add_argument("--runs-dir", type=Path, default=Path("runs"), help=_HELP["runs_dir"])
     run.add_argument("--run-id", help=_HELP["run_id"])
     run.add_argument("--period-ms", type=float, help=_HELP["period_ms"] + " (default 0)")
@@ -138,6 +144,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         faults, scenario_period = _faults(args)
         period = args.period_ms if args.period_ms is not None else (scenario_period or 0.0)
         team.configure(
+            estimator=args.estimator,
+            rounds=args.rounds,
             weights=args.weights,
             runs_dir=args.runs_dir,
             run_id=args.run_id,

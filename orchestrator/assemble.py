@@ -119,7 +119,7 @@ def _estimates(
 ) -> float | None:
     """Fill each robot's estimate; for a global model apply the readout; the team estimate."""
     done = [rid for rid, r in robots.items() if r["status"] == "done"]
-    if plan.weights.config.readout == "global":
+    if plan.readout == "global" and plan.weights is not None:
         states = []
         for rid in done:  # the result message, or the final record's copy of h(T)
             res, final = run.results.get(rid), stats[rid].final or {}
@@ -241,7 +241,6 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     rss = [r["rss_mb"] for r in robots.values() if r["rss_mb"] is not None]
     t = run
     end = t.t_end or time.monotonic()
-    w = plan.weights.config
     return Summary(
         {
             "format": report.SUMMARY_FORMAT,
@@ -256,10 +255,13 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 "robots": len(topo),
                 "links": len(topo.links),
             },
-            "weights": {
+            "estimator": {"name": plan.estimator, "readout": plan.readout, "steps": plan.steps},
+            "weights": None
+            if plan.weights is None
+            else {
                 "file": str(plan.options.weights),
-                "readout": w.readout,
-                "steps": w.steps,
+                "readout": plan.readout,
+                "steps": plan.steps,
                 "auto": plan.weights_choice,  # why --weights auto chose this file (or null)
             },
             "options": {

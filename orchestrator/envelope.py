@@ -19,8 +19,11 @@ from agent.weights import Weights, range_reasons
 from orchestrator.topology import Topology
 
 
-def check(topology: Topology, weights: Weights) -> dict[str, Any]:
-    """``{"outside": bool, "reasons": [str, ...], "trained_on": envelope | None}``."""
+def check(topology: Topology, weights: Weights | None) -> dict[str, Any]:
+    """``{"outside": bool, "reasons": [str, ...], "trained_on": envelope | None}``; the
+    classical estimator (``weights`` None) has no envelope: never outside."""
+    if weights is None:
+        return {"outside": False, "reasons": [], "trained_on": None}
     env = weights.envelope
     adj = topology.adjacency()
     deg = adj.sum(axis=1)

@@ -6,7 +6,16 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from agent.config import AGREE_ROUNDS, LEASE_MS, MAX_AGREE_ROUNDS, ROUND_TIMEOUT_MS
+from agent.config import (
+    AGREE_ROUNDS,
+    CLASSICAL_MIN_ROUNDS,
+    CLASSICAL_ROUNDS,
+    ESTIMATORS,
+    LEASE_MS,
+    MAX_AGREE_ROUNDS,
+    MAX_ROUNDS,
+    ROUND_TIMEOUT_MS,
+)
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 #: the general model (issue 10): trained on teams of 4-100 robots of three families
@@ -29,6 +38,20 @@ class RunOptions:
         metadata={
             "help": "exported weights file, or auto: the paper's local-T8 inside its training "
             "envelope (9-11 robots of its degrees), the general model for every other team"
+        },
+    )
+    estimator: str = field(
+        default="gnn",
+        metadata={
+            "help": "the robots' algorithm: gnn (the weights file) or classical (distributed "
+            "power iteration, agent/classical.py: no weights)"
+        },
+    )
+    rounds: int | None = field(
+        default=None,
+        metadata={
+            "help": f"--estimator classical: its rounds in all (default {CLASSICAL_ROUNDS}); "
+            "a GNN's T is in its weights file"
         },
     )
     runs_dir: Path = field(default=Path("runs"), metadata={"help": "where runs/<run-id>/ goes"})
@@ -109,6 +132,22 @@ class RunOptions:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"{flag(name)} must be an integer in {lo}..{hi}, not {value!r}")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"--estimator must be one of {ESTIMATORS}, not {self.estimator!r}")
+        if self.estimator == "classical" and Path(self.weights) != AUTO:
+            raise ValueError("--weights is for --estimator gnn (classical needs no weights)")
+        if self.rounds is not None:
+            if self.estimator != "classical":
+                raise ValueError(
+                    "--rounds is for --estimator classical (a GNN's T is in its weights file)"
+                )
+            r = self.rounds
+            if isinstance(r, bool) or not isinstance(r, int):
+                raise ValueError(f"--rounds must be an integer, not {r!r}")
+            if not CLASSICAL_MIN_ROUNDS <= r <= MAX_ROUNDS:
+                raise ValueError(
+                    f"--rounds must be in {CLASSICAL_MIN_ROUNDS}..{MAX_ROUNDS}, not {r}"
+                )
         if self.seed is not None and (
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):

@@ -24,7 +24,7 @@ from types import MappingProxyType
 from typing import Any
 
 from agent import keys
-from agent.config import AgentConfig
+from agent.config import CLASSICAL_ROUNDS, AgentConfig
 from agent.weights import Weights, load_weights
 from orchestrator import envelope
 from orchestrator.faults import Fault
@@ -83,8 +83,8 @@ class Plan:
     """Everything a run needs, checked; see the module docstring."""
 
     topology: Topology
-    options: RunOptions  # validated, ``weights`` resolved to a file
-    weights: Weights  # loaded once
+    options: RunOptions  # validated, ``weights`` resolved to a file (gnn)
+    weights: Weights | None  # loaded once; None for --estimator classical
     weights_choice: str | None  # why ``--weights auto`` chose the file (None: given)
     faults: tuple[Fault, ...]
     schedule: FaultSchedule
@@ -93,8 +93,26 @@ class Plan:
     agents: Mapping[str, AgentConfig]
 
     @property
+    def estimator(self) -> str:
+        return self.options.estimator
+
+    @property
     def steps(self) -> int:
+        """The model rounds: the GNN's T, or the classical estimator's rounds."""
+        if self.weights is None:
+            return self.options.rounds or CLASSICAL_ROUNDS
         return self.weights.config.steps
+
+    @property
+    def readout(self) -> str:
+        return "local" if self.weights is None else self.weights.config.readout
+
+    @property
+    def model_text(self) -> str:
+        """What the robots run, for the report and --dry-run."""
+        if self.weights is None:
+            return f"estimator classical (power iteration, {self.steps} rounds)"
+        return f"weights {self.options.weights.name} ({self.readout}, T = {self.steps})"
 
     @property
     def lines(self) -> list[str]:
@@ -145,12 +163,16 @@ class Plan:
     def dry_run_text(self) -> str:
         """The plan as ``--dry-run`` prints it: topology, truth, weights, faults with their
         mechanism, and every agent's command line (ports are chosen when the run starts)."""
-        topo, o, cfg = self.topology, self.options, self.weights.config
+        topo, o = self.topology, self.options
+        what = (
+            f"weights {o.weights} ({self.readout}, T = {self.steps})"
+            if self.weights is not None
+            else self.model_text
+        )
         lines = [
             f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} "
             f"links, true lambda_2 {topo.lambda2():.4f}",
-            f"weights {o.weights} ({cfg.readout}, T = {cfg.steps}); period {o.period_ms:g} ms, "
-            f"round timeout {o.round_timeout_ms:g} ms",
+            f"{what}; period {o.period_ms:g} ms, round timeout {o.round_timeout_ms:g} ms",
             f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
             *(f"  {line}" for line in self.lines),
             "agents (ports are chosen when the run starts):",
@@ -183,10 +205,16 @@ def make_plan(
     the agents watch (default: this one)."""
     options = (options or RunOptions()).validate()
     check_memory(len(topology) - len(topology.remote()))
-    chosen, why, loaded = envelope.resolve(options.weights, topology)
-    options = replace(options, weights=Path(chosen).resolve())
-    weights = loaded if loaded is not None else load_weights(options.weights)
-    schedule = FaultSchedule(tuple(faults), topology, weights.config.steps)
+    weights: Weights | None = None
+    why: str | None = None
+    if options.estimator == "gnn":
+        chosen, why, loaded = envelope.resolve(options.weights, topology)
+        options = replace(options, weights=Path(chosen).resolve())
+        weights = loaded if loaded is not None else load_weights(options.weights)
+        steps = weights.config.steps
+    else:
+        steps = options.rounds or CLASSICAL_ROUNDS
+    schedule = FaultSchedule(tuple(faults), topology, steps)
     run_id = options.run_id or new_run_id(topology.name or "team")
     keys.check_id(run_id, "run id")
     if (Path(options.runs_dir) / run_id).exists():
@@ -202,7 +230,9 @@ def make_plan(
         base = AgentConfig(
             id=rid,
             neighbors=topology.neighbors(rid),
-            weights=str(options.weights),
+            weights=str(options.weights) if weights is not None else "",
+            estimator=options.estimator,
+            rounds=options.rounds if weights is None else None,
             run_id=run_id,
             mode="peer",
             lease_ms=options.lease_ms,
@@ -217,7 +247,10 @@ def make_plan(
             parent_pid=None if rid in remote else watch,
         )
         agents[rid] = schedule.hooks[rid].apply(base).validate()
-        agents[rid].check_model(weights.config)
+        if weights is not None:
+            agents[rid].check_model(weights.config)
+        else:
+            agents[rid].check_steps(steps)
     return Plan(
         topology=topology,
         options=options,

@@ -169,9 +169,13 @@ def _num(x: float | None, width: int, digits: int = 4, signed: bool = False) -> 
 def format_report(summary: Mapping[str, Any]) -> str:
     """The human table: robot, estimate, error, rounds, missing, status; then the totals."""
     topo, w = summary["topology"], summary["weights"]
+    if w is not None:
+        what = f"weights {Path(w['file']).name} ({w['readout']}, T = {w['steps']})"
+    else:
+        what = f"estimator {summary['estimator']['name']} ({summary['estimator']['steps']} rounds)"
     lines = [
         f"run {summary['run_id']}: {topo['name']} ({topo['robots']} robots, {topo['links']} "
-        f"links), weights {Path(w['file']).name} ({w['readout']}, T = {w['steps']})",
+        f"links), {what}",
     ]
     robots: Mapping[str, Mapping[str, Any]] = summary["robots"]
     width = max([5] + [len(r) for r in robots])

@@ -182,7 +182,7 @@ def test_bad_flags_exit_2_with_one_line(tmp_path: Path, make_weights, extra, mes
 def test_every_option_round_trips_through_to_argv() -> None:
     """AgentConfig.to_argv is the one writer of an agent's command line: every field, at a
     value other than its default, comes back equal from parse_args."""
-    from dataclasses import fields
+    from dataclasses import fields, replace
 
     cfg = AgentConfig(
         id="a",
@@ -210,10 +210,19 @@ def test_every_option_round_trips_through_to_argv() -> None:
         drop=(DropRule("b", 0.3, 1, 2), DropRule("c", 1.0, 0, None)),
         seed=99,
     )
+    # the classical estimator takes no weights file: its options round-trip on their own
+    classical = replace(cfg, weights="", estimator="classical", rounds=250)
     default = AgentConfig()
-    changed = [f.name for f in fields(cfg) if getattr(cfg, f.name) == getattr(default, f.name)]
+    changed = [
+        f.name
+        for f in fields(cfg)
+        if getattr(cfg, f.name) == getattr(default, f.name)
+        and getattr(classical, f.name) == getattr(default, f.name)
+    ]
     assert changed == [], f"set every option in this test: {changed}"
     assert parse_args(cfg.to_argv()) == cfg
+    assert parse_args(classical.to_argv()) == classical
+    assert "--weights" not in classical.to_argv()
     minimal = AgentConfig(id="a", neighbors=(), weights="w.l2w", run_id="r1")
     assert parse_args(minimal.to_argv()) == minimal
     assert minimal.to_argv() == [

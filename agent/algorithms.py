@@ -1,0 +1,91 @@
+"""A robot's algorithm: the exported GNN (`Learned`) or the classical power iteration.
+
+Both give the runtime (agent/runtime.py) the same interface: ``name``, ``hidden_size`` (the
+length of the state vector h on the wire), ``steps`` (the model rounds T), ``readout``
+("local" or "global"), ``agreeable`` (its team estimate is a mean of per-robot readouts),
+``envelope`` (what it was trained on, or None), ``start(cfg)`` (h(0)), ``step(h, heard)``
+(h(t+1)), ``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
+``to_estimate`` and ``estimate_local``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from agent.classical import DEFAULT_ROUNDS, PowerIteration
+from agent.config import AgentConfig
+from agent.inputs import random_input
+from agent.model import NumpyGNN
+from agent.weights import Weights
+
+ESTIMATORS = ("gnn", "classical")
+
+
+def gnn_step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
+    """One round: h(t+1) = update(sum of message(h_w) over the neighbours heard, h(t))."""
+    if heard:
+        msgs = model.message(np.stack([heard[n] for n in sorted(heard)]))
+    else:
+        msgs = np.zeros((0, model.hidden_size))
+    return model.update(model.aggregate(msgs), h)
+
+
+class Learned:
+    """The exported gated GNN (agent/model.py) as a robot's algorithm."""
+
+    name = "gnn"
+
+    def __init__(self, weights: Weights) -> None:
+        self.model = NumpyGNN(weights)
+        self.config = weights.config
+        self.steps = weights.config.steps
+        self.readout = weights.config.readout
+        self.hidden_size = self.model.hidden_size
+        self.agreeable = self.readout == "local" or weights.config.global_pool == "readout_mean"
+        self.envelope = weights.envelope
+        self.random_input: np.ndarray | None = None
+
+    def start(self, cfg: AgentConfig) -> np.ndarray:
+        k = self.config.random_inputs
+        self.random_input = random_input(cfg.seed, cfg.id, k) if k else None
+        return self.model.initial_state(
+            float(len(cfg.neighbors)), self.random_input, size=cfg.team_size
+        )
+
+    def step(self, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
+        return gnn_step(self.model, h, heard)
+
+    def round_estimate(self, t: int, h: np.ndarray) -> float | None:
+        """Only the last model round's state is read out (the learned model is trained so)."""
+        if t == self.steps - 1 and self.readout == "local":
+            return self.model.estimate_local(h)
+        return None
+
+    def readout_local(self, h: np.ndarray) -> float:
+        return float(self.model.readout_local(h))
+
+    def to_estimate(self, mean: float) -> float:
+        return float(self.model.to_estimate(mean))
+
+    def estimate_local(self, h: np.ndarray) -> float:
+        return self.model.estimate_local(h)
+
+
+class Classical(PowerIteration):
+    """The classical estimator (agent/classical.py) as a robot's algorithm."""
+
+    random_input = None
+
+    def start(self, cfg: AgentConfig) -> np.ndarray:
+        return self.initial_state(float(len(cfg.neighbors)), cfg.seed, cfg.id)
+
+
+def make_algorithm(cfg: AgentConfig, weights: Weights | None) -> Any:
+    """The algorithm ``cfg.estimator`` names (``weights`` loaded for "gnn")."""
+    if cfg.estimator == "classical":
+        return Classical(cfg.rounds or DEFAULT_ROUNDS, cfg.team_size)
+    assert weights is not None
+    return Learned(weights)

@@ -1,0 +1,180 @@
+"""The classical estimator: distributed power iteration, run by the same agent over the same rounds.
+
+No training and no weights: every robot iterates on the Perron matrix ``W = I - eps L`` of the
+team's Laplacian and reads lambda_2 off the decay of its neighbourhood's Laplacian values. It
+follows the discrete-time power-iteration estimators of
+
+* P. Yang, R. A. Freeman, G. J. Gordon, K. M. Lynch, S. S. Srinivasa, R. Sukthankar,
+  "Decentralized estimation and control of graph connectivity for mobile sensor networks",
+  Automatica 46(2), 390-396, 2010 (power iteration on a deflated ``I - eps L``), and
+* R. Aragues, G. Shi, D. V. Dimarogonas, C. Sagues, K. H. Johansson, Y. Mezouar,
+  "Distributed algebraic connectivity estimation for undirected graphs with upper and lower
+  bounds", Automatica 50(12), 3253-3259, 2014 (local per-robot estimates of the same
+  iteration, no inner consensus loops).
+
+Both need the iterate kept orthogonal to the all-ones vector 1 (deflation), which they do with
+an average-consensus estimate of the mean. Here deflation is not needed at all: the estimate
+is read from ``g = L x``, and L annihilates 1, so a mean component of x (the start's, or one a
+dropped message or a dead robot leaves behind) never reaches the estimate. That keeps the
+estimator exact without inner consensus rounds, and robust to one-off faults.
+
+Robot i keeps ``h_i = [x_i, g_i(t-1), g_i(t-2), m_i, e_i]`` and sends it in every round t
+(the ``state`` message's h, dimension ``DIM`` = 5). Round t, having heard the set H_i(t) of its
+neighbours (a neighbour not heard, late or dead, is left out of the round)::
+
+    g_i(t)   = sum_{j in H} (x_i(t) - x_j(t))                       # (L x(t))_i
+    eps_ij   = 1 / min(n, 2 max(m_i, m_j))                          # symmetric step per link
+    x_i(t+1) = x_i(t) - sum_{j in H} eps_ij (x_i(t) - x_j(t))       # x(t+1) = W x(t)
+    m_i      = max(m_i, max_{j in H} m_j)                           # max-consensus on degree
+    N        = H u {i};  a_j = g_j(t-2), b_j = g_j(t-1)            # from the messages
+    e_i      = (1 - sum_N a_j b_j / sum_N a_j^2) / eps_i,  eps_i = 1 / min(n, 2 m_i)
+
+(``e_i`` kept from the last round before round 2, and when ``sum_N a_j^2`` is below ``TINY``
+or below ``FLOOR^2 sum_N x_j(t)^2``; clamped at 0). The second rule is float64's floor: x keeps
+the constant part it started with (L does not see it), its other parts decay, and once they are
+1e-8 of it the differences in g are rounding noise; the estimate is then converged to about
+1e-7 and stays as it was. Start: ``x_i(0) = u_i - 1/2`` with u_i the robot's hash-derived
+uniform value (agent/inputs.py, tag ``l2gnn-power-start``), ``m_i(0)`` its degree,
+``g(-1) = g(-2) = 0``, ``e_i = -1`` (none yet). ``n`` is the team size (``--team-size``); without
+it the bound is ``2 m_i`` alone.
+
+Why it works: lambda_max(L) <= min(n, 2 max degree), so once the max-consensus has reached
+every robot (after a diameter's worth of rounds; before that eps_ij differs per link but stays
+symmetric, so W stays symmetric with eigenvalues in [0, 1], and those rounds only shape the
+start) the step is one eps for all, W's largest eigenvalue on the complement of 1 is
+1 - eps lambda_2, ``g(t+1) = W g(t)``, and the neighbourhood ratio
+``<g(t-2), g(t-1)>_N / <g(t-2), g(t-2)>_N`` tends to 1 - eps lambda_2 at every robot whose
+neighbourhood is not on the Fiedler vector's nodal set. The error falls like
+``((1 - eps lambda_3) / (1 - eps lambda_2))^t``: fast when lambda_3 is far from lambda_2 and
+eps lambda is not small (small teams), slow on big sparse teams (docs/classical.md has the
+rounds it needs).
+
+The agreed team estimate is the agreement's mean of the robots' final e_i (agent/runtime.py,
+the same flooding as the learned models). A robot that never hears anyone keeps e = -1 and
+reports 0 (alone, its team is disconnected).
+
+`PowerIteration.run_graph` is the batch form (all robots at once, numpy), the reference the
+distributed run is tested against.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from agent.config import CLASSICAL_MIN_ROUNDS, CLASSICAL_ROUNDS
+from agent.inputs import uniform
+
+DIM = 5
+START_TAG = "l2gnn-power-start"
+#: the rounds `--estimator classical` runs by default (declared in agent/config.py): every
+#: robot's estimate on the shipped rgg10, ring10 and grid3x3 is then within 1 % of lambda_2
+#: (docs/classical.md, tests/agent/test_classical.py); the first estimate comes at the end of
+#: round 2, so at least MIN_ROUNDS = 3
+DEFAULT_ROUNDS, MIN_ROUNDS = CLASSICAL_ROUNDS, CLASSICAL_MIN_ROUNDS
+TINY = 1e-250  # below this the decay ratio is not trusted (underflow)
+#: below this |g| / |x| over the neighbourhood, g is at float64's precision floor (x has kept a
+#: constant part the estimate cannot see, and the part it reads has decayed): keep the estimate
+FLOOR = 1e-8
+X, G1, G2, M, E = range(DIM)
+
+
+def start_value(seed: int, robot: str) -> float:
+    """x_i(0): the robot's uniform value of tag ``l2gnn-power-start``, minus 1/2."""
+    return uniform(START_TAG, seed, robot) - 0.5
+
+
+class PowerIteration:
+    """The per-robot step functions (the agent's) and their batch form (tests, sweeps)."""
+
+    name = "classical"
+    readout = "local"
+    hidden_size = DIM
+    agreeable = True
+    envelope = None  # no training envelope: it works on any connected team
+
+    def __init__(self, rounds: int = DEFAULT_ROUNDS, team_size: int | None = None) -> None:
+        if rounds < MIN_ROUNDS:
+            raise ValueError(f"the classical estimator needs at least {MIN_ROUNDS} rounds")
+        self.steps = int(rounds)
+        self.team_size = team_size
+
+    def _bound(self, m: np.ndarray | float) -> np.ndarray | float:
+        bound = 2.0 * np.asarray(m, dtype=np.float64)
+        if self.team_size is not None:
+            bound = np.minimum(bound, float(self.team_size))
+        return np.maximum(bound, 1.0)
+
+    def initial_state(self, degree: float, seed: int, robot: str) -> np.ndarray:
+        h = np.zeros(DIM)
+        h[X], h[M], h[E] = start_value(seed, robot), float(degree), -1.0
+        return h
+
+    def step(self, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
+        """One round for one robot: h(t+1) from h(t) and the neighbours' h(t) heard."""
+        out = h.copy()
+        x = h[X]
+        others = [heard[n] for n in sorted(heard)]
+        diffs = [x - o[X] for o in others]
+        g = float(sum(diffs)) if diffs else 0.0
+        eps = [1.0 / self._bound(max(h[M], o[M])) for o in others]
+        out[X] = x - float(sum(e * d for e, d in zip(eps, diffs)))
+        out[M] = max([h[M], *(o[M] for o in others)])
+        out[G1], out[G2] = g, h[G1]
+        num = h[G2] * h[G1] + sum(o[G2] * o[G1] for o in others)
+        den = h[G2] * h[G2] + sum(o[G2] * o[G2] for o in others)
+        size = x * x + sum(o[X] * o[X] for o in others)
+        if den > TINY and den > FLOOR * FLOOR * size:
+            out[E] = max(0.0, (1.0 - num / den) * self._bound(out[M]))
+        return out
+
+    def round_estimate(self, t: int, h: np.ndarray) -> float | None:
+        """The robot's estimate after round t (None until it has one)."""
+        return None if h[E] < 0 else float(h[E])
+
+    def estimate_local(self, h: np.ndarray) -> float:
+        """The robot's final estimate (0 for a robot that never had a signal: alone)."""
+        return max(0.0, float(h[E]))
+
+    readout_local = estimate_local  # the agreement pools the local estimates
+
+    @staticmethod
+    def to_estimate(mean: float) -> float:
+        return float(mean)
+
+    def run_graph(
+        self,
+        adjacency: np.ndarray,
+        starts: Sequence[float] | np.ndarray,
+        history: bool = False,
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """All robots of one graph at once: the final per-robot estimates [n], and with
+        ``history`` also every round's [T, n] (NaN before a robot has one).
+
+        ``starts``: x(0) in row order (`start_value` of each robot's id)."""
+        a = np.asarray(adjacency, dtype=np.float64)
+        n = a.shape[0]
+        deg = a.sum(axis=1)
+        lap = np.diag(deg) - a
+        closed = a + np.eye(n)
+        x = np.asarray(starts, dtype=np.float64).copy()
+        m = deg.copy()
+        g1, g2 = np.zeros(n), np.zeros(n)
+        e = np.full(n, -1.0)
+        rows = []
+        for _ in range(self.steps):
+            g = lap @ x
+            x_sent = x
+            bound = self._bound(np.maximum(m[:, None], m[None, :]))
+            eps = a / bound  # zero off the links
+            x = x - (eps * (x[:, None] - x[None, :])).sum(axis=1)
+            m = np.maximum(m, (np.where(a > 0, m[None, :], -np.inf)).max(axis=1, initial=-np.inf))
+            num, den, size = closed @ (g2 * g1), closed @ (g2 * g2), closed @ (x_sent * x_sent)
+            ok = (den > TINY) & (den > FLOOR * FLOOR * size)
+            e = np.where(ok, np.maximum(0.0, (1.0 - num / np.where(ok, den, 1.0)) * self._bound(m)), e)
+            g1, g2 = g, g1
+            if history:
+                rows.append(np.where(e < 0, np.nan, e))
+        final = np.maximum(e, 0.0)
+        return (final, np.array(rows)) if history else final
