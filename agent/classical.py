@@ -59,7 +59,7 @@ distributed run is tested against.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -148,33 +148,46 @@ class PowerIteration:
         adjacency: np.ndarray,
         starts: Sequence[float] | np.ndarray,
         history: bool = False,
+        heard: Callable[[int], np.ndarray] | None = None,
+        dead_at: Mapping[int, int] | None = None,
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """All robots of one graph at once: the final per-robot estimates [n], and with
         ``history`` also every round's [T, n] (NaN before a robot has one).
 
-        ``starts``: x(0) in row order (`start_value` of each robot's id)."""
+        ``starts``: x(0) in row order (`start_value` of each robot's id). ``heard(t)``: the
+        [n, n] 0/1 matrix of who hears whom in round t (rows: receivers; default: every
+        link); ``dead_at``: row -> the round a robot dies at (its state stays as it was; its
+        estimate is NaN). agent/simulate.py builds both from a fault description."""
         a = np.asarray(adjacency, dtype=np.float64)
         n = a.shape[0]
-        deg = a.sum(axis=1)
-        lap = np.diag(deg) - a
-        closed = a + np.eye(n)
+        deg = (a > 0).sum(axis=1).astype(np.float64)
         x = np.asarray(starts, dtype=np.float64).copy()
         m = deg.copy()
         g1, g2 = np.zeros(n), np.zeros(n)
         e = np.full(n, -1.0)
+        dead_at = dict(dead_at or {})
         rows = []
-        for _ in range(self.steps):
-            g = lap @ x
-            x_sent = x
+        for t in range(self.steps):
+            mask = (a > 0).astype(np.float64) if heard is None else heard(t)
+            live = np.array([dead_at.get(k, self.steps) > t for k in range(n)])
+            closed = mask + np.eye(n)
+            g = mask.sum(axis=1) * x - mask @ x
             bound = self._bound(np.maximum(m[:, None], m[None, :]))
-            eps = a / bound  # zero off the links
-            x = x - (eps * (x[:, None] - x[None, :])).sum(axis=1)
-            m = np.maximum(m, (np.where(a > 0, m[None, :], -np.inf)).max(axis=1, initial=-np.inf))
-            num, den, size = closed @ (g2 * g1), closed @ (g2 * g2), closed @ (x_sent * x_sent)
-            ok = (den > TINY) & (den > FLOOR * FLOOR * size)
-            e = np.where(ok, np.maximum(0.0, (1.0 - num / np.where(ok, den, 1.0)) * self._bound(m)), e)
-            g1, g2 = g, g1
+            eps = mask / bound  # zero where nothing is heard
+            new_x = x - (eps * (x[:, None] - x[None, :])).sum(axis=1)
+            heard_m = np.where(mask > 0, m[None, :], -np.inf).max(axis=1, initial=-np.inf)
+            new_m = np.maximum(m, heard_m)
+            num, den, size = closed @ (g2 * g1), closed @ (g2 * g2), closed @ (x * x)
+            ok = (den > TINY) & (den > FLOOR * FLOOR * size) & live
+            ratio = num / np.where(ok, den, 1.0)
+            new_e = np.where(ok, np.maximum(0.0, (1.0 - ratio) * self._bound(new_m)), e)
+            x = np.where(live, new_x, x)
+            m = np.where(live, new_m, m)
+            g1, g2 = np.where(live, g, g1), np.where(live, g1, g2)
+            e = new_e
             if history:
-                rows.append(np.where(e < 0, np.nan, e))
+                rows.append(np.where((e < 0) | ~live, np.nan, e))
         final = np.maximum(e, 0.0)
+        for k in dead_at:
+            final[k] = np.nan
         return (final, np.array(rows)) if history else final

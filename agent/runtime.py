@@ -331,13 +331,14 @@ class Robot:
         silent = sorted(
             n for n in self.neighbors - set(got) if not self.inbox.finished_before(n, t)
         )
+        dropped = self.inbox.discarded(t)  # arrived, dropped by a fault: not late
         record = {
             "type": kind,
             "round": t,
             "duration_ms": 1e3 * (time.monotonic() - begin),
             "heard": sorted(got),
             "missing": silent,
-            "late": [n for n in silent if n in self.alive],
+            "late": [n for n in silent if n in self.alive and n not in dropped],
             "dead": [n for n in silent if n not in self.alive],
             "dropped": dict(self.inbox.dropped - self._counted),
         }
@@ -438,11 +439,12 @@ class Robot:
         )
 
     def _heard_all(self, got: dict[str, Any]) -> Callable[[], bool]:
-        """Round condition: every neighbour is heard, no longer alive, or finished its
-        agreement in an earlier round."""
+        """Round condition: every neighbour is heard (or its state was dropped by an injected
+        fault), no longer alive, or finished its agreement in an earlier round."""
         t = self.inbox.round
+        dropped = self.inbox.discarded(t)
         return lambda: all(
-            n in got or n not in self.alive or self.inbox.finished_before(n, t)
+            n in got or n in dropped or n not in self.alive or self.inbox.finished_before(n, t)
             for n in self.neighbors
         )
 

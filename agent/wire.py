@@ -332,6 +332,10 @@ class Inbox:
         self.closed = False
         #: (sender, round) of every state an injected fault dropped, in arrival order
         self.injected: list[tuple[str, int]] = []
+        #: round -> senders whose state for it an injected fault dropped: it did arrive, so
+        #: the robot does not wait for it (a drop costs no round timeout, and a run with
+        #: drops is reproducible from its seed: agent/simulate.py)
+        self._discarded: dict[int, set[str]] = {}
         #: readouts from agree messages of rounds already past (a neighbour catching up):
         #: knowledge only grows, so they still count (`take_late`), but not as heard
         self._late_values: dict[str, float] = {}
@@ -372,6 +376,7 @@ class Inbox:
                 raise WireError("duplicate", f"second state of {msg.sender!r} for {msg.round}")
             if self._drop is not None and self._drop(msg.sender, msg.round):
                 self.injected.append((msg.sender, msg.round))
+                self._discarded.setdefault(msg.round, set()).add(msg.sender)
                 raise WireError("injected", f"dropped by a fault hook ({msg.sender!r})")
         except WireError as exc:
             self.dropped[exc.reason] += 1
@@ -383,6 +388,11 @@ class Inbox:
         if isinstance(msg, Agree) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
+
+    def discarded(self, round_: int) -> set[str]:
+        """The senders whose state for ``round_`` arrived and an injected fault dropped (a
+        live view, like `states`)."""
+        return self._discarded.setdefault(round_, set())
 
     def take_late(self) -> dict[str, float]:
         """The readouts of past-round agree messages received since the last call."""
@@ -409,3 +419,5 @@ class Inbox:
         self.round = round_
         for r in [r for r in self._buffer if r < round_]:
             del self._buffer[r]
+        for r in [r for r in self._discarded if r < round_]:
+            del self._discarded[r]

@@ -217,14 +217,15 @@ def test_delayed_states_slow_the_rounds_but_not_the_result(team: Team, make_weig
 
 
 def test_drop_hook_discards_states_in_its_rounds(team: Team, make_weights) -> None:
-    """--drop SENDER:P:FROM:UNTIL, half-open: rounds 1 and 2."""
+    """--drop SENDER:P:FROM:UNTIL, half-open: rounds 1 and 2. A dropped state is missing but
+    not late: it arrived, so the robot does not wait the round out for it."""
     common = ["--autostart", "--round-timeout-ms", "300", *SLOW_OK]
     team.spawn_graph(3, LINE, make_weights(4), common, extra={1: ["--drop", "r0:1:1:3"]})
     assert team.wait_all() == {"r0": 0, "r1": 0, "r2": 0}
     rounds = _rounds(team.robots["r1"].records())
     for r in rounds:
         if r["round"] in (1, 2):
-            assert r["heard"] == ["r2"] and r["late"] == ["r0"]
+            assert r["heard"] == ["r2"] and r["missing"] == ["r0"] and r["late"] == []
         else:
             assert r["heard"] == ["r0", "r2"]
     # a round's record counts the drops made while it ran: r0's h(1) may arrive in round 0

@@ -1,0 +1,130 @@
+"""The batch form of a run, faults included: every robot's rounds at once, in numpy.
+
+A real run (agent/runtime.py) and this simulation see the same rounds: in round t robot i
+combines the states of the neighbours it *heard*; `Heard` says who that is. The faults it
+models are the reproducible ones:
+
+* ``drop p`` (``--drop SENDER:P`` on every robot for every neighbour, or on the receiving ends
+  ``drop_pairs`` names; rounds 0..T-1): robot i does not hear j in round t when
+  ``uniform("l2gnn-drop", seed, i, j, t) < p``, the very coin the agent flips
+  (agent/faults.py drop_predicate);
+* ``kill`` (a robot SIGKILLs itself at the start of round r, ``--exit-at-round r``): from
+  round r on nobody hears it and it has no estimate;
+* ``late`` (robot k not heard in rounds FROM..UNTIL-1: what a stall of that many rounds does to
+  its neighbours, while the stalled robot, once resumed, still gets their buffered states).
+  A real stall is timed in ms, so how many rounds it costs depends on the machine: only drops
+  and kills are bit-reproducible, and only they are checked against real runs
+  (tests/agent/test_classical.py, `python -m trainer sweep --check-real`).
+
+The agreement (flooding the readouts after the model rounds) is exact within each connected
+group of the surviving robots, so the agreed estimate of a robot is ``to_estimate`` of the mean
+readout over its group.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.inputs import uniform
+
+
+@dataclass(frozen=True)
+class Heard:
+    """Who hears whom in each round of a team of ``ids`` (rows: receivers)."""
+
+    ids: tuple[str, ...]
+    adjacency: np.ndarray
+    seed: int = 0
+    drop_p: float = 0.0
+    drop_until: int | None = None  # drops in rounds 0..until-1 (None: every model round)
+    #: (receiver, sender) -> p: drops on these receiving ends only (a link: both pairs)
+    drop_pairs: Mapping[tuple[str, str], float] = field(default_factory=dict)
+    killed: Mapping[str, int] = field(default_factory=dict)  # robot -> round it dies at
+    late: Mapping[str, tuple[int, int]] = field(default_factory=dict)  # robot -> rounds
+
+    def mask(self, t: int) -> np.ndarray:
+        """[n, n] float: 1 where receiver i hears sender j in round t."""
+        a = (np.asarray(self.adjacency) > 0).astype(np.float64)
+        ids = self.ids
+        index = {r: k for k, r in enumerate(ids)}
+        for robot, r in self.killed.items():
+            if t >= r:
+                a[:, index[robot]] = 0.0
+                a[index[robot], :] = 0.0  # it runs no more rounds
+        for robot, (lo, hi) in self.late.items():
+            if lo <= t < hi:
+                a[:, index[robot]] = 0.0
+        if self.drop_until is None or t < self.drop_until:
+            for i, j in zip(*np.nonzero(a)):
+                p = max(self.drop_p, self.drop_pairs.get((ids[i], ids[j]), 0.0))
+                if p > 0 and uniform("l2gnn-drop", self.seed, ids[i], ids[j], t) < p:
+                    a[i, j] = 0.0
+        return a
+
+    def alive(self) -> np.ndarray:
+        """[n] bool: the robots that finish (not killed)."""
+        return np.array([r not in self.killed for r in self.ids])
+
+    def groups(self) -> list[list[int]]:
+        """Connected groups of the surviving robots (over the topology's links)."""
+        alive = self.alive()
+        a = np.asarray(self.adjacency) > 0
+        seen: set[int] = set()
+        out = []
+        for s in range(len(self.ids)):
+            if not alive[s] or s in seen:
+                continue
+            stack, group = [s], []
+            seen.add(s)
+            while stack:
+                v = stack.pop()
+                group.append(v)
+                for w in np.nonzero(a[v])[0]:
+                    if alive[w] and w not in seen:
+                        seen.add(int(w))
+                        stack.append(int(w))
+            out.append(sorted(group))
+        return out
+
+
+def agreed(readouts: np.ndarray, heard: Heard, to_estimate: object) -> np.ndarray:
+    """[n] the agreed estimate of every robot (NaN for a killed one): to_estimate of the mean
+    readout of its surviving group, summed in robot-id order as the agents do."""
+    out = np.full(len(heard.ids), np.nan)
+    for group in heard.groups():
+        order = sorted(group, key=lambda k: heard.ids[k])
+        out[group] = to_estimate(float(np.mean([readouts[k] for k in order])))  # type: ignore[operator]
+    return out
+
+
+def gnn_states(
+    model: object, heard: Heard, steps: int, rand: np.ndarray | None = None, size: int | None = None
+) -> np.ndarray:
+    """h(T) [n, H] of the numpy GNN (agent/model.py NumpyGNN) with the rounds' hearing masks:
+    the message sum (or mean, over the neighbours heard) as agent/algorithms.gnn_step does."""
+    m = model  # NumpyGNN; typed loosely so this module stays import-light
+    deg = (np.asarray(heard.adjacency) > 0).sum(axis=1).astype(np.float64)
+    h = m.initial_state(deg, rand, size=size if size is not None else len(heard.ids))  # type: ignore[attr-defined]
+    mean = m.config.aggregation == "mean"  # type: ignore[attr-defined]
+    alive_at = {heard.ids.index(r): t for r, t in heard.killed.items()}
+    for t in range(steps):
+        mask = heard.mask(t)
+        op = mask / np.maximum(mask.sum(axis=1, keepdims=True), 1.0) if mean else mask
+        new = m.update(op @ m.message(h), h)  # type: ignore[attr-defined]
+        for k, r in alive_at.items():  # a dead robot's state stays as it was
+            if t >= r:
+                new[k] = h[k]
+        h = new
+    return h
+
+
+def classical_run(
+    algo: object, heard: Heard, starts: Sequence[float], history: bool = False
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The classical estimator (agent/classical.py PowerIteration.run_graph) under ``heard``."""
+    dead_at = {heard.ids.index(r): t for r, t in heard.killed.items()}
+    run = algo.run_graph  # type: ignore[attr-defined]
+    return run(heard.adjacency, starts, history=history, heard=heard.mask, dead_at=dead_at)
