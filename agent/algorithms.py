@@ -3,14 +3,15 @@
 Both give the runtime (agent/runtime.py) the same interface: ``name``, ``hidden_size`` (the
 length of the state vector h on the wire), ``steps`` (the model rounds T), ``readout``
 ("local" or "global"), ``agreeable`` (its team estimate is a mean of per-robot readouts),
-``envelope`` (what it was trained on, or None), ``start(cfg)`` (h(0)), ``step(h, heard)``
-(h(t+1)), ``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
+``envelope`` (what it was trained on, or None), ``start(cfg)`` (h(0)), ``step(h, heard,
+absent)`` (h(t+1) from the neighbours' states heard, by id, and the ids of the live neighbours
+not heard), ``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
 ``to_estimate`` and ``estimate_local``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -55,7 +56,10 @@ class Learned:
             float(len(cfg.neighbors)), self.random_input, size=cfg.team_size
         )
 
-    def step(self, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
+    def step(
+        self, h: np.ndarray, heard: Mapping[str, np.ndarray], absent: Iterable[str] = ()
+    ) -> np.ndarray:
+        """A neighbour not heard contributes nothing (the zero message: how it was trained)."""
         return gnn_step(self.model, h, heard)
 
     def round_estimate(self, t: int, h: np.ndarray) -> float | None:

@@ -20,16 +20,26 @@ estimator exact without inner consensus rounds, and robust to one-off faults.
 
 Robot i keeps ``h_i = [x_i, g_i(t-1), g_i(t-2), m_i, e_i]`` and sends it in every round t
 (the ``state`` message's h, dimension ``DIM`` = 5). Round t, having heard the set H_i(t) of its
-neighbours (a neighbour not heard, late or dead, is left out of the round)::
+neighbours, with U_i(t) = H plus the live neighbours not heard this round (late, or their state
+dropped) that it has heard before, whose x_j and m_j are the last ones heard from them (a dead
+neighbour is left out: the team is then the survivors)::
 
-    g_i(t)   = sum_{j in H} (x_i(t) - x_j(t))                       # (L x(t))_i
+    g_i(t)   = sum_{j in U} (x_i(t) - x_j)                          # (L x(t))_i
     eps_ij   = 1 / min(n, 2 max(m_i, m_j))                          # symmetric step per link
-    x_i(t+1) = x_i(t) - sum_{j in H} eps_ij (x_i(t) - x_j(t))       # x(t+1) = W x(t)
+    x_i(t+1) = x_i(t) - sum_{j in U} eps_ij (x_i(t) - x_j)          # x(t+1) = W x(t)
     m_i      = max(m_i, max_{j in H} m_j)                           # max-consensus on degree
     N        = H u {i};  a_j = g_j(t-2), b_j = g_j(t-1)            # from the messages
-    e_i      = (1 - sum_N a_j b_j / sum_N a_j^2) / eps_i,  eps_i = 1 / min(n, 2 m_i)
+    r_i      = (1 - sum_N a_j b_j / sum_N a_j^2) / eps_i,  eps_i = 1 / min(n, 2 m_i)
+    e_i      = (1 - SMOOTH) e_i + SMOOTH r_i     (e_i = r_i the first time; SMOOTH = 0.3)
 
-(``e_i`` kept from the last round before round 2, and when ``sum_N a_j^2`` is below ``TINY``
+Why the last x of a missing neighbour, not nothing, and why the average: leaving a term out
+makes that round's W asymmetric and injects a perturbation into every mode. Measured on
+10-robot teams (`python -m trainer sweep --axis drop --count 20`), median error with 5 % / 10 %
+of the states dropped: 29 % / 78 % with the term left out, 11 % / 25 % with the last value,
+8 % / 16 % with the last value and SMOOTH = 0.3 (0.1: 7 % / 13 %, but twice the rounds to
+converge on ring10 and grid3x3).
+
+(``e_i`` stays as it was before round 2, and when ``sum_N a_j^2`` is below ``TINY``
 or below ``FLOOR^2 sum_N x_j(t)^2``; clamped at 0). The second rule is float64's floor: x keeps
 the constant part it started with (L does not see it), its other parts decay, and once they are
 1e-8 of it the differences in g are rounding noise; the estimate is then converged to about
@@ -59,7 +69,7 @@ distributed run is tested against.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -77,6 +87,9 @@ TINY = 1e-250  # below this the decay ratio is not trusted (underflow)
 #: below this |g| / |x| over the neighbourhood, g is at float64's precision floor (x has kept a
 #: constant part the estimate cannot see, and the part it reads has decayed): keep the estimate
 FLOOR = 1e-8
+#: weight of a round's ratio in the estimate (an exponential average: one dropped or late
+#: state perturbs a round's ratio; measured in docs/classical.md)
+SMOOTH = 0.3
 X, G1, G2, M, E = range(DIM)
 
 
@@ -99,6 +112,7 @@ class PowerIteration:
             raise ValueError(f"the classical estimator needs at least {MIN_ROUNDS} rounds")
         self.steps = int(rounds)
         self.team_size = team_size
+        self._last: dict[str, tuple[float, float]] = {}  # neighbour -> last (x, m) heard
 
     def _bound(self, m: np.ndarray | float) -> np.ndarray | float:
         bound = 2.0 * np.asarray(m, dtype=np.float64)
@@ -111,22 +125,31 @@ class PowerIteration:
         h[X], h[M], h[E] = start_value(seed, robot), float(degree), -1.0
         return h
 
-    def step(self, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
-        """One round for one robot: h(t+1) from h(t) and the neighbours' h(t) heard."""
+    def step(
+        self, h: np.ndarray, heard: Mapping[str, np.ndarray], absent: Iterable[str] = ()
+    ) -> np.ndarray:
+        """One round for one robot: h(t+1) from h(t), the neighbours' h(t) heard, and the
+        live neighbours not heard (``absent``: late, or their state dropped), which count
+        with the last x and m heard from them (module docstring)."""
         out = h.copy()
         x = h[X]
-        others = [heard[n] for n in sorted(heard)]
-        diffs = [x - o[X] for o in others]
+        for n in heard:
+            self._last[n] = (float(heard[n][X]), float(heard[n][M]))
+        used = sorted(set(heard) | {n for n in absent if n in self._last})
+        xs = [self._last[n] for n in used]
+        diffs = [x - xj for xj, _ in xs]
         g = float(sum(diffs)) if diffs else 0.0
-        eps = [1.0 / self._bound(max(h[M], o[M])) for o in others]
-        out[X] = x - float(sum(e * d for e, d in zip(eps, diffs)))
+        eps = [1.0 / self._bound(max(h[M], mj)) for _, mj in xs]
+        out[X] = x - float(sum(e * d for e, d in zip(eps, diffs, strict=True)))
+        others = [heard[n] for n in sorted(heard)]
         out[M] = max([h[M], *(o[M] for o in others)])
         out[G1], out[G2] = g, h[G1]
         num = h[G2] * h[G1] + sum(o[G2] * o[G1] for o in others)
         den = h[G2] * h[G2] + sum(o[G2] * o[G2] for o in others)
         size = x * x + sum(o[X] * o[X] for o in others)
         if den > TINY and den > FLOOR * FLOOR * size:
-            out[E] = max(0.0, (1.0 - num / den) * self._bound(out[M]))
+            raw = max(0.0, (1.0 - num / den) * self._bound(out[M]))
+            out[E] = raw if h[E] < 0 else (1.0 - SMOOTH) * h[E] + SMOOTH * raw
         return out
 
     def round_estimate(self, t: int, h: np.ndarray) -> float | None:
@@ -167,20 +190,31 @@ class PowerIteration:
         e = np.full(n, -1.0)
         dead_at = dict(dead_at or {})
         rows = []
+        links = (a > 0).astype(np.float64)
+        last_x, last_m = np.zeros((n, n)), np.zeros((n, n))  # [receiver, sender]
+        known = np.zeros((n, n), dtype=bool)  # the receiver has heard the sender before
         for t in range(self.steps):
-            mask = (a > 0).astype(np.float64) if heard is None else heard(t)
+            mask = links if heard is None else heard(t)
             live = np.array([dead_at.get(k, self.steps) > t for k in range(n)])
+            got = mask > 0
+            last_x = np.where(got, x[None, :], last_x)
+            last_m = np.where(got, m[None, :], last_m)
+            known |= got
+            # a live neighbour not heard counts with its last x and m (never a dead one)
+            use = got | (known & (links > 0) & live[None, :])
+            w = use.astype(np.float64)
+            diff = np.where(use, x[:, None] - last_x, 0.0)
+            g = diff.sum(axis=1)
+            bound = self._bound(np.maximum(m[:, None], last_m))
+            new_x = x - (w / bound * diff).sum(axis=1)
             closed = mask + np.eye(n)
-            g = mask.sum(axis=1) * x - mask @ x
-            bound = self._bound(np.maximum(m[:, None], m[None, :]))
-            eps = mask / bound  # zero where nothing is heard
-            new_x = x - (eps * (x[:, None] - x[None, :])).sum(axis=1)
-            heard_m = np.where(mask > 0, m[None, :], -np.inf).max(axis=1, initial=-np.inf)
+            heard_m = np.where(got, m[None, :], -np.inf).max(axis=1, initial=-np.inf)
             new_m = np.maximum(m, heard_m)
             num, den, size = closed @ (g2 * g1), closed @ (g2 * g2), closed @ (x * x)
             ok = (den > TINY) & (den > FLOOR * FLOOR * size) & live
             ratio = num / np.where(ok, den, 1.0)
-            new_e = np.where(ok, np.maximum(0.0, (1.0 - ratio) * self._bound(new_m)), e)
+            raw = np.maximum(0.0, (1.0 - ratio) * self._bound(new_m))
+            new_e = np.where(ok, np.where(e < 0, raw, (1.0 - SMOOTH) * e + SMOOTH * raw), e)
             x = np.where(live, new_x, x)
             m = np.where(live, new_m, m)
             g1, g2 = np.where(live, g, g1), np.where(live, g1, g2)

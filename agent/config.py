@@ -110,9 +110,7 @@ class AgentConfig:
     neighbors: tuple[str, ...] = opt(
         (), "neighbour ids, comma separated ('' for none; required)", IDS, metavar="A,B,..."
     )
-    weights: str = opt(
-        "", "exported weights file (required with --estimator gnn)", metavar="FILE"
-    )
+    weights: str = opt("", "exported weights file (required with --estimator gnn)", metavar="FILE")
     estimator: str = opt(
         "gnn",
         "the robot's algorithm: gnn (the exported weights) or classical (distributed power "

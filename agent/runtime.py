@@ -47,8 +47,8 @@ import numpy as np
 import zenoh
 
 from agent import faults, keys, wire
-from agent.config import AgentConfig
 from agent.algorithms import gnn_step, make_algorithm
+from agent.config import AgentConfig
 from agent.log import JsonLog
 from agent.model import NumpyGNN
 from agent.transport import one_line
@@ -356,7 +356,8 @@ class Robot:
             payload = wire.encode(wire.State(cfg.run_id, cfg.id, t, self.h))
             got, begin = self._exchange(t, payload)
             c0 = time.perf_counter()
-            self.h = self.algo.step(self.h, got)
+            absent = [n for n in self.neighbors - set(got) if n in self.alive]
+            self.h = self.algo.step(self.h, got, absent)
             compute_ms = 1e3 * (time.perf_counter() - c0)
             self.rounds_completed = t + 1
             record = self._round_record("round", t, got, begin)

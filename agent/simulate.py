@@ -58,7 +58,7 @@ class Heard:
             if lo <= t < hi:
                 a[:, index[robot]] = 0.0
         if self.drop_until is None or t < self.drop_until:
-            for i, j in zip(*np.nonzero(a)):
+            for i, j in zip(*np.nonzero(a), strict=True):
                 p = max(self.drop_p, self.drop_pairs.get((ids[i], ids[j]), 0.0))
                 if p > 0 and uniform("l2gnn-drop", self.seed, ids[i], ids[j], t) < p:
                     a[i, j] = 0.0

@@ -23,7 +23,6 @@ from agent.inputs import random_inputs
 from agent.model import NumpyGNN
 from agent.weights import load_weights
 from orchestrator.formats import load_topology
-from trainer.data import GraphSpec, load_or_generate
 from trainer.sizes import (
     SIZES,
     Row,
@@ -33,19 +32,12 @@ from trainer.sizes import (
     evaluate,
     fresh_sets,
     gnn_estimator,
+    training_median,
     write_csv,
 )
 
 REPO = Path(__file__).resolve().parents[1]
 TOPOLOGIES = ("ring10", "line10", "grid3x3", "rgg10", "rgg50")
-
-
-def training_median(path: Path, cache_dir: str) -> float:
-    """The median lambda_2 of the training set recorded in a weights file's provenance."""
-    data = dict(load_weights(path).provenance["train_data"])
-    for key in ("sizes", "degree"):
-        data[key] = tuple(data.get(key, ()))
-    return float(np.median(load_or_generate(GraphSpec(**data), cache_dir).all_labels()))
 
 
 def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:

@@ -128,6 +128,38 @@ def auto_estimator(
     return run
 
 
+def classical_estimator(rounds: int) -> Estimate:
+    """The classical power iteration (agent/classical.py) as a batch estimator: graph g gets
+    the start values of run seed g (robots named "0".."n-1"), as a real run would."""
+    from agent.classical import PowerIteration, start_value
+
+    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = adj.shape[1]
+        algo = PowerIteration(rounds, team_size=n)
+        ids = [str(i) for i in range(n)]
+        local = np.stack(
+            [
+                algo.run_graph(adj[g], [start_value(int(s), r) for r in ids])
+                for g, s in enumerate(seeds)
+            ]
+        )
+        return local, local.mean(axis=1)
+
+    return run
+
+
+def training_median(path: str | Path, cache_dir: str) -> float:
+    """The median lambda_2 of the training set recorded in a weights file's provenance (the
+    constant predictor of the size tables and the sweeps)."""
+    from agent.weights import load_weights
+    from trainer.data import load_or_generate
+
+    data = dict(load_weights(path).provenance["train_data"])
+    for key in ("sizes", "degree"):
+        data[key] = tuple(data.get(key, ()))
+    return float(np.median(load_or_generate(GraphSpec(**data), cache_dir).all_labels()))
+
+
 def constant_estimator(value: float) -> Estimate:
     def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return np.full(adj.shape[:2], value), np.full(adj.shape[0], value)

@@ -23,16 +23,19 @@ def _robots(algo: PowerIteration, adj: np.ndarray, heard: Heard, seed: int) -> n
     calls it: each robot gets a dict of the states it heard."""
     ids = heard.ids
     n = len(ids)
+    robots = [PowerIteration(algo.steps, algo.team_size) for _ in range(n)]  # own memory
     h = [algo.initial_state(float(adj[k].sum()), seed, ids[k]) for k in range(n)]
     for t in range(algo.steps):
         mask = heard.mask(t)
+        alive = [heard.killed.get(r, algo.steps) > t for r in ids]
         new = []
         for i in range(n):
-            if heard.killed.get(ids[i], algo.steps) <= t:
+            if not alive[i]:
                 new.append(h[i])
                 continue
             got = {ids[j]: h[j] for j in range(n) if mask[i, j]}
-            new.append(algo.step(h[i], got))
+            absent = [ids[j] for j in range(n) if adj[i, j] and not mask[i, j] and alive[j]]
+            new.append(robots[i].step(h[i], got, absent))
         h = new
     out = np.array([algo.estimate_local(x) for x in h])
     for r in heard.killed:
@@ -46,18 +49,20 @@ def _graph(n: int, seed: int) -> tuple[np.ndarray, tuple[str, ...]]:
 
 
 @pytest.mark.parametrize(
-    ("drop_p", "killed"), [(0.0, {}), (0.2, {}), (0.1, {"3": 7})], ids=["clean", "drop", "kill"]
+    ("drop_p", "killed", "late"),
+    [(0.0, {}, {}), (0.2, {}, {}), (0.1, {"3": 7}, {}), (0.0, {}, {"2": (5, 9)})],
+    ids=["clean", "drop", "kill", "late"],
 )
-def test_the_batch_form_equals_the_robots_step_function(drop_p, killed) -> None:
+def test_the_batch_form_equals_the_robots_step_function(drop_p, killed, late) -> None:
     adj, ids = _graph(9, seed=5)
     algo = PowerIteration(40, team_size=9)
-    heard = Heard(ids, adj, seed=11, drop_p=drop_p, killed=killed)
+    heard = Heard(ids, adj, seed=11, drop_p=drop_p, killed=killed, late=late)
     starts = [start_value(11, r) for r in ids]
     batch = classical_run(algo, heard, starts)
     robots = _robots(algo, adj, heard, 11)
     np.testing.assert_allclose(batch, robots, rtol=0, atol=1e-12)
     assert np.isnan(batch).sum() == len(killed)
-    if drop_p:  # the drops changed something (the coins are real)
+    if drop_p or late:  # the faults changed something (the coins are real)
         clean = classical_run(algo, Heard(ids, adj, seed=11), starts)
         assert np.nanmax(np.abs(clean - batch)) > 1e-6
 
@@ -77,12 +82,16 @@ def _closed_form() -> list[tuple[str, np.ndarray, float]]:
         star = np.zeros((n, n))
         star[0, 1:] = star[1:, 0] = 1
         out.append((f"star{n}", star, 1.0))
-    cube = np.array([[1.0 if bin(i ^ j).count("1") == 1 else 0.0 for j in range(8)] for i in range(8)])
+    cube = np.array(
+        [[1.0 if bin(i ^ j).count("1") == 1 else 0.0 for j in range(8)] for i in range(8)]
+    )
     out.append(("hypercube3", cube, 2.0))
     return out
 
 
-@pytest.mark.parametrize(("name", "adj", "lam2"), _closed_form(), ids=lambda v: v if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    ("name", "adj", "lam2"), _closed_form(), ids=lambda v: v if isinstance(v, str) else ""
+)
 def test_it_converges_to_the_closed_form_lambda2(name, adj, lam2) -> None:
     n = adj.shape[0]
     ids = tuple(str(i) for i in range(n))

@@ -35,9 +35,7 @@ def test_a_real_team_gives_the_batch_estimates_every_round(team: TeamFactory) ->
     assert summary["estimator"] == {"name": "classical", "readout": "local", "steps": 40}
     assert summary["weights"] is None
     starts = [start_value(7, r) for r in topo.ids]
-    final, hist = PowerIteration(40, team_size=9).run_graph(
-        topo.adjacency(), starts, history=True
-    )
+    final, hist = PowerIteration(40, team_size=9).run_graph(topo.adjacency(), starts, history=True)
     for k, rid in enumerate(topo.ids):
         robot = summary.robots[rid]
         assert robot["estimate"] == pytest.approx(final[k], abs=1e-9), rid
@@ -75,7 +73,9 @@ def test_a_real_team_under_drops_and_a_kill_equals_the_batch_form(team: TeamFact
         drop_pairs={(a, b): 0.4, (b, a): 0.4},
         killed={victim: 12},
     )
-    want = classical_run(PowerIteration(30, team_size=8), heard, [start_value(5, r) for r in topo.ids])
+    want = classical_run(
+        PowerIteration(30, team_size=8), heard, [start_value(5, r) for r in topo.ids]
+    )
     injected = sum(r["dropped"].get("injected", 0) for r in summary.robots.values())
     assert injected > 0  # the coins did drop states
     assert summary.robots[victim]["estimate"] is None

@@ -1,0 +1,528 @@
+"""Who wins where: learned and classical estimators along one axis at a time (issue 13).
+
+    python -m trainer sweep --axis rounds              # error against communication rounds
+    python -m trainer sweep --axis size                # against team size (4 .. 100)
+    python -m trainer sweep --axis drop                # against the drop probability
+    python -m trainer sweep --axis kill                # against the fraction of robots killed
+    python -m trainer sweep --axis stall               # against rounds a stalled robot misses
+    python -m trainer sweep --axis drop --check-real 3 # and 3 real teams equal the batch form
+
+Each cell (one axis value, one estimator) runs every estimator on ``--count`` fresh graphs
+(trainer/sizes.py `fresh_sets`: the general model's distribution, seeds no training set uses)
+in the batch form of a run with the cell's faults (agent/simulate.py: the agents' own step
+functions in numpy; drop coins and random inputs from the run seed, so a real team with the
+same seed gives the same numbers, which ``--check-real`` shows on a sample). Errors are
+relative, |estimate - lambda_2| / lambda_2 over robots and graphs (median, 90th percentile)
+and the MAE, as in the size tables (`trainer.sizes.rel_stats`), each for the local estimate
+and the agreed one. The estimators:
+
+* ``learned``: the default of `orchestrator run` (``--weights auto``: the paper's local-T8
+  inside its envelope, weights/general.l2w elsewhere; T = 8 or 16 rounds);
+* ``local-T8``: the paper's model alone; on the rounds axis ``local-T2``, ``local-T4``,
+  ``local-T8`` and ``general`` (weights/general.l2w alone) each at its own T;
+* ``classical``: the power iteration (agent/classical.py), ``--classical-rounds`` (default 200)
+  rounds, and on the rounds axis each of ``--rounds-grid``;
+* ``constant``: one value for every team (the general training set's median lambda_2).
+
+Defaults of the other axes: rgg teams of ``--size`` 10 robots, no faults. A kill removes
+``round(fraction * n)`` robots (never a set that disconnects the rest: drawn again from the
+seed) at the middle round of each estimator's own rounds; its error is against the surviving
+team's lambda_2, over the survivors. A stall makes ``--stall-fraction`` of the robots miss
+``value`` rounds from the middle round on (their neighbours do not hear them: what a SIGSTOP
+of that many round timeouts does; a real stall is timed in ms, so only drops and kills are
+bit-reproducible).
+
+Rows go to ``OUT/sweep-<axis>.csv`` as each cell finishes (``--out``, default
+runs/sweep); a rerun with the same options skips the cells already there (resumable), and
+``OUT/sweep-<axis>.png`` plots median error (band to the 90th percentile) against the axis.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.sizes import SizeConfig, fresh_sets, rel_stats
+
+REPO = Path(__file__).resolve().parents[1]
+AXES = ("rounds", "size", "drop", "kill", "stall")
+GRIDS = {
+    "size": (4, 6, 8, 10, 15, 20, 30, 50, 75, 100),
+    "drop": (0.0, 0.05, 0.1, 0.2, 0.3, 0.5),
+    "kill": (0.0, 0.1, 0.2, 0.3),
+    "stall": (0, 1, 2, 4, 8),
+}
+ROUNDS_GRID = (4, 8, 16, 32, 64, 128, 256, 512, 1024)
+FLOOR = 1e-6  # the figures' lowest error (a converged classical estimate is ~1e-7)
+FIELDS = (
+    "axis", "value", "estimator", "kind", "rounds", "family", "size",
+    "median_rel", "p90_rel", "mae", "graphs", "robots",
+)  # fmt: skip
+
+
+@dataclass
+class SweepConfig:
+    """Options of `python -m trainer sweep` (each is a --flag)."""
+
+    axis: str = "rounds"  # rounds, size, drop, kill or stall
+    values: tuple[float, ...] = ()  # the axis values (default: the axis's grid)
+    count: int = 50  # fresh graphs per cell
+    family: str = "rgg"  # graph family of the teams
+    size: int = 10  # team size on every axis but size
+    seed: int = 515151  # base seed of the fresh graphs
+    run_seed: int = 0  # seed of graph g's run: run_seed + g (drop coins, random inputs)
+    classical_rounds: int = 200  # the classical estimator's rounds (not on the rounds axis)
+    rounds_grid: tuple[int, ...] = ROUNDS_GRID  # the classical rounds on the rounds axis
+    stall_fraction: float = 0.2  # robots that stall, on the stall axis
+    weights: str = "weights/general.l2w"  # the general model
+    paper: str = "weights/local-T8.l2w"  # the paper's local-T8
+    constant: float = 0.0  # the constant predictor (0: the general training set's median)
+    cache_dir: str = "data/cache"  # graph cache (for the constant's training set)
+    out: str = "runs/sweep"  # where sweep-<axis>.csv and .png go
+    check_real: int = 0  # also run this many real teams per fault value and compare
+    progress: bool = True  # one line per cell on stderr
+
+
+#: one estimator on one graph: (adjacency, ids, run seed, faults) -> (local [n], agreed [n]),
+#: NaN for robots without an estimate (killed)
+Estimator = Callable[[np.ndarray, tuple[str, ...], int, dict], tuple[np.ndarray, np.ndarray]]
+
+
+def _heard(adj: np.ndarray, ids: tuple[str, ...], seed: int, faults: dict, steps: int):
+    from agent.simulate import Heard
+
+    mid = steps // 2
+    late = {r: (mid, mid + int(faults.get("stall", 0))) for r in faults.get("stalled", ())}
+    return Heard(
+        ids,
+        adj,
+        seed=seed,
+        drop_p=float(faults.get("drop", 0.0)),
+        killed={r: mid for r in faults.get("killed", ())},
+        late=late,
+    )
+
+
+def gnn(path: str | Path) -> tuple[Estimator, int, object]:
+    """A weights file as a sweep estimator (numpy, agent/simulate.py), its T, its weights."""
+    from agent.inputs import random_inputs
+    from agent.model import NumpyGNN
+    from agent.simulate import agreed, gnn_states
+    from agent.weights import load_weights
+
+    weights = load_weights(path)
+    model = NumpyGNN(weights)
+    steps, k = weights.config.steps, weights.config.random_inputs
+
+    def run(adj, ids, seed, faults):
+        heard = _heard(adj, ids, seed, faults, steps)
+        rand = random_inputs(seed, ids, k) if k else None
+        h = gnn_states(model, heard, steps, rand, size=len(ids))
+        readouts = np.asarray(model.readout_local(h), dtype=np.float64)
+        local = np.asarray(model.to_estimate(readouts), dtype=np.float64)
+        local[~heard.alive()] = np.nan
+        return local, agreed(readouts, heard, model.to_estimate)
+
+    return run, steps, weights
+
+
+def classical(rounds: int) -> Estimator:
+    from agent.classical import PowerIteration, start_value
+    from agent.simulate import agreed, classical_run
+
+    algo = PowerIteration(rounds)
+
+    def run(adj, ids, seed, faults):
+        algo.team_size = len(ids)
+        heard = _heard(adj, ids, seed, faults, rounds)
+        local = np.asarray(classical_run(algo, heard, [start_value(seed, r) for r in ids]))
+        return local, agreed(np.nan_to_num(local), heard, algo.to_estimate)
+
+    return run
+
+
+def auto(paper: tuple[Estimator, object], general: Estimator) -> Estimator:
+    """``--weights auto``: the paper model inside its envelope, the general one elsewhere."""
+    from agent.weights import range_reasons
+
+    fn, weights = paper
+
+    def run(adj, ids, seed, faults):
+        inside = not range_reasons(adj, weights.envelope)  # type: ignore[attr-defined]
+        return (fn if inside else general)(adj, ids, seed, faults)
+
+    return run
+
+
+def constant(value: float) -> Estimator:
+    def run(adj, ids, seed, faults):
+        alive = np.array([r not in faults.get("killed", ()) for r in ids])
+        out = np.where(alive, value, np.nan)
+        return out, out.copy()
+
+    return run
+
+
+def kill_set(adj: np.ndarray, ids: tuple[str, ...], count: int, seed: int) -> tuple[str, ...]:
+    """``count`` robots whose removal leaves the rest connected, drawn from ``seed``."""
+    from agent.inputs import uniform
+
+    if count <= 0:
+        return ()
+    n = len(ids)
+    for attempt in range(200):
+        order = sorted(range(n), key=lambda k: uniform("l2gnn-sweep-kill", seed, attempt, k))
+        gone = set(order[:count])
+        keep = [k for k in range(n) if k not in gone]
+        sub = adj[np.ix_(keep, keep)]
+        if len(keep) >= 2 and _connected(sub):
+            return tuple(ids[k] for k in sorted(gone))
+    raise ValueError(f"no {count} robots of this team leave the rest connected")
+
+
+def _connected(adj: np.ndarray) -> bool:
+    n = adj.shape[0]
+    seen, stack = {0}, [0]
+    while stack:
+        v = stack.pop()
+        for w in np.nonzero(adj[v])[0]:
+            if int(w) not in seen:
+                seen.add(int(w))
+                stack.append(int(w))
+    return len(seen) == n
+
+
+def _lambda2(adj: np.ndarray) -> float:
+    adj = np.asarray(adj, dtype=np.float64)  # the graph sets store 0/1 as uint8
+    lap = np.diag(adj.sum(axis=1)) - adj
+    return float(np.linalg.eigvalsh(lap)[1])
+
+
+def estimators(cfg: SweepConfig, rounds: int | None = None) -> dict[str, tuple[Estimator, int]]:
+    """The cell's estimators with their rounds (``rounds``: the classical one's)."""
+    general, general_steps, _ = gnn(_path(cfg.weights))
+    paper_fn, paper_steps, paper_w = gnn(_path(cfg.paper))
+    value = cfg.constant or training_constant(cfg)
+    out = {
+        "learned": (auto((paper_fn, paper_w), general), general_steps),
+        "local-T8": (paper_fn, paper_steps),
+        "classical": (classical(rounds or cfg.classical_rounds), rounds or cfg.classical_rounds),
+        "constant": (constant(value), 0),
+    }
+    return out
+
+
+def _path(text: str) -> Path:
+    path = Path(text)
+    return path if path.is_absolute() or path.exists() else REPO / path
+
+
+def training_constant(cfg: SweepConfig) -> float:
+    from trainer.sizes import training_median
+
+    return training_median(_path(cfg.weights), cfg.cache_dir)
+
+
+@dataclass(frozen=True)
+class Cell:
+    value: float
+    estimator: str
+    rounds: int
+    size: int
+
+
+def plan_cells(cfg: SweepConfig) -> list[Cell]:
+    values = cfg.values or (ROUNDS_GRID if cfg.axis == "rounds" else GRIDS[cfg.axis])
+    cells = []
+    if cfg.axis == "rounds":
+        for r in cfg.values or cfg.rounds_grid:
+            cells.append(Cell(float(r), "classical", int(r), cfg.size))
+        for name in ("local-T2", "local-T4", "local-T8", "general"):
+            cells.append(Cell(0.0, name, 0, cfg.size))  # at their own T
+        return cells
+    for v in values:
+        size = int(v) if cfg.axis == "size" else cfg.size
+        for name in ("learned", "local-T8", "classical", "constant"):
+            cells.append(Cell(float(v), name, 0, size))
+    return cells
+
+
+def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
+    """The rows (local and agreed) of one cell."""
+    adjs, lam2 = graphs
+    if cfg.axis == "rounds" and cell.estimator == "classical":
+        fn, rounds = classical(cell.rounds), cell.rounds
+    elif cfg.axis == "rounds" and cell.estimator.startswith("local-T"):
+        fn, rounds, _ = gnn(REPO / "weights" / f"{cell.estimator}.l2w")
+    elif cell.estimator == "general":
+        fn, rounds, _ = gnn(_path(cfg.weights))
+    else:
+        if "estimators" not in cache:
+            cache["estimators"] = estimators(cfg)
+        fn, rounds = cache["estimators"][cell.estimator]
+    n = adjs.shape[1]
+    ids = tuple(str(i) for i in range(n))
+    local_err, agreed_err, truth_rows = [], [], []
+    for g in range(adjs.shape[0]):
+        adj = adjs[g]
+        seed = cfg.run_seed + g
+        faults, truth = _faults(cfg, cell, adj, ids, seed, float(lam2[g]))
+        local, agreed = fn(adj, ids, seed, faults)
+        keep = ~np.isnan(local)
+        local_err.append(local[keep])
+        agreed_err.append(agreed[keep])
+        truth_rows.append(np.full(int(keep.sum()), truth))
+    y = np.concatenate(truth_rows)
+    rows = []
+    for kind, est in (("local", local_err), ("agreed", agreed_err)):
+        if cell.estimator == "constant" and kind == "agreed":
+            continue
+        med, p90, mae = rel_stats(np.concatenate(est), y)
+        rows.append(
+            {
+                "axis": cfg.axis, "value": cell.value, "estimator": cell.estimator,
+                "kind": kind, "rounds": rounds, "family": cfg.family, "size": n,
+                "median_rel": med, "p90_rel": p90, "mae": mae,
+                "graphs": adjs.shape[0], "robots": int(len(y)),
+            }
+        )  # fmt: skip
+    return rows
+
+
+def _faults(cfg, cell, adj, ids, seed, lam2) -> tuple[dict, float]:
+    """The cell's faults for graph g and the truth its errors are against."""
+    v = cell.value
+    if cfg.axis == "drop":
+        return {"drop": v}, lam2
+    if cfg.axis == "kill":
+        gone = kill_set(adj, ids, int(round(v * len(ids))), seed)
+        if not gone:
+            return {}, lam2
+        keep = [k for k, r in enumerate(ids) if r not in gone]
+        return {"killed": gone}, _lambda2(adj[np.ix_(keep, keep)])
+    if cfg.axis == "stall":
+        from agent.inputs import uniform
+
+        count = int(round(cfg.stall_fraction * len(ids)))
+        order = sorted(ids, key=lambda r: uniform("l2gnn-sweep-stall", seed, r))
+        return {"stall": int(v), "stalled": tuple(order[:count])}, lam2
+    return {}, lam2
+
+
+def _graphs(cfg: SweepConfig, size: int, sets_cache: dict):
+    if size not in sets_cache:
+        spec = SizeConfig(
+            sizes=(size,), family=(cfg.family,), count_per_size=cfg.count, seed=cfg.seed
+        )
+        gs = fresh_sets(spec)[(cfg.family, size)]
+        sets_cache[size] = (gs.adj[size], gs.lam2[size])
+    return sets_cache[size]
+
+
+def _done(path: Path, meta_path: Path, cfg: SweepConfig) -> list[dict]:
+    """Rows already in the CSV (a resumed sweep), if it was made with these options."""
+    if not path.exists():
+        return []
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else None
+    want = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "check_real", "out")}
+    if meta != json.loads(json.dumps(want)):
+        raise ValueError(
+            f"{path} was made with other options ({meta_path}): pick another --out or delete it"
+        )
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def sweep(cfg: SweepConfig) -> list[dict]:
+    """Run (or resume) the sweep; returns every row; writes the CSV and the figure."""
+    if cfg.axis not in AXES:
+        raise ValueError(f"--axis must be one of {AXES}, not {cfg.axis!r}")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path, meta_path = out / f"sweep-{cfg.axis}.csv", out / f"sweep-{cfg.axis}.json"
+    rows = _done(csv_path, meta_path, cfg)
+    done = {(float(r["value"]), r["estimator"]) for r in rows}
+    want = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "check_real", "out")}
+    meta_path.write_text(json.dumps(want, indent=1))
+    new = not csv_path.exists()
+    cells = plan_cells(cfg)
+    sets_cache: dict = {}
+    cache: dict = {}
+    with open(csv_path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            writer.writeheader()
+        for k, cell in enumerate(cells, 1):
+            if (cell.value, cell.estimator) in done:
+                continue
+            t0 = time.monotonic()
+            cell_rows = run_cell(cfg, cell, _graphs(cfg, cell.size, sets_cache), cache)
+            for r in cell_rows:
+                writer.writerow(r)
+            f.flush()
+            rows += cell_rows
+            if cfg.progress:
+                first = cell_rows[0]
+                print(
+                    f"cell {k}/{len(cells)}: {cfg.axis} {cell.value:g} {cell.estimator}: "
+                    f"median rel {first['median_rel']:.3f} ({time.monotonic() - t0:.1f} s)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    figure(rows, cfg.axis, out / f"sweep-{cfg.axis}.png")
+    return rows
+
+
+def figure(rows: list[dict], axis: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for ax, kind in zip(axes, ("local", "agreed"), strict=True):
+        names = dict.fromkeys(r["estimator"] for r in rows)
+        for name in names:
+            rs = [r for r in rows if r["estimator"] == name and r["kind"] in (kind, "local")]
+            rs = [r for r in rs if r["kind"] == kind or name == "constant"]
+            if not rs:
+                continue
+            xs = [float(r["rounds"] if axis == "rounds" else r["value"]) for r in rs]
+            order = np.argsort(xs)
+            x = np.array(xs)[order]
+            med = np.array([float(r["median_rel"]) for r in rs])[order]
+            p90 = np.array([float(r["p90_rel"]) for r in rs])[order]
+            if name == "constant" and axis == "rounds":
+                continue
+            med, p90 = np.maximum(med, FLOOR), np.maximum(p90, FLOOR)
+            if len(x) > 1:
+                (line,) = ax.plot(x, med, "o-", label=name)
+                ax.fill_between(x, med, p90, color=line.get_color(), alpha=0.12)
+            else:  # one point (a learned model at its own T): a bar up to the p90
+                ax.errorbar(x, med, yerr=[[0.0], p90 - med], fmt="s", capsize=3, label=name)
+        ax.set_yscale("log")
+        if axis in ("rounds", "size"):
+            ax.set_xscale("log")
+        ax.set_xlabel({"rounds": "communication rounds (model rounds)", "size": "robots",
+                       "drop": "drop probability", "kill": "fraction of robots killed",
+                       "stall": "rounds a stalled robot misses"}[axis])  # fmt: skip
+        ax.set_title(f"{kind} estimate")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("relative error (median; band or bar to p90)")
+    fig.suptitle(
+        f"{axis} sweep: |est - lambda_2| / lambda_2 (values below {FLOOR:g} drawn at {FLOOR:g})",
+        fontsize=10,
+    )
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def format_rows(rows: list[dict]) -> str:
+    lines = [
+        f"{'value':>8} {'estimator':>10} {'kind':>7} {'rounds':>6} {'median':>8} "
+        f"{'p90':>8} {'MAE':>8}"
+    ]
+    for r in rows:
+        lines.append(
+            f"{float(r['value']):8g} {r['estimator']:>10} {r['kind']:>7} {int(r['rounds']):6d} "
+            f"{float(r['median_rel']):8.4f} {float(r['p90_rel']):8.4f} {float(r['mae']):8.4f}"
+        )
+    return "\n".join(lines)
+
+
+def _cmd(ns: argparse.Namespace) -> int:
+    cfg = dataclass_from_args(SweepConfig, ns)
+    rows = sweep(cfg)
+    print(format_rows(rows))
+    if cfg.check_real:
+        worst = check_real(cfg)
+        print(f"real teams equal the batch form: largest difference {worst:.2e}")
+        return 0 if worst <= 1e-9 else 1
+    return 0
+
+
+def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> float:
+    """Run ``check_real`` graphs of the sweep per axis value as real teams (one process per
+    robot, orchestrator.team.Team) with the cell's faults, for the classical estimator and
+    the learned default, and return the largest |real - batch| local estimate. Drops and
+    kills only: a stall is timed in ms, not in rounds."""
+    import tempfile
+
+    from orchestrator.faults import parse_flag
+    from orchestrator.team import Team
+    from orchestrator.topology import Topology
+
+    if cfg.axis not in ("drop", "kill", "size", "rounds"):
+        raise ValueError(f"--check-real compares drops and kills, not {cfg.axis}")
+    values = cfg.values or (GRIDS.get(cfg.axis) or (cfg.classical_rounds,))
+    worst = 0.0
+    tmp = Path(runs_dir or tempfile.mkdtemp(prefix="sweep-check-"))
+    cache: dict = {}
+    for v in values:
+        size = int(v) if cfg.axis == "size" else cfg.size
+        adjs, lam2 = _graphs(cfg, size, {})
+        ids = tuple(str(i) for i in range(size))
+        for g in range(min(cfg.check_real, adjs.shape[0])):
+            adj, seed = adjs[g], cfg.run_seed + g
+            links = [(ids[i], ids[j]) for i in range(size) for j in range(i + 1, size) if adj[i, j]]
+            topo = Topology.build(ids, links, name=f"sweep{size}")
+            for name in ("classical", "learned"):
+                cell = Cell(float(v), name, 0, size)
+                if "estimators" not in cache:
+                    cache["estimators"] = estimators(cfg)
+                fn, rounds = cache["estimators"][name]
+                if name == "learned":
+                    rounds = _auto_steps(cfg, adj)
+                faults, _ = _faults(cfg, cell, adj, ids, seed, float(lam2[g]))
+                want, _ = fn(adj, ids, seed, faults)
+                opts = {"estimator": "classical", "rounds": rounds} if name == "classical" else {}
+                team = Team(topo).configure(
+                    seed=seed, runs_dir=tmp, picture=False, agree_rounds=0, **opts
+                )
+                if faults.get("drop"):
+                    team.add(parse_flag("drop", f"robot=*,p={faults['drop']}"))
+                for r in faults.get("killed", ()):
+                    team.add(parse_flag("kill", f"robot={r},round={rounds // 2}"))
+                summary = team.run()
+                for k, rid in enumerate(ids):
+                    got = summary.robots[rid]["estimate"]
+                    if np.isnan(want[k]):
+                        assert got is None, (rid, got)
+                        continue
+                    worst = max(worst, abs(float(got) - float(want[k])))
+                if cfg.progress:
+                    print(
+                        f"real team: {cfg.axis} {v:g}, graph {g}, {name}: largest difference "
+                        f"{worst:.2e} so far",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+    return worst
+
+
+def _auto_steps(cfg: SweepConfig, adj: np.ndarray) -> int:
+    from agent.weights import load_weights, range_reasons
+
+    paper = load_weights(_path(cfg.paper))
+    inside = not range_reasons(adj, paper.envelope)
+    return paper.config.steps if inside else load_weights(_path(cfg.weights)).config.steps
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "sweep", help="error of learned and classical estimators along one axis (CSV, PNG)"
+    )
+    add_dataclass_args(p, SweepConfig)
+    p.set_defaults(fn=_cmd)
