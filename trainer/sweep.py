@@ -447,17 +447,18 @@ def _cmd(ns: argparse.Namespace) -> int:
     rows = sweep(cfg)
     print(format_rows(rows))
     if cfg.check_real:
-        worst = check_real(cfg)
-        print(f"real teams equal the batch form: largest difference {worst:.2e}")
+        worst, compared = check_real(cfg)
+        print(f"real teams against the batch form: {compared} estimates, largest difference "
+              f"{worst:.2e}")  # fmt: skip
         return 0 if worst <= 1e-9 else 1
     return 0
 
 
-def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> float:
+def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> tuple[float, int]:
     """Run ``check_real`` graphs of the sweep per axis value as real teams (one process per
     robot, orchestrator.team.Team) with the cell's faults, for the classical estimator and
-    the learned default, and return the largest |real - batch| local estimate. Drops and
-    kills only: a stall is timed in ms, not in rounds."""
+    the learned default; returns the largest |real - batch| local estimate and how many
+    estimates were compared. Drops and kills only: a stall is timed in ms, not in rounds."""
     import tempfile
 
     from orchestrator.faults import parse_flag
@@ -467,7 +468,7 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> float:
     if cfg.axis not in ("drop", "kill", "size", "rounds"):
         raise ValueError(f"--check-real compares drops and kills, not {cfg.axis}")
     values = cfg.values or (GRIDS.get(cfg.axis) or (cfg.classical_rounds,))
-    worst = 0.0
+    worst, compared = 0.0, 0
     tmp = Path(runs_dir or tempfile.mkdtemp(prefix="sweep-check-"))
     cache: dict = {}
     for v in values:
@@ -502,6 +503,7 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> float:
                         assert got is None, (rid, got)
                         continue
                     worst = max(worst, abs(float(got) - float(want[k])))
+                    compared += 1
                 if cfg.progress:
                     print(
                         f"real team: {cfg.axis} {v:g}, graph {g}, {name}: largest difference "
@@ -509,7 +511,7 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> float:
                         file=sys.stderr,
                         flush=True,
                     )
-    return worst
+    return worst, compared
 
 
 def _auto_steps(cfg: SweepConfig, adj: np.ndarray) -> int:

@@ -1,0 +1,54 @@
+"""`python -m trainer sweep` (issue 13): a tiny grid gives its CSV and figure, resumes, and its
+batch numbers equal real teams' (drops and a kill, real processes)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from trainer.sweep import SweepConfig, check_real, sweep
+
+
+def _cfg(tmp_path: Path, **kw) -> SweepConfig:
+    base = {"count": 3, "size": 6, "constant": 1.0, "out": str(tmp_path), "progress": False}
+    base.update(kw)
+    return SweepConfig(**base)
+
+
+def test_a_tiny_drop_sweep_writes_its_csv_and_figure_and_resumes(tmp_path: Path, capsys) -> None:
+    cfg = _cfg(tmp_path, axis="drop", values=(0.0, 0.3), classical_rounds=40)
+    rows = sweep(cfg)
+    path = tmp_path / "sweep-drop.csv"
+    with open(path, newline="") as f:
+        on_disk = list(csv.DictReader(f))
+    assert len(on_disk) == len(rows) == 2 * (2 + 2 + 2 + 1)  # learned, T8, classical, constant
+    assert (tmp_path / "sweep-drop.png").stat().st_size > 10_000
+    clean = {r["estimator"]: float(r["median_rel"]) for r in on_disk if r["value"] == "0.0"}
+    noisy = {r["estimator"]: float(r["median_rel"]) for r in on_disk if r["value"] == "0.3"}
+    assert noisy["classical"] > clean["classical"]  # the drops are real
+    assert clean["classical"] < 1e-3  # 40 rounds are plenty for 6 robots
+    mtime = path.stat().st_mtime_ns
+    again = sweep(cfg)  # resumed: every cell is there, nothing is recomputed
+    assert len(again) == len(rows) and path.stat().st_mtime_ns == mtime
+    with pytest.raises(ValueError, match="other options"):
+        sweep(_cfg(tmp_path, axis="drop", values=(0.0, 0.3), classical_rounds=41))
+
+
+def test_the_rounds_axis_runs_each_learned_model_at_its_own_t(tmp_path: Path) -> None:
+    rows = sweep(_cfg(tmp_path, axis="rounds", rounds_grid=(4, 64)))
+    rounds = {(r["estimator"], int(r["rounds"])) for r in rows}
+    assert {("classical", 4), ("classical", 64), ("local-T2", 2), ("local-T8", 8)} <= rounds
+    assert ("general", 16) in rounds
+    err = {
+        (r["estimator"], int(r["rounds"])): r["median_rel"] for r in rows if r["kind"] == "local"
+    }
+    assert err[("classical", 64)] < err[("classical", 4)]
+
+
+def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(tmp_path: Path) -> None:
+    for axis, value in (("drop", 0.2), ("kill", 0.2)):
+        cfg = _cfg(tmp_path / axis, axis=axis, values=(value,), classical_rounds=30, check_real=1)
+        worst, compared = check_real(cfg, runs_dir=tmp_path / "runs")
+        assert compared >= 10 and worst <= 1e-9, (axis, compared, worst)
