@@ -18,8 +18,8 @@ is read from ``g = L x``, and L annihilates 1, so a mean component of x (the sta
 dropped message or a dead robot leaves behind) never reaches the estimate. That keeps the
 estimator exact without inner consensus rounds, and robust to one-off faults.
 
-Robot i keeps ``h_i = [x_i, g_i(t-1), g_i(t-2), m_i, e_i]`` and sends it in every round t
-(the ``state`` message's h, dimension ``DIM`` = 5). Round t, having heard the set H_i(t) of its
+Robot i keeps ``h_i = [x_i, g_i(t-1), g_i(t-2), m_i, e_i, r_i]`` and sends it in every round
+t (the ``state`` message's h, dimension ``DIM`` = 6). Round t, having heard the set H_i(t) of its
 neighbours, with U_i(t) = H plus the live neighbours not heard this round (late, or their state
 dropped) that it has heard before, whose x_j and m_j are the last ones heard from them (a dead
 neighbour is left out: the team is then the survivors)::
@@ -30,7 +30,8 @@ neighbour is left out: the team is then the survivors)::
     m_i      = max(m_i, max_{j in H} m_j)                           # max-consensus on degree
     N        = H u {i};  a_j = g_j(t-2), b_j = g_j(t-1)            # from the messages
     r_i      = (1 - sum_N a_j b_j / sum_N a_j^2) / eps_i,  eps_i = 1 / min(n, 2 m_i)
-    e_i      = (1 - SMOOTH) e_i + SMOOTH r_i     (e_i = r_i the first time; SMOOTH = 0.3)
+    e_i      = (1 - SMOOTH) e_i + SMOOTH r_i     (SMOOTH = 0.3), but e_i = r_i the first
+               time and when |r_i - r_i(previous)| <= STABLE r_i (STABLE = 1e-4)
 
 Why the last x of a missing neighbour, not nothing, and why the average: leaving a term out
 makes that round's W asymmetric and injects a perturbation into every mode. Measured on
@@ -76,7 +77,7 @@ import numpy as np
 from agent.config import CLASSICAL_MIN_ROUNDS, CLASSICAL_ROUNDS
 from agent.inputs import uniform
 
-DIM = 5
+DIM = 6
 START_TAG = "l2gnn-power-start"
 #: the rounds `--estimator classical` runs by default (declared in agent/config.py): every
 #: robot's estimate on the shipped rgg10, ring10 and grid3x3 is then within 1 % of lambda_2
@@ -90,7 +91,17 @@ FLOOR = 1e-8
 #: weight of a round's ratio in the estimate (an exponential average: one dropped or late
 #: state perturbs a round's ratio; measured in docs/classical.md)
 SMOOTH = 0.3
-X, G1, G2, M, E = range(DIM)
+#: ... unless it agrees with the previous round's ratio to this (converged, no fault in the
+#: way): then it is the estimate, so the average's memory of early rounds does not linger
+STABLE = 1e-4
+X, G1, G2, M, E, R = range(DIM)
+
+
+def _smooth(e: float, previous: float, raw: float) -> float:
+    """The estimate after a round whose ratio gave ``raw`` (module docstring)."""
+    if e < 0 or abs(raw - previous) <= STABLE * raw:
+        return raw
+    return (1.0 - SMOOTH) * e + SMOOTH * raw
 
 
 def start_value(seed: int, robot: str) -> float:
@@ -122,7 +133,7 @@ class PowerIteration:
 
     def initial_state(self, degree: float, seed: int, robot: str) -> np.ndarray:
         h = np.zeros(DIM)
-        h[X], h[M], h[E] = start_value(seed, robot), float(degree), -1.0
+        h[X], h[M], h[E], h[R] = start_value(seed, robot), float(degree), -1.0, -1.0
         return h
 
     def step(
@@ -149,7 +160,8 @@ class PowerIteration:
         size = x * x + sum(o[X] * o[X] for o in others)
         if den > TINY and den > FLOOR * FLOOR * size:
             raw = max(0.0, (1.0 - num / den) * self._bound(out[M]))
-            out[E] = raw if h[E] < 0 else (1.0 - SMOOTH) * h[E] + SMOOTH * raw
+            out[E] = _smooth(h[E], h[R], raw)
+            out[R] = raw
         return out
 
     def round_estimate(self, t: int, h: np.ndarray) -> float | None:
@@ -187,7 +199,7 @@ class PowerIteration:
         x = np.asarray(starts, dtype=np.float64).copy()
         m = deg.copy()
         g1, g2 = np.zeros(n), np.zeros(n)
-        e = np.full(n, -1.0)
+        e, r_prev = np.full(n, -1.0), np.full(n, -1.0)
         dead_at = dict(dead_at or {})
         rows = []
         links = (a > 0).astype(np.float64)
@@ -214,7 +226,10 @@ class PowerIteration:
             ok = (den > TINY) & (den > FLOOR * FLOOR * size) & live
             ratio = num / np.where(ok, den, 1.0)
             raw = np.maximum(0.0, (1.0 - ratio) * self._bound(new_m))
-            new_e = np.where(ok, np.where(e < 0, raw, (1.0 - SMOOTH) * e + SMOOTH * raw), e)
+            stable = (e < 0) | (np.abs(raw - r_prev) <= STABLE * raw)
+            smoothed = np.where(stable, raw, (1.0 - SMOOTH) * e + SMOOTH * raw)
+            new_e = np.where(ok, smoothed, e)
+            r_prev = np.where(ok & live, raw, r_prev)
             x = np.where(live, new_x, x)
             m = np.where(live, new_m, m)
             g1, g2 = np.where(live, g, g1), np.where(live, g1, g2)

@@ -22,6 +22,7 @@ from dataclasses import fields
 from pathlib import Path
 from types import FrameType
 
+from agent.config import ESTIMATORS
 from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
 from orchestrator.formats import MAX_ROBOTS
 from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
@@ -59,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=_HELP["weights"] + " (default: auto)",
     )
     run.add_argument(
-        "--estimator", choices=("gnn", "classical"), default="gnn",
+        "--estimator", choices=ESTIMATORS, default="gnn",
         help=_HELP["estimator"] + " (default: gnn)",
     )  # fmt: skip
     run.add_argument("--rounds", type=int, metavar="N", help=_HELP["rounds"])

@@ -1,6 +1,6 @@
 """What a run reports: robot logs read back, each robot classified, summary.json, the table.
 
-summary.json (``"format": "gnnl2-run-summary"``, version 1) holds the run's status and exit
+summary.json (``"format": "gnnl2-run-summary"``, version 2) holds the run's status and exit
 status, the topology, the weights, the true lambda_2 of the original and of the surviving
 topology, the team's mean absolute error (and the paper's L1 = MAE / 2), every fault with
 when it fired, the lost robots, timings, and per robot: status, estimate, error, rounds
@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 SUMMARY_FORMAT = "gnnl2-run-summary"
-SUMMARY_VERSION = 1
+SUMMARY_VERSION = 2  # 2: "estimator", and "weights" null for the classical estimator
 
 #: run status -> orchestrator exit status
 EXIT_STATUS = {"ok": 0, "failed": 1, "not-ready": 3, "timeout": 4, "interrupted": 130}

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The sweeps behind docs/classical.md (issue 13): learned against classical along each axis,
+# 100 fresh graphs per cell, CSV and PNG under docs/sweeps/. Resumable (rerun to continue).
+#   scripts/sweeps.sh [--count N]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=.venv/bin/python
+COUNT=${COUNT:-100}
+$PY -m trainer sweep --axis rounds --size 10 --count "$COUNT" --out docs/sweeps/rgg10 "$@"
+$PY -m trainer sweep --axis rounds --size 50 --count "$COUNT" --out docs/sweeps/rgg50 \
+  --rounds-grid 16 32 64 128 256 512 1024 2048 4096 "$@"
+$PY -m trainer sweep --axis size --count "$COUNT" --out docs/sweeps/sizes "$@"
+$PY -m trainer sweep --axis size --count "$COUNT" --out docs/sweeps/sizes-r1000 \
+  --classical-rounds 1000 "$@"
+for axis in drop kill stall; do
+  $PY -m trainer sweep --axis "$axis" --size 10 --count "$COUNT" --out docs/sweeps/rgg10 "$@"
+done
+$PY -m trainer sweep --axis drop --size 50 --count "$COUNT" --out docs/sweeps/rgg50 \
+  --classical-rounds 1000 "$@"
