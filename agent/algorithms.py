@@ -22,6 +22,7 @@ from agent.inputs import random_input
 from agent.model import NumpyGNN
 from agent.weights import Weights
 
+
 def gnn_step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
     """One round: h(t+1) = update(sum of message(h_w) over the neighbours heard, h(t))."""
     if heard:

@@ -285,6 +285,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
             "estimated": sum(1 for r in robots.values() if r["estimate"] is not None),
             "team_estimate": team_estimate,
             "agreement": agreement,
+            "by_round": report.by_round(stats, truth),
             "envelope": {
                 "outside": env["outside"],
                 "reasons": env["reasons"],

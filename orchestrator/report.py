@@ -55,6 +55,7 @@ class LogStats:
     round_ms: list[float] = field(default_factory=list)
     faults: list[dict[str, Any]] = field(default_factory=list)
     injected: list[tuple[str, int]] = field(default_factory=list)  # (sender, round) dropped
+    estimates: dict[int, float] = field(default_factory=dict)  # round -> the round's estimate
     final: dict[str, Any] | None = None
     last_time: float | None = None
 
@@ -83,6 +84,9 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
                 s.round_ms.append(float(rec["duration_ms"]))
             for reason, n in (rec.get("dropped") or {}).items():
                 dropped[reason] += int(n)  # per-round counts; the final record has the totals
+            est = rec.get("estimate")
+            if kind == "round" and isinstance(est, (int, float)) and not isinstance(est, bool):
+                s.estimates[int(rec.get("round", -1))] = float(est)
             for pair in rec.get("injected") or []:
                 if isinstance(pair, list) and len(pair) == 2 and isinstance(pair[1], int):
                     s.injected.append((str(pair[0]), pair[1]))
@@ -95,6 +99,19 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
     final_dropped = (s.final or {}).get("dropped")
     s.dropped = {k: int(v) for k, v in (final_dropped or dropped).items() if int(v)}
     return s
+
+
+def by_round(stats: Mapping[str, LogStats], truth: float) -> dict[str, list[Any]]:
+    """Error against rounds: for each model round in which some robot logged an estimate,
+    the MAE of those estimates against ``truth`` and how many robots it is over."""
+    rounds = sorted({t for st in stats.values() for t in st.estimates})
+    out: dict[str, list[Any]] = {"round": [], "mae": [], "robots": []}
+    for t in rounds:
+        vals = [st.estimates[t] for st in stats.values() if t in st.estimates]
+        out["round"].append(t)
+        out["mae"].append(sum(abs(v - truth) for v in vals) / len(vals))
+        out["robots"].append(len(vals))
+    return out
 
 
 def classify(
@@ -214,6 +231,11 @@ def format_report(summary: Mapping[str, Any]) -> str:
             f"agreed team estimate {agree['estimate']:.4f} on {agree['robots']} robots "
             f"(spread {agree['spread']:.2e}), MAE {agree['mae']:.4f}"
         )
+    rows = summary.get("by_round") or {}
+    if len(rows.get("round") or []) > 1:  # an estimate every round: show its convergence
+        pairs = list(zip(rows["round"], rows["mae"], strict=True))
+        shown = [p for p in pairs if p[0] & (p[0] - 1) == 0 or p is pairs[-1]]
+        lines.append("MAE by round: " + ", ".join(f"{t}: {m:.2g}" for t, m in shown))
     env = summary.get("envelope") or {}
     if env.get("outside"):
         lines.append("warning: outside the model's training envelope: " + "; ".join(env["reasons"]))

@@ -11,6 +11,7 @@ import pytest
 
 from agent.classical import PowerIteration, start_value
 from agent.simulate import Heard, classical_run
+from orchestrator import report
 from orchestrator.faults import parse_flag
 from orchestrator.generate import grid, random_geometric
 from orchestrator.options import AUTO
@@ -45,6 +46,11 @@ def test_a_real_team_gives_the_batch_estimates_every_round(team: TeamFactory) ->
             assert value == pytest.approx(hist[t, k], abs=1e-9), (rid, t)
         assert "--estimator classical" in " ".join(robot["command"])
         assert "--weights" not in robot["command"]
+    rows = summary["by_round"]  # error against rounds, from the logs
+    assert rows["round"] == list(range(2, 40)) and set(rows["robots"]) == {9}
+    want = np.abs(hist[2:] - topo.lambda2()).mean(axis=1)
+    np.testing.assert_allclose(rows["mae"], want, atol=1e-9)
+    assert "MAE by round: 2: " in report.format_report(summary)
     agreed = {r["agreed"] for r in summary.robots.values()}
     assert len(agreed) == 1
     assert agreed.pop() == pytest.approx(float(np.mean(final)), abs=1e-9)
