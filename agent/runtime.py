@@ -452,6 +452,15 @@ class Robot:
     def _fault_hooks(self, t: int) -> None:
         cfg = self.cfg
         if cfg.exit_at_round == t:
+            # die once every live neighbour has moved on to round t (its state for t is in),
+            # so my state of round t - 1 counted wherever it could: a SIGKILL right after a
+            # put can lose it in zenoh's send queue, which no rerun would repeat (bounded by
+            # the round timeout)
+            moved = self.inbox.states(t)
+            self._wait(
+                lambda: all(n in moved or n not in self.alive for n in self.neighbors),
+                time.monotonic() + cfg.round_timeout_ms / 1e3,
+            )
             self.log.write({"type": "fault", "round": t, "fault": "exit"})
             faults.kill_self()
         if cfg.stop_at_round == t:
