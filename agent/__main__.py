@@ -43,6 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         cfg = parse_args(argv)
+        cfg.check_files()
         if cfg.estimator == "gnn":
             weights = load_weights(cfg.weights)
             cfg.check_model(weights.config)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, cast
@@ -142,6 +143,16 @@ class AgentConfig:
         False, "zenoh multicast scouting (off: robots dial explicitly)", SWITCH, group="zenoh"
     )
     lease_ms: int = opt(LEASE_MS, "zenoh link lease (keep_alive 4)", INT, group="zenoh")
+    tls_ca: str | None = opt(
+        None, "the run's CA certificate (PEM): every link mutual TLS, with the per-robot ACL "
+        "of agent/security.py; needs --tls-cert and --tls-key and tls/ endpoints",
+        group="security", metavar="FILE",
+    )  # fmt: skip
+    tls_cert: str | None = opt(
+        None, "my certificate (PEM, CN robot-<id>, from the run's CA)",
+        group="security", metavar="FILE",
+    )  # fmt: skip
+    tls_key: str | None = opt(None, "my private key (PEM)", group="security", metavar="FILE")
     round_timeout_ms: float = opt(
         ROUND_TIMEOUT_MS, "round deadline: skip neighbours not heard by then", FLOAT,
         group="rounds",
@@ -242,6 +253,7 @@ class AgentConfig:
             raise ConfigError(
                 f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {self.agree_rounds}"
             )
+        self._check_security()
         if self.team_size is not None and not 1 <= self.team_size <= 1_000_000:
             raise ConfigError(f"--team-size must be in 1..1000000, not {self.team_size}")
         for name in ("exit_at_round", "stop_at_round"):
@@ -252,6 +264,32 @@ class AgentConfig:
             if rule.sender not in self.neighbors:
                 raise ConfigError(f"--drop names {rule.sender!r}, which is not a neighbour")
         return self
+
+    @property
+    def secure(self) -> bool:
+        return self.tls_ca is not None
+
+    def _check_security(self) -> None:
+        given = [n for n in ("tls_ca", "tls_cert", "tls_key") if getattr(self, n) is not None]
+        if given and len(given) < 3:
+            missing = sorted({"tls_ca", "tls_cert", "tls_key"} - set(given))
+            flags = ", ".join("--" + n.replace("_", "-") for n in missing)
+            raise ConfigError(f"TLS needs all of --tls-ca, --tls-cert, --tls-key: give {flags}")
+        endpoints = [*self.listen, *self.connect]
+        if given:
+            plain = [e for e in endpoints if not e.startswith("tls/")]
+            if plain:
+                raise ConfigError(f"with --tls-ca every endpoint must be tls/..., not {plain[0]!r}")
+        elif any(e.startswith("tls/") for e in endpoints):
+            raise ConfigError("tls/ endpoints need --tls-ca, --tls-cert and --tls-key")
+
+    def check_files(self) -> None:
+        """The credential files exist (checked when the robot starts, not when an
+        orchestrator plans it: it makes them when the run starts)."""
+        for name in ("tls_ca", "tls_cert", "tls_key"):
+            path = getattr(self, name)
+            if path is not None and not os.path.isfile(path):
+                raise ConfigError(f"--{name.replace('_', '-')} {path}: no such file")
 
     def to_argv(self) -> list[str]:
         """The command line that `parse_args` turns back into this config: the one writer

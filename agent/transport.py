@@ -12,6 +12,7 @@ import json
 import zenoh
 
 from agent.config import AgentConfig, ConfigError
+from agent.security import robot_acl, tls_settings
 
 #: retry dialling a neighbour that is not up yet quickly at first (zenoh's default is 1 s)
 CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
@@ -38,6 +39,10 @@ def zenoh_config(cfg: AgentConfig) -> zenoh.Config:
             ("transport/link/tx/lease", cfg.lease_ms),
             ("transport/link/tx/keep_alive", KEEP_ALIVE),
         ]
+        if cfg.secure:  # mutual TLS on every link, and who may say what (agent/security.py)
+            assert cfg.tls_ca is not None and cfg.tls_cert is not None and cfg.tls_key is not None
+            settings += tls_settings(cfg.tls_ca, cfg.tls_cert, cfg.tls_key)
+            settings.append(("access_control", robot_acl(cfg.run_id, cfg.id, cfg.neighbors)))
         if cfg.listen:
             settings.append(("listen/endpoints", list(cfg.listen)))
         if cfg.connect:

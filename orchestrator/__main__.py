@@ -93,6 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-robots", type=int, default=MAX_ROBOTS,
         help=f"refuse a team of more robots (default {MAX_ROBOTS})",
     )  # fmt: skip
+    run.add_argument("--insecure", action="store_true", help=_HELP["insecure"])
+    run.add_argument("--keep-credentials", action="store_true", help=_HELP["keep_credentials"])
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
     run.add_argument("--no-picture", action="store_true", help="do not write topology.png")
     run.add_argument(
@@ -109,6 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-robots", type=int, default=MAX_ROBOTS,
         help=f"refuse a team of more robots (default {MAX_ROBOTS})",
     )  # fmt: skip
+
+    cred = sub.add_parser(
+        "credentials",
+        help="print the TLS flags a robot of a run started with --keep-credentials needs",
+    )
+    cred.add_argument("run_dir", type=Path, help="the run's directory (runs/<run-id>)")
+    cred.add_argument("robot", help="the robot's id")
 
     rnd = sub.add_parser("random", help="write a random geometric team (connected)")
     rnd.add_argument("--robots", type=int, required=True, help="number of robots")
@@ -159,6 +168,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             router=args.router,
             lease_ms=args.lease_ms,
             picture=not args.no_picture,
+            insecure=args.insecure,
+            keep_credentials=args.keep_credentials,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
         ).add(*faults)
         plan = team.plan()
@@ -212,6 +223,25 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_credentials(args: argparse.Namespace) -> int:
+    """The agent flags of one robot's credentials, checked to exist (hand-started robots)."""
+    from orchestrator.credentials import RunCredentials, agent_flags
+
+    creds = RunCredentials(args.run_dir / "credentials")
+    if not creds.ca.is_file():
+        return _error(f"{args.run_dir}: no credentials (a run with --insecure, or not a run dir)")
+    c = creds.robot(args.robot)
+    if not c.cert.is_file():
+        return _error(f"{args.run_dir}: no certificate for robot {args.robot!r}")
+    if not c.key.is_file():
+        return _error(
+            f"{c.key}: the private key is gone (deleted when the run ended): start the run "
+            "with --keep-credentials to start robots by hand"
+        )
+    print(" ".join(agent_flags(creds, args.robot)))
+    return 0
+
+
 def cmd_random(args: argparse.Namespace) -> int:
     from orchestrator.generate import random_geometric
 
@@ -237,7 +267,8 @@ def cmd_random(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    command = {"run": cmd_run, "validate": cmd_validate, "random": cmd_random}[args.command]
+    commands = {"run": cmd_run, "validate": cmd_validate, "random": cmd_random}
+    command = {**commands, "credentials": cmd_credentials}[args.command]
     return command(args)
 
 

@@ -55,6 +55,8 @@ class RunRecord:
     t_end: float | None
     t0_epoch: float
     start_epoch: float | None
+    credentials_s: float | None = None  # time to make the run's credentials (None: insecure)
+    keys_removed: int = 0  # private keys deleted when the run ended
 
 
 _HOOK_EVENTS = {"exit": "kill", "stop": "stall", "resume": "stall"}
@@ -210,6 +212,18 @@ def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str,
     return out
 
 
+def _security(plan: Plan, run: RunRecord) -> dict[str, Any]:
+    creds = plan.credentials
+    return {
+        "tls": plan.secure,
+        "acl": plan.secure,
+        "credentials": None if creds is None else str(creds.root),
+        "credentials_s": run.credentials_s,
+        "keys_kept": bool(plan.secure and plan.options.keep_credentials),
+        "keys_removed": run.keys_removed,
+    }
+
+
 def build_summary(plan: Plan, run: RunRecord) -> Summary:
     """The whole summary.json of a run (see orchestrator/report.py for its fields)."""
     topo = plan.topology
@@ -286,6 +300,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
             "team_estimate": team_estimate,
             "agreement": agreement,
             "by_round": report.by_round(stats, truth),
+            "security": _security(plan, run),
             "envelope": {
                 "outside": env["outside"],
                 "reasons": env["reasons"],

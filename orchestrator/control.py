@@ -18,21 +18,34 @@ import zenoh
 
 from agent import keys, wire
 from agent.config import LEASE_MS
+from agent.security import tls_settings
 from agent.transport import KEEP_ALIVE
 
 
-def router_config(listen: str, lease_ms: int = LEASE_MS) -> zenoh.Config:
+def router_config(
+    listen: str,
+    lease_ms: int = LEASE_MS,
+    tls: tuple[str, str, str] | None = None,
+    acl: dict[str, Any] | None = None,
+) -> zenoh.Config:
     """Router on ``listen``: multicast scouting off, no scouting delay, the run's lease
-    (``--lease-ms``, the same as every agent's) with the agents' keep-alive."""
+    (``--lease-ms``, the same as every agent's) with the agents' keep-alive; with ``tls``
+    (CA, certificate, key) every link is mutual TLS, and ``acl`` is its access control
+    (agent/security.py router_acl)."""
     conf = zenoh.Config()
-    for key, value in (
+    settings: list[tuple[str, object]] = [
         ("mode", "router"),
         ("listen/endpoints", [listen]),
         ("scouting/multicast/enabled", False),
         ("scouting/delay", 0),
         ("transport/link/tx/lease", lease_ms),
         ("transport/link/tx/keep_alive", KEEP_ALIVE),
-    ):
+    ]
+    if tls is not None:
+        settings += tls_settings(*tls)
+    if acl is not None:
+        settings.append(("access_control", acl))
+    for key, value in settings:
         conf.insert_json5(key, json.dumps(value))
     return conf
 
@@ -43,10 +56,18 @@ class Control:
     is shared with the main thread, so a Ctrl-C (a KeyboardInterrupt anywhere in the main
     thread) can never leave one held and hang the zenoh threads and the close."""
 
-    def __init__(self, run_id: str, listen: str, lease_ms: int = LEASE_MS) -> None:
+    def __init__(
+        self,
+        run_id: str,
+        listen: str,
+        lease_ms: int = LEASE_MS,
+        tls: tuple[str, str, str] | None = None,
+        acl: dict[str, Any] | None = None,
+    ) -> None:
         self.run_id = run_id
         self.listen = listen
         self.lease_ms = lease_ms
+        self.tls, self.acl = tls, acl
         self._inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -59,7 +80,7 @@ class Control:
         self._start_token: Any = None
 
     def open(self) -> Control:
-        self._session = zenoh.open(router_config(self.listen, self.lease_ms))
+        self._session = zenoh.open(router_config(self.listen, self.lease_ms, self.tls, self.acl))
         run = self.run_id
         live = self._session.liveliness()
         self._handles = [

@@ -91,6 +91,20 @@ class RunOptions:
     router: str | None = field(
         default=None, metadata={"help": "router listen endpoint (default: a free loopback port)"}
     )
+    insecure: bool = field(
+        default=False,
+        metadata={
+            "help": "plain tcp links, no credentials, no access control (default: mutual TLS "
+            "with per-run certificates and a per-robot ACL)"
+        },
+    )
+    keep_credentials: bool = field(
+        default=False,
+        metadata={
+            "help": "keep the run's private keys after it ends (for robots started by hand: "
+            "orchestrator credentials RUN-DIR ROBOT)"
+        },
+    )
     picture: bool = field(default=True, metadata={"help": "write topology.png (matplotlib)"})
     progress: bool = field(default=False, metadata={"help": "show progress on stderr"})
     agent_command: tuple[str, ...] = field(
@@ -152,6 +166,8 @@ class RunOptions:
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):
             raise ValueError(f"--seed must be an integer, not {self.seed!r}")
+        if self.insecure and self.keep_credentials:
+            raise ValueError("--keep-credentials needs credentials: drop --insecure")
         if self.router is not None and not re.fullmatch(
             r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}", self.router
         ):

@@ -27,6 +27,7 @@ from agent import keys
 from agent.config import CLASSICAL_ROUNDS, AgentConfig
 from agent.weights import Weights, load_weights
 from orchestrator import envelope
+from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
 from orchestrator.options import RunOptions
@@ -119,6 +120,30 @@ class Plan:
         """One line per fault, with its mechanism (``--dry-run`` prints them)."""
         return list(self.schedule.lines)
 
+    @property
+    def secure(self) -> bool:
+        """Mutual TLS and access control on every link (the default; ``--insecure``: tcp)."""
+        return not self.options.insecure
+
+    @cached_property
+    def credentials(self) -> RunCredentials | None:
+        """Where the run's credentials go (made when the run starts); None with --insecure."""
+        if not self.secure:
+            return None
+        return RunCredentials(RunDir(Path(self.options.runs_dir) / self.run_id).credentials)
+
+    def credentials_valid_s(self) -> float:
+        """How long the certificates live: the run's deadlines and 10 minutes, or a day when
+        the keys are kept for robots started by hand."""
+        if self.options.keep_credentials:
+            return 86400.0
+        return self.ready_timeout() + self.run_timeout() + 600.0
+
+    def endpoint(self, host_port: str) -> str:
+        """``host:port`` (or an endpoint of either scheme) as this run's scheme: tls/ or tcp/."""
+        rest = host_port.split("/", 1)[1] if "/" in host_port else host_port
+        return f"{'tls' if self.secure else 'tcp'}/{rest}"
+
     @cached_property
     def remote(self) -> set[str]:
         return self.topology.remote()
@@ -145,11 +170,20 @@ class Plan:
         """Robot ``rid``'s full configuration, once its endpoints and log file are known."""
         base = self.agents[rid]
         dial = [endpoints[n] for n in dials(rid, base.neighbors, self._order, self.remote)]
-        return replace(
-            base,
-            log=str(log),
-            listen=(endpoints[rid],),
-            connect=(*dial, router),
+        listen, connect = endpoints[rid], (*dial, router)
+        if self.secure:  # every link TLS: a topology's tcp/ endpoint becomes tls/
+            listen = self.endpoint(listen)
+            connect = tuple(self.endpoint(e) for e in connect)
+        return replace(base, log=str(log), listen=(listen,), connect=connect)
+
+    def security_text(self) -> str:
+        """One line: what protects the run's links."""
+        if self.credentials is None:
+            return "security: none (--insecure: plain tcp, anyone who reaches a port can read and steer the team)"
+        kept = "kept" if self.options.keep_credentials else "deleted when the run ends"
+        return (
+            f"security: mutual TLS and a per-robot ACL; credentials are made in "
+            f"{self.credentials.root} when the run starts (private keys {kept})"
         )
 
     def agent_argv(
@@ -173,6 +207,7 @@ class Plan:
             f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} "
             f"links, true lambda_2 {topo.lambda2():.4f}",
             f"{what}; period {o.period_ms:g} ms, round timeout {o.round_timeout_ms:g} ms",
+            self.security_text(),
             f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
             *(f"  {line}" for line in self.lines),
             "agents (ports are chosen when the run starts):",
@@ -226,6 +261,9 @@ def make_plan(
     # the orchestrator gives up first (its own deadline), then the agents
     agent_ready_s = float(options.ready_timeout(len(topology)) + 10)
     agents = {}
+    creds = None
+    if not options.insecure:
+        creds = RunCredentials(RunDir(Path(options.runs_dir) / run_id).credentials)
     for rid in topology.ids:
         base = AgentConfig(
             id=rid,
@@ -246,6 +284,14 @@ def make_plan(
             # started by hand on another host keeps its own ready timeout
             parent_pid=None if rid in remote else watch,
         )
+        if creds is not None:
+            c = creds.robot(rid)
+            base = replace(
+                base,
+                tls_ca=str(creds.ca.resolve()),
+                tls_cert=str(c.cert.resolve()),
+                tls_key=str(c.key.resolve()),
+            )
         agents[rid] = schedule.hooks[rid].apply(base).validate()
         if weights is not None:
             agents[rid].check_model(weights.config)

@@ -231,6 +231,17 @@ def format_report(summary: Mapping[str, Any]) -> str:
             f"agreed team estimate {agree['estimate']:.4f} on {agree['robots']} robots "
             f"(spread {agree['spread']:.2e}), MAE {agree['mae']:.4f}"
         )
+    sec = summary.get("security") or {}
+    if sec.get("tls"):
+        keys = "kept" if sec.get("keys_kept") else f"{sec.get('keys_removed', 0)} deleted"
+        made = sec.get("credentials_s")
+        lines.append(
+            "security: mutual TLS, per-robot ACL (credentials "
+            + (f"made in {made:.2f} s, " if made is not None else "")
+            + f"private keys {keys})"
+        )
+    elif "security" in summary:
+        lines.append("security: none (--insecure: plain tcp, no authentication)")
     rows = summary.get("by_round") or {}
     if len(rows.get("round") or []) > 1:  # an estimate every round: show its convergence
         pairs = list(zip(rows["round"], rows["mae"], strict=True))

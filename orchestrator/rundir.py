@@ -6,6 +6,8 @@ runs/<run-id>/robots/<id>.jsonl each robot's JSON-lines log (written by the agen
 runs/<run-id>/robots/<id>.out   each robot's stdout and stderr
 runs/<run-id>/summary.json      machine-readable summary (orchestrator/report.py)
 runs/<run-id>/topology.png      the topology with each robot's estimate (if matplotlib)
+runs/<run-id>/credentials/      the run's CA certificate, certificates and keys
+                                (orchestrator/credentials.py; keys deleted when it ends)
 """
 
 from __future__ import annotations
@@ -53,6 +55,10 @@ class RunDir:
     @property
     def summary(self) -> Path:
         return self.root / "summary.json"
+
+    @property
+    def credentials(self) -> Path:
+        return self.root / "credentials"
 
     @property
     def picture(self) -> Path:

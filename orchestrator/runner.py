@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 
 from agent import wire
-from orchestrator import report
+from agent.security import router_acl
+from orchestrator import credentials, report
 from orchestrator.assemble import ProcessRecord, RunRecord, build_summary
 from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
@@ -52,6 +53,8 @@ class TeamRun:
         self.endpoints: dict[str, str] = {}
         self.router_endpoint = ""
         self.commands: dict[str, list[str]] = {}
+        self.credentials_s: float | None = None
+        self.keys_removed = 0
         self.summary: Summary | None = None
         self.rss_max: dict[str, int] = {}
         self._rss_at = 0.0
@@ -70,13 +73,14 @@ class TeamRun:
         """Open the router, then spawn one agent per local robot."""
         with PortPool() as pool:
             if self.options.router is not None:
-                self.router_endpoint = self.options.router
+                self.router_endpoint = self.plan.endpoint(self.options.router)
             else:
                 port = pool.reserve()
-                self.router_endpoint = f"tcp/127.0.0.1:{port}"
+                self.router_endpoint = self.plan.endpoint(f"127.0.0.1:{port}")
                 pool.release(port)
+            tls, acl = self._make_credentials()
             self.control = Control(
-                self.run_id, self.router_endpoint, lease_ms=self.options.lease_ms
+                self.run_id, self.router_endpoint, lease_ms=self.options.lease_ms, tls=tls, acl=acl
             ).open()
             ports: dict[str, int] = {}
             for r in self.topology.robots:
@@ -84,7 +88,7 @@ class TeamRun:
                     self.endpoints[r.id] = r.endpoint
                 else:
                     ports[r.id] = pool.reserve()
-                    self.endpoints[r.id] = f"tcp/127.0.0.1:{ports[r.id]}"
+                    self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
             for r in self.topology.robots:
                 self.commands[r.id] = argv = self.agent_argv(r.id)
                 if r.id in self.remote:
@@ -96,6 +100,26 @@ class TeamRun:
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
         for rid in sorted(self.remote):  # always shown: someone has to start them
             print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+
+    def _make_credentials(self) -> tuple[tuple[str, str, str] | None, dict | None]:
+        """The run's CA and certificates (orchestrator/credentials.py), timed; the router's
+        TLS files and ACL (None, None with --insecure)."""
+        creds = self.plan.credentials
+        if creds is None:
+            return None, None
+        t0 = time.monotonic()
+        hosts = {}
+        for r in self.topology.robots:
+            if r.endpoint is not None:  # reached on another host: its certificate names it
+                hosts[r.id] = [r.endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")]
+        credentials.make(creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s())
+        self.credentials_s = time.monotonic() - t0
+        self.progress.milestone(
+            f"credentials for {len(self.topology)} robots in {self.credentials_s:.2f} s"
+        )
+        o = creds.orchestrator
+        tls = (str(creds.ca), str(o.cert), str(o.key))
+        return tls, router_acl(self.run_id, self.topology.ids)
 
     def agent_argv(self, rid: str) -> list[str]:
         """The command line of robot ``rid`` (the plan writes it)."""
@@ -229,6 +253,9 @@ class TeamRun:
                 ready_seen = self.control.seen_ready()
                 results = self.control.snapshot()[3]
                 self.control.close()
+            creds = self.plan.credentials
+            if creds is not None and not self.options.keep_credentials:
+                self.keys_removed = credentials.remove_keys(creds)
             self.progress.close()
             self.summary = build_summary(self.plan, self._record(stopped, ready_seen, results))
             self.summary.path = report.write_summary(self.dir.summary, self.summary)
@@ -275,6 +302,8 @@ class TeamRun:
             t_end=self.t_end,
             t0_epoch=self.t0_epoch,
             start_epoch=self.start_epoch,
+            credentials_s=self.credentials_s,
+            keys_removed=self.keys_removed,
         )
 
     def _sample_rss(self) -> None:

@@ -404,11 +404,16 @@ def figure(rows: list[dict], axis: str, path: Path) -> None:
             if name == "constant" and axis == "rounds":
                 continue
             med, p90 = np.maximum(med, FLOOR), np.maximum(p90, FLOOR)
+            label = name
+            if name == "classical" and axis != "rounds":
+                label = f"classical ({rs[0]['rounds']} rounds)"
+            elif name == "learned":
+                label = "learned (--weights auto)"
             if len(x) > 1:
-                (line,) = ax.plot(x, med, "o-", label=name)
+                (line,) = ax.plot(x, med, "o-", label=label)
                 ax.fill_between(x, med, p90, color=line.get_color(), alpha=0.12)
             else:  # one point (a learned model at its own T): a bar up to the p90
-                ax.errorbar(x, med, yerr=[[0.0], p90 - med], fmt="s", capsize=3, label=name)
+                ax.errorbar(x, med, yerr=[[0.0], p90 - med], fmt="s", capsize=3, label=label)
         ax.set_yscale("log")
         if axis in ("rounds", "size"):
             ax.set_xscale("log")

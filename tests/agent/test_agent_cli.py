@@ -211,7 +211,18 @@ def test_every_option_round_trips_through_to_argv() -> None:
         seed=99,
     )
     # the classical estimator takes no weights file: its options round-trip on their own
-    classical = replace(cfg, weights="", estimator="classical", rounds=250)
+    # ... and so do the TLS options (they need tls/ endpoints)
+    classical = replace(
+        cfg,
+        weights="",
+        estimator="classical",
+        rounds=250,
+        listen=("tls/127.0.0.1:7001",),
+        connect=("tls/127.0.0.1:7002",),
+        tls_ca="ca.pem",
+        tls_cert="a.pem",
+        tls_key="a.key",
+    )
     default = AgentConfig()
     changed = [
         f.name

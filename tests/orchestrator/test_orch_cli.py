@@ -150,7 +150,10 @@ def test_random_writes_a_connected_team_that_validates(tmp_path: Path) -> None:
     assert res.returncode == 2 and "raise --range" in res.stderr
 
 
-def test_dry_run_shows_remote_robots_and_who_dials_whom(tmp_path: Path, weights4: Path) -> None:
+@pytest.mark.parametrize("insecure", [False, True], ids=["tls", "insecure"])
+def test_dry_run_shows_remote_robots_and_who_dials_whom(
+    tmp_path: Path, weights4: Path, insecure: bool
+) -> None:
     path = tmp_path / "t.json"
     robots = [
         0,
@@ -159,21 +162,26 @@ def test_dry_run_shows_remote_robots_and_who_dials_whom(tmp_path: Path, weights4
         {"id": 3, "endpoint": "tcp/127.0.0.1:7999"},
     ]
     path.write_text(json.dumps({"robots": robots, "links": [[0, 1], [1, 2], [0, 2], [1, 3]]}))
-    res = cli("run", str(path), "--weights", str(weights4), "--dry-run")
+    extra = ["--insecure"] if insecure else []
+    res = cli("run", str(path), "--weights", str(weights4), "--dry-run", *extra)
     assert res.returncode == 0, res.stderr
     cmds = {ln.split(":")[0].strip(): ln for ln in res.stdout.splitlines() if ln.startswith("  ")}
     assert "remote: start it by hand" in cmds["2 (remote"]
+    # every link is TLS unless --insecure: a topology's tcp/ endpoint is dialled as tls/
+    p = "tcp" if insecure else "tls"
     # the later robot of a link dials the earlier one; local robots dial the remote one
     assert (
-        "--connect tcp/127.0.0.1:<port-0>" in cmds["1"]
-        and "--connect tcp/10.0.0.7:7447" in cmds["1"]
+        f"--connect {p}/127.0.0.1:<port-0>" in cmds["1"]
+        and f"--connect {p}/10.0.0.7:7447" in cmds["1"]
     )
-    assert "--connect tcp/10.0.0.7:7447" in cmds["0"] and "<port-1>" not in cmds["0"]
+    assert f"--connect {p}/10.0.0.7:7447" in cmds["0"] and "<port-1>" not in cmds["0"]
     assert (
-        "--listen tcp/127.0.0.1:7999" in cmds["3"]
-        and "--connect tcp/127.0.0.1:<port-1>" in cmds["3"]
+        f"--listen {p}/127.0.0.1:7999" in cmds["3"]
+        and f"--connect {p}/127.0.0.1:<port-1>" in cmds["3"]
     )
     assert "<port-" not in cmds["2 (remote"]  # it dials the router only
+    assert ("--tls-cert" in cmds["2 (remote"]) is not insecure
+    assert ("security: none" in res.stdout) is insecure
     res = cli("run", str(path), "--weights", str(weights4), "--kill", "robot=2,time=1")
     assert res.returncode == 2 and "run on other hosts" in res.stderr
 

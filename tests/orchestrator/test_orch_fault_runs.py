@@ -155,9 +155,11 @@ def junk_messages(run_id: str, hidden: int) -> list[tuple[str, bytes]]:
 def test_junk_and_forged_messages_during_a_run_leave_estimates_unchanged(
     team: TeamFactory, weights4: Path
 ) -> None:
+    """The agents' own defences (the wire decoder, the inbox): --insecure, so that junk can
+    reach them at all (with TLS and the ACL it cannot: tests/orchestrator/test_orch_security.py)."""
     topo = ring(6)
     hidden = load_hidden(weights4)
-    with team(topo, picture=False).period(400).start() as run:
+    with team(topo, picture=False, insecure=True).period(400).start() as run:
         assert run.wait_ready()
         # an attacker peer on robot 2's radio link, besides the orchestrator's own session
         conf = zenoh.Config()

@@ -1,0 +1,175 @@
+"""Per-run credentials: a run CA, and a certificate and key for every robot and the router.
+
+Made with the `cryptography` library (no hand-written crypto) when a run starts, under
+``runs/<run-id>/credentials/``::
+
+    ca.pem                         the run's CA certificate (its private key is never written:
+                                   it lives in memory while the certificates are signed)
+    orchestrator.pem, .key         CN "orchestrator" (the router)
+    robots/<id>.pem, <id>.key      CN "robot-<id>" (agent/security.py robot_cn)
+
+Keys are EC P-256, PKCS#8 PEM, mode 0600 (written through os.open with that mode). Each
+certificate names what its holder is reached at (subjectAltName): ``localhost`` and
+``127.0.0.1``, plus, for a robot with an ``endpoint`` on another host, that host (an IP
+address or a DNS name). They are valid from a minute before the run to ``valid_s`` after it
+(the plan's ready and run deadlines plus a margin, or a day with ``--keep-credentials``).
+`remove_keys` deletes every private key when the run ends, unless the user keeps them
+(``--keep-credentials``, for robots started by hand on other hosts:
+``orchestrator credentials RUN-DIR ROBOT`` prints the flags they need).
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from agent.security import ORCHESTRATOR_CN, robot_cn
+
+LOCAL_NAMES = ("localhost", "127.0.0.1")
+
+
+@dataclass(frozen=True)
+class Credential:
+    cert: Path
+    key: Path
+
+
+@dataclass(frozen=True)
+class RunCredentials:
+    """Where a run's credentials are (or will be: `paths` works before `make`)."""
+
+    root: Path
+
+    @property
+    def ca(self) -> Path:
+        return self.root / "ca.pem"
+
+    @property
+    def orchestrator(self) -> Credential:
+        return Credential(self.root / "orchestrator.pem", self.root / "orchestrator.key")
+
+    def robot(self, rid: str) -> Credential:
+        return Credential(self.root / "robots" / f"{rid}.pem", self.root / "robots" / f"{rid}.key")
+
+    def keys(self) -> list[Path]:
+        """The private keys present now."""
+        found = [self.orchestrator.key] + sorted((self.root / "robots").glob("*.key"))
+        return [p for p in found if p.exists()]
+
+
+def _name(cn: str):
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
+    return x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, cn)])
+
+
+def _san(hosts: Iterable[str]):
+    from cryptography import x509
+
+    names: list[x509.GeneralName] = []
+    for h in dict.fromkeys(hosts):
+        try:
+            names.append(x509.IPAddress(ipaddress.ip_address(h)))
+        except ValueError:
+            names.append(x509.DNSName(h))
+    return x509.SubjectAlternativeName(names)
+
+
+def _write_key(path: Path, key) -> None:
+    from cryptography.hazmat.primitives import serialization
+
+    data = key.private_bytes(
+        serialization.Encoding.PEM,
+        serialization.PrivateFormat.PKCS8,
+        serialization.NoEncryption(),
+    )
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.chmod(path, 0o600)  # also when the file existed
+
+
+def make(
+    root: str | Path,
+    robots: Iterable[str],
+    hosts: Mapping[str, Iterable[str]] | None = None,
+    valid_s: float = 3600.0,
+) -> RunCredentials:
+    """Create the CA, the orchestrator's and every robot's certificate and key under
+    ``root``; ``hosts[rid]``: extra names robot ``rid`` is reached at (another host)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    creds = RunCredentials(Path(root))
+    (creds.root / "robots").mkdir(parents=True, exist_ok=True)
+    now = datetime.datetime.now(datetime.timezone.utc)
+    start, end = now - datetime.timedelta(minutes=1), now + datetime.timedelta(seconds=valid_s)
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca_name = _name(f"gnnl2 run CA {creds.root.parent.name}")
+    ca = (
+        x509.CertificateBuilder()
+        .subject_name(ca_name)
+        .issuer_name(ca_name)
+        .public_key(ca_key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(start)
+        .not_valid_after(end)
+        .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        .add_extension(
+            x509.KeyUsage(False, False, False, False, False, True, True, False, False),
+            critical=True,
+        )
+        .sign(ca_key, hashes.SHA256())
+    )
+    creds.ca.write_bytes(ca.public_bytes(serialization.Encoding.PEM))
+    usage = x509.ExtendedKeyUsage(
+        [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+    )
+
+    def issue(cn: str, where: Credential, extra: Iterable[str] = ()) -> None:
+        key = ec.generate_private_key(ec.SECP256R1())
+        cert = (
+            x509.CertificateBuilder()
+            .subject_name(_name(cn))
+            .issuer_name(ca_name)
+            .public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(start)
+            .not_valid_after(end)
+            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(usage, critical=False)
+            .add_extension(_san([*LOCAL_NAMES, *extra]), critical=False)
+            .sign(ca_key, hashes.SHA256())
+        )
+        _write_key(where.key, key)
+        where.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+
+    issue(ORCHESTRATOR_CN, creds.orchestrator)
+    for rid in robots:
+        issue(robot_cn(rid), creds.robot(rid), (hosts or {}).get(rid, ()))
+    return creds
+
+
+def remove_keys(creds: RunCredentials) -> int:
+    """Delete every private key of the run; returns how many were deleted."""
+    gone = 0
+    for path in creds.keys():
+        try:
+            path.unlink()
+            gone += 1
+        except FileNotFoundError:
+            pass
+    return gone
+
+
+def agent_flags(creds: RunCredentials, rid: str) -> list[str]:
+    """The agent flags robot ``rid`` needs for this run's TLS and ACL."""
+    c = creds.robot(rid)
+    return ["--tls-ca", str(creds.ca), "--tls-cert", str(c.cert), "--tls-key", str(c.key)]
