@@ -179,7 +179,10 @@ class Plan:
     def security_text(self) -> str:
         """One line: what protects the run's links."""
         if self.credentials is None:
-            return "security: none (--insecure: plain tcp, anyone who reaches a port can read and steer the team)"
+            return (
+                "security: none (--insecure: plain tcp, anyone who reaches a port can read "
+                "and steer the team)"
+            )
         kept = "kept" if self.options.keep_credentials else "deleted when the run ends"
         return (
             f"security: mutual TLS and a per-robot ACL; credentials are made in "
