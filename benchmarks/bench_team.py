@@ -41,11 +41,13 @@ def weights_file(path: Path | None, tmp: Path) -> Path:
     return write_weights(tmp / "random-local-T8.l2w", cfg, tensors, {"note": "benchmark"})
 
 
-def one_team(n: int, weights: Path, runs: Path, seed: int) -> dict[str, float]:
+def one_team(
+    n: int, weights: Path, runs: Path, seed: int, insecure: bool = False
+) -> dict[str, float]:
     radius = math.sqrt(8.0 / (math.pi * n))
     topo = random_geometric(n, radius, seed=seed, max_tries=10_000)
     t0 = time.perf_counter()
-    s = Team(topo, weights=weights, runs_dir=runs, picture=False).run()
+    s = Team(topo, weights=weights, runs_dir=runs, picture=False, insecure=insecure).run()
     wall = time.perf_counter() - t0
     t = s["timings"]
     rounds = [r["rounds_completed"] for r in s.robots.values()]
@@ -61,6 +63,7 @@ def one_team(n: int, weights: Path, runs: Path, seed: int) -> dict[str, float]:
         "rss_max": t["rss_mb_max"],
         "missing": sum(r["missing"] for r in s.robots.values()),
         "min_rounds": min(rounds),
+        "credentials_s": s["security"]["credentials_s"] or 0.0,
     }
 
 
@@ -85,20 +88,29 @@ def main() -> None:
     p.add_argument("--weights", type=Path, help="weights file (default: the shipped T = 8)")
     p.add_argument("--seed", type=int, default=1, help="topology seed")
     p.add_argument("--repeat", type=int, default=3, help="command-to-report repetitions")
+    p.add_argument(
+        "--security",
+        choices=("both", "tls", "insecure"),
+        default="both",
+        help="links: mutual TLS + ACL (the default of a run), plain tcp, or both side by side",
+    )
     args = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-team-") as tmp:
         runs = Path(tmp) / "runs"
         weights = weights_file(args.weights, Path(tmp))
         print(f"weights {weights}")
         head = (
-            f"{'robots':>6} {'links':>5} {'ready s':>8} {'round ms':>9} {'rounds s':>9} "
+            f"{'robots':>6} {'links':>5} {'security':>8} {'creds s':>7} {'ready s':>8} "
+            f"{'round ms':>9} {'rounds s':>9} "
             f"{'wall s':>7} {'RSS MB/agent':>13} {'missing':>7} status"
         )
         print(head)
-        for n in args.sizes:
-            r = one_team(n, weights, runs, args.seed)
+        modes = {"both": (False, True), "tls": (False,), "insecure": (True,)}[args.security]
+        for n, insecure in ((n, m) for n in args.sizes for m in modes):
+            r = one_team(n, weights, runs, args.seed, insecure)
             print(
-                f"{r['robots']:>6} {r['links']:>5} {r['ready_s']:>8.2f} {r['round_ms']:>9.2f} "
+                f"{r['robots']:>6} {r['links']:>5} {'tcp' if insecure else 'tls':>8} "
+                f"{r['credentials_s']:>7.2f} {r['ready_s']:>8.2f} {r['round_ms']:>9.2f} "
                 f"{r['rounds_s']:>9.2f} {r['wall_s']:>7.2f} "
                 f"{r['rss_mean']:>6.1f} (max {r['rss_max']:.0f}) {r['missing']:>7} {r['status']}"
                 + ("" if r["min_rounds"] == 8 else f" (min rounds {r['min_rounds']})"),
