@@ -58,6 +58,9 @@ EXIT_DONE, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_NOT_READY = 0, 1, 2, 3
 _STATE, _LIVE = 0, 1
 _SIGNALS = (signal.SIGTERM, signal.SIGINT)
 CLOSE_TIMEOUT_S = 2.0
+#: at most this many received states wait for the main thread; more are dropped and counted
+#: (``overflow`` in the final record's ``dropped``): a flood cannot grow the robot's memory
+MAX_QUEUED = 1024
 
 
 def step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -113,6 +116,8 @@ class Robot:
             agree_rounds=self.agree_rounds,
         )
         self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
+        self.overflow = 0  # states dropped because MAX_QUEUED were waiting (zenoh thread)
+        self.oversized = 0  # payloads over wire.MAX_MESSAGE_BYTES, dropped on arrival
         self.alive: set[str] = set()
         self.ready: set[str] = set()
         self.done: set[str] = set()
@@ -135,9 +140,16 @@ class Robot:
     # -- zenoh threads: enqueue only -------------------------------------------------------
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        self.events.put((_STATE, str(sample.key_expr), sample.payload.to_bytes()))
+        if self.events.qsize() >= MAX_QUEUED:  # a flood: drop (counted), do not grow
+            self.overflow += 1
+            return
+        payload = sample.payload.to_bytes()
+        if len(payload) > wire.MAX_MESSAGE_BYTES:  # never queued (the inbox would drop it)
+            self.oversized += 1
+            return
+        self.events.put((_STATE, str(sample.key_expr), payload))
 
-    def _on_live(self, sample: zenoh.Sample) -> None:
+    def _on_live(self, sample: zenoh.Sample) -> None:  # tokens are never dropped
         self.events.put((_LIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
     # -- main thread -----------------------------------------------------------------------
@@ -512,6 +524,13 @@ class Robot:
         except Exception:  # never let a failing put hide the real outcome
             pass
 
+    def _dropped_total(self) -> dict[str, int]:
+        """The inbox's drops and those made on arrival (oversized, overflow), by reason."""
+        total = Counter(self.inbox.dropped)
+        total["oversized"] += self.oversized
+        total["overflow"] += self.overflow
+        return {k: v for k, v in total.items() if v}
+
     def _final(self, code: int, error: str | None) -> None:
         record: dict[str, Any] = {
             "type": "final",
@@ -521,7 +540,7 @@ class Robot:
             "rounds_completed": self.rounds_completed,
             "agreed": self.agreed() if self.status == "done" else None,
             "agreed_over": len(self.known),
-            "dropped": dict(self.inbox.dropped),
+            "dropped": self._dropped_total(),
             "state": [float(x) for x in self.h],
             "exit_code": code,
             "max_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,

@@ -17,6 +17,8 @@ from agent.security import robot_acl, tls_settings
 #: retry dialling a neighbour that is not up yet quickly at first (zenoh's default is 1 s)
 CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
 KEEP_ALIVE = 4
+#: the largest message zenoh reassembles for a robot: the wire's limit and room for headers
+MAX_RX_MESSAGE = 2 * 65536
 
 
 def one_line(exc: BaseException) -> str:
@@ -38,6 +40,9 @@ def zenoh_config(cfg: AgentConfig) -> zenoh.Config:
             ("connect/retry", CONNECT_RETRY),
             ("transport/link/tx/lease", cfg.lease_ms),
             ("transport/link/tx/keep_alive", KEEP_ALIVE),
+            # no message larger than the wire's limit is reassembled (zenoh's default is
+            # 1 GiB: a hostile peer could make a robot buffer that much)
+            ("transport/link/rx/max_message_size", MAX_RX_MESSAGE),
         ]
         if cfg.secure:  # mutual TLS on every link, and who may say what (agent/security.py)
             assert cfg.tls_ca is not None and cfg.tls_cert is not None and cfg.tls_key is not None

@@ -33,8 +33,10 @@ key.
 drops (and counts) what is malformed, oversized, of another version or run, forged (``from`` is
 not the key's robot), not from a neighbour, from a neighbour declared dead, of the wrong
 dimension, non-finite, for a round outside its phase (a state outside 0..T-1, an agree outside
-T..T+K-1), stale (a state for an earlier round than the robot's), a duplicate, or dropped by
-an injected fault (``injected``), and buffers the rest by round. An agree message for a past
+T..T+K-1), stale (a state for an earlier round than the robot's), a duplicate, too far
+ahead (``ahead``: MAX_AHEAD rounds or more past the robot's, so what one neighbour can make it
+hold is bounded), or dropped by an injected fault (``injected``), and buffers the rest by
+round. An agree message for a past
 round is not dropped: its readouts are kept for the next merge (`take_late`). It never raises.
 """
 
@@ -53,6 +55,9 @@ from agent import keys
 WIRE_VERSION = 2
 MAX_MESSAGE_BYTES = 1 << 16
 MAX_AGREE_IDS = 4096
+#: a state or agree message for a round this far (or further) ahead of the robot's is dropped
+#: (``ahead``): a neighbour's buffered future is bounded (MAX_AHEAD messages per neighbour)
+MAX_AHEAD = 256
 READOUTS = ("local", "global")
 
 #: why a message was dropped, as counted in the robot's log
@@ -69,6 +74,7 @@ REASONS = (
     "bad_round",
     "stale",
     "duplicate",
+    "ahead",
     "injected",
 )
 
@@ -363,6 +369,8 @@ class Inbox:
                 raise WireError(
                     "bad_round", f"agree for round {msg.round} not in {self.steps}..{last - 1}"
                 )
+            if msg.round >= self.round + MAX_AHEAD:
+                raise WireError("ahead", f"round {msg.round} >= {self.round} + {MAX_AHEAD}")
             if msg.round < self.round:
                 if isinstance(msg, Agree):
                     for robot, value in msg.values.items():

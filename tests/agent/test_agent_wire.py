@@ -287,3 +287,17 @@ def test_inbox_never_raises_on_random_junk() -> None:
     assert set(inbox.dropped) <= set(wire.REASONS)
     for h in inbox.states(1).values():
         assert h.shape == (H,) and np.all(np.isfinite(h))
+
+
+def test_inbox_bounds_what_one_neighbour_can_make_it_buffer() -> None:
+    """A round MAX_AHEAD or more past the robot's is dropped (``ahead``): a hostile (or
+    runaway) neighbour fills at most MAX_AHEAD slots, one per round."""
+    steps = 10 * wire.MAX_AHEAD
+    inbox = _inbox(steps=steps)
+    key = keys.state(RUN, "b")
+    for r in range(steps):
+        inbox.offer(key, _pack(_state_body(round=r)))
+    assert inbox.dropped["ahead"] == steps - wire.MAX_AHEAD
+    assert sum(len(slot) for slot in inbox._buffer.values()) == wire.MAX_AHEAD
+    inbox.advance(5 * wire.MAX_AHEAD)  # the robot moved on: later rounds are welcome again
+    assert inbox.offer(key, _pack(_state_body(round=5 * wire.MAX_AHEAD + 1))) is not None
