@@ -18,6 +18,7 @@ from conftest import WAIT_S
 
 from agent import keys, wire
 from agent.model import NumpyGNN
+from agent.simulate import Heard, gnn_states
 from agent.security import robot_acl, router_acl, tls_settings
 from agent.weights import load_weights
 from orchestrator import credentials, report
@@ -81,8 +82,9 @@ def _session(mode: str, endpoint: str, tls: tuple[str, str, str] | None) -> zeno
 
 
 class Attack:
-    """Forged states of robot 3 (h = 10 everywhere, every round), a forged start token, and a
-    subscriber that counts the states it can read, from one attacker session."""
+    """Forged states of robot 3 (h = 10 everywhere, every round), forged ``start`` token and
+    ``alive`` and ``ready`` tokens of robot 4 (which a fault kills), and a subscriber that
+    records whose states it can read, from one attacker session."""
 
     def __init__(self, session: zenoh.Session, run_id: str, hidden: int, steps: int) -> None:
         self.session, self.run_id = session, run_id
@@ -93,7 +95,12 @@ class Attack:
         self.sub = session.declare_subscriber(
             keys.all_of(run_id, "state"), self._count, allowed_origin=zenoh.Locality.REMOTE
         )
-        self.token = session.liveliness().declare_token(keys.start(run_id))
+        live = session.liveliness()
+        self.tokens = [
+            live.declare_token(keys.start(run_id)),
+            live.declare_token(keys.alive(run_id, "4")),
+            live.declare_token(keys.ready(run_id, "4")),
+        ]
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._flood, daemon=True)
 
@@ -111,10 +118,14 @@ class Attack:
 def _attacked_run(team: TeamFactory, weights: Path, insecure: bool, foreign: Path | None):
     """A ring(6) team attacked, once ready, by: a client of the router holding robot 5's real
     credentials (stolen), a peer on robot 2's radio link with them, and (secure runs) a peer
-    with a certificate of another CA. Returns the summary and the attackers."""
+    with a certificate of another CA; in secure runs robot 4 is killed at round 1 (and the
+    attackers keep its tokens alive). Returns the summary and the attackers."""
     topo = ring(6)
     hidden, steps = (lambda c: (c.hidden_size, c.steps))(load_weights(weights).config)
-    with team(topo, picture=False, insecure=insecure).period(300).start() as run:
+    t = team(topo, picture=False, insecure=insecure).period(300)
+    if not insecure:
+        t.kill(4, at_round=1)
+    with t.start() as run:
         assert run.wait_ready()
         stolen = None
         if not insecure:
@@ -159,10 +170,19 @@ def test_a_secure_team_shrugs_off_forged_states_tokens_and_eavesdroppers(
 ) -> None:
     topo, summary, attacks, early = _attacked_run(team, weights4, False, tmp_path / "other-ca")
     assert summary.ok and early == []  # the forged start token started no one
-    want = NumpyGNN(load_weights(weights4)).run_graph(topo.adjacency())
+    # the forged alive and ready tokens of robot 4 hid nothing: it is dead, and its
+    # neighbours counted it dead (not late: they did not wait for a ghost)
+    assert summary.lost == ["4"] and summary.robots["4"]["status"] == "killed"
+    for rid in ("3", "5"):
+        assert summary.robots[rid]["dead_neighbors"] == ["4"]
+        assert summary.robots[rid]["late"] == 0
+    model = NumpyGNN(load_weights(weights4))
+    heard = Heard(topo.ids, topo.adjacency(), killed={"4": 1})
+    h = gnn_states(model, heard, model.config.steps)
+    want = model.to_estimate(model.readout_local(h))  # a clean run with the same kill
     for k, rid in enumerate(topo.ids):
-        assert summary.robots[rid]["estimate"] == pytest.approx(want[k], abs=1e-9), rid
-        assert summary.robots[rid]["missing"] == 0
+        if rid != "4":
+            assert summary.robots[rid]["estimate"] == pytest.approx(want[k], abs=1e-12), rid
     # the router forwards no state, and another CA's certificate opens no link; a stolen
     # credential of robot 5 gives robot 5's rights (gossip takes the peer to 5's neighbours):
     # the states of its neighbours 4 and 0, no other robot's, and it cannot speak as 3
