@@ -18,8 +18,8 @@ from conftest import WAIT_S
 
 from agent import keys, wire
 from agent.model import NumpyGNN
-from agent.simulate import Heard, gnn_states
 from agent.security import robot_acl, router_acl, tls_settings
+from agent.simulate import Heard, gnn_states
 from agent.weights import load_weights
 from orchestrator import credentials, report
 from orchestrator.generate import ring
