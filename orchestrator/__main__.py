@@ -93,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-robots", type=int, default=MAX_ROBOTS,
         help=f"refuse a team of more robots (default {MAX_ROBOTS})",
     )  # fmt: skip
+    run.add_argument(
+        "--spawn",
+        choices=("fork", "exec"),
+        default="fork",
+        help=_HELP["spawn"] + " (default: fork)",
+    )
     run.add_argument("--insecure", action="store_true", help=_HELP["insecure"])
     run.add_argument("--keep-credentials", action="store_true", help=_HELP["keep_credentials"])
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
@@ -169,6 +175,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             lease_ms=args.lease_ms,
             picture=not args.no_picture,
             insecure=args.insecure,
+            spawn=args.spawn,
             keep_credentials=args.keep_credentials,
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
         ).add(*faults)

@@ -26,6 +26,9 @@ PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
 #: it measured best), the general model everywhere else (orchestrator/envelope.py resolve;
 #: weights/README.md, `scripts/general_table.py` measures it)
 AUTO = Path("auto")
+SPAWNS = ("fork", "exec")
+#: how an agent is started by default; the fork path runs exactly its entry point
+AGENT_COMMAND = (sys.executable, "-m", "agent")
 DEFAULT_WEIGHTS = AUTO
 
 
@@ -108,10 +111,17 @@ class RunOptions:
     picture: bool = field(default=True, metadata={"help": "write topology.png (matplotlib)"})
     progress: bool = field(default=False, metadata={"help": "show progress on stderr"})
     agent_command: tuple[str, ...] = field(
-        default=(sys.executable, "-m", "agent"), metadata={"help": "how an agent is started"}
+        default=AGENT_COMMAND, metadata={"help": "how an agent is started"}
     )
     agent_args: tuple[str, ...] = field(
         default=(), metadata={"help": "extra flags passed to every agent"}
+    )
+    spawn: str = field(
+        default="fork",
+        metadata={
+            "help": "how local robots start: fork (from a pre-imported zygote, milliseconds "
+            "each) or exec (one fresh interpreter per robot)"
+        },
     )
     die_with_parent: bool = field(
         default=True, metadata={"help": "agents get SIGKILL if the orchestrator dies (setpriv)"}
@@ -166,6 +176,8 @@ class RunOptions:
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):
             raise ValueError(f"--seed must be an integer, not {self.seed!r}")
+        if self.spawn not in SPAWNS:
+            raise ValueError(f"--spawn must be one of {SPAWNS}, not {self.spawn!r}")
         if self.insecure and self.keep_credentials:
             raise ValueError("--keep-credentials needs credentials: drop --insecure")
         if self.router is not None and not re.fullmatch(

@@ -25,6 +25,7 @@ from orchestrator.assemble import ProcessRecord, RunRecord, build_summary
 from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
 from orchestrator.inject import Injector
+from orchestrator.options import AGENT_COMMAND
 from orchestrator.plan import Plan
 from orchestrator.plot import draw
 from orchestrator.ports import PortPool
@@ -89,17 +90,35 @@ class TeamRun:
                 else:
                     ports[r.id] = pool.reserve()
                     self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
+            fork = self.forks
+            zygote = None
+            if fork:
+                zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self._env())
+            n_cmd = len(self.options.agent_command)
             for r in self.topology.robots:
                 self.commands[r.id] = argv = self.agent_argv(r.id)
                 if r.id in self.remote:
                     continue
                 if r.id in ports:
                     pool.release(ports[r.id])
-                self.sup.spawn(r.id, argv, self.dir.robot_output(r.id), env=self._env())
+                out = self.dir.robot_output(r.id)
+                if zygote is None:
+                    self.sup.spawn(r.id, argv, out, env=self._env())
+                    continue
+                flags = argv[n_cmd:]
+                if "--parent-pid" in flags:  # a forked robot's parent is the zygote
+                    flags[flags.index("--parent-pid") + 1] = str(zygote)
+                self.sup.spawn_forked(r.id, argv, flags, out)
         self.t_spawned = time.monotonic()
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
         for rid in sorted(self.remote):  # always shown: someone has to start them
             print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+
+    @property
+    def forks(self) -> bool:
+        """Local robots are forked from the zygote (``--spawn fork``, the default, with the
+        default agent command; a custom ``agent_command`` is always exec'd)."""
+        return self.options.spawn == "fork" and self.options.agent_command == AGENT_COMMAND
 
     def _make_credentials(self) -> tuple[tuple[str, str, str] | None, dict | None]:
         """The run's CA and certificates (orchestrator/credentials.py), timed; the router's
@@ -131,7 +150,11 @@ class TeamRun:
         )
 
     def _env(self) -> dict[str, str]:
+        """Every process of the run (agents, the zygote) carries GNNL2_RUN=<run id> and
+        GNNL2_ORCHESTRATOR=<pid> in its environment: a forked robot's command line is the
+        zygote's, so this is how a test (or a user) finds a run's processes by PID."""
         env = dict(os.environ)
+        env["GNNL2_RUN"], env["GNNL2_ORCHESTRATOR"] = self.run_id, str(os.getpid())
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")
         return env

@@ -35,7 +35,7 @@ class Child:
 
     name: str
     argv: list[str]
-    popen: subprocess.Popen[bytes]
+    popen: Any  # subprocess.Popen, or a zygote's ForkedProcess (pid, poll, returncode)
     started: float
     start_ticks: int | None
     ended: float | None = None
@@ -131,6 +131,7 @@ class Supervisor:
     def __init__(self, die_with_parent: bool = True) -> None:
         self.children: dict[str, Child] = {}
         self.die_with_parent = die_with_parent and _SETPRIV is not None
+        self.zygote: Any = None  # orchestrator.zygote.Zygote, once a child is forked
         self._lock = threading.Lock()
         _LIVE.add(self)
 
@@ -175,6 +176,43 @@ class Supervisor:
                 self.children[name] = child
         return child
 
+    def spawn_forked(self, name: str, argv: Sequence[str], flags: list[str], output: Path) -> Child:
+        """Fork child ``name`` from the zygote (started on first use) running the agent with
+        ``flags``; ``argv`` is the command it stands for (recorded, as for `spawn`)."""
+        from orchestrator.zygote import Zygote
+
+        if name in self.children:
+            raise ValueError(f"child {name!r} already spawned")
+        output.parent.mkdir(parents=True, exist_ok=True)
+        if self.zygote is None:
+            self.start_zygote(output.parent / "zygote.out")
+        assert isinstance(self.zygote, Zygote)
+        with _signals_deferred():
+            proc = self.zygote.spawn(name, flags, str(output))
+            child = Child(name, list(argv), proc, time.monotonic(), proc_start_ticks(proc.pid))
+            with self._lock:
+                self.children[name] = child
+        return child
+
+    def start_zygote(self, output: Path, env: Mapping[str, str] | None = None) -> int:
+        """Start the zygote (orchestrator/zygote.py) now, with ``env`` (its robots inherit
+        it); its pid (the robots' parent)."""
+        from orchestrator.zygote import Zygote
+
+        if self.zygote is None:
+            env = dict(os.environ if env is None else env)
+            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+                env.setdefault(var, "1")
+            setpriv = str(_SETPRIV) if self.die_with_parent else None
+            output.parent.mkdir(parents=True, exist_ok=True)
+            with _signals_deferred():
+                self.zygote = Zygote(env, output, setpriv)
+        return int(self.zygote.pid)
+
+    def close_zygote(self) -> None:
+        if self.zygote is not None:
+            self.zygote.close()
+
     def __getitem__(self, name: str) -> Child:
         return self.children[name]
 
@@ -217,6 +255,7 @@ class Supervisor:
             self.wait_all(timeout, live)
         for c in self.running():
             how[c.name] = "unkillable"
+        self.close_zygote()
         return how
 
     def leftover(self) -> list[int]:

@@ -1,7 +1,8 @@
 """No agent outlives its orchestrator: SIGKILL or SIGINT it at random moments of a run.
 
 Small teams, the signal aimed at the spawn window (the orchestrator is still starting
-agents); agents are found by PID through their ``--parent-pid`` argument (never by name).
+agents); agents are found by PID through the GNNL2_ORCHESTRATOR mark in their environment
+(never by name), on both spawn paths.
 """
 
 from __future__ import annotations
@@ -22,19 +23,20 @@ from orchestrator.testing import poll_for
 
 
 def agents_of(orchestrator: int) -> list[int]:
-    """Live processes started with ``--parent-pid <orchestrator>``."""
+    """Live processes the orchestrator started (agents, forked or exec'd, and the zygote):
+    it marks them GNNL2_ORCHESTRATOR=<its pid> in their environment."""
     found = []
+    mark = f"GNNL2_ORCHESTRATOR={orchestrator}".encode()
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
-            args = (entry / "cmdline").read_bytes().split(b"\0")
+            environ = (entry / "environ").read_bytes().split(b"\0")
+            zombie = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
         except OSError:
             continue
-        if b"--parent-pid" in args:
-            at = args.index(b"--parent-pid")
-            if at + 1 < len(args) and args[at + 1] == str(orchestrator).encode():
-                found.append(int(entry.name))
+        if mark in environ and not zombie:
+            found.append(int(entry.name))
     return found
 
 
@@ -42,9 +44,13 @@ def no_agents_of(orchestrator: int) -> bool:
     return not agents_of(orchestrator)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
+@pytest.mark.parametrize(
+    ("sig", "spawn"),
+    [(signal.SIGKILL, "fork"), (signal.SIGINT, "fork"), (signal.SIGKILL, "exec")],
+    ids=["SIGKILL", "SIGINT", "SIGKILL-exec"],
+)
 def test_no_agent_is_left_3_s_after_the_orchestrator_is_signalled(
-    tmp_path: Path, weights4: Path, sig: signal.Signals
+    tmp_path: Path, weights4: Path, sig: signal.Signals, spawn: str
 ) -> None:
     topo = tmp_path / "line3.txt"
     topo.write_text("0 1\n1 2\n")
@@ -54,7 +60,7 @@ def test_no_agent_is_left_3_s_after_the_orchestrator_is_signalled(
         proc = subprocess.Popen(
             [sys.executable, "-m", "orchestrator", "run", str(topo), "--weights", str(weights4),
              "--runs-dir", str(tmp_path / "runs"), "--run-id", f"o{i}", "--no-picture",
-             "--agree-rounds", "0"],
+             "--agree-rounds", "0", "--spawn", spawn],
             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         try:

@@ -17,20 +17,22 @@ from orchestrator.generate import ring
 from orchestrator.testing import TeamFactory, poll_for
 
 
-def pids_with(text: str) -> list[int]:
-    """PIDs of processes whose command line contains ``text`` (the run id), not this one."""
+def pids_with(run_id: str) -> list[int]:
+    """PIDs of the processes of run ``run_id`` (agents, forked or exec'd, and the zygote: the
+    orchestrator marks them GNNL2_RUN=<run id>), not this one and not the orchestrator."""
     found = []
+    mark = f"GNNL2_RUN={run_id}".encode()
     for entry in os.listdir("/proc"):
         if not entry.isdigit() or int(entry) == os.getpid():
             continue
         try:
-            with open(f"/proc/{entry}/cmdline", "rb") as fh:
-                cmdline = fh.read().decode(errors="replace")
+            with open(f"/proc/{entry}/environ", "rb") as fh:
+                environ = fh.read().split(b"\0")
             with open(f"/proc/{entry}/stat") as fh:
                 zombie = fh.read().rsplit(")", 1)[1].split()[0] == "Z"
         except OSError:
             continue
-        if text in cmdline and not zombie:
+        if mark in environ and not zombie:
             found.append(int(entry))
     return found
 
@@ -86,12 +88,18 @@ def test_ctrl_c_or_sigterm_stops_the_team_and_still_writes_the_summary(
         end(proc, run_id)
 
 
-def test_a_sigkilled_orchestrator_takes_its_agents_with_it(tmp_path: Path, weights4: Path) -> None:
-    run_id = f"sigkill-{os.getpid()}"
-    proc = orchestrator_cli(weights4, tmp_path, run_id, "--period-ms", SLOW_PERIOD_MS)
+@pytest.mark.parametrize("spawn", ["fork", "exec"])
+def test_a_sigkilled_orchestrator_takes_its_agents_with_it(
+    tmp_path: Path, weights4: Path, spawn: str
+) -> None:
+    run_id = f"sigkill-{spawn}-{os.getpid()}"
+    proc = orchestrator_cli(
+        weights4, tmp_path, run_id, "--period-ms", SLOW_PERIOD_MS, "--spawn", spawn
+    )
     try:
         poll_for(lambda: started(tmp_path, run_id, 10), WAIT_S, what="the rounds to start")
-        assert len(pids_with(run_id)) >= 10
+        # ten agents, and with fork the zygote (setpriv's own process is replaced by exec)
+        assert len(pids_with(run_id)) == 10 + (spawn == "fork")
         proc.kill()
         proc.communicate(timeout=WAIT_S)
         poll_for(lambda: pids_with(run_id) == [], WAIT_S, what="the agents to die")
