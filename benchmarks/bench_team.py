@@ -41,13 +41,39 @@ def weights_file(path: Path | None, tmp: Path) -> Path:
     return write_weights(tmp / "random-local-T8.l2w", cfg, tensors, {"note": "benchmark"})
 
 
+def smaps(pid: int) -> tuple[float, float]:
+    """(PSS, private) MB of one process, from /proc/<pid>/smaps_rollup."""
+    pss = private = 0
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as fh:
+            for line in fh:
+                key, _, rest = line.partition(":")
+                if key == "Pss":
+                    pss = int(rest.split()[0])
+                elif key in ("Private_Clean", "Private_Dirty"):
+                    private += int(rest.split()[0])
+    except OSError:
+        pass
+    return pss / 1024, private / 1024
+
+
 def one_team(
-    n: int, weights: Path, runs: Path, seed: int, insecure: bool = False
+    n: int, weights: Path, runs: Path, seed: int, insecure: bool = False, spawn: str = "fork"
 ) -> dict[str, float]:
     radius = math.sqrt(8.0 / (math.pi * n))
     topo = random_geometric(n, radius, seed=seed, max_tries=10_000)
     t0 = time.perf_counter()
-    s = Team(topo, weights=weights, runs_dir=runs, picture=False, insecure=insecure).run()
+    team = Team(
+        topo, weights=weights, runs_dir=runs, picture=False, insecure=insecure, spawn=spawn,
+        ready_timeout_s=max(60.0, 0.5 * n),
+    )  # fmt: skip
+    with team.start() as run:
+        ready = run.wait_ready()
+        mem = [smaps(c.pid) for c in run.sup.children.values()]
+        if ready:
+            run.start()
+            run.wait()
+        s = run.finish()
     wall = time.perf_counter() - t0
     t = s["timings"]
     rounds = [r["rounds_completed"] for r in s.robots.values()]
@@ -64,6 +90,9 @@ def one_team(
         "missing": sum(r["missing"] for r in s.robots.values()),
         "min_rounds": min(rounds),
         "credentials_s": s["security"]["credentials_s"] or 0.0,
+        "spawn_s": t["spawn_s"] or float("nan"),
+        "pss_mb": sum(m[0] for m in mem) / max(len(mem), 1),
+        "private_mb": sum(m[1] for m in mem) / max(len(mem), 1),
     }
 
 
@@ -84,10 +113,16 @@ def command_to_report(weights: Path, runs: Path) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--sizes", type=int, nargs="+", default=[10, 25, 50, 100])
+    p.add_argument("--sizes", type=int, nargs="+", default=[10, 25, 50, 100, 250])
     p.add_argument("--weights", type=Path, help="weights file (default: the shipped T = 8)")
     p.add_argument("--seed", type=int, default=1, help="topology seed")
     p.add_argument("--repeat", type=int, default=3, help="command-to-report repetitions")
+    p.add_argument(
+        "--spawn",
+        choices=("both", "fork", "exec"),
+        default="both",
+        help="how robots start: forked from the zygote (the default of a run), exec'd, or both",
+    )
     p.add_argument(
         "--security",
         choices=("both", "tls", "insecure"),
@@ -100,18 +135,21 @@ def main() -> None:
         weights = weights_file(args.weights, Path(tmp))
         print(f"weights {weights}")
         head = (
-            f"{'robots':>6} {'links':>5} {'security':>8} {'creds s':>7} {'ready s':>8} "
-            f"{'round ms':>9} {'rounds s':>9} "
-            f"{'wall s':>7} {'RSS MB/agent':>13} {'missing':>7} status"
+            f"{'robots':>6} {'links':>5} {'spawn':>5} {'security':>8} {'creds s':>7} "
+            f"{'spawn s':>7} {'ready s':>8} {'round ms':>9} {'rounds s':>9} "
+            f"{'wall s':>7} {'PSS MB':>6} {'priv MB':>7} {'RSS MB/agent':>13} {'missing':>7} status"
         )
         print(head)
         modes = {"both": (False, True), "tls": (False,), "insecure": (True,)}[args.security]
-        for n, insecure in ((n, m) for n in args.sizes for m in modes):
-            r = one_team(n, weights, runs, args.seed, insecure)
+        spawns = {"both": ("fork", "exec"), "fork": ("fork",), "exec": ("exec",)}[args.spawn]
+        for n, sp, insecure in ((n, sp, m) for n in args.sizes for sp in spawns for m in modes):
+            r = one_team(n, weights, runs, args.seed, insecure, sp)
             print(
-                f"{r['robots']:>6} {r['links']:>5} {'tcp' if insecure else 'tls':>8} "
-                f"{r['credentials_s']:>7.2f} {r['ready_s']:>8.2f} {r['round_ms']:>9.2f} "
+                f"{r['robots']:>6} {r['links']:>5} {sp:>5} {'tcp' if insecure else 'tls':>8} "
+                f"{r['credentials_s']:>7.2f} {r['spawn_s']:>7.2f} {r['ready_s']:>8.2f} "
+                f"{r['round_ms']:>9.2f} "
                 f"{r['rounds_s']:>9.2f} {r['wall_s']:>7.2f} "
+                f"{r['pss_mb']:>6.1f} {r['private_mb']:>7.1f} "
                 f"{r['rss_mean']:>6.1f} (max {r['rss_max']:.0f}) {r['missing']:>7} {r['status']}"
                 + ("" if r["min_rounds"] == 8 else f" (min rounds {r['min_rounds']})"),
                 flush=True,

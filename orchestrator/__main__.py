@@ -68,8 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-id", help=_HELP["run_id"])
     run.add_argument("--period-ms", type=float, help=_HELP["period_ms"] + " (default 0)")
     run.add_argument(
-        "--round-timeout-ms", type=float, default=RunOptions.round_timeout_ms,
-        help=_HELP["round_timeout_ms"] + f" (default {RunOptions.round_timeout_ms:g})",
+        "--round-timeout-ms", type=float, default=None, help=_HELP["round_timeout_ms"],
     )  # fmt: skip
     run.add_argument("--ready-timeout-s", type=float, help=_HELP["ready_timeout_s"])
     run.add_argument("--run-timeout-s", type=float, help=_HELP["run_timeout_s"])
@@ -80,8 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     run.add_argument("--router", metavar="ENDPOINT", help=_HELP["router"])
     run.add_argument(
-        "--lease-ms", type=int, default=RunOptions.lease_ms, metavar="MS",
-        help=_HELP["lease_ms"] + f" (default {RunOptions.lease_ms})",
+        "--lease-ms", type=int, default=None, metavar="MS", help=_HELP["lease_ms"],
     )  # fmt: skip
     f = run.add_argument_group(
         "faults (one vocabulary with the scenario file, orchestrator/faults.py)"

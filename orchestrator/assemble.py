@@ -281,6 +281,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
             "options": {
                 "period_ms": plan.options.period_ms,
                 "round_timeout_ms": plan.options.round_timeout_ms,
+                "lease_ms": plan.options.lease_ms,
                 "seed": plan.options.seed,
                 "agree_rounds": plan.options.agree_rounds,
                 "router": run.router,

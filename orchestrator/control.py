@@ -27,6 +27,7 @@ def router_config(
     lease_ms: int = LEASE_MS,
     tls: tuple[str, str, str] | None = None,
     acl: dict[str, Any] | None = None,
+    max_sessions: int = 1000,
 ) -> zenoh.Config:
     """Router on ``listen``: multicast scouting off, no scouting delay, the run's lease
     (``--lease-ms``, the same as every agent's) with the agents' keep-alive; with ``tls``
@@ -40,6 +41,8 @@ def router_config(
         ("scouting/delay", 0),
         ("transport/link/tx/lease", lease_ms),
         ("transport/link/tx/keep_alive", KEEP_ALIVE),
+        # one session per robot (zenoh's default cap is 1,000)
+        ("transport/unicast/max_sessions", max(1000, max_sessions)),
     ]
     if tls is not None:
         settings += tls_settings(*tls)
@@ -63,7 +66,9 @@ class Control:
         lease_ms: int = LEASE_MS,
         tls: tuple[str, str, str] | None = None,
         acl: dict[str, Any] | None = None,
+        max_sessions: int = 1000,
     ) -> None:
+        self.max_sessions = max_sessions
         self.run_id = run_id
         self.listen = listen
         self.lease_ms = lease_ms
@@ -80,7 +85,9 @@ class Control:
         self._start_token: Any = None
 
     def open(self) -> Control:
-        self._session = zenoh.open(router_config(self.listen, self.lease_ms, self.tls, self.acl))
+        self._session = zenoh.open(
+            router_config(self.listen, self.lease_ms, self.tls, self.acl, self.max_sessions)
+        )
         run = self.run_id
         live = self._session.liveliness()
         self._handles = [

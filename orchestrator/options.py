@@ -27,6 +27,11 @@ PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
 #: weights/README.md, `scripts/general_table.py` measures it)
 AUTO = Path("auto")
 SPAWNS = ("fork", "exec")
+#: big teams: the lease and the round timeout grow with the team (docs/scale.md). Idle CPU
+#: measured by benchmarks/idle_cpu.py: about 4-5 ms/s per robot at a 1 s lease, 1.5-1.7 at
+#: 10 s, so 250 robots at 1 s idle at 60 % of this machine's two cores
+LEASE_PER_ROBOT_MS = 40
+ROUND_TIMEOUT_PER_ROBOT_MS = 20
 #: how an agent is started by default; the fork path runs exactly its entry point
 AGENT_COMMAND = (sys.executable, "-m", "agent")
 DEFAULT_WEIGHTS = AUTO
@@ -69,9 +74,12 @@ class RunOptions:
             "sooner once a round teaches them nothing new"
         },
     )
-    round_timeout_ms: float = field(
-        default=ROUND_TIMEOUT_MS,
-        metadata={"help": "round deadline: neighbours not heard are skipped"},
+    round_timeout_ms: float | None = field(
+        default=None,
+        metadata={
+            "help": f"round deadline: neighbours not heard are skipped (default "
+            f"{ROUND_TIMEOUT_MS:g}, or {ROUND_TIMEOUT_PER_ROBOT_MS} ms per robot for big teams)"
+        },
     )
     ready_timeout_s: float | None = field(
         default=None, metadata={"help": "give up if not all ready by then (default 20 + N/2 s)"}
@@ -84,8 +92,13 @@ class RunOptions:
     )
     int_timeout_s: float = field(default=2.0, metadata={"help": "SIGINT -> SIGTERM after this"})
     term_timeout_s: float = field(default=2.0, metadata={"help": "SIGTERM -> SIGKILL after this"})
-    lease_ms: int = field(
-        default=LEASE_MS, metadata={"help": "zenoh lease of every process (router included)"}
+    lease_ms: int | None = field(
+        default=None,
+        metadata={
+            "help": f"zenoh lease of every process, router included: a frozen process is "
+            f"noticed after about this long (default {LEASE_MS}, or {LEASE_PER_ROBOT_MS} ms "
+            "per robot for big teams: idle links cost CPU)"
+        },
     )
     seed: int | None = field(
         default=None,
@@ -154,6 +167,8 @@ class RunOptions:
                 raise ValueError(f"{flag(name)} must be a finite number {want}, not {value}")
         for name, lo, hi in (("agree_rounds", 0, MAX_AGREE_ROUNDS), ("lease_ms", 1, 3_600_000)):
             value = getattr(self, name)
+            if value is None and name == "lease_ms":
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"{flag(name)} must be an integer in {lo}..{hi}, not {value!r}")
         if self.estimator not in ESTIMATORS:
@@ -186,6 +201,17 @@ class RunOptions:
             raise ValueError(f"--router {self.router!r} is not an endpoint like tcp/127.0.0.1:7447")
         return self
 
+    def scaled(self, robots: int) -> RunOptions:
+        """These options with the lease and round timeout a team of ``robots`` gets when they
+        were not given: max(1000 ms, 40 ms per robot), max(2000 ms, 20 ms per robot)."""
+        from dataclasses import replace
+
+        lease = self.lease_ms or max(LEASE_MS, LEASE_PER_ROBOT_MS * robots)
+        timeout = self.round_timeout_ms or float(
+            max(ROUND_TIMEOUT_MS, ROUND_TIMEOUT_PER_ROBOT_MS * robots)
+        )
+        return replace(self, lease_ms=lease, round_timeout_ms=timeout)
+
     def ready_timeout(self, robots: int) -> float:
         return self.ready_timeout_s if self.ready_timeout_s is not None else 20.0 + 0.5 * robots
 
@@ -193,5 +219,5 @@ class RunOptions:
         """The rounds' budget: ``rounds`` is T plus the agreement rounds that can run."""
         if self.run_timeout_s is not None:
             return self.run_timeout_s
-        per_round = self.round_timeout_ms + self.period_ms + delay_ms
+        per_round = (self.round_timeout_ms or ROUND_TIMEOUT_MS) + self.period_ms + delay_ms
         return 15.0 + 1.5 * rounds * per_round / 1000.0 + stall_ms / 1000.0

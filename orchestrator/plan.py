@@ -30,13 +30,16 @@ from orchestrator import envelope
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
-from orchestrator.options import RunOptions
+from orchestrator.options import AGENT_COMMAND, RunOptions
 from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology
 
 #: proportional memory (PSS) of one `python -m agent` process, measured on this machine kind
-#: (issue 15: about 34 MB each at 100 robots; RSS 42-46 MB, of it 18 MB private)
+#: (issue 15: about 34 MB each at 100 robots; RSS 42-46 MB, of it 18 MB private), and of one
+#: robot forked from the zygote (benchmarks/bench_team.py: 8.7 MB at 100 robots, with TLS;
+#: counted with room to spare)
 AGENT_PSS_MB = 34.0
+FORKED_PSS_MB = 15.0
 
 
 def available_mb() -> float | None:
@@ -241,8 +244,9 @@ def make_plan(
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file). ``parent_pid`` is the process
     the agents watch (default: this one)."""
-    options = (options or RunOptions()).validate()
-    check_memory(len(topology) - len(topology.remote()))
+    options = (options or RunOptions()).validate().scaled(len(topology))
+    forks = options.spawn == "fork" and options.agent_command == AGENT_COMMAND
+    check_memory(len(topology) - len(topology.remote()), FORKED_PSS_MB if forks else AGENT_PSS_MB)
     weights: Weights | None = None
     why: str | None = None
     if options.estimator == "gnn":
@@ -276,8 +280,8 @@ def make_plan(
             rounds=options.rounds if weights is None else None,
             run_id=run_id,
             mode="peer",
-            lease_ms=options.lease_ms,
-            round_timeout_ms=float(options.round_timeout_ms),
+            lease_ms=int(options.lease_ms or 0),
+            round_timeout_ms=float(options.round_timeout_ms or 0.0),
             period_ms=float(options.period_ms),
             ready_timeout_s=agent_ready_s,
             seed=options.seed if options.seed is not None else 0,

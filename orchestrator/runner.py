@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from agent import wire
@@ -81,7 +82,12 @@ class TeamRun:
                 pool.release(port)
             tls, acl = self._make_credentials()
             self.control = Control(
-                self.run_id, self.router_endpoint, lease_ms=self.options.lease_ms, tls=tls, acl=acl
+                self.run_id,
+                self.router_endpoint,
+                lease_ms=int(self.options.lease_ms or 0),
+                tls=tls,
+                acl=acl,
+                max_sessions=len(self.topology) + 64,
             ).open()
             ports: dict[str, int] = {}
             for r in self.topology.robots:
@@ -95,6 +101,7 @@ class TeamRun:
             if fork:
                 zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self._env())
             n_cmd = len(self.options.agent_command)
+            forked: list[tuple[str, Sequence[str], list[str], Path]] = []
             for r in self.topology.robots:
                 self.commands[r.id] = argv = self.agent_argv(r.id)
                 if r.id in self.remote:
@@ -108,7 +115,8 @@ class TeamRun:
                 flags = argv[n_cmd:]
                 if "--parent-pid" in flags:  # a forked robot's parent is the zygote
                     flags[flags.index("--parent-pid") + 1] = str(zygote)
-                self.sup.spawn_forked(r.id, argv, flags, out)
+                forked.append((r.id, argv, flags, out))
+            self.sup.spawn_forked(forked)
         self.t_spawned = time.monotonic()
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
         for rid in sorted(self.remote):  # always shown: someone has to start them

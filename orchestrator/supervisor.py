@@ -176,23 +176,35 @@ class Supervisor:
                 self.children[name] = child
         return child
 
-    def spawn_forked(self, name: str, argv: Sequence[str], flags: list[str], output: Path) -> Child:
-        """Fork child ``name`` from the zygote (started on first use) running the agent with
-        ``flags``; ``argv`` is the command it stands for (recorded, as for `spawn`)."""
+    def spawn_forked(
+        self, robots: Sequence[tuple[str, Sequence[str], list[str], Path]]
+    ) -> list[Child]:
+        """Fork children ``(name, argv, flags, output)`` from the zygote (started on first
+        use), each running the agent with ``flags``; ``argv`` is the command it stands for
+        (recorded, as for `spawn`). All requests go out first, then the pids are collected:
+        the zygote forks while the first robots start."""
         from orchestrator.zygote import Zygote
 
-        if name in self.children:
-            raise ValueError(f"child {name!r} already spawned")
-        output.parent.mkdir(parents=True, exist_ok=True)
+        for name, *_ in robots:
+            if name in self.children:
+                raise ValueError(f"child {name!r} already spawned")
+        if not robots:
+            return []
         if self.zygote is None:
-            self.start_zygote(output.parent / "zygote.out")
+            self.start_zygote(robots[0][3].parent / "zygote.out")
         assert isinstance(self.zygote, Zygote)
+        out = []
         with _signals_deferred():
-            proc = self.zygote.spawn(name, flags, str(output))
-            child = Child(name, list(argv), proc, time.monotonic(), proc_start_ticks(proc.pid))
-            with self._lock:
-                self.children[name] = child
-        return child
+            for name, _, flags, output in robots:
+                output.parent.mkdir(parents=True, exist_ok=True)
+                self.zygote.request(name, flags, str(output))
+            for name, argv, _, _ in robots:
+                proc = self.zygote.wait_for(name)
+                child = Child(name, list(argv), proc, time.monotonic(), proc_start_ticks(proc.pid))
+                with self._lock:
+                    self.children[name] = child
+                out.append(child)
+        return out
 
     def start_zygote(self, output: Path, env: Mapping[str, str] | None = None) -> int:
         """Start the zygote (orchestrator/zygote.py) now, with ``env`` (its robots inherit

@@ -199,16 +199,24 @@ class Zygote:
     def alive(self) -> bool:
         return self.popen.poll() is None
 
-    def spawn(
-        self, name: str, argv: list[str], output: str, timeout: float = 30.0
-    ) -> ForkedProcess:
-        """Fork robot ``name`` running the agent with ``argv`` (its flags); its pid."""
-        import time
-
+    def request(self, name: str, argv: list[str], output: str) -> None:
+        """Ask for robot ``name`` (the agent with flags ``argv``); `wait_for` gives it."""
         assert self.popen.stdin is not None
         request = {"id": name, "argv": argv, "out": str(output)}
         self.popen.stdin.write((json.dumps(request) + "\n").encode())
         self.popen.stdin.flush()
+
+    def spawn(
+        self, name: str, argv: list[str], output: str, timeout: float = 30.0
+    ) -> ForkedProcess:
+        """Fork robot ``name`` running the agent with ``argv`` (its flags)."""
+        self.request(name, argv, output)
+        return self.wait_for(name, timeout)
+
+    def wait_for(self, name: str, timeout: float = 30.0) -> ForkedProcess:
+        """The robot requested as ``name``, once the zygote has forked it."""
+        import time
+
         deadline = time.monotonic() + timeout
         while name not in self.pids:
             if not self.alive() or time.monotonic() > deadline:
