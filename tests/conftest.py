@@ -37,3 +37,16 @@ def make_weights(tmp_path_factory: pytest.TempPathFactory) -> Callable[..., Path
         return cache[key]
 
     return make
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked ``scale`` (hundreds of robots, minutes) run only with GNNL2_SCALE_TESTS=1:
+    they stay out of the default suite."""
+    import os
+
+    if os.environ.get("GNNL2_SCALE_TESTS") == "1":
+        return
+    skip = pytest.mark.skip(reason="a scale test: set GNNL2_SCALE_TESTS=1 to run it")
+    for item in items:
+        if "scale" in item.keywords:
+            item.add_marker(skip)
