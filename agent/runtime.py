@@ -40,17 +40,16 @@ import signal
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import zenoh
 
 from agent import faults, keys, wire
-from agent.algorithms import gnn_step, make_algorithm
+from agent.algorithms import make_algorithm
 from agent.config import AgentConfig
 from agent.log import JsonLog
-from agent.model import NumpyGNN
 from agent.transport import one_line
 from agent.weights import Weights
 
@@ -61,11 +60,6 @@ CLOSE_TIMEOUT_S = 2.0
 #: at most this many received states wait for the main thread; more are dropped and counted
 #: (``overflow`` in the final record's ``dropped``): a flood cannot grow the robot's memory
 MAX_QUEUED = 1024
-
-
-def step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) -> np.ndarray:
-    """One GNN round (agent/algorithms.gnn_step; kept here for benchmarks/bench_agent.py)."""
-    return gnn_step(model, h, heard)
 
 
 def watch_parent(pid: int, every_s: float = 0.25) -> threading.Thread:

@@ -25,7 +25,7 @@ the key's robot (``forged``), that its run and round are this robot's, and the d
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from agent import keys
@@ -57,6 +57,30 @@ def tls_settings(ca: str, cert: str, key: str) -> list[tuple[str, object]]:
     ]
 
 
+def _rule(rid: str, messages: list[str], flow: str, key_exprs: list[str]) -> dict[str, Any]:
+    return {
+        "id": rid,
+        "messages": messages,
+        "flows": [flow],
+        "permission": "allow",
+        "key_exprs": key_exprs,
+    }
+
+
+def _own_keys(
+    run: str, robots: Iterable[str], kinds: Sequence[Callable[[str, str], str]]
+) -> tuple[list[dict], list[dict], list[dict]]:
+    """(rules, subjects, policies): each robot (CN robot-<id>) may put and declare tokens on
+    its own keys of these kinds (keys.state, keys.alive, ...), in."""
+    rules, subjects, policies = [], [], []
+    for k, r in enumerate(sorted(robots)):
+        own = [kind(run, r) for kind in kinds]
+        rules.append(_rule(f"own-{k}", ["put", "liveliness_token"], "ingress", own))
+        subjects.append({"id": f"robot-{k}", "cert_common_names": [robot_cn(r)]})
+        policies.append({"id": f"p-own-{k}", "rules": [f"own-{k}"], "subjects": [f"robot-{k}"]})
+    return rules, subjects, policies
+
+
 def _acl(rules: list[dict], subjects: list[dict], policies: list[dict]) -> dict[str, Any]:
     return {
         "enabled": True,
@@ -69,65 +93,17 @@ def _acl(rules: list[dict], subjects: list[dict], policies: list[dict]) -> dict[
 
 def robot_acl(run: str, me: str, neighbors: Sequence[str]) -> dict[str, Any]:
     """The access_control section of robot ``me`` (module docstring)."""
-    rules: list[dict] = []
-    subjects: list[dict] = []
-    policies: list[dict] = []
-    for k, j in enumerate(sorted(neighbors)):
-        rules.append(
-            {
-                "id": f"own-{k}",
-                "messages": ["put", "liveliness_token"],
-                "flows": ["ingress"],
-                "permission": "allow",
-                "key_exprs": [
-                    keys.state(run, j),
-                    keys.alive(run, j),
-                    keys.ready(run, j),
-                    keys.done(run, j),
-                ],
-            }
-        )
-        subjects.append({"id": f"robot-{k}", "cert_common_names": [robot_cn(j)]})
-        policies.append({"id": f"p-own-{k}", "rules": [f"own-{k}"], "subjects": [f"robot-{k}"]})
+    kinds = (keys.state, keys.alive, keys.ready, keys.done)
+    rules, subjects, policies = _own_keys(run, neighbors, kinds)
     everything = keys.everything(run)
     mine = [keys.state(run, me), keys.progress(run, me), keys.result(run, me)]
     tokens = [keys.alive(run, me), keys.ready(run, me), keys.done(run, me)]
     rules += [
-        {
-            "id": "start",
-            "messages": ["liveliness_token"],
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": [keys.start(run)],
-        },
-        {
-            "id": "declare-in",
-            "messages": DECLARES,
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": [everything],
-        },
-        {
-            "id": "declare-out",
-            "messages": DECLARES,
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": [everything],
-        },
-        {
-            "id": "put-out",
-            "messages": ["put"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": mine,
-        },
-        {
-            "id": "token-out",
-            "messages": ["liveliness_token"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": tokens,
-        },
+        _rule("start", ["liveliness_token"], "ingress", [keys.start(run)]),
+        _rule("declare-in", DECLARES, "ingress", [everything]),
+        _rule("declare-out", DECLARES, "egress", [everything]),
+        _rule("put-out", ["put"], "egress", mine),
+        _rule("token-out", ["liveliness_token"], "egress", tokens),
     ]
     fleet = [robot_cn(j) for j in sorted(neighbors)] + [ORCHESTRATOR_CN]
     subjects += [
@@ -150,46 +126,14 @@ def router_acl(run: str, robots: Iterable[str]) -> dict[str, Any]:
     and ``result`` and declare only its own ``alive|ready|done`` tokens; the router forwards
     no put at all (states never cross it: they travel robot to robot) and passes on tokens
     (its own ``start``, and the robots', which robots accept only from the robot itself)."""
-    rules: list[dict] = []
-    subjects: list[dict] = []
-    policies: list[dict] = []
-    names = []
-    for k, r in enumerate(sorted(robots)):
-        rules.append(
-            {
-                "id": f"own-{k}",
-                "messages": ["put", "liveliness_token"],
-                "flows": ["ingress"],
-                "permission": "allow",
-                "key_exprs": [
-                    keys.progress(run, r),
-                    keys.result(run, r),
-                    keys.alive(run, r),
-                    keys.ready(run, r),
-                    keys.done(run, r),
-                ],
-            }
-        )
-        subjects.append({"id": f"robot-{k}", "cert_common_names": [robot_cn(r)]})
-        policies.append({"id": f"p-own-{k}", "rules": [f"own-{k}"], "subjects": [f"robot-{k}"]})
-        names.append(robot_cn(r))
+    robots = sorted(robots)
+    kinds = (keys.progress, keys.result, keys.alive, keys.ready, keys.done)
+    rules, subjects, policies = _own_keys(run, robots, kinds)
     everything = keys.everything(run)
     rules += [
-        {
-            "id": "declare-in",
-            "messages": DECLARES,
-            "flows": ["ingress"],
-            "permission": "allow",
-            "key_exprs": [everything],
-        },
-        {
-            "id": "out",
-            "messages": [*DECLARES, "liveliness_token"],
-            "flows": ["egress"],
-            "permission": "allow",
-            "key_exprs": [everything],
-        },
+        _rule("declare-in", DECLARES, "ingress", [everything]),
+        _rule("out", [*DECLARES, "liveliness_token"], "egress", [everything]),
     ]
-    subjects.append({"id": "fleet", "cert_common_names": names})
+    subjects.append({"id": "fleet", "cert_common_names": [robot_cn(r) for r in robots]})
     policies.append({"id": "p-fleet", "rules": ["declare-in", "out"], "subjects": ["fleet"]})
     return _acl(rules, subjects, policies)

@@ -12,7 +12,7 @@ hidden size 100. Measured with real ``python -m agent`` processes on loopback:
   memory   /proc of an agent that is ready and waiting for the start signal: RSS, and the
            part of it that is this process's own (private dirty; the rest is clean file
            pages such as zenoh's and numpy's code, shared by every agent on the host);
-  compute  agent.runtime.step (message, sum, GRU) in this process, median of many calls,
+  compute  agent.algorithms.gnn_step (message, sum, GRU) in this process, median of many calls,
            and the agent's own per-round ``compute_ms`` from a real two-robot run.
 
 Weights are random (made with agent.weights.write_weights): no torch needed.
@@ -36,8 +36,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the agent runs
 
 import numpy as np  # noqa: E402
 
+from agent.algorithms import gnn_step as step  # noqa: E402
 from agent.model import NumpyGNN  # noqa: E402
-from agent.runtime import step  # noqa: E402
 from agent.weights import ModelConfig, load_weights, write_weights  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

@@ -272,8 +272,12 @@ def cmd_random(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    commands = {"run": cmd_run, "validate": cmd_validate, "random": cmd_random}
-    command = {**commands, "credentials": cmd_credentials}[args.command]
+    command = {
+        "run": cmd_run,
+        "validate": cmd_validate,
+        "random": cmd_random,
+        "credentials": cmd_credentials,
+    }[args.command]
     return command(args)
 
 

@@ -131,9 +131,7 @@ class Plan:
     @cached_property
     def credentials(self) -> RunCredentials | None:
         """Where the run's credentials go (made when the run starts); None with --insecure."""
-        if not self.secure:
-            return None
-        return RunCredentials(RunDir(Path(self.options.runs_dir) / self.run_id).credentials)
+        return run_credentials(self.options, self.run_id)
 
     def credentials_valid_s(self) -> float:
         """How long the certificates live: the run's deadlines and 10 minutes, or a day when
@@ -232,6 +230,13 @@ class Plan:
         return "\n".join(lines)
 
 
+def run_credentials(options: RunOptions, run_id: str) -> RunCredentials | None:
+    """Where run ``run_id``'s credentials go; None with --insecure."""
+    if options.insecure:
+        return None
+    return RunCredentials(RunDir(Path(options.runs_dir) / run_id).credentials)
+
+
 def make_plan(
     topology: Topology,
     faults: Sequence[Fault] = (),
@@ -268,9 +273,7 @@ def make_plan(
     # the orchestrator gives up first (its own deadline), then the agents
     agent_ready_s = float(options.ready_timeout(len(topology)) + 10)
     agents = {}
-    creds = None
-    if not options.insecure:
-        creds = RunCredentials(RunDir(Path(options.runs_dir) / run_id).credentials)
+    creds = run_credentials(options, run_id)
     for rid in topology.ids:
         base = AgentConfig(
             id=rid,

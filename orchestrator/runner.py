@@ -135,10 +135,8 @@ class TeamRun:
         if creds is None:
             return None, None
         t0 = time.monotonic()
-        hosts = {}
-        for r in self.topology.robots:
-            if r.endpoint is not None:  # reached on another host: its certificate names it
-                hosts[r.id] = [r.endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")]
+        # a robot with an endpoint may be reached on another host: its certificate names it
+        hosts = {r.id: [r.host] for r in self.topology.robots if r.host is not None}
         credentials.make(creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s())
         self.credentials_s = time.monotonic() - t0
         self.progress.milestone(

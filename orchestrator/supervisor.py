@@ -213,8 +213,6 @@ class Supervisor:
 
         if self.zygote is None:
             env = dict(os.environ if env is None else env)
-            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-                env.setdefault(var, "1")
             setpriv = str(_SETPRIV) if self.die_with_parent else None
             output.parent.mkdir(parents=True, exist_ok=True)
             with _signals_deferred():

@@ -38,6 +38,13 @@ class Robot:
     endpoint: str | None = None
 
     @property
+    def host(self) -> str | None:
+        """The host of its endpoint (no scheme, port or brackets), or None."""
+        if self.endpoint is None:
+            return None
+        return self.endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+
+    @property
     def is_remote(self) -> bool:
         """Its endpoint is not on loopback: it runs on another host, started by hand."""
         if self.endpoint is None:

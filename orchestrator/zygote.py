@@ -206,13 +206,6 @@ class Zygote:
         self.popen.stdin.write((json.dumps(request) + "\n").encode())
         self.popen.stdin.flush()
 
-    def spawn(
-        self, name: str, argv: list[str], output: str, timeout: float = 30.0
-    ) -> ForkedProcess:
-        """Fork robot ``name`` running the agent with ``argv`` (its flags)."""
-        self.request(name, argv, output)
-        return self.wait_for(name, timeout)
-
     def wait_for(self, name: str, timeout: float = 30.0) -> ForkedProcess:
         """The robot requested as ``name``, once the zygote has forked it."""
         import time

@@ -128,26 +128,6 @@ def auto_estimator(
     return run
 
 
-def classical_estimator(rounds: int) -> Estimate:
-    """The classical power iteration (agent/classical.py) as a batch estimator: graph g gets
-    the start values of run seed g (robots named "0".."n-1"), as a real run would."""
-    from agent.classical import PowerIteration, start_value
-
-    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = adj.shape[1]
-        algo = PowerIteration(rounds, team_size=n)
-        ids = [str(i) for i in range(n)]
-        local = np.stack(
-            [
-                algo.run_graph(adj[g], [start_value(int(s), r) for r in ids])
-                for g, s in enumerate(seeds)
-            ]
-        )
-        return local, local.mean(axis=1)
-
-    return run
-
-
 def training_median(path: str | Path, cache_dir: str) -> float:
     """The median lambda_2 of the training set recorded in a weights file's provenance (the
     constant predictor of the size tables and the sweeps)."""

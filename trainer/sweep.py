@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.graphs import lambda2
 from trainer.cli import add_dataclass_args, dataclass_from_args
 from trainer.sizes import SizeConfig, fresh_sets, rel_stats
 
@@ -184,38 +185,20 @@ def kill_set(adj: np.ndarray, ids: tuple[str, ...], count: int, seed: int) -> tu
         gone = set(order[:count])
         keep = [k for k in range(n) if k not in gone]
         sub = adj[np.ix_(keep, keep)]
-        if len(keep) >= 2 and _connected(sub):
+        if len(keep) >= 2 and lambda2(sub) > 0.0:  # connected
             return tuple(ids[k] for k in sorted(gone))
     raise ValueError(f"no {count} robots of this team leave the rest connected")
 
 
-def _connected(adj: np.ndarray) -> bool:
-    n = adj.shape[0]
-    seen, stack = {0}, [0]
-    while stack:
-        v = stack.pop()
-        for w in np.nonzero(adj[v])[0]:
-            if int(w) not in seen:
-                seen.add(int(w))
-                stack.append(int(w))
-    return len(seen) == n
-
-
-def _lambda2(adj: np.ndarray) -> float:
-    adj = np.asarray(adj, dtype=np.float64)  # the graph sets store 0/1 as uint8
-    lap = np.diag(adj.sum(axis=1)) - adj
-    return float(np.linalg.eigvalsh(lap)[1])
-
-
-def estimators(cfg: SweepConfig, rounds: int | None = None) -> dict[str, tuple[Estimator, int]]:
-    """The cell's estimators with their rounds (``rounds``: the classical one's)."""
+def estimators(cfg: SweepConfig) -> dict[str, tuple[Estimator, int]]:
+    """The cells' estimators with their rounds."""
     general, general_steps, _ = gnn(_path(cfg.weights))
     paper_fn, paper_steps, paper_w = gnn(_path(cfg.paper))
     value = cfg.constant or training_constant(cfg)
     out = {
         "learned": (auto((paper_fn, paper_w), general), general_steps),
         "local-T8": (paper_fn, paper_steps),
-        "classical": (classical(rounds or cfg.classical_rounds), rounds or cfg.classical_rounds),
+        "classical": (classical(cfg.classical_rounds), cfg.classical_rounds),
         "constant": (constant(value), 0),
     }
     return out
@@ -308,7 +291,7 @@ def _faults(cfg, cell, adj, ids, seed, lam2) -> tuple[dict, float]:
         if not gone:
             return {}, lam2
         keep = [k for k, r in enumerate(ids) if r not in gone]
-        return {"killed": gone}, _lambda2(adj[np.ix_(keep, keep)])
+        return {"killed": gone}, lambda2(adj[np.ix_(keep, keep)])
     if cfg.axis == "stall":
         from agent.inputs import uniform
 
@@ -466,6 +449,7 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> tuple[fl
     estimates were compared. Drops and kills only: a stall is timed in ms, not in rounds."""
     import tempfile
 
+    from agent.weights import load_weights, range_reasons
     from orchestrator.faults import parse_flag
     from orchestrator.team import Team
     from orchestrator.topology import Topology
@@ -475,7 +459,8 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> tuple[fl
     values = cfg.values or (GRIDS.get(cfg.axis) or (cfg.classical_rounds,))
     worst, compared = 0.0, 0
     tmp = Path(runs_dir or tempfile.mkdtemp(prefix="sweep-check-"))
-    cache: dict = {}
+    cells = estimators(cfg)
+    paper, general = load_weights(_path(cfg.paper)), load_weights(_path(cfg.weights))
     for v in values:
         size = int(v) if cfg.axis == "size" else cfg.size
         adjs, lam2 = _graphs(cfg, size, {})
@@ -486,11 +471,10 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> tuple[fl
             topo = Topology.build(ids, links, name=f"sweep{size}")
             for name in ("classical", "learned"):
                 cell = Cell(float(v), name, 0, size)
-                if "estimators" not in cache:
-                    cache["estimators"] = estimators(cfg)
-                fn, rounds = cache["estimators"][name]
-                if name == "learned":
-                    rounds = _auto_steps(cfg, adj)
+                fn, rounds = cells[name]
+                if name == "learned":  # --weights auto's choice, as `auto` makes it
+                    inside = not range_reasons(adj, paper.envelope)
+                    rounds = (paper if inside else general).config.steps
                 faults, _ = _faults(cfg, cell, adj, ids, seed, float(lam2[g]))
                 want, _ = fn(adj, ids, seed, faults)
                 opts = {"estimator": "classical", "rounds": rounds} if name == "classical" else {}
@@ -517,14 +501,6 @@ def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> tuple[fl
                         flush=True,
                     )
     return worst, compared
-
-
-def _auto_steps(cfg: SweepConfig, adj: np.ndarray) -> int:
-    from agent.weights import load_weights, range_reasons
-
-    paper = load_weights(_path(cfg.paper))
-    inside = not range_reasons(adj, paper.envelope)
-    return paper.config.steps if inside else load_weights(_path(cfg.weights)).config.steps
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

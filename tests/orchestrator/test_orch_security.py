@@ -112,7 +112,7 @@ class Attack:
         while not self.stop.is_set():
             for payload in self.forged:
                 self.session.put(keys.state(self.run_id, "3"), payload)
-            time.sleep(0.01)
+            time.sleep(0.01)  # pace the flood; the loop ends on the stop event
 
 
 def _attacked_run(team: TeamFactory, weights: Path, insecure: bool, foreign: Path | None):
@@ -149,7 +149,9 @@ def _attacked_run(team: TeamFactory, weights: Path, insecure: bool, foreign: Pat
         attacks = [Attack(s, run.run_id, hidden, steps) for s in sessions]
         for a in attacks:
             a.thread.start()
-        time.sleep(1.0)  # a forged start token, had it worked, would have started the rounds
+        # deliberate: nothing to wait for (the check is that nothing happens); a forged start
+        # token, had it worked, would have started the rounds within this second
+        time.sleep(1.0)
         early = [
             rid
             for rid in topo.ids
