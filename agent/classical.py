@@ -173,6 +173,7 @@ class PowerIteration:
         return max(0.0, float(h[E]))
 
     readout_local = estimate_local  # the agreement pools the local estimates
+    agree_value = estimate_local
 
     @staticmethod
     def to_estimate(mean: float) -> float:

@@ -10,7 +10,9 @@ One robot v runs, for t = 0 .. T-1::
 then ``readout_local(h_v(T))`` (one readout per robot; ``to_estimate`` turns it into the
 estimate: itself, or its exp for a log-output model) or, where all final states are
 gathered, ``readout_global([h_v(T)])`` (the team's estimate). ``u_v`` is the robot's
-random input (agent/inputs.py), used only by models with the "random" feature.
+random input (agent/inputs.py), used only by models with the "random" feature. A model
+with ``readout_inputs: ["hops"]`` reads out from h_v(T) concatenated with the robot's hop
+profile (agent/hops.py): ``readout_local(h, hops)``.
 All maths in float64.
 """
 
@@ -20,6 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from agent import hops as hop
 from agent.weights import ModelConfig, Weights
 
 
@@ -38,6 +41,11 @@ class NumpyGNN:
         self.b_ih, self.b_hh = t["gru.bias_ih"], t["gru.bias_hh"]
         self.w_r1, self.b_r1 = t["readout.hidden.weight"], t["readout.hidden.bias"]
         self.w_r2, self.b_r2 = t["readout.out.weight"], t["readout.out.bias"]
+        self.team = (
+            (t["team.hidden.weight"], t["team.hidden.bias"], t["team.out.weight"], t["team.out.bias"])
+            if weights.config.team_readout
+            else None
+        )
 
     @property
     def hidden_size(self) -> int:
@@ -121,18 +129,56 @@ class NumpyGNN:
         hid = np.maximum(x @ self.w_r1.T + self.b_r1, 0.0)
         return (hid @ self.w_r2.T + self.b_r2)[..., 0]
 
-    def readout_local(self, h: np.ndarray) -> np.ndarray | float:
-        """One robot's readout from its final state: lambda_2, or ln(lambda_2) (output "log")."""
-        out = self._mlp(h)
+    @property
+    def uses_hops(self) -> bool:
+        return self.config.uses_hops
+
+    def readout_local(
+        self, h: np.ndarray, hops: np.ndarray | None = None
+    ) -> np.ndarray | float:
+        """One robot's readout from its final state: lambda_2, or ln(lambda_2) (output "log").
+
+        ``hops`` [..., T + 4]: the robot's hop profile (agent/hops.py `hop_features`), for a
+        model whose readout reads it (and ignored by one that does not)."""
+        out = self._mlp(self._readout_input(h, hops))
         return float(out) if np.ndim(out) == 0 else out
+
+    def agree_value(
+        self, h: np.ndarray, hops: np.ndarray | None = None
+    ) -> np.ndarray | float:
+        """What a robot puts into the agreement, whose mean is the team's readout: its local
+        readout or, for a model with ``team_readout``, its team readout MLP's output."""
+        if self.team is None:
+            return self.readout_local(h, hops)
+        w1, b1, w2, b2 = self.team
+        hid = np.maximum(self._readout_input(h, hops) @ w1.T + b1, 0.0)
+        out = (hid @ w2.T + b2)[..., 0]
+        return float(out) if np.ndim(out) == 0 else out
+
+    def _readout_input(self, h: np.ndarray, hops: np.ndarray | None) -> np.ndarray:
+        x = np.asarray(h, dtype=np.float64)
+        if self.uses_hops:
+            if hops is None:
+                raise ValueError("this model reads each robot's hop profile (agent/hops.py)")
+            extra = np.asarray(hops, dtype=np.float64)
+            want = x.shape[:-1] + (hop.width(self.config.steps),)
+            if extra.shape != want:
+                raise ValueError(f"hop profile of shape {extra.shape}, need {want}")
+            x = np.concatenate([x, extra], axis=-1)
+        return x
+
+    def hop_inputs(self, adjacency: np.ndarray) -> np.ndarray | None:
+        """The hop profiles [..., n, T + 4] of fault-free teams, or None for a model that
+        does not read them."""
+        return hop.graph_features(adjacency, self.config.steps) if self.uses_hops else None
 
     def to_estimate(self, readout: np.ndarray | float) -> np.ndarray | float:
         """A readout as a lambda_2 estimate: itself, or its exp for output "log" (never < 0)."""
         return np.exp(readout) if self.config.output == "log" else readout
 
-    def estimate_local(self, h: np.ndarray) -> float:
-        """One robot's lambda_2 estimate from its final state."""
-        return float(self.to_estimate(self.readout_local(h)))
+    def estimate_local(self, h: np.ndarray, hops: np.ndarray | None = None) -> float:
+        """One robot's lambda_2 estimate from its final state (and hop profile)."""
+        return float(self.to_estimate(self.readout_local(h, hops)))
 
     def readout_global(self, states: Sequence[np.ndarray] | np.ndarray) -> float:
         """The team's lambda_2 estimate from all final states [n, H].
@@ -164,4 +210,5 @@ class NumpyGNN:
         h = self.final_states(adjacency, rand)
         if self.config.readout == "global":
             return np.full(h.shape[0], self.readout_global(h))
-        return np.asarray(self.to_estimate(self.readout_local(h)))
+        readout = self.readout_local(h, self.hop_inputs(adjacency))
+        return np.asarray(self.to_estimate(readout))

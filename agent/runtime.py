@@ -108,6 +108,7 @@ class Robot:
             steps=self.steps,
             drop=faults.drop_predicate(cfg.drop, cfg.seed, cfg.id),
             agree_rounds=self.agree_rounds,
+            hops=weights is not None and weights.config.uses_hops,
         )
         self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
         self.overflow = 0  # states dropped because MAX_QUEUED were waiting (zenoh thread)
@@ -358,12 +359,16 @@ class Robot:
         cfg = self.cfg
         self._t_rounds = time.monotonic()
         self._counted = Counter()  # drops already in a round record
+        ball = self.algo.ball  # agent/hops.py: my ball goes with my state (hop models)
         for t in range(self.steps):
-            payload = wire.encode(wire.State(cfg.run_id, cfg.id, t, self.h))
+            ids = None if ball is None else ball.ids()
+            payload = wire.encode(wire.State(cfg.run_id, cfg.id, t, self.h, ids))
             got, begin = self._exchange(t, payload)
             c0 = time.perf_counter()
             absent = [n for n in self.neighbors - set(got) if n in self.alive]
             self.h = self.algo.step(self.h, got, absent)
+            if ball is not None:
+                ball.hear({n: self.inbox.balls(t)[n] for n in got})
             compute_ms = 1e3 * (time.perf_counter() - c0)
             self.rounds_completed = t + 1
             record = self._round_record("round", t, got, begin)
@@ -383,7 +388,7 @@ class Robot:
         if not self.agree_rounds:
             return
         cfg = self.cfg
-        self.known = {cfg.id: float(self.algo.readout_local(self.h))}
+        self.known = {cfg.id: float(self.algo.agree_value(self.h))}
         settled = True
         for k in range(self.agree_rounds):
             t = self.steps + k
@@ -539,6 +544,8 @@ class Robot:
             "exit_code": code,
             "max_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
         }
+        if self.algo.ball is not None:  # ball sizes |B(1)|..|B(t)| (agent/hops.py)
+            record["hops"] = list(self.algo.ball.sizes)
         if error is not None:
             record["error"] = error
         self.log.write(record)

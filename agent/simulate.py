@@ -16,6 +16,9 @@ models are the reproducible ones:
   and kills are bit-reproducible, and only they are checked against real runs
   (tests/agent/test_classical.py, `python -m trainer sweep --check-real`).
 
+A model whose readout reads hop profiles (agent/hops.py) gets them from the same masks: a robot
+keeps the last ball it heard from each neighbour (`ball_sizes`), as agent/hops.py `Ball` does.
+
 The agreement (flooding the readouts after the model rounds) is exact within each connected
 group of the surviving robots, so the agreed estimate of a robot is ``to_estimate`` of the mean
 readout over its group.
@@ -92,7 +95,8 @@ class Heard:
 
 def agreed(readouts: np.ndarray, heard: Heard, to_estimate: object) -> np.ndarray:
     """[n] the agreed estimate of every robot (NaN for a killed one): to_estimate of the mean
-    readout of its surviving group, summed in robot-id order as the agents do."""
+    of ``readouts`` (what each robot put into the agreement) over its surviving group, summed
+    in robot-id order as the agents do."""
     out = np.full(len(heard.ids), np.nan)
     for group in heard.groups():
         order = sorted(group, key=lambda k: heard.ids[k])
@@ -119,6 +123,47 @@ def gnn_states(
                 new[k] = h[k]
         h = new
     return h
+
+
+def ball_sizes(heard: Heard, steps: int) -> np.ndarray:
+    """s_1..s_T [n, T] of every robot under ``heard`` (agent/hops.py `Ball`, all at once)."""
+    a = np.asarray(heard.adjacency) > 0
+    n = len(heard.ids)
+    ball = np.eye(n, dtype=bool)
+    last = np.zeros((n, n, n), dtype=bool)  # last[i, j]: the ball i last heard from j
+    ii, jj = np.nonzero(a)
+    last[ii, jj, jj] = True  # {j} before j is heard
+    dead_at = {heard.ids.index(r): t for r, t in heard.killed.items()}
+    sizes = []
+    for t in range(steps):
+        ri, si = np.nonzero(heard.mask(t) > 0)
+        last[ri, si] = ball[si]
+        new = ball | last.any(axis=1)
+        for k, r in dead_at.items():  # a dead robot runs no more rounds
+            if t >= r:
+                new[k] = ball[k]
+        ball = new
+        sizes.append(ball.sum(axis=1))
+    return np.stack(sizes, axis=-1)
+
+
+def gnn_readouts(
+    model: object, heard: Heard, steps: int, rand: np.ndarray | None = None, size: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """([n] every robot's readout, [n] what it puts into the agreement: agent/model.py
+    `agree_value`) after the model rounds under ``heard``, with its hop profile for a model
+    that reads one."""
+    from agent.hops import hop_features
+
+    m = model  # NumpyGNN
+    n = size if size is not None else len(heard.ids)
+    h = gnn_states(m, heard, steps, rand, size=n)
+    hops = None
+    if m.uses_hops:  # type: ignore[attr-defined]
+        deg = (np.asarray(heard.adjacency) > 0).sum(axis=1)
+        hops = hop_features(ball_sizes(heard, steps), n, deg)
+    local = np.asarray(m.readout_local(h, hops), dtype=np.float64)  # type: ignore[attr-defined]
+    return local, np.asarray(m.agree_value(h, hops), dtype=np.float64)  # type: ignore[attr-defined]
 
 
 def classical_run(

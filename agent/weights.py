@@ -22,6 +22,16 @@ The header holds::
      "payload_nbytes": int,
      "payload_sha256": str}
 
+``config`` has the keys of `ModelConfig.to_dict`: ``hidden_size``, ``steps``, ``readout``,
+``readout_hidden``, ``features``, ``gate_order``, ``global_pool``, ``aggregation``, ``output``
+and, only when not empty, ``readout_inputs`` (``["hops"]``: the readout MLP reads h(T)
+followed by the robot's hop profile, T + 4 values defined in agent/hops.py, so
+``readout.hidden.weight`` is [readout_hidden, hidden_size + T + 4]; local readouts only; the
+robots' states then carry their balls, docs/protocol.md) and ``team_readout`` (``true``: four
+more tensors ``team.hidden.weight``, ``team.hidden.bias``, ``team.out.weight``,
+``team.out.bias``, shaped as the ``readout.*`` ones: a second readout MLP whose mean over the
+robots is the team estimate the agreement computes). Any other key is refused.
+
 ``envelope`` (version 2; absent in version 1, where `Weights.envelope` derives it from the
 provenance's training data) is ``{"sizes": [lo, hi], "mean_degree": [lo, hi], "degree":
 [lo, hi], "families": [str, ...]}``: the team sizes, mean degrees, robot degrees and graph
@@ -46,6 +56,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from agent.hops import READOUT_INPUTS
+from agent.hops import width as hop_width
 
 MAGIC = b"L2GNNWTS"
 FORMAT_VERSION = 2
@@ -93,6 +106,15 @@ class ModelConfig:
     global_pool: str = "mean"
     aggregation: str = "sum"
     output: str = "linear"
+    #: what the local readout reads beside h(T): nothing (the paper), or "hops", the robot's
+    #: hop profile (agent/hops.py; its robots' states then carry their balls on the wire).
+    #: Written to the file only when not empty, so older files keep their bytes.
+    readout_inputs: tuple[str, ...] = ()
+    #: a second readout MLP (tensors ``team.*``, the same shape as ``readout.*``) whose mean
+    #: over the robots is the team estimate the agreement computes (a "readout_mean" global
+    #: readout beside the local one); False: the agreement pools the local readouts.
+    #: Written to the file only when true.
+    team_readout: bool = False
 
     def __post_init__(self) -> None:
         for name, hi in (
@@ -128,6 +150,19 @@ class ModelConfig:
             raise ValueError(f"aggregation must be one of {AGGREGATIONS}, not {self.aggregation!r}")
         if self.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, not {self.output!r}")
+        if not isinstance(self.readout_inputs, tuple) or any(
+            x not in READOUT_INPUTS for x in self.readout_inputs
+        ) or len(set(self.readout_inputs)) != len(self.readout_inputs):
+            raise ValueError(
+                f"readout_inputs must list distinct names of {READOUT_INPUTS}, "
+                f"not {list(self.readout_inputs)!r}"
+            )
+        if self.readout_inputs and self.readout != "local":
+            raise ValueError("readout_inputs need the local readout")
+        if not isinstance(self.team_readout, bool):
+            raise ValueError(f"team_readout must be true or false, not {self.team_readout!r}")
+        if self.team_readout and self.readout != "local":
+            raise ValueError("team_readout needs the local readout")
 
     @property
     def random_inputs(self) -> int:
@@ -145,11 +180,13 @@ class ModelConfig:
             "global_pool": self.global_pool,
             "aggregation": self.aggregation,
             "output": self.output,
+            **({"readout_inputs": list(self.readout_inputs)} if self.readout_inputs else {}),
+            **({"team_readout": True} if self.team_readout else {}),
         }
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ModelConfig:
-        known = set(cls().to_dict())
+        known = set(cls().to_dict()) | {"readout_inputs", "team_readout"}
         extra = set(d) - known
         if extra:
             raise ValueError(f"unknown config keys {sorted(extra)}")
@@ -158,7 +195,21 @@ class ModelConfig:
             if not isinstance(kw["features"], list | tuple):
                 raise ValueError(f"features must be a list of names, not {kw['features']!r}")
             kw["features"] = tuple(kw["features"])
+        if "readout_inputs" in kw:
+            if not isinstance(kw["readout_inputs"], list | tuple):
+                raise ValueError(f"readout_inputs must be a list, not {kw['readout_inputs']!r}")
+            kw["readout_inputs"] = tuple(kw["readout_inputs"])
         return cls(**kw)
+
+    @property
+    def uses_hops(self) -> bool:
+        """The readout reads the hop profile (agent/hops.py)."""
+        return "hops" in self.readout_inputs
+
+    @property
+    def readout_width(self) -> int:
+        """Values the readout MLP reads: h(T), then the hop profile when it is listed."""
+        return self.hidden_size + (hop_width(self.steps) if self.uses_hops else 0)
 
     def tensor_shapes(self) -> dict[str, tuple[int, ...]]:
         """Every tensor the model needs, by name, with its shape."""
@@ -170,10 +221,20 @@ class ModelConfig:
             "gru.weight_hh": (3 * h, h),
             "gru.bias_ih": (3 * h,),
             "gru.bias_hh": (3 * h,),
-            "readout.hidden.weight": (r, h),
+            "readout.hidden.weight": (r, self.readout_width),
             "readout.hidden.bias": (r,),
             "readout.out.weight": (1, r),
             "readout.out.bias": (1,),
+            **(
+                {
+                    "team.hidden.weight": (r, self.readout_width),
+                    "team.hidden.bias": (r,),
+                    "team.out.weight": (1, r),
+                    "team.out.bias": (1,),
+                }
+                if self.team_readout
+                else {}
+            ),
         }
 
 

@@ -4,6 +4,9 @@ Every message is one msgpack map (``use_bin_type``) with exactly these keys, in 
 
     state     {"v": 2, "type": "state", "run": str, "from": str, "round": int,
                "h": bin}
+              or, in a run whose model reads hop profiles (agent/hops.py),
+              {"v": 2, "type": "state", "run": str, "from": str, "round": int,
+               "h": bin, "ids": [str, ...]}
     agree     {"v": 2, "type": "agree", "run": str, "from": str, "round": int,
                "ids": [str, ...], "values": bin, "settled": bool, "final": bool}
     progress  {"v": 2, "type": "progress", "run": str, "from": str, "round": int}
@@ -15,7 +18,10 @@ Every message is one msgpack map (``use_bin_type``) with exactly these keys, in 
 ``agreed_over`` in ``result``); ``run`` and ``from`` are ids (keys.ID_PATTERN); ``round``
 counts from 0 over the T model rounds (``state``, rounds 0..T-1) and then the agreement rounds
 (``agree``, rounds T, T+1, ...); ``h`` is a state vector as float64 little-endian, 8 *
-hidden_size bytes (800 bytes at hidden size 100). ``ids`` and ``values`` (float64 little-
+hidden_size bytes (800 bytes at hidden size 100). A state's ``ids`` (sorted, the sender's
+own included, at most ``MAX_AGREE_IDS``, no id twice) is its ball: the robots it knows within
+``round`` hops (agent/hops.py); a robot whose model reads hop profiles drops a state without
+``ids`` as ``malformed``, and any other robot one with ``ids``. An agree's ``ids`` and ``values`` (float64 little-
 endian, 8 bytes per id) are the robots whose readouts the sender knows, its own included, with
 those readouts (at most ``MAX_AGREE_IDS``, no id twice); ``settled`` false when the sender's
 previous agreement round had a late neighbour or heard an unsettled message (its set may still
@@ -80,6 +86,7 @@ REASONS = (
 
 _FIELDS = {
     "state": ("v", "type", "run", "from", "round", "h"),
+    "state+ids": ("v", "type", "run", "from", "round", "h", "ids"),
     "agree": ("v", "type", "run", "from", "round", "ids", "values", "settled", "final"),
     "progress": ("v", "type", "run", "from", "round"),
     "result": (
@@ -105,6 +112,8 @@ class State:
     sender: str
     round: int
     h: np.ndarray
+    #: the sender's ball (agent/hops.py), sorted; None in a run whose model reads no hops
+    ids: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,12 +182,10 @@ def encode(msg: Message) -> bytes:
     if isinstance(msg, State):
         body["round"] = int(msg.round)
         body["h"] = _vector_bytes(msg.h)
+        if msg.ids is not None:
+            body["ids"] = _ids_out(msg.ids)
     elif isinstance(msg, Agree):
-        ids = sorted(msg.values)
-        if len(ids) > MAX_AGREE_IDS:
-            raise WireError("oversized", f"{len(ids)} readouts > {MAX_AGREE_IDS}")
-        for i in ids:
-            keys.check_id(i)
+        ids = _ids_out(msg.values)
         body["round"] = int(msg.round)
         body["ids"] = ids
         body["values"] = _vector_bytes(np.array([msg.values[i] for i in ids], dtype=np.float64))
@@ -204,6 +211,28 @@ def encode(msg: Message) -> bytes:
     if len(data) > MAX_MESSAGE_BYTES:
         raise WireError("oversized", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     return data
+
+
+def _ids_out(ids: Any) -> list[str]:
+    out = sorted(ids)
+    if len(out) > MAX_AGREE_IDS:
+        raise WireError("oversized", f"{len(out)} ids > {MAX_AGREE_IDS}")
+    for i in out:
+        keys.check_id(i)
+    return out
+
+
+def _ids_in(raw: object, sender: str) -> list[str]:
+    """A received ``ids`` list: robot ids, none twice, the sender's own among them."""
+    if not isinstance(raw, list) or not all(
+        isinstance(i, str) and keys.ID_PATTERN.match(i) for i in raw
+    ):
+        raise WireError("malformed", "ids must be a list of robot ids")
+    if len(set(raw)) != len(raw):
+        raise WireError("malformed", "ids lists a robot twice")
+    if sender not in raw:
+        raise WireError("malformed", "ids lacks the sender")
+    return raw
 
 
 def _is_int(x: object) -> bool:
@@ -247,7 +276,10 @@ def decode(
     if body.get("v") != WIRE_VERSION:
         raise WireError("version", f"wire version {body.get('v')!r}, expected {WIRE_VERSION}")
     kind = body.get("type")
-    if kind not in _FIELDS or tuple(body) != _FIELDS[kind]:
+    fields = tuple(body)
+    if kind not in _FIELDS or (
+        fields != _FIELDS[kind] and not (kind == "state" and fields == _FIELDS["state+ids"])
+    ):
         raise WireError("malformed", f"unknown type or fields {sorted(map(str, body))}")
     sender, msg_run = body["from"], body["run"]
     if not isinstance(msg_run, str) or not isinstance(sender, str):
@@ -269,7 +301,8 @@ def decode(
     if kind == "state":
         if not _is_int(body["round"]) or body["round"] < 0:
             raise WireError("malformed", "round must be an int >= 0")
-        return State(run, sender, body["round"], h)
+        ids = tuple(_ids_in(body["ids"], sender)) if "ids" in body else None
+        return State(run, sender, body["round"], h, ids)
     est, rounds = body["estimate"], body["rounds"]
     if not isinstance(body["status"], str) or not _is_int(rounds) or rounds < 0:
         raise WireError("malformed", "status must be a string and rounds an int >= 0")
@@ -296,15 +329,7 @@ def decode(
 def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
     if not _is_int(body["round"]) or body["round"] < 0:
         raise WireError("malformed", "round must be an int >= 0")
-    ids = body["ids"]
-    if not isinstance(ids, list) or not all(
-        isinstance(i, str) and keys.ID_PATTERN.match(i) for i in ids
-    ):
-        raise WireError("malformed", "ids must be a list of robot ids")
-    if len(set(ids)) != len(ids):
-        raise WireError("malformed", "ids lists a robot twice")
-    if sender not in ids:
-        raise WireError("malformed", "ids lacks the sender's own readout")
+    ids = _ids_in(body["ids"], sender)
     values = _vector(body["values"], len(ids))
     if not isinstance(body["final"], bool) or not isinstance(body["settled"], bool):
         raise WireError("malformed", "final and settled must be booleans")
@@ -324,8 +349,12 @@ class Inbox:
         steps: int,
         drop: Callable[[str, int], bool] | None = None,
         agree_rounds: int = 0,
+        hops: bool = False,
     ) -> None:
         self.run, self.neighbors = run, neighbors
+        #: states carry the sender's ball (agent/hops.py): required, and kept by round
+        self.hops = hops
+        self._balls: dict[int, dict[str, tuple[str, ...]]] = {}
         self.dead: set[str] = set()
         self.hidden_size, self.steps, self.agree_rounds = hidden_size, steps, agree_rounds
         self._drop = drop
@@ -364,6 +393,10 @@ class Inbox:
                 raise WireError("dead", f"{msg.sender!r} was declared dead")
             if isinstance(msg, State) and msg.round >= self.steps:
                 raise WireError("bad_round", f"state for round {msg.round} >= T = {self.steps}")
+            if isinstance(msg, State) and (msg.ids is not None) != self.hops:
+                raise WireError(
+                    "malformed", "state without ids" if self.hops else "state with ids"
+                )
             last = self.steps + self.agree_rounds
             if isinstance(msg, Agree) and not self.steps <= msg.round < last:
                 raise WireError(
@@ -393,6 +426,8 @@ class Inbox:
             self.dropped["malformed"] += 1
             return None
         slot[msg.sender] = msg.h if isinstance(msg, State) else msg
+        if isinstance(msg, State) and msg.ids is not None:
+            self._balls.setdefault(msg.round, {})[msg.sender] = msg.ids
         if isinstance(msg, Agree) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
@@ -418,6 +453,10 @@ class Inbox:
         for a model round, `Agree` messages for an agreement round."""
         return self._buffer.setdefault(round_, {})
 
+    def balls(self, round_: int) -> dict[str, tuple[str, ...]]:
+        """The balls that came with the states of ``round_`` so far, by sender (hop runs)."""
+        return self._balls.get(round_, {})
+
     def mark_dead(self, sender: str) -> None:
         """From now on drop ``sender``'s states (those already buffered stay: sent before)."""
         self.dead.add(sender)
@@ -429,3 +468,5 @@ class Inbox:
             del self._buffer[r]
         for r in [r for r in self._discarded if r < round_]:
             del self._discarded[r]
+        for r in [r for r in self._balls if r < round_]:
+            del self._balls[r]

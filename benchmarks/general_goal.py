@@ -46,10 +46,12 @@ def topology_mae(weights: Path, name: str) -> tuple[float, float]:
     topo = load_topology(REPO / "topologies" / f"{name}.json")
     model = NumpyGNN(load_weights(weights))
     k = model.config.random_inputs
-    h = model.final_states(topo.adjacency(), random_inputs(0, topo.ids, k) if k else None)
-    readouts = np.asarray(model.readout_local(h))
+    adj = topo.adjacency()
+    h = model.final_states(adj, random_inputs(0, topo.ids, k) if k else None)
+    readouts = np.asarray(model.readout_local(h, model.hop_inputs(adj)))
     local = np.asarray(model.to_estimate(readouts))
-    agreed = float(model.to_estimate(float(readouts.mean())))
+    pooled = np.asarray(model.agree_value(h, model.hop_inputs(adj)))
+    agreed = float(model.to_estimate(float(pooled.mean())))
     lam = topo.lambda2()
     return float(np.abs(local - lam).mean()), abs(agreed - lam)
 

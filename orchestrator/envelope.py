@@ -3,8 +3,9 @@
 The weights file records its training envelope (agent/weights.py: team sizes, mean degrees,
 robot degrees, families). A team is outside it when its size, its mean degree or any robot's
 degree falls outside those ranges, or when every robot has the same degree and the model has
-no random input (an anonymous message-passing network gives every d-regular team one answer:
-the 1-WL limit). The graph family of a team cannot be read from its links, so it is reported
+no random input and no hop readout (an anonymous message-passing network gives every
+d-regular team one answer: the 1-WL limit; the hop profile of agent/hops.py is built from the
+robots' ids, so it tells such teams apart by their shape). The graph family of a team cannot be read from its links, so it is reported
 (the families trained on), not checked.
 """
 
@@ -29,7 +30,9 @@ def check(topology: Topology, weights: Weights | None) -> dict[str, Any]:
     deg = adj.sum(axis=1)
     n = len(topology)
     reasons = range_reasons(adj, env)
-    if n > 1 and np.all(deg == deg[0]) and "random" not in weights.config.features:
+    if n > 1 and np.all(deg == deg[0]) and not (
+        "random" in weights.config.features or weights.config.uses_hops
+    ):
         reasons.append(
             f"every robot has degree {int(deg[0])} and the model has no random input, so it "
             f"gives every {int(deg[0])}-regular team the same estimate"

@@ -56,9 +56,12 @@ def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
             k = model.config.random_inputs
             rand = random_inputs(0, topo.ids, k) if k else None
             h = model.final_states(adj, rand)
-            local = np.asarray(model.to_estimate(model.readout_local(h)))
-            agreed = float(model.to_estimate(float(np.mean(model.readout_local(h)))))
-            if model.config.readout == "global":
+            if model.config.readout != "global":
+                readouts = model.readout_local(h, model.hop_inputs(adj))
+                local = np.asarray(model.to_estimate(readouts))
+                pooled = model.agree_value(h, model.hop_inputs(adj))
+                agreed = float(model.to_estimate(float(np.mean(pooled))))
+            else:
                 local = np.full(len(topo), model.readout_global(h))
                 agreed = float(local[0])
             cells.append(f"{np.abs(local - lam).mean():.4f} | {abs(agreed - lam):.4f}")

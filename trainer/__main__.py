@@ -58,7 +58,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     import importlib
 
-    for mod in ("trainer.evaluate", "trainer.figures", "trainer.sizes", "trainer.sweep"):
+    for mod in (
+        "trainer.evaluate", "trainer.figures", "trainer.head", "trainer.sizes", "trainer.sweep"
+    ):
         try:
             module = importlib.import_module(mod)
         except ModuleNotFoundError as exc:

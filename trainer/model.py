@@ -7,6 +7,8 @@
     m_v      = aggregate(adj, msg)             sum (or mean) over neighbours (adj @ msg)
     h_v(t+1) = update(m_v, h_v(t))             torch.nn.GRUCell, gates (r, z, n)
     local:   y_v = readout_local(h_v(T))       Linear -> ReLU -> Linear, one value per robot
+                                               (readout_inputs ["hops"]: of [h_v(T), the
+                                               robot's hop profile], agent/hops.py)
     global:  y   = readout_global(h(T))        mean over robots, then the same MLP
                                                (global_pool "readout_mean": the MLP on each
                                                robot, then the mean over robots)
@@ -44,8 +46,11 @@ class GatedGNN(nn.Module):
         h, r = config.hidden_size, config.readout_hidden
         self.message_fn = nn.Linear(h, h)
         self.gru = nn.GRUCell(h, h)
-        self.readout_hidden = nn.Linear(h, r)
+        self.readout_hidden = nn.Linear(config.readout_width, r)
         self.readout_out = nn.Linear(r, 1)
+        if config.team_readout:  # a second readout: its mean over the robots is the team's
+            self.team_hidden = nn.Linear(config.readout_width, r)
+            self.team_out = nn.Linear(r, 1)
 
     @property
     def uses_random(self) -> bool:
@@ -102,8 +107,32 @@ class GatedGNN(nn.Module):
     def _mlp(self, x: torch.Tensor) -> torch.Tensor:
         return self.readout_out(torch.relu(self.readout_hidden(x))).squeeze(-1)
 
-    def readout_local(self, h: torch.Tensor) -> torch.Tensor:
+    def readout_local(self, h: torch.Tensor, hops: torch.Tensor | None = None) -> torch.Tensor:
+        """Per-robot readouts; ``hops`` [..., n, T + 4]: the hop profiles (agent/hops.py), for
+        a model whose readout reads them."""
+        if self.config.uses_hops:
+            if hops is None:
+                raise ValueError("this model reads each robot's hop profile (agent/hops.py)")
+            h = torch.cat([h, hops.to(h.dtype)], dim=-1)
         return self._mlp(h)
+
+    def agree_values(self, adj: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
+        """[B, n] what every robot puts into the agreement (its mean is the team's readout):
+        the local readouts, or the team readout's outputs (``team_readout``)."""
+        h = self.propagate(adj, rand)
+        if not self.config.team_readout:
+            return self.readout_local(h, self.hop_inputs(adj))
+        hops = self.hop_inputs(adj)
+        x = h if hops is None else torch.cat([h, hops.to(h.dtype)], dim=-1)
+        return self.team_out(torch.relu(self.team_hidden(x))).squeeze(-1)
+
+    def hop_inputs(self, adj: torch.Tensor) -> torch.Tensor | None:
+        """The hop profiles of fault-free teams (agent/hops.py, numpy), or None."""
+        if not self.config.uses_hops:
+            return None
+        from agent.hops import graph_features
+
+        return torch.from_numpy(graph_features(adj.detach().cpu().numpy(), self.config.steps))
 
     def readout_global(self, h: torch.Tensor) -> torch.Tensor:
         if self.config.global_pool == "readout_mean":
@@ -135,7 +164,7 @@ class GatedGNN(nn.Module):
         h = self.propagate(adj, rand)
         if self.config.readout == "global":
             return self.readout_global(h)
-        return self.readout_local(h)
+        return self.readout_local(h, self.hop_inputs(adj))
 
     def to_estimate(self, out: torch.Tensor) -> torch.Tensor:
         """Readout -> lambda_2 estimate (exp for a log-output model)."""
@@ -164,6 +193,16 @@ class GatedGNN(nn.Module):
             "readout.hidden.bias": self.readout_hidden.bias,
             "readout.out.weight": self.readout_out.weight,
             "readout.out.bias": self.readout_out.bias,
+            **(
+                {
+                    "team.hidden.weight": self.team_hidden.weight,
+                    "team.hidden.bias": self.team_hidden.bias,
+                    "team.out.weight": self.team_out.weight,
+                    "team.out.bias": self.team_out.bias,
+                }
+                if self.config.team_readout
+                else {}
+            ),
         }
 
 

@@ -94,12 +94,14 @@ def gnn_estimator(path: str | Path) -> Estimate:
             rand = torch.from_numpy(np.stack([random_inputs(int(s), ids, k) for s in seeds]))
         with torch.no_grad():
             a = torch.from_numpy(adj.astype(np.float32))
-            out = model(a, None if rand is None else rand.float()).double()
-        if model.config.readout == "global":
-            team = model.to_estimate(out).numpy()
-            return np.repeat(team[:, None], n, axis=1), team
+            r = None if rand is None else rand.float()
+            out = model(a, r).double()
+            if model.config.readout == "global":
+                team = model.to_estimate(out).numpy()
+                return np.repeat(team[:, None], n, axis=1), team
+            pooled = model.agree_values(a, r).double() if model.config.team_readout else out
         local = model.to_estimate(out).numpy()
-        agreed = model.to_estimate(out.mean(dim=1)).numpy()
+        agreed = model.to_estimate(pooled.mean(dim=1)).numpy()
         return local, agreed
 
     return run

@@ -117,7 +117,7 @@ def gnn(path: str | Path) -> tuple[Estimator, int, object]:
     """A weights file as a sweep estimator (numpy, agent/simulate.py), its T, its weights."""
     from agent.inputs import random_inputs
     from agent.model import NumpyGNN
-    from agent.simulate import agreed, gnn_states
+    from agent.simulate import agreed, gnn_readouts
     from agent.weights import load_weights
 
     weights = load_weights(path)
@@ -127,11 +127,10 @@ def gnn(path: str | Path) -> tuple[Estimator, int, object]:
     def run(adj, ids, seed, faults):
         heard = _heard(adj, ids, seed, faults, steps)
         rand = random_inputs(seed, ids, k) if k else None
-        h = gnn_states(model, heard, steps, rand, size=len(ids))
-        readouts = np.asarray(model.readout_local(h), dtype=np.float64)
+        readouts, pooled = gnn_readouts(model, heard, steps, rand, size=len(ids))
         local = np.asarray(model.to_estimate(readouts), dtype=np.float64)
         local[~heard.alive()] = np.nan
-        return local, agreed(readouts, heard, model.to_estimate)
+        return local, agreed(pooled, heard, model.to_estimate)
 
     return run, steps, weights
 

@@ -196,10 +196,11 @@ def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
 
 
 def _same_run(saved: dict, cfg: TrainConfig) -> bool:
-    """A checkpoint resumes a run whose options match, except the epoch budget and schedule."""
+    """A checkpoint resumes a run whose options match, except the epoch budget and schedule
+    (and where it exports: `--epochs E --out F` with a checkpoint at epoch E exports it)."""
     now = asdict(cfg)
     defaults = asdict(TrainConfig())
-    keys = (set(saved) | set(now)) - {"epochs", "decay_epochs", "progress", "threads"}
+    keys = (set(saved) | set(now)) - {"epochs", "decay_epochs", "progress", "threads", "out"}
     return all(saved.get(k, defaults.get(k)) == now.get(k) for k in keys)
 
 

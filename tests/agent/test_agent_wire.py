@@ -301,3 +301,43 @@ def test_inbox_bounds_what_one_neighbour_can_make_it_buffer() -> None:
     assert sum(len(slot) for slot in inbox._buffer.values()) == wire.MAX_AHEAD
     inbox.advance(5 * wire.MAX_AHEAD)  # the robot moved on: later rounds are welcome again
     assert inbox.offer(key, _pack(_state_body(round=5 * wire.MAX_AHEAD + 1))) is not None
+
+
+# -- states that carry the sender's ball (agent/hops.py) -------------------------------------
+
+
+def test_a_state_with_its_ball_round_trips_in_the_documented_layout() -> None:
+    h = np.linspace(-1, 1, H)
+    data = wire.encode(wire.State(RUN, "b", 2, h, ("c", "b", "a")))
+    body = msgpack.unpackb(data)
+    assert list(body) == ["v", "type", "run", "from", "round", "h", "ids"]
+    assert body["ids"] == ["a", "b", "c"]  # sorted
+    msg = wire.decode(data, run=RUN, key=keys.state(RUN, "b"), hidden_size=H)
+    assert isinstance(msg, wire.State) and msg.ids == ("a", "b", "c")
+    assert wire.decode(wire.encode(wire.State(RUN, "b", 2, h)), run=RUN).ids is None  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize(
+    ("ids", "why"),
+    [(["a", "a", "b"], "twice"), (["a", "c"], "lacks the sender"), (["b", "x/y"], "robot ids"),
+     ("b", "robot ids"), ([1, "b"], "robot ids")],
+)  # fmt: skip
+def test_a_bad_ball_is_refused(ids: object, why: str) -> None:
+    with pytest.raises(wire.WireError, match=why) as err:
+        wire.decode(_pack(_state_body(ids=ids)), run=RUN, hidden_size=H)
+    assert err.value.reason == "malformed"
+
+
+def test_an_inbox_takes_balls_only_in_a_hop_run_and_keeps_them_by_round() -> None:
+    key_b, key_c = keys.state(RUN, "b"), keys.state(RUN, "c")
+    hop = _inbox(hops=True)
+    assert hop.offer(key_b, _pack(_state_body())) is None  # no ball: malformed here
+    assert hop.offer(key_b, _pack(_state_body(ids=["a", "b"]))) is not None
+    assert hop.offer(key_c, _pack(_state_body(**{"from": "c"}, ids=["c"]))) is not None
+    assert hop.balls(1) == {"b": ("a", "b"), "c": ("c",)} and set(hop.states(1)) == {"b", "c"}
+    assert hop.dropped == {"malformed": 1}
+    hop.advance(2)
+    assert hop.balls(1) == {}
+    plain = _inbox()
+    assert plain.offer(key_b, _pack(_state_body(ids=["b"]))) is None  # a ball: malformed
+    assert plain.dropped == {"malformed": 1} and plain.balls(1) == {}

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from agent.model import NumpyGNN
+from agent.simulate import Heard, agreed, ball_sizes, gnn_readouts
 from agent.weights import load_weights
 from orchestrator import envelope, report
+from orchestrator.faults import parse_flag
 from orchestrator.formats import load_topology
 from orchestrator.generate import random_geometric, ring
 from orchestrator.testing import TeamFactory
@@ -53,6 +56,57 @@ def test_a_model_with_the_team_size_input_gets_it_from_the_plan(
         assert "--team-size 7" in " ".join(summary.robots[rid]["command"])
     other = NumpyGNN(load_weights(weights)).initial_state(2.0, size=8)
     assert other[2] != NumpyGNN(load_weights(weights)).initial_state(2.0, size=7)[2]
+
+
+def test_a_hop_model_team_learns_its_balls_on_the_wire_and_gives_the_batch_estimates(
+    team: TeamFactory, make_weights
+) -> None:
+    """A model that reads hop profiles (agent/hops.py) and has a team readout: real robots
+    build their balls from the ids on each other's states and agree on the mean of their
+    team readouts; with a link dropping states at random and a robot killed, every surviving
+    robot's local and agreed estimate equals the batch form (agent/simulate.py, the same
+    coins and the same kill)."""
+    weights = make_weights(
+        4,
+        features=("one", "degree", "log_size"),
+        aggregation="mean",
+        output="log",
+        readout_inputs=("hops",),
+        team_readout=True,
+    )
+    model = NumpyGNN(load_weights(weights))
+    topo = random_geometric(9, 0.45, seed=6)
+    a, b = topo.links[0]
+    victim = next(r for r in topo.ids if r not in (a, b) and topo.without([r]).is_connected())
+    faults = [
+        parse_flag("drop", f"link={a}:{b},p=0.5"),
+        parse_flag("kill", f"robot={victim},round=2"),
+    ]
+    summary = (
+        team(topo, picture=False, weights=weights, seed=3, agree_rounds=50, round_timeout_ms=2000)
+        .add(*faults)
+        .run()
+    )
+    pairs = {(a, b): 0.5, (b, a): 0.5}
+    heard = Heard(topo.ids, topo.adjacency(), seed=3, drop_pairs=pairs, killed={victim: 2})
+    readouts, pooled = gnn_readouts(model, heard, 4)
+    sizes = ball_sizes(heard, 4)
+    local, team_est = model.to_estimate(readouts), agreed(pooled, heard, model.to_estimate)
+    fault_free = model.run_graph(topo.adjacency())
+    for k, rid in enumerate(topo.ids):
+        robot = summary.robots[rid]
+        if rid == victim:
+            assert robot["estimate"] is None
+            continue
+        assert robot["estimate"] == pytest.approx(local[k], abs=1e-12), rid
+        assert robot["agreed"] == pytest.approx(team_est[k], abs=1e-12), rid
+        final = json.loads(Path(robot["log"]).read_text().splitlines()[-1])
+        assert final["hops"] == sizes[k].tolist(), rid  # the balls it learnt on the wire
+    assert any(
+        abs(summary.robots[r]["estimate"] - fault_free[k]) > 1e-6
+        for k, r in enumerate(topo.ids)
+        if r != victim
+    )  # the faults did change what the robots know
 
 
 def test_agreement_can_be_turned_off(team: TeamFactory) -> None:

@@ -19,7 +19,7 @@ from conftest import WAIT_S
 from agent import keys, wire
 from agent.model import NumpyGNN
 from agent.security import robot_acl, router_acl, tls_settings
-from agent.simulate import Heard, gnn_states
+from agent.simulate import Heard, gnn_readouts
 from agent.weights import load_weights
 from orchestrator import credentials, report
 from orchestrator.generate import ring
@@ -180,8 +180,8 @@ def test_a_secure_team_shrugs_off_forged_states_tokens_and_eavesdroppers(
         assert summary.robots[rid]["late"] == 0
     model = NumpyGNN(load_weights(weights4))
     heard = Heard(topo.ids, topo.adjacency(), killed={"4": 1})
-    h = gnn_states(model, heard, model.config.steps)
-    want = model.to_estimate(model.readout_local(h))  # a clean run with the same kill
+    readouts, _ = gnn_readouts(model, heard, model.config.steps)
+    want = model.to_estimate(readouts)  # a clean run with the same kill
     for k, rid in enumerate(topo.ids):
         if rid != "4":
             assert summary.robots[rid]["estimate"] == pytest.approx(want[k], abs=1e-12), rid

@@ -238,11 +238,21 @@ GENERAL = [
         features=("one", "log_degree", "random"),
     ),
     ModelConfig(steps=3, aggregation="mean", output="log", features=("one", "log_degree", "log_size")),  # noqa: E501
+    ModelConfig(
+        steps=4, aggregation="mean", output="log", features=("one", "degree", "log_size"),
+        readout_inputs=("hops",),
+    ),
+    ModelConfig(
+        steps=3, aggregation="mean", output="log", features=("one", "log_degree", "log_size"),
+        readout_inputs=("hops",), team_readout=True,
+    ),
 ]  # fmt: skip
 
 
 @pytest.mark.parametrize(
-    "cfg", GENERAL, ids=lambda c: f"{c.aggregation}-{c.output}-{c.readout}-{'+'.join(c.features)}"
+    "cfg",
+    GENERAL,
+    ids=lambda c: f"{c.aggregation}-{c.output}-{c.readout}-{'+'.join(c.features + c.readout_inputs)}",
 )
 def test_general_parts_torch_equals_numpy_and_fused_equals_loop(
     cfg: ModelConfig, tmp_path: Path
@@ -312,3 +322,45 @@ def test_a_model_with_random_inputs_needs_them() -> None:
     assert model.initial_state(2.0, np.array([0.25]))[:3].tolist() == [1.0, 0.25, 0.0]
     with pytest.raises(ValueError, match="twice"):
         ModelConfig(features=("one", "degree", "degree"))
+
+
+def test_a_hop_readout_is_recorded_only_where_used_and_validated(tmp_path: Path) -> None:
+    plain = ModelConfig(steps=3)
+    assert "readout_inputs" not in plain.to_dict()  # older files keep their bytes
+    hops = ModelConfig(steps=3, readout_inputs=("hops",))
+    assert hops.to_dict()["readout_inputs"] == ["hops"]
+    assert ModelConfig.from_dict(hops.to_dict()) == hops
+    assert hops.tensor_shapes()["readout.hidden.weight"] == (100, 100 + 3 + 4)
+    with pytest.raises(ValueError, match="readout_inputs"):
+        ModelConfig(readout_inputs=("hops", "hops"))
+    with pytest.raises(ValueError, match="readout_inputs"):
+        ModelConfig(readout_inputs=("eyes",))
+    with pytest.raises(ValueError, match="local readout"):
+        ModelConfig(readout="global", readout_inputs=("hops",))
+    torch.manual_seed(0)
+    path = export_model(GatedGNN(hops), tmp_path / "h.l2w")
+    model = NumpyGNN(load_weights(path))
+    h = np.zeros(100)
+    with pytest.raises(ValueError, match="hop profile"):
+        model.readout_local(h)
+    with pytest.raises(ValueError, match="shape"):
+        model.readout_local(h, np.zeros(6))
+    assert np.isfinite(model.readout_local(h, np.zeros(7)))
+
+
+def test_a_team_readout_is_a_second_mlp_the_agreement_pools(tmp_path: Path) -> None:
+    cfg = ModelConfig(steps=2, team_readout=True, output="log", aggregation="mean")
+    assert cfg.to_dict()["team_readout"] is True and "team_readout" not in ModelConfig().to_dict()
+    assert cfg.tensor_shapes()["team.hidden.weight"] == (100, 100)
+    with pytest.raises(ValueError, match="team_readout"):
+        ModelConfig(readout="global", team_readout=True)
+    torch.manual_seed(1)
+    model = GatedGNN(cfg)
+    numpy_model = NumpyGNN(load_weights(export_model(model, tmp_path / "t.l2w")))
+    for adj in parity_graphs()[:3]:
+        with torch.no_grad():
+            want = model.agree_values(torch.from_numpy(adj).float()).numpy()
+            local = model(torch.from_numpy(adj).float()).numpy()
+        got = np.stack([numpy_model.agree_value(numpy_model.final_states(a)) for a in adj])
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+        assert not np.allclose(got, local)

@@ -1,0 +1,60 @@
+"""`python -m trainer head`: a hop readout fitted on a trained model's frozen GRU."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agent.model import NumpyGNN
+from agent.weights import load_weights
+from trainer.data import GraphSpec, generate
+from trainer.export import model_from_weights
+from trainer.head import HeadConfig, train_head
+from trainer.train import TrainConfig, train
+
+
+def test_the_head_keeps_the_gru_learns_a_hop_readout_and_exports_a_runnable_file(
+    tmp_path: Path,
+) -> None:
+    cfg = dataclasses.replace(
+        TrainConfig(), steps=3, hidden_size=16, epochs=1, batch_size=32, train_count=300,
+        val_count=100, threads=1, progress=False, family="mix", size_range=(4, 12),
+        degree=(0.0, 6.0), aspect=4.0, output="log", aggregation="mean",
+        features=("one", "degree", "log_size"), runs_dir=str(tmp_path / "runs"),
+        cache_dir=str(tmp_path / "cache"),
+    )  # fmt: skip
+    base = train(cfg)
+    out = tmp_path / "hops.l2w"
+    head = HeadConfig(out=str(out), train_count=300, epochs=3, batch=64, hidden=12,
+                      threads=1, cache_dir=cfg.cache_dir)  # fmt: skip
+    train_head(base, head)
+    w, b = load_weights(out), load_weights(base)
+    assert w.config.readout_inputs == ("hops",) and w.config.readout_hidden == 12
+    assert w.config.team_readout
+    for name in ("message.weight", "gru.weight_ih", "gru.bias_hh"):
+        np.testing.assert_array_equal(w.tensors[name], b.tensors[name])  # frozen
+    assert w.envelope == b.envelope and w.provenance["head"]["base"] == str(base)
+    for key in ("history", "team_history"):
+        hist = w.provenance["head"][key]
+        assert len(hist) == 3 and hist[-1]["train_loss"] < hist[0]["train_loss"], key
+    # the folded standardisation: the torch model of the file equals the numpy agent's
+    gs = generate(GraphSpec("mix", (9,), 20, seed=5, degree=(0.0, 6.0), aspect=4.0))
+    adj = gs.adj[9]
+    with torch.no_grad():
+        theirs = model_from_weights(out).estimate(torch.from_numpy(adj).float()).numpy()
+    ours = np.stack([NumpyGNN(w).run_graph(a) for a in adj])
+    np.testing.assert_allclose(ours, theirs, rtol=1e-5)
+    numpy_model = NumpyGNN(w)
+    pooled = np.stack(
+        [numpy_model.agree_value(numpy_model.final_states(a), numpy_model.hop_inputs(a)) for a in adj]
+    )
+    with torch.no_grad():
+        want = model_from_weights(out).agree_values(torch.from_numpy(adj).float()).numpy()
+    np.testing.assert_allclose(pooled, want, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(pooled, np.log(ours))  # the team readout is another MLP
+    with pytest.raises(SystemExit, match="local, log-output base"):
+        train_head(out, head)  # a hop model is no base
