@@ -179,6 +179,12 @@ class AgentConfig:
         "once a round with every live neighbour heard teaches it nothing new",
         INT, group="rounds", metavar="K",
     )  # fmt: skip
+    progress_every: int = opt(
+        1,
+        "put my round on the progress key (for the orchestrator's display) every K rounds "
+        "(0: never); a big team's orchestrator asks for less",
+        INT, group="rounds", metavar="K",
+    )  # fmt: skip
     parent_pid: int | None = opt(
         None,
         "exit (status terminated) within 0.5 s once this process is no longer my parent: "
@@ -249,6 +255,8 @@ class AgentConfig:
                 raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, not {value}")
         if self.round_timeout_ms <= 0 or self.ready_timeout_s <= 0 or self.lease_ms <= 0:
             raise ConfigError("--round-timeout-ms, --ready-timeout-s, --lease-ms must be > 0")
+        if self.progress_every < 0:
+            raise ValueError(f"--progress-every must be >= 0, not {self.progress_every}")
         if not 0 <= self.agree_rounds <= MAX_AGREE_ROUNDS:
             raise ConfigError(
                 f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {self.agree_rounds}"

@@ -327,7 +327,8 @@ class Robot:
         if period:
             deadline = min(deadline, self._t_rounds + (t + 1) * period)
         self.inbox.advance(t)
-        self._put(keys.progress(cfg.run_id, cfg.id), wire.Progress(cfg.run_id, cfg.id, t))
+        if cfg.progress_every and t % cfg.progress_every == 0:
+            self._put(keys.progress(cfg.run_id, cfg.id), wire.Progress(cfg.run_id, cfg.id, t))
         self._send(t, payload)
         got = self.inbox.states(t)
         self._wait(self._heard_all(got), deadline)

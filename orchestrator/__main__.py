@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--agree-rounds", type=int, default=RunOptions.agree_rounds, metavar="K",
         help=_HELP["agree_rounds"] + f" (default {RunOptions.agree_rounds})",
     )  # fmt: skip
+    run.add_argument(
+        "--progress-every", type=int, default=None, metavar="K", help=_HELP["progress_every"],
+    )  # fmt: skip
     run.add_argument("--router", metavar="ENDPOINT", help=_HELP["router"])
     run.add_argument(
         "--lease-ms", type=int, default=None, metavar="MS", help=_HELP["lease_ms"],
@@ -170,6 +173,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             seed=args.seed,
             agree_rounds=args.agree_rounds,
             router=args.router,
+            progress_every=args.progress_every,
             lease_ms=args.lease_ms,
             picture=not args.no_picture,
             insecure=args.insecure,

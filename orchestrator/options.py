@@ -31,6 +31,8 @@ SPAWNS = ("fork", "exec")
 #: measured by benchmarks/idle_cpu.py: about 4-5 ms/s per robot at a 1 s lease, 1.5-1.7 at
 #: 10 s, so 250 robots at 1 s idle at 60 % of this machine's two cores
 LEASE_PER_ROBOT_MS = 40
+#: a team of more robots than this puts its progress every ceil(n / PROGRESS_ROBOTS) rounds
+PROGRESS_ROBOTS = 50
 ROUND_TIMEOUT_PER_ROBOT_MS = 20
 #: how an agent is started by default; the fork path runs exactly its entry point
 AGENT_COMMAND = (sys.executable, "-m", "agent")
@@ -104,6 +106,15 @@ class RunOptions:
         default=None,
         metadata={"help": "run seed (default 0): drop coins, delay jitter, random inputs"},
     )
+    progress_every: int | None = field(
+        default=None,
+        metadata={
+            "help": f"robots put their round for the progress display every K rounds (0: "
+            f"never; default 1, or ceil(n / {PROGRESS_ROBOTS}) for more than "
+            f"{PROGRESS_ROBOTS} robots: one message per robot per round the rounds do "
+            "not need)"
+        },
+    )
     router: str | None = field(
         default=None, metadata={"help": "router listen endpoint (default: a free loopback port)"}
     )
@@ -165,9 +176,13 @@ class RunOptions:
             if not math.isfinite(value) or value < 0 or (positive and value == 0):
                 want = "> 0" if positive else ">= 0"
                 raise ValueError(f"{flag(name)} must be a finite number {want}, not {value}")
-        for name, lo, hi in (("agree_rounds", 0, MAX_AGREE_ROUNDS), ("lease_ms", 1, 3_600_000)):
+        for name, lo, hi in (
+            ("agree_rounds", 0, MAX_AGREE_ROUNDS),
+            ("lease_ms", 1, 3_600_000),
+            ("progress_every", 0, 1_000_000),
+        ):
             value = getattr(self, name)
-            if value is None and name == "lease_ms":
+            if value is None and name != "agree_rounds":
                 continue
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"{flag(name)} must be an integer in {lo}..{hi}, not {value!r}")
@@ -202,15 +217,19 @@ class RunOptions:
         return self
 
     def scaled(self, robots: int) -> RunOptions:
-        """These options with the lease and round timeout a team of ``robots`` gets when they
-        were not given: max(1000 ms, 40 ms per robot), max(2000 ms, 20 ms per robot)."""
+        """These options with the lease, round timeout and progress interval a team of
+        ``robots`` gets when they were not given: max(1000 ms, 40 ms per robot), max(2000 ms,
+        20 ms per robot), every ceil(robots / 50) rounds."""
         from dataclasses import replace
 
         lease = self.lease_ms or max(LEASE_MS, LEASE_PER_ROBOT_MS * robots)
         timeout = self.round_timeout_ms or float(
             max(ROUND_TIMEOUT_MS, ROUND_TIMEOUT_PER_ROBOT_MS * robots)
         )
-        return replace(self, lease_ms=lease, round_timeout_ms=timeout)
+        every = self.progress_every
+        if every is None:
+            every = -(-robots // PROGRESS_ROBOTS)  # ceil: 1 up to PROGRESS_ROBOTS robots
+        return replace(self, lease_ms=lease, round_timeout_ms=timeout, progress_every=every)
 
     def ready_timeout(self, robots: int) -> float:
         return self.ready_timeout_s if self.ready_timeout_s is not None else 20.0 + 0.5 * robots

@@ -289,6 +289,7 @@ def make_plan(
             ready_timeout_s=agent_ready_s,
             seed=options.seed if options.seed is not None else 0,
             agree_rounds=options.agree_rounds,
+            progress_every=1 if options.progress_every is None else options.progress_every,
             team_size=len(topology),  # the roster: input of a model with log_size
             # spawned by this orchestrator: it watches it and ends when it dies; a robot
             # started by hand on another host keeps its own ready timeout

@@ -40,7 +40,7 @@ class HeadConfig:
 
     out: str = ""  # the weights file to write (required)
     train_count: int = 30_000  # training graphs drawn from the base's distribution
-    epochs: int = 8  # passes over the training robots
+    epochs: int = 24  # passes over the training teams (each readout)
     batch: int = 1024  # robots per step (whole teams)
     lr: float = 1e-3  # Adam, decayed linearly to 0
     hidden: int = 100  # the new readout's hidden size

@@ -203,6 +203,7 @@ def test_every_option_round_trips_through_to_argv() -> None:
         parent_pid=4242,
         team_size=12,
         agree_rounds=17,
+        progress_every=4,
         exit_at_round=3,
         stop_at_round=2,
         delay_ms=DelayRule(12.5, 1, 4),

@@ -75,6 +75,18 @@ def test_the_plan_is_frozen_and_complete(tmp_path: Path, weights4: Path) -> None
     assert not any(tmp_path.iterdir())  # a plan writes nothing
 
 
+def test_a_big_team_puts_its_progress_less_often(tmp_path: Path, weights4: Path) -> None:
+    """Issue 15, point 4: the progress put is one message per robot per round that the rounds
+    do not need; past 50 robots it goes every ceil(n / 50) rounds, unless told."""
+    options = RunOptions(weights=weights4, runs_dir=tmp_path, insecure=True)
+    assert make_plan(ring(50), (), options).agents["0"].progress_every == 1
+    assert make_plan(ring(120), (), options).agents["0"].progress_every == 3
+    told = dataclasses.replace(options, progress_every=0)
+    assert make_plan(ring(120), (), told).agents["0"].progress_every == 0
+    with pytest.raises(ValueError, match="--progress-every"):
+        make_plan(ring(5), (), dataclasses.replace(options, progress_every=-1))
+
+
 @pytest.mark.parametrize(
     ("options", "faults", "words"),
     [
