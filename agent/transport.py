@@ -17,6 +17,11 @@ from agent.security import robot_acl, tls_settings
 #: retry dialling a neighbour that is not up yet quickly at first (zenoh's default is 1 s)
 CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 1000, "period_increase_factor": 2}
 KEEP_ALIVE = 4
+#: zenoh's shared-memory transport stays off: its handshake takes a counter from a segment
+#: shared by the process's sessions, and a router that ran out of them ("No available SHM
+#: counters", zenoh debug log) refused every robot past about 350 (docs/scale.md); robots
+#: exchange states of about a kilobyte, which zenoh would not put in shared memory anyway
+SHARED_MEMORY = False
 #: the largest message zenoh reassembles for a robot: the wire's limit and room for headers
 MAX_RX_MESSAGE = 2 * 65536
 
@@ -43,6 +48,7 @@ def zenoh_config(cfg: AgentConfig) -> zenoh.Config:
             # no message larger than the wire's limit is reassembled (zenoh's default is
             # 1 GiB: a hostile peer could make a robot buffer that much)
             ("transport/link/rx/max_message_size", MAX_RX_MESSAGE),
+            ("transport/shared_memory/enabled", SHARED_MEMORY),
         ]
         if cfg.secure:  # mutual TLS on every link, and who may say what (agent/security.py)
             assert cfg.tls_ca is not None and cfg.tls_cert is not None and cfg.tls_key is not None

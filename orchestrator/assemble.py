@@ -284,6 +284,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 "lease_ms": plan.options.lease_ms,
                 "seed": plan.options.seed,
                 "agree_rounds": plan.options.agree_rounds,
+                "progress_every": plan.options.progress_every,
                 "router": run.router,
             },
             "true_lambda2": truth,

@@ -19,7 +19,7 @@ import zenoh
 from agent import keys, wire
 from agent.config import LEASE_MS
 from agent.security import tls_settings
-from agent.transport import KEEP_ALIVE
+from agent.transport import KEEP_ALIVE, SHARED_MEMORY
 
 
 def router_config(
@@ -43,6 +43,8 @@ def router_config(
         ("transport/link/tx/keep_alive", KEEP_ALIVE),
         # one session per robot (zenoh's default cap is 1,000)
         ("transport/unicast/max_sessions", max(1000, max_sessions)),
+        # no shared-memory transport (agent/transport.py SHARED_MEMORY says why)
+        ("transport/shared_memory/enabled", SHARED_MEMORY),
     ]
     if tls is not None:
         settings += tls_settings(*tls)

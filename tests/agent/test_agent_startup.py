@@ -92,3 +92,19 @@ def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weight
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def test_no_process_of_a_run_uses_zenohs_shared_memory_transport() -> None:
+    """Its handshake counters ran out at the router after about 350 robots, which then
+    refused every later robot (docs/scale.md); zenoh's default is on."""
+    import zenoh
+
+    from agent.config import AgentConfig
+    from agent.transport import zenoh_config
+    from orchestrator.control import router_config
+
+    assert zenoh.Config().get_json("transport/shared_memory/enabled") == "true"
+    robot = zenoh_config(AgentConfig(id="a", neighbors=("b",), weights="w", run_id="r"))
+    router = router_config("tcp/127.0.0.1:7447")
+    for conf in (robot, router):
+        assert conf.get_json("transport/shared_memory/enabled") == "false"

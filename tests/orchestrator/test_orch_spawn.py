@@ -54,3 +54,14 @@ def test_a_250_robot_team_completes_with_no_missing_message(team: TeamFactory) -
     assert sum(r["missing"] for r in summary.robots.values()) == 0
     assert summary["options"]["lease_ms"] == 10_000
     assert Path(summary["run_dir"]).exists()
+
+
+@pytest.mark.scale
+def test_a_500_robot_team_completes_past_the_old_shared_memory_limit(team: TeamFactory) -> None:
+    """Opt-in (GNNL2_SCALE_TESTS=1; about 75 s on 2 cores): with zenoh's shared-memory
+    transport on, the router refused every robot past about 350 (docs/scale.md)."""
+    topo = random_geometric(500, 0.071, seed=3, max_tries=10_000)
+    summary = team(topo, picture=False, ready_timeout_s=400).run()
+    assert summary.ok, summary["status"]
+    assert sum(r["missing"] for r in summary.robots.values()) == 0
+    assert summary["options"]["progress_every"] == 10
