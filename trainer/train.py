@@ -66,6 +66,7 @@ class TrainConfig:
     cache_dir: str = "data/cache"  # dataset cache
     out: str = ""  # weights file to export (default: runs/<name>/<name>.l2w)
     progress: bool = True  # show a progress bar
+    export_only: bool = False  # export the run's checkpoint as it is (train nothing)
 
     @property
     def run_name(self) -> str:
@@ -197,10 +198,12 @@ def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
 
 def _same_run(saved: dict, cfg: TrainConfig) -> bool:
     """A checkpoint resumes a run whose options match, except the epoch budget and schedule
-    (and where it exports: `--epochs E --out F` with a checkpoint at epoch E exports it)."""
+    (and where it exports: ``--export-only --out F`` writes the checkpoint's model to F)."""
     now = asdict(cfg)
     defaults = asdict(TrainConfig())
-    keys = (set(saved) | set(now)) - {"epochs", "decay_epochs", "progress", "threads", "out"}
+    keys = (set(saved) | set(now)) - {
+        "epochs", "decay_epochs", "progress", "threads", "out", "export_only"
+    }  # fmt: skip
     return all(saved.get(k, defaults.get(k)) == now.get(k) for k in keys)
 
 
@@ -289,8 +292,10 @@ def train(cfg: TrainConfig) -> Path:
         opt.load_state_dict(ck["optim"])
         start, history = ck["epoch"], ck["history"]
         print(f"resuming {cfg.run_name} after epoch {start}")
+    elif cfg.export_only:
+        raise SystemExit(f"{ckpt_path}: no checkpoint to export")
 
-    for epoch in range(start, cfg.epochs):
+    for epoch in range(start, start if cfg.export_only else cfg.epochs):
         t = time.time()
         loss = train_epoch(model, opt, train_set, cfg, epoch, f"{cfg.run_name} ep {epoch + 1}")
         l1, mae, rel = evaluate_rel(model, val_set)
@@ -329,7 +334,9 @@ def train(cfg: TrainConfig) -> Path:
     provenance = {
         "train_data": asdict(cfg.train_spec()),
         "val_data": asdict(cfg.val_spec()),
-        "training": {k: v for k, v in asdict(cfg).items() if k not in ("progress",)},
+        "training": {
+            k: v for k, v in asdict(cfg).items() if k not in ("progress", "export_only")
+        },
         "epochs_trained": len(history),
         "val_l1": history[-1]["val_l1"] if history else None,
         "val_mae": history[-1]["val_mae"] if history else None,

@@ -134,3 +134,16 @@ def test_resume_refuses_another_configuration(tmp_path: Path) -> None:
     other = dataclasses.replace(tiny(tmp_path, "r", 2), lr=5e-4)
     with pytest.raises(SystemExit, match="different configuration"):
         train(other)
+
+
+def test_export_only_writes_the_checkpoint_as_it_is(runs, tmp_path: Path) -> None:
+    """`--export-only --out F` (what ships a model from a run still going): the weights of
+    the checkpoint, its history, no training, whatever the epoch budget."""
+    tmp = runs["straight"].parents[2]
+    cfg = dataclasses.replace(
+        tiny(tmp, "straight", 50), export_only=True, out=str(tmp_path / "now.l2w")
+    )
+    path = train(cfg)
+    _assert_same_run(runs["straight"], path)
+    with pytest.raises(SystemExit, match="no checkpoint"):
+        train(dataclasses.replace(tiny(tmp_path, "none", 1), export_only=True))
