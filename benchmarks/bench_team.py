@@ -143,7 +143,11 @@ def main() -> None:
         modes = {"both": (False, True), "tls": (False,), "insecure": (True,)}[args.security]
         spawns = {"both": ("fork", "exec"), "fork": ("fork",), "exec": ("exec",)}[args.spawn]
         for n, sp, insecure in ((n, sp, m) for n in args.sizes for sp in spawns for m in modes):
-            r = one_team(n, weights, runs, args.seed, insecure, sp)
+            try:
+                r = one_team(n, weights, runs, args.seed, insecure, sp)
+            except ValueError as exc:  # the plan's memory check: this path stops here
+                print(f"{n:>6} {'':>5} {sp:>5} {'tcp' if insecure else 'tls':>8} not run: {exc}")
+                continue
             print(
                 f"{r['robots']:>6} {r['links']:>5} {sp:>5} {'tcp' if insecure else 'tls':>8} "
                 f"{r['credentials_s']:>7.2f} {r['spawn_s']:>7.2f} {r['ready_s']:>8.2f} "
