@@ -2,7 +2,7 @@
 # Ship the general model (issue 10): the general-full run's checkpoint as it is now (it may
 # still be training: scripts/train_general_full.sh), then the hop-profile local readout and
 # the team readout fitted on its frozen GRU (python -m trainer head), into weights/general.l2w.
-# About 3 minutes for the inputs and 4 for the two readouts on one thread. Then refresh the
+# About 3 minutes for the inputs and 10 for the two readouts on one thread. Then refresh the
 # tables: scripts/general_table.py --count 100 and benchmarks/general_goal.py --count 100 --auto.
 #   scripts/ship_general.sh [--threads N]
 set -euo pipefail

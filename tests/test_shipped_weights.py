@@ -100,6 +100,9 @@ def test_the_general_model_records_its_envelope() -> None:
     assert env["families"] == ["rgg", "er", "ws"] and env["mean_degree"][1] >= 14.0
     assert w.provenance["train_data"]["family"] == "mix"
     assert "log_size" in w.config.features  # robots are told the team size (--team-size)
+    # session 7: both readouts read the hop profile; the agreement pools the team readout
+    assert w.config.readout_inputs == ("hops",) and w.config.team_readout
+    assert w.provenance["head"]["history"] and w.provenance["head"]["team_history"]
 
 
 def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() -> None:
@@ -108,13 +111,15 @@ def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() ->
     assert not envelope.check(rgg50, load_weights(GENERAL))["outside"]
 
 
-# a loose bound per size bucket on 30 fresh rgg graphs (seed 99): the shipped file (session 5,
-# inputs [1, deg, ln deg, ln n]) measured median relative error 0.021 / 0.021 (local /
-# agreed) at 6 robots, 0.158 / 0.155 at 20, 0.241 / 0.221 at 50, 0.284 / 0.315 at 100; the
-# bounds leave room for a retrained file of the same quality and fail for a worse one: the
-# session-4 general model (0.84, 0.70, 0.52, 0.60) and the paper's local-T8 (0.94 at 6,
-# 0.89 at 20, 7.3 at 50, 25 at 100).
-BOUND = {6: 0.15, 20: 0.35, 50: 0.45, 100: 0.5}
+# a loose bound per size bucket on 30 fresh rgg graphs (seed 99), for the local and the
+# agreed estimate: the shipped file (session 7: hop-profile readouts and a team readout)
+# measured median relative error 0.004 / 0.002 (local / agreed) at 6 robots, 0.107 / 0.063
+# at 20, 0.127 / 0.090 at 50, 0.213 / 0.111 at 100; the bounds leave room for a retrained
+# file of the same quality and fail for a worse one: session 6's file (0.021 / 0.021,
+# 0.158 / 0.155, 0.241 / 0.221, 0.284 / 0.315: its agreed estimate fails from 20 up), the
+# session-4 general model (0.84, 0.70, 0.52, 0.60) and the paper's local-T8 (0.94 at 6, 0.89
+# at 20, 7.3 at 50, 25 at 100).
+BOUND = {6: (0.1, 0.1), 20: (0.25, 0.15), 50: (0.3, 0.18), 100: (0.4, 0.2)}
 
 
 @pytest.mark.parametrize("size", sorted(BOUND))
@@ -122,7 +127,7 @@ def test_the_general_model_stays_within_a_loose_bound(size: int) -> None:
     sets = fresh_sets(SizeConfig(sizes=(size,), family=("rgg",), count_per_size=30, seed=99))
     gs = sets[("rgg", size)]
     local, agreed = gnn_estimator(GENERAL)(gs.adj[size], np.arange(len(gs.lam2[size])))
-    for est in (local, agreed):
+    for est, bound in zip((local, agreed), BOUND[size], strict=True):
         med, _, _ = rel_stats(est, gs.lam2[size])
-        assert med <= BOUND[size], (size, med)
+        assert med <= bound, (size, med)
     assert np.all(local > 0) and np.all(agreed > 0)

@@ -17,8 +17,8 @@ runs as it runs any other.
 Data: the base's training distribution (its provenance) with ``--train-count`` graphs (the
 same seed, so with the base's own count these are its training graphs) and the base's
 validation set, whose median relative error is printed per epoch. Cost on this 2-core
-machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000 graphs,
-15-20 s an epoch of each readout (docs/general-model.md).
+machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000 graphs, then
+6-15 s an epoch of each readout (docs/general-model.md).
 """
 
 from __future__ import annotations
@@ -40,10 +40,10 @@ class HeadConfig:
 
     out: str = ""  # the weights file to write (required)
     train_count: int = 30_000  # training graphs drawn from the base's distribution
-    epochs: int = 24  # passes over the training teams (each readout)
+    epochs: int = 40  # passes over the training teams (each readout)
     batch: int = 1024  # robots per step (whole teams)
     lr: float = 1e-3  # Adam, decayed linearly to 0
-    hidden: int = 100  # the new readout's hidden size
+    hidden: int = 200  # the new readouts' hidden size
     seed: int = 0  # initialisation and shuffling
     threads: int = 0  # torch threads (0: torch's default)
     cache_dir: str = "data/cache"  # dataset cache

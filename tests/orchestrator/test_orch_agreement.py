@@ -133,3 +133,26 @@ def test_a_regular_team_is_outside_for_a_model_without_random_inputs() -> None:
     ring10 = load_topology(REPO / "topologies" / "ring10.json")
     reasons = envelope.check(ring10, load_weights(PAPER))["reasons"]
     assert any("2-regular" in r for r in reasons)
+
+
+def test_a_hop_model_tells_regular_teams_apart_so_they_are_not_outside(make_weights) -> None:
+    """The hop profile comes from the robots' ids, so it breaks the 1-WL symmetry: the cube
+    and the Wagner graph (both 3-regular, 8 robots) get different hop profiles and different
+    estimates from a hop model, and the envelope check does not call them outside."""
+    from orchestrator.topology import Topology
+
+    cube = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+    wagner = [(i, (i + 1) % 8) for i in range(8)] + [(i, i + 4) for i in range(4)]
+    weights = load_weights(
+        make_weights(3, features=("one", "degree", "log_size"), aggregation="mean",
+                     output="log", readout_inputs=("hops",))
+    )  # fmt: skip
+    model = NumpyGNN(weights)
+    estimates = []
+    for links in (cube, wagner):
+        topo = Topology.build(range(8), links)
+        assert set(topo.adjacency().sum(axis=1)) == {3}
+        assert not any("regular" in r for r in envelope.check(topo, weights)["reasons"])
+        assert any("regular" in r for r in envelope.check(topo, load_weights(PAPER))["reasons"])
+        estimates.append(model.run_graph(topo.adjacency()))
+    assert abs(estimates[0][0] - estimates[1][0]) > 1e-6
