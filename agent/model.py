@@ -41,11 +41,8 @@ class NumpyGNN:
         self.b_ih, self.b_hh = t["gru.bias_ih"], t["gru.bias_hh"]
         self.w_r1, self.b_r1 = t["readout.hidden.weight"], t["readout.hidden.bias"]
         self.w_r2, self.b_r2 = t["readout.out.weight"], t["readout.out.bias"]
-        self.team = (
-            (t["team.hidden.weight"], t["team.hidden.bias"], t["team.out.weight"], t["team.out.bias"])
-            if weights.config.team_readout
-            else None
-        )
+        names = ("team.hidden.weight", "team.hidden.bias", "team.out.weight", "team.out.bias")
+        self.team = tuple(t[n] for n in names) if weights.config.team_readout else None
 
     @property
     def hidden_size(self) -> int:
@@ -133,9 +130,7 @@ class NumpyGNN:
     def uses_hops(self) -> bool:
         return self.config.uses_hops
 
-    def readout_local(
-        self, h: np.ndarray, hops: np.ndarray | None = None
-    ) -> np.ndarray | float:
+    def readout_local(self, h: np.ndarray, hops: np.ndarray | None = None) -> np.ndarray | float:
         """One robot's readout from its final state: lambda_2, or ln(lambda_2) (output "log").
 
         ``hops`` [..., T + 4]: the robot's hop profile (agent/hops.py `hop_features`), for a
@@ -143,9 +138,7 @@ class NumpyGNN:
         out = self._mlp(self._readout_input(h, hops))
         return float(out) if np.ndim(out) == 0 else out
 
-    def agree_value(
-        self, h: np.ndarray, hops: np.ndarray | None = None
-    ) -> np.ndarray | float:
+    def agree_value(self, h: np.ndarray, hops: np.ndarray | None = None) -> np.ndarray | float:
         """What a robot puts into the agreement, whose mean is the team's readout: its local
         readout or, for a model with ``team_readout``, its team readout MLP's output."""
         if self.team is None:

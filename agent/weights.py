@@ -150,9 +150,11 @@ class ModelConfig:
             raise ValueError(f"aggregation must be one of {AGGREGATIONS}, not {self.aggregation!r}")
         if self.output not in OUTPUTS:
             raise ValueError(f"output must be one of {OUTPUTS}, not {self.output!r}")
-        if not isinstance(self.readout_inputs, tuple) or any(
-            x not in READOUT_INPUTS for x in self.readout_inputs
-        ) or len(set(self.readout_inputs)) != len(self.readout_inputs):
+        if (
+            not isinstance(self.readout_inputs, tuple)
+            or any(x not in READOUT_INPUTS for x in self.readout_inputs)
+            or len(set(self.readout_inputs)) != len(self.readout_inputs)
+        ):
             raise ValueError(
                 f"readout_inputs must list distinct names of {READOUT_INPUTS}, "
                 f"not {list(self.readout_inputs)!r}"

@@ -21,11 +21,12 @@ counts from 0 over the T model rounds (``state``, rounds 0..T-1) and then the ag
 hidden_size bytes (800 bytes at hidden size 100). A state's ``ids`` (sorted, the sender's
 own included, at most ``MAX_AGREE_IDS``, no id twice) is its ball: the robots it knows within
 ``round`` hops (agent/hops.py); a robot whose model reads hop profiles drops a state without
-``ids`` as ``malformed``, and any other robot one with ``ids``. An agree's ``ids`` and ``values`` (float64 little-
-endian, 8 bytes per id) are the robots whose readouts the sender knows, its own included, with
-those readouts (at most ``MAX_AGREE_IDS``, no id twice); ``settled`` false when the sender's
-previous agreement round had a late neighbour or heard an unsettled message (its set may still
-be short of what a fault held back); ``final`` true on the sender's last agreement message (it
+``ids`` as ``malformed``, and any other robot one with ``ids``. An agree's ``ids`` and
+``values`` (float64 little-endian, 8 bytes per id) are the robots whose readouts the sender
+knows, its own included, with those readouts (at most ``MAX_AGREE_IDS``, no id twice);
+``settled`` false when the sender's previous agreement round had a late neighbour or heard
+an unsettled message (its set may still be short of what a fault held back); ``final`` true
+on the sender's last agreement message (it
 waits for nothing more and sends nothing after it). ``rounds`` is how
 many rounds (model and agreement) the sender completed; ``estimate`` its local estimate, null
 for a global-readout model (the orchestrator applies the readout to the gathered ``h``);
@@ -394,9 +395,7 @@ class Inbox:
             if isinstance(msg, State) and msg.round >= self.steps:
                 raise WireError("bad_round", f"state for round {msg.round} >= T = {self.steps}")
             if isinstance(msg, State) and (msg.ids is not None) != self.hops:
-                raise WireError(
-                    "malformed", "state without ids" if self.hops else "state with ids"
-                )
+                raise WireError("malformed", "state without ids" if self.hops else "state with ids")
             last = self.steps + self.agree_rounds
             if isinstance(msg, Agree) and not self.steps <= msg.round < last:
                 raise WireError(

@@ -5,8 +5,8 @@ robot degrees, families). A team is outside it when its size, its mean degree or
 degree falls outside those ranges, or when every robot has the same degree and the model has
 no random input and no hop readout (an anonymous message-passing network gives every
 d-regular team one answer: the 1-WL limit; the hop profile of agent/hops.py is built from the
-robots' ids, so it tells such teams apart by their shape). The graph family of a team cannot be read from its links, so it is reported
-(the families trained on), not checked.
+robots' ids, so it tells such teams apart by their shape). The graph family of a team cannot
+be read from its links, so it is reported (the families trained on), not checked.
 """
 
 from __future__ import annotations
@@ -30,8 +30,10 @@ def check(topology: Topology, weights: Weights | None) -> dict[str, Any]:
     deg = adj.sum(axis=1)
     n = len(topology)
     reasons = range_reasons(adj, env)
-    if n > 1 and np.all(deg == deg[0]) and not (
-        "random" in weights.config.features or weights.config.uses_hops
+    if (
+        n > 1
+        and np.all(deg == deg[0])
+        and not ("random" in weights.config.features or weights.config.uses_hops)
     ):
         reasons.append(
             f"every robot has degree {int(deg[0])} and the model has no random input, so it "

@@ -59,7 +59,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     import importlib
 
     for mod in (
-        "trainer.evaluate", "trainer.figures", "trainer.head", "trainer.sizes", "trainer.sweep"
+        "trainer.evaluate",
+        "trainer.figures",
+        "trainer.head",
+        "trainer.sizes",
+        "trainer.sweep",
     ):
         try:
             module = importlib.import_module(mod)

@@ -96,7 +96,8 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
     opt = torch.optim.Adam(list(hidden.parameters()) + list(out.parameters()), lr=cfg.lr)
     graphs = int(g.max()) + 1
     size = torch.bincount(g, minlength=graphs)
-    first = torch.cumsum(size, 0) - size
+    first = (torch.cumsum(size, 0) - size).tolist()
+    count_of = size.tolist()
     # a step takes whole teams, about cfg.batch robots
     per = max(1, round(cfg.batch / float(size.float().mean())))
     steps = max(1, cfg.epochs * (graphs // per))
@@ -118,11 +119,12 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
         total, batches = 0.0, 0
         for k in range(0, graphs - per + 1, per):
             pick = order[k : k + per]
-            idx = torch.cat([torch.arange(first[i], first[i] + size[i]) for i in pick.tolist()])
+            idx = torch.cat([torch.arange(first[i], first[i] + count_of[i]) for i in pick.tolist()])
             r = net(x[idx])
             if team:
                 gi = torch.repeat_interleave(torch.arange(len(pick)), size[pick])
-                loss = ((team_mean(r, gi, len(pick)) - team_mean(y[idx], gi, len(pick))) ** 2).mean()
+                want = team_mean(y[idx], gi, len(pick))
+                loss = ((team_mean(r, gi, len(pick)) - want) ** 2).mean()
             else:
                 loss = ((r - y[idx]) ** 2).mean()
             opt.zero_grad()
@@ -173,10 +175,10 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     t0 = time.time()
     train_set = load_or_generate(_spec(prov["train_data"], cfg.train_count), cfg.cache_dir)
     val_set = load_or_generate(_spec(prov["val_data"]), cfg.cache_dir)
-    data = inputs(base, train_set) + inputs(base, val_set)
-    print(f"inputs: {len(data[1])} training robots, {len(data[4])} validation "
-          f"({time.time() - t0:.0f}s)")  # fmt: skip
-    fitted = {team: _fit(*data, cfg, team) for team in (False, True)}
+    x, y, g = inputs(base, train_set)
+    xv, yv, gv = inputs(base, val_set)
+    print(f"inputs: {len(y)} training robots, {len(yv)} validation ({time.time() - t0:.0f}s)")
+    fitted = {team: _fit(x, y, g, xv, yv, gv, cfg, team) for team in (False, True)}
 
     config = replace(bc, readout_hidden=cfg.hidden, readout_inputs=("hops",), team_readout=True)
     model = GatedGNN(config)

@@ -334,9 +334,7 @@ def train(cfg: TrainConfig) -> Path:
     provenance = {
         "train_data": asdict(cfg.train_spec()),
         "val_data": asdict(cfg.val_spec()),
-        "training": {
-            k: v for k, v in asdict(cfg).items() if k not in ("progress", "export_only")
-        },
+        "training": {k: v for k, v in asdict(cfg).items() if k not in ("progress", "export_only")},
         "epochs_trained": len(history),
         "val_l1": history[-1]["val_l1"] if history else None,
         "val_mae": history[-1]["val_mae"] if history else None,

@@ -252,7 +252,9 @@ GENERAL = [
 @pytest.mark.parametrize(
     "cfg",
     GENERAL,
-    ids=lambda c: f"{c.aggregation}-{c.output}-{c.readout}-{'+'.join(c.features + c.readout_inputs)}",
+    ids=lambda c: (
+        f"{c.aggregation}-{c.output}-{c.readout}-" + "+".join(c.features + c.readout_inputs)
+    ),
 )
 def test_general_parts_torch_equals_numpy_and_fused_equals_loop(
     cfg: ModelConfig, tmp_path: Path

@@ -50,7 +50,10 @@ def test_the_head_keeps_the_gru_learns_a_hop_readout_and_exports_a_runnable_file
     np.testing.assert_allclose(ours, theirs, rtol=1e-5)
     numpy_model = NumpyGNN(w)
     pooled = np.stack(
-        [numpy_model.agree_value(numpy_model.final_states(a), numpy_model.hop_inputs(a)) for a in adj]
+        [
+            numpy_model.agree_value(numpy_model.final_states(a), numpy_model.hop_inputs(a))
+            for a in adj
+        ]  # fmt: skip
     )
     with torch.no_grad():
         want = model_from_weights(out).agree_values(torch.from_numpy(adj).float()).numpy()
