@@ -78,8 +78,9 @@ class Learned:
 
     def hops(self) -> np.ndarray | None:
         """My hop profile after the rounds so far (None for a model that reads none)."""
-        if self.ball is None or self.team_size is None:
+        if self.ball is None:
             return None
+        assert self.team_size  # start() refuses a hop model without it
         return self.ball.features(self.team_size)
 
     def readout_local(self, h: np.ndarray) -> float:

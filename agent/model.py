@@ -41,8 +41,13 @@ class NumpyGNN:
         self.b_ih, self.b_hh = t["gru.bias_ih"], t["gru.bias_hh"]
         self.w_r1, self.b_r1 = t["readout.hidden.weight"], t["readout.hidden.bias"]
         self.w_r2, self.b_r2 = t["readout.out.weight"], t["readout.out.bias"]
-        names = ("team.hidden.weight", "team.hidden.bias", "team.out.weight", "team.out.bias")
-        self.team = tuple(t[n] for n in names) if weights.config.team_readout else None
+        self.team = (
+            tuple(
+                t[f"team.{n}"] for n in ("hidden.weight", "hidden.bias", "out.weight", "out.bias")
+            )
+            if weights.config.team_readout
+            else None
+        )
 
     @property
     def hidden_size(self) -> int:
@@ -122,9 +127,11 @@ class NumpyGNN:
         n = np.tanh(gi[..., 2 * hs :] + r * gh[..., 2 * hs :])
         return (1.0 - z) * n + z * h
 
-    def _mlp(self, x: np.ndarray) -> np.ndarray:
-        hid = np.maximum(x @ self.w_r1.T + self.b_r1, 0.0)
-        return (hid @ self.w_r2.T + self.b_r2)[..., 0]
+    def _mlp(self, x: np.ndarray, layers: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
+        """Linear -> ReLU -> Linear: the readout's layers, or ``layers`` (the team readout)."""
+        w1, b1, w2, b2 = layers or (self.w_r1, self.b_r1, self.w_r2, self.b_r2)
+        hid = np.maximum(x @ w1.T + b1, 0.0)
+        return (hid @ w2.T + b2)[..., 0]
 
     @property
     def uses_hops(self) -> bool:
@@ -143,9 +150,7 @@ class NumpyGNN:
         readout or, for a model with ``team_readout``, its team readout MLP's output."""
         if self.team is None:
             return self.readout_local(h, hops)
-        w1, b1, w2, b2 = self.team
-        hid = np.maximum(self._readout_input(h, hops) @ w1.T + b1, 0.0)
-        out = (hid @ w2.T + b2)[..., 0]
+        out = self._mlp(self._readout_input(h, hops), self.team)
         return float(out) if np.ndim(out) == 0 else out
 
     def _readout_input(self, h: np.ndarray, hops: np.ndarray | None) -> np.ndarray:

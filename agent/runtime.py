@@ -369,7 +369,7 @@ class Robot:
             absent = [n for n in self.neighbors - set(got) if n in self.alive]
             self.h = self.algo.step(self.h, got, absent)
             if ball is not None:
-                ball.hear({n: self.inbox.balls(t)[n] for n in got})
+                ball.hear(self.inbox.balls(t))  # stored with the states in `got`
             compute_ms = 1e3 * (time.perf_counter() - c0)
             self.rounds_completed = t + 1
             record = self._round_record("round", t, got, begin)

@@ -48,9 +48,9 @@ def topology_mae(weights: Path, name: str) -> tuple[float, float]:
     k = model.config.random_inputs
     adj = topo.adjacency()
     h = model.final_states(adj, random_inputs(0, topo.ids, k) if k else None)
-    readouts = np.asarray(model.readout_local(h, model.hop_inputs(adj)))
-    local = np.asarray(model.to_estimate(readouts))
-    pooled = np.asarray(model.agree_value(h, model.hop_inputs(adj)))
+    hops = model.hop_inputs(adj)
+    local = np.asarray(model.to_estimate(model.readout_local(h, hops)))
+    pooled = np.asarray(model.agree_value(h, hops))
     agreed = float(model.to_estimate(float(pooled.mean())))
     lam = topo.lambda2()
     return float(np.abs(local - lam).mean()), abs(agreed - lam)

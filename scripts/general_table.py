@@ -57,9 +57,9 @@ def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
             rand = random_inputs(0, topo.ids, k) if k else None
             h = model.final_states(adj, rand)
             if model.config.readout != "global":
-                readouts = model.readout_local(h, model.hop_inputs(adj))
-                local = np.asarray(model.to_estimate(readouts))
-                pooled = model.agree_value(h, model.hop_inputs(adj))
+                hops = model.hop_inputs(adj)
+                local = np.asarray(model.to_estimate(model.readout_local(h, hops)))
+                pooled = model.agree_value(h, hops)
                 agreed = float(model.to_estimate(float(np.mean(pooled))))
             else:
                 local = np.full(len(topo), model.readout_global(h))

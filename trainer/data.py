@@ -30,8 +30,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -87,6 +89,15 @@ class GraphSpec:
             raise ValueError(f"size_weight must be one of {SIZE_WEIGHTS}")
         if not self.aspect >= 1.0 or not 0.0 <= self.rewire <= 1.0:
             raise ValueError("aspect must be >= 1 and rewire within [0, 1]")
+
+    @classmethod
+    def from_record(cls, record: Mapping[str, Any], **changes: Any) -> GraphSpec:
+        """The spec a weights file's provenance recorded (``train_data``, ``val_data``: lists
+        where the spec has tuples), with ``changes`` applied."""
+        d = {**record, **changes}
+        for key in ("sizes", "degree"):
+            d[key] = tuple(d.get(key, ()))
+        return cls(**d)
 
     def key(self) -> str:
         blob = json.dumps(asdict(self), sort_keys=True).encode()

@@ -49,17 +49,6 @@ class HeadConfig:
     cache_dir: str = "data/cache"  # dataset cache
 
 
-def _spec(data: dict, count: int | None = None):  # noqa: ANN202 - GraphSpec, imported late
-    from trainer.data import GraphSpec
-
-    d = dict(data)
-    for key in ("sizes", "degree"):
-        d[key] = tuple(d.get(key, ()))
-    if count is not None:
-        d["count"] = count
-    return GraphSpec(**d)
-
-
 def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, late import
     """(x [robots, H + T + 4], ln lambda_2 per robot, graph index per robot) of a graph set,
     robots of one graph next to each other."""
@@ -96,8 +85,10 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
     opt = torch.optim.Adam(list(hidden.parameters()) + list(out.parameters()), lr=cfg.lr)
     graphs = int(g.max()) + 1
     size = torch.bincount(g, minlength=graphs)
-    first = (torch.cumsum(size, 0) - size).tolist()
-    count_of = size.tolist()
+    starts = torch.cumsum(size, 0) - size
+    first, count_of = starts.tolist(), size.tolist()
+    target = y[starts]  # ln lambda_2 of each team (every robot of a team has the same)
+    val_target = yv[torch.cumsum(torch.bincount(gv), 0) - torch.bincount(gv)]
     # a step takes whole teams, about cfg.batch robots
     per = max(1, round(cfg.batch / float(size.float().mean())))
     steps = max(1, cfg.epochs * (graphs // per))
@@ -123,8 +114,7 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
             r = net(x[idx])
             if team:
                 gi = torch.repeat_interleave(torch.arange(len(pick)), size[pick])
-                want = team_mean(y[idx], gi, len(pick))
-                loss = ((team_mean(r, gi, len(pick)) - want) ** 2).mean()
+                loss = ((team_mean(r, gi, len(pick)) - target[pick]) ** 2).mean()
             else:
                 loss = ((r - y[idx]) ** 2).mean()
             opt.zero_grad()
@@ -135,8 +125,7 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
         with torch.no_grad():
             rv = net(xv)
             if team:
-                count = int(gv.max()) + 1
-                rv, tv = team_mean(rv, gv, count), team_mean(yv, gv, count)
+                rv, tv = team_mean(rv, gv, len(val_target)), val_target
             else:
                 tv = yv
             rel = float(((rv - tv).exp() - 1.0).abs().median())
@@ -155,7 +144,7 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     import torch
 
     from agent.weights import load_weights
-    from trainer.data import load_or_generate
+    from trainer.data import GraphSpec, load_or_generate
     from trainer.export import export_model, model_from_weights
     from trainer.model import GatedGNN
 
@@ -173,8 +162,9 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     base = model_from_weights(base_path)
     prov = base_w.provenance
     t0 = time.time()
-    train_set = load_or_generate(_spec(prov["train_data"], cfg.train_count), cfg.cache_dir)
-    val_set = load_or_generate(_spec(prov["val_data"]), cfg.cache_dir)
+    train_spec = GraphSpec.from_record(prov["train_data"], count=cfg.train_count)
+    train_set = load_or_generate(train_spec, cfg.cache_dir)
+    val_set = load_or_generate(GraphSpec.from_record(prov["val_data"]), cfg.cache_dir)
     x, y, g = inputs(base, train_set)
     xv, yv, gv = inputs(base, val_set)
     print(f"inputs: {len(y)} training robots, {len(yv)} validation ({time.time() - t0:.0f}s)")
@@ -198,7 +188,7 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     provenance["head"] = {
         "base": str(base_path),
         "base_val_median_rel": (prov.get("history") or [{}])[-1].get("val_median_rel"),
-        "train_data": asdict(_spec(prov["train_data"], cfg.train_count)),
+        "train_data": asdict(train_spec),
         "config": asdict(cfg),
         "history": fitted[False][4],
         "team_history": fitted[True][4],

@@ -30,6 +30,7 @@ import math
 import torch
 from torch import nn
 
+from agent.hops import graph_features
 from agent.weights import ModelConfig
 from trainer.propagate import propagate as fused_propagate
 
@@ -110,28 +111,36 @@ class GatedGNN(nn.Module):
     def readout_local(self, h: torch.Tensor, hops: torch.Tensor | None = None) -> torch.Tensor:
         """Per-robot readouts; ``hops`` [..., n, T + 4]: the hop profiles (agent/hops.py), for
         a model whose readout reads them."""
-        if self.config.uses_hops:
-            if hops is None:
-                raise ValueError("this model reads each robot's hop profile (agent/hops.py)")
-            h = torch.cat([h, hops.to(h.dtype)], dim=-1)
-        return self._mlp(h)
+        return self._mlp(self._readout_input(h, hops))
+
+    def _readout_input(self, h: torch.Tensor, hops: torch.Tensor | None) -> torch.Tensor:
+        if not self.config.uses_hops:
+            return h
+        if hops is None:
+            raise ValueError("this model reads each robot's hop profile (agent/hops.py)")
+        return torch.cat([h, hops.to(h.dtype)], dim=-1)
+
+    def readouts(
+        self, adj: torch.Tensor, rand: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """([B, n] local readouts, [B, n] what every robot puts into the agreement, whose mean
+        is the team's readout: the local readouts, or the team readout's outputs), from one
+        propagation (local-readout models)."""
+        h = self.propagate(adj, rand)
+        x = self._readout_input(h, self.hop_inputs(adj))
+        local = self._mlp(x)
+        if not self.config.team_readout:
+            return local, local
+        return local, self.team_out(torch.relu(self.team_hidden(x))).squeeze(-1)
 
     def agree_values(self, adj: torch.Tensor, rand: torch.Tensor | None = None) -> torch.Tensor:
-        """[B, n] what every robot puts into the agreement (its mean is the team's readout):
-        the local readouts, or the team readout's outputs (``team_readout``)."""
-        h = self.propagate(adj, rand)
-        if not self.config.team_readout:
-            return self.readout_local(h, self.hop_inputs(adj))
-        hops = self.hop_inputs(adj)
-        x = h if hops is None else torch.cat([h, hops.to(h.dtype)], dim=-1)
-        return self.team_out(torch.relu(self.team_hidden(x))).squeeze(-1)
+        """[B, n] what every robot puts into the agreement (`readouts`)."""
+        return self.readouts(adj, rand)[1]
 
     def hop_inputs(self, adj: torch.Tensor) -> torch.Tensor | None:
         """The hop profiles of fault-free teams (agent/hops.py, numpy), or None."""
         if not self.config.uses_hops:
             return None
-        from agent.hops import graph_features
-
         return torch.from_numpy(graph_features(adj.detach().cpu().numpy(), self.config.steps))
 
     def readout_global(self, h: torch.Tensor) -> torch.Tensor:

@@ -95,11 +95,10 @@ def gnn_estimator(path: str | Path) -> Estimate:
         with torch.no_grad():
             a = torch.from_numpy(adj.astype(np.float32))
             r = None if rand is None else rand.float()
-            out = model(a, r).double()
             if model.config.readout == "global":
-                team = model.to_estimate(out).numpy()
+                team = model.to_estimate(model(a, r).double()).numpy()
                 return np.repeat(team[:, None], n, axis=1), team
-            pooled = model.agree_values(a, r).double() if model.config.team_readout else out
+            out, pooled = (x.double() for x in model.readouts(a, r))
         local = model.to_estimate(out).numpy()
         agreed = model.to_estimate(pooled.mean(dim=1)).numpy()
         return local, agreed
@@ -136,10 +135,8 @@ def training_median(path: str | Path, cache_dir: str) -> float:
     from agent.weights import load_weights
     from trainer.data import load_or_generate
 
-    data = dict(load_weights(path).provenance["train_data"])
-    for key in ("sizes", "degree"):
-        data[key] = tuple(data.get(key, ()))
-    return float(np.median(load_or_generate(GraphSpec(**data), cache_dir).all_labels()))
+    spec = GraphSpec.from_record(load_weights(path).provenance["train_data"])
+    return float(np.median(load_or_generate(spec, cache_dir).all_labels()))
 
 
 def constant_estimator(value: float) -> Estimate:

@@ -37,4 +37,4 @@ if args.stop_self:
     sys.exit(0)
 deadline = time.monotonic() + 120
 while time.monotonic() < deadline:
-    time.sleep(0.05)
+    time.sleep(0.05)  # deliberate: a child that hangs until killed (bounded by the deadline)
