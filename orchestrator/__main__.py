@@ -34,7 +34,14 @@ _FAULT_HELP = {
     "stall": "robot=ID,ms=D,round=R | ...,time=SECONDS: SIGSTOP, then SIGCONT after D ms",
     "delay": "robot=ID,ms=D[,jitter=J][,from=R][,until=R]: hold its outgoing states D ms",
     "drop": "robot=ID|*,p=P[,from=R][,until=R] | link=A:B,p=P: drop states with probability P",
-    "partition": "groups=A:B:C/D:E[,from=R][,until=R]: drop everything across the cut",
+    "partition": "groups=A:B:C/D:E[,from=R][,until=R][,by=network]: drop everything across "
+    "the cut (by=network, --netns: take the links across it down)",
+    "link-down": "link=A:B|*[,from=R,until=R | from_s=S,until_s=S]: take the link down "
+    "(--netns; rounds need --period-ms)",
+    "link-rate": "link=A:B|*,rate=1mbit[,span]: limit the link's rate (a tbf qdisc; --netns)",
+    "link-delay": "link=A:B|*,ms=D[,jitter=J][,span]: hold its packets D ms (the relay; --netns)",
+    "link-loss": "link=A:B|*,p=P[,span]: lose each of its IP packets with probability P "
+    "(the relay; --netns)",
 }
 
 
@@ -101,6 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
         help=_HELP["spawn"] + " (default: fork)",
     )
     run.add_argument("--insecure", action="store_true", help=_HELP["insecure"])
+    run.add_argument("--netns", action="store_true", help=_HELP["netns"])
+    run.add_argument(
+        "--by-hand", default="", metavar="ID[,ID...]", help=_HELP["by_hand"],
+    )  # fmt: skip
     run.add_argument("--keep-credentials", action="store_true", help=_HELP["keep_credentials"])
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
     run.add_argument("--no-picture", action="store_true", help="do not write topology.png")
@@ -126,6 +137,15 @@ def build_parser() -> argparse.ArgumentParser:
     cred.add_argument("run_dir", type=Path, help="the run's directory (runs/<run-id>)")
     cred.add_argument("robot", help="the robot's id")
 
+    clean = sub.add_parser(
+        "cleanup",
+        help="remove the network namespaces (and their links) that --netns runs whose "
+        "orchestrator is gone left behind (root)",
+    )
+    clean.add_argument(
+        "--all", action="store_true", help="also those of runs still going (stops them)"
+    )
+
     rnd = sub.add_parser("random", help="write a random geometric team (connected)")
     rnd.add_argument("--robots", type=int, required=True, help="number of robots")
     rnd.add_argument("--range", type=float, default=0.45, help="radio range (default 0.45)")
@@ -144,7 +164,7 @@ def _faults(args: argparse.Namespace) -> tuple[list[Fault], float | None]:
         faults.extend(sc.faults)
         period = sc.period_ms
     for kind in KINDS:
-        faults.extend(parse_flag(kind, spec) for spec in getattr(args, kind))
+        faults.extend(parse_flag(kind, spec) for spec in getattr(args, kind.replace("-", "_")))
     return faults, period
 
 
@@ -179,6 +199,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             insecure=args.insecure,
             spawn=args.spawn,
             keep_credentials=args.keep_credentials,
+            netns=args.netns,
+            by_hand=tuple(x.strip() for x in args.by_hand.split(",") if x.strip()),
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
         ).add(*faults)
         plan = team.plan()
@@ -251,6 +273,17 @@ def cmd_credentials(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_cleanup(args: argparse.Namespace) -> int:
+    from orchestrator import netns
+
+    why = netns.unavailable()
+    if why is not None:
+        return _error(why.replace("--netns", "cleanup"))
+    gone = netns.sweep(everything=args.all)
+    print(f"removed {len(gone)} namespace(s)" + (f": {' '.join(gone)}" if gone else ""))
+    return 0
+
+
 def cmd_random(args: argparse.Namespace) -> int:
     from orchestrator.generate import random_geometric
 
@@ -281,6 +314,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "validate": cmd_validate,
         "random": cmd_random,
         "credentials": cmd_credentials,
+        "cleanup": cmd_cleanup,
     }[args.command]
     return command(args)
 

@@ -57,6 +57,7 @@ class RunRecord:
     start_epoch: float | None
     credentials_s: float | None = None  # time to make the run's credentials (None: insecure)
     keys_removed: int = 0  # private keys deleted when the run ended
+    network: dict[str, Any] | None = None  # --netns: layout, cost, relay counters
 
 
 _HOOK_EVENTS = {"exit": "kill", "stop": "stall", "resume": "stall"}
@@ -181,7 +182,7 @@ def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str,
                         "time_s": _rel(rec.get("time"), run.start_epoch),
                     }
                 )
-        if isinstance(fault, (Drop, Partition)):
+        if isinstance(fault, Drop) or (isinstance(fault, Partition) and fault.by == "agents"):
             # credited from the receivers' logs: the (sender, round) of each injected drop
             # that falls under this fault's own rules, not every injected drop
             n, receivers = plan.schedule.credited_drops(
@@ -189,6 +190,8 @@ def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str,
             )
             event = f"{n} state(s) dropped at {len(receivers)} receiving robot(s)"
             fired.append({"fault": k, "robot": ",".join(receivers), "event": event, "dropped": n})
+        if any(a.fault == k for a in plan.schedule.net):
+            fired.append(_net_credit(plan, run, stats, k, fired))
         if isinstance(fault, Delay) and fault.robot in run.commands:
             hooks = plan.schedule.hooks[fault.robot]
             assert hooks.delay_ms is not None
@@ -209,6 +212,38 @@ def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str,
                 "fired": fired,
             }
         )
+    return out
+
+
+def _net_credit(
+    plan: Plan, run: RunRecord, stats: dict[str, Any], k: int, fired: list[dict[str, Any]]
+) -> dict[str, Any]:
+    """What network fault k did: the states its links' robots did not hear while it was on
+    (a round that overlaps its span), and for relayed links the relay's lost packets."""
+    ons = [e["time_s"] for e in fired if e.get("by") == "network" and "link(s)" in e["event"]]
+    offs = [e["time_s"] for e in fired if e.get("by") == "network" and e["event"] == "undone"]
+    links = {frozenset(x) for a in plan.schedule.net if a.fault == k for x in a.links}
+    unheard = 0
+    if ons and run.start_epoch is not None:
+        on, off = ons[0], offs[0] if offs else float("inf")
+        for rid, st in stats.items():
+            for sender, _, end, dur in st.unheard:
+                t_end = end - run.start_epoch
+                if frozenset((rid, sender)) in links and t_end >= on and t_end - dur <= off:
+                    unheard += 1
+    event = f"{unheard} state(s) not heard on its {len(links)} link(s) while it was on"
+    out: dict[str, Any] = {"fault": k, "event": event, "by": "network", "unheard": unheard}
+    relay = (run.network or {}).get("relay") or {}
+    impairs = any(a.what == "impair" for a in plan.schedule.net if a.fault == k)
+    if relay and impairs and plan.layout is not None:
+        ids = {str(plan.layout.link_index(*sorted(x, key=plan.topology.ids.index))) for x in links}
+        frames = lost = 0
+        for j in ids & set(relay):
+            for d in relay[j].values():
+                frames, lost = frames + d["frames"], lost + d["lost"]
+        if frames:
+            out["relay_frames"], out["relay_lost"] = frames, lost
+            out["event"] += f"; the relay carried {frames} frame(s) on them, lost {lost}"
     return out
 
 
@@ -303,6 +338,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
             "agreement": agreement,
             "by_round": report.by_round(stats, truth),
             "security": _security(plan, run),
+            "network": run.network,
             "envelope": {
                 "outside": env["outside"],
                 "reasons": env["reasons"],

@@ -11,8 +11,10 @@ Made with the `cryptography` library (no hand-written crypto) when a run starts,
 Keys are EC P-256, PKCS#8 PEM, mode 0600 (written through os.open with that mode). Each
 certificate names what its holder is reached at (subjectAltName): ``localhost`` and
 ``127.0.0.1``, plus, for a robot with an ``endpoint`` on another host, that host (an IP
-address or a DNS name). They are valid from a minute before the run to ``valid_s`` after it
-(the plan's ready and run deadlines plus a margin, or a day with ``--keep-credentials``).
+address or a DNS name), and under --netns every address of the robot (its link addresses
+and its hub address) and the router's hub address. They are valid from a minute before
+the run to ``valid_s`` after it (the plan's ready and run deadlines plus a margin, or a
+day with ``--keep-credentials``).
 `remove_keys` deletes every private key when the run ends, unless the user keeps them
 (``--keep-credentials``, for robots started by hand on other hosts:
 ``orchestrator credentials RUN-DIR ROBOT`` prints the flags they need).
@@ -99,9 +101,11 @@ def make(
     robots: Iterable[str],
     hosts: Mapping[str, Iterable[str]] | None = None,
     valid_s: float = 3600.0,
+    router_hosts: Iterable[str] = (),
 ) -> RunCredentials:
     """Create the CA, the orchestrator's and every robot's certificate and key under
-    ``root``; ``hosts[rid]``: extra names robot ``rid`` is reached at (another host)."""
+    ``root``; ``hosts[rid]``: extra names robot ``rid`` is reached at (another host, its
+    --netns addresses), ``router_hosts``: the router's (its --netns hub address)."""
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
@@ -151,7 +155,7 @@ def make(
         _write_key(where.key, key)
         where.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
 
-    issue(ORCHESTRATOR_CN, creds.orchestrator)
+    issue(ORCHESTRATOR_CN, creds.orchestrator, router_hosts)
     for rid in robots:
         issue(robot_cn(rid), creds.robot(rid), (hosts or {}).get(rid, ()))
     return creds

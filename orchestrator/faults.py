@@ -10,6 +10,15 @@ flag)::
     --drop      robot=3,p=0.2[,from=..][,until=..]    robot 3's inputs ("*" = every robot)
     --drop      link=3:4,p=20%                        both directions of one link
     --partition groups=0:1:2/3:4:5,from=3[,until=6]   p = 1 on every link across the cut
+                [,by=network]                         (--netns: the cut links taken down)
+    --link-down  link=3:4|*[,from=R][,until=R]        the network itself (--netns, root):
+    --link-rate  link=3:4|*,rate=1mbit[,...]          link state, a tbf qdisc, and the
+    --link-delay link=3:4|*,ms=D[,jitter=J][,...]     relay's delay and loss of packets
+    --link-loss  link=3:4|*,p=P[,...]                 (orchestrator/relay.py)
+
+A link fault lasts from round ``from`` to ``until`` (rounds need ``--period-ms``: the
+orchestrator acts at known times, half a period before the round) or from ``from_s`` to
+``until_s`` seconds after the start signal; with neither, the whole run.
 
 Rounds are 0-based; ``from`` is the first affected round, ``until`` the first round no
 longer affected (default: the end of the run, so every fault ends by itself). A kill is
@@ -21,6 +30,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
@@ -101,31 +111,113 @@ class Drop:
         return f"drop {what} with p = {self.p:g} {_span(self)}"
 
 
+PARTITION_BY = ("agents", "network")
+
+
 @dataclass(frozen=True)
 class Partition:
-    """Cut the team into ``groups``: states across the cut dropped with p = 1."""
+    """Cut the team into ``groups``: states across the cut dropped with p = 1 (by the
+    agents), or the links across the cut taken down (``by="network"``, --netns)."""
 
     kind: ClassVar[str] = "partition"
     groups: tuple[tuple[str, ...], ...]
     from_round: int = 0
     until_round: int | None = None
+    by: str = "agents"
 
     def describe(self) -> str:
         gs = " | ".join(",".join(g) for g in self.groups)
-        return f"partition the team into {gs} {_span(self)}"
+        how = " (links taken down)" if self.by == "network" else ""
+        return f"partition the team into {gs}{how} {_span(self)}"
 
 
-Fault = Kill | Stall | Delay | Drop | Partition
-KINDS: dict[str, type[Fault]] = {c.kind: c for c in (Kill, Stall, Delay, Drop, Partition)}
+@dataclass(frozen=True)
+class _LinkFault:
+    """What every fault of the network itself has: a link ("*": every link) and a span in
+    rounds (``from_round``/``until_round``) or in seconds after the start signal."""
+
+    link: tuple[str, str] | str
+    from_round: int | None = None
+    until_round: int | None = None
+    from_s: float | None = None
+    until_s: float | None = None
+
+    def _where(self) -> str:
+        return "every link" if self.link == EVERY else f"link {self.link[0]}-{self.link[1]}"
+
+    def span(self) -> str:
+        if self.from_round is not None or self.until_round is not None:
+            return _span(self)
+        if self.from_s is None and self.until_s is None:
+            return "for the whole run"
+        end = "the end" if self.until_s is None else f"t = {self.until_s:g} s"
+        return f"from t = {self.from_s or 0:g} s to {end}"
+
+
+@dataclass(frozen=True)
+class LinkDown(_LinkFault):
+    """Take a link down (both veth ends: ``ip link set down``), then back up."""
+
+    kind: ClassVar[str] = "link-down"
+
+    def describe(self) -> str:
+        return f"take {self._where()} down {self.span()}"
+
+
+@dataclass(frozen=True)
+class LinkRate(_LinkFault):
+    """Limit a link's rate, both directions (a tbf qdisc: ``rate`` in tc's units)."""
+
+    kind: ClassVar[str] = "link-rate"
+    rate: str = ""
+
+    def describe(self) -> str:
+        return f"limit {self._where()} to {self.rate} {self.span()}"
+
+
+@dataclass(frozen=True)
+class LinkDelay(_LinkFault):
+    """Hold every packet on a link ``ms`` (+- ``jitter``) ms, both directions (the relay)."""
+
+    kind: ClassVar[str] = "link-delay"
+    ms: float = 0.0
+    jitter: float = 0.0
+
+    def describe(self) -> str:
+        jit = f" +- {self.jitter:g}" if self.jitter else ""
+        return f"delay packets on {self._where()} by {self.ms:g}{jit} ms {self.span()}"
+
+
+@dataclass(frozen=True)
+class LinkLoss(_LinkFault):
+    """Lose each IP packet on a link with probability ``p``, both directions (the relay)."""
+
+    kind: ClassVar[str] = "link-loss"
+    p: float = 0.0
+
+    def describe(self) -> str:
+        return f"lose packets on {self._where()} with p = {self.p:g} {self.span()}"
+
+
+LinkFault = LinkDown | LinkRate | LinkDelay | LinkLoss
+LINK_KINDS = (LinkDown, LinkRate, LinkDelay, LinkLoss)
+Fault = Kill | Stall | Delay | Drop | Partition | LinkDown | LinkRate | LinkDelay | LinkLoss
+KINDS: dict[str, type[Fault]] = {
+    c.kind: c for c in (Kill, Stall, Delay, Drop, Partition, *LINK_KINDS)
+}
 # File/flag key -> dataclass field, where they differ ("from" is a Python keyword); the
 # fields' names are the ones of the agent's rules (agent/faults.py), one convention end to end.
 _ALIASES = {"from": "from_round", "until": "until_round"}
 _FIELD_NAMES = {v: k for k, v in _ALIASES.items()}
+#: a tc rate: a number and a unit (bit, kbit, mbit, gbit, bps, kbps, mbps, gbps)
+RATE_PATTERN = re.compile(r"^[0-9]+(\.[0-9]+)?([kmg]?bit|[kmg]?bps)$")
+#: fields a link fault need not be given (the rest are required: rate, ms, p)
+_OPTIONAL_LINK = {"from_round", "until_round", "from_s", "until_s", "jitter"}
 
 
-def _span(f: Delay | Drop | Partition) -> str:
+def _span(f: Delay | Drop | Partition | _LinkFault) -> str:
     end = "the end" if f.until_round is None else f"round {f.until_round - 1}"
-    return f"from round {f.from_round} to {end}"
+    return f"from round {f.from_round or 0} to {end}"
 
 
 def _robot(value: Any, key: str, allow_every: bool = False) -> str:
@@ -174,6 +266,22 @@ def _round(value: Any, key: str) -> int:
 def _convert(kind: str, key: str, value: Any) -> Any:
     if key == "robot":
         return _robot(value, key, allow_every=(kind == "drop"))
+    if key == "link" and kind.startswith("link-") and value == EVERY:
+        return EVERY
+    if key == "rate":
+        text = str(value).strip().lower()
+        if not RATE_PATTERN.match(text) or float(re.sub(r"[a-z]+$", "", text)) <= 0:
+            raise FaultError(f"rate={value!r}: expected a rate such as 1mbit, 500kbit, 2mbps")
+        return text
+    if key == "by":
+        if value not in PARTITION_BY:
+            raise FaultError(f"by={value!r}: expected one of {', '.join(PARTITION_BY)}")
+        return value
+    if key in ("from_s", "until_s"):
+        number = _number(value, "time")
+        if number < 0:
+            raise FaultError(f"{key}={value!r} must be >= 0")
+        return number
     if key == "link":
         ends = _ids(value, key)
         if len(ends) != 2:
@@ -213,6 +321,8 @@ def make_fault(kind: str, items: Mapping[str, Any]) -> Fault:
             raise FaultError(f"{kind}: unknown key {key!r}; allowed: {', '.join(allowed)}")
         kw[name] = _convert(kind, name, value)
     required = {f.name for f in fields(cls) if f.default is MISSING}
+    if kind.startswith("link-"):  # their value fields have defaults only to follow `link`
+        required = {f.name for f in fields(cls)} - _OPTIONAL_LINK
     missing = sorted(_FIELD_NAMES.get(n, n) for n in required - set(kw))
     if missing:
         raise FaultError(f"{kind}: missing {', '.join(missing)}")
@@ -220,9 +330,16 @@ def make_fault(kind: str, items: Mapping[str, Any]) -> Fault:
         raise FaultError(f"{kind}: give exactly one of round=R or time=SECONDS")
     if kind == "drop" and ("robot" in kw) == ("link" in kw):
         raise FaultError("drop: give exactly one of robot=ID (or robot=*) or link=A:B")
-    start, until = kw.get("from_round", 0), kw.get("until_round")
+    start, until = kw.get("from_round") or 0, kw.get("until_round")
     if until is not None and until <= start:
         raise FaultError(f"{kind}: until={until} must be after from={start}")
+    if kind.startswith("link-"):
+        rounds = "from_round" in kw or "until_round" in kw
+        if rounds and ("from_s" in kw or "until_s" in kw):
+            raise FaultError(f"{kind}: give rounds (from, until) or times (from_s, until_s)")
+        t0, t1 = kw.get("from_s") or 0.0, kw.get("until_s")
+        if t1 is not None and t1 <= t0:
+            raise FaultError(f"{kind}: until_s={t1:g} must be after from_s={t0:g}")
     return cls(**kw)
 
 
@@ -249,7 +366,11 @@ def fault_to_dict(fault: Fault) -> dict[str, Any]:
     out: dict[str, Any] = {"kind": fault.kind}
     for f in fields(fault):
         value = getattr(fault, f.name)
-        if value is None or (f.name in ("from_round", "jitter") and value == 0):
+        if value is None or (f.name == "jitter" and value == 0):
+            continue
+        if f.name == "from_round" and value == 0 and not fault.kind.startswith("link-"):
+            continue  # a link fault's from=0 says "in rounds" (without it: the whole run)
+        if f.name == "by" and value == "agents":
             continue
         if isinstance(value, tuple):
             value = [list(v) if isinstance(v, tuple) else v for v in value]

@@ -16,6 +16,15 @@ delay              hook delay_ms DelayRule(D, from, until) [delay_jitter_ms J] (
 drop               hook drop DropRule(sender, P, from, until) on the receiving end; a link
                    gets it on both ends
 partition          DropRule(sender, 1, from, until) on both ends of every link across the cut
+                   (by=network: a link-down of every link across the cut)
+link-down          NetAction "down": ip link set down on both ends (--netns), back up after
+link-rate          NetAction "rate": a tbf qdisc on both ends, removed after
+link-delay, -loss  NetAction "impair": the relay's delay / loss on the link (its taps)
+
+A network action in rounds acts at a time: round r of a run with period P begins r * P after
+the start, so the orchestrator acts at (r - 1/2) * P (r = 0: before the start signal), when
+round r - 1's states have crossed and round r's are not yet sent. In seconds it acts at
+``from_s``/``until_s`` after the start signal.
 """
 
 from __future__ import annotations
@@ -28,7 +37,21 @@ from typing import Any
 
 from agent.config import AgentConfig
 from agent.faults import DelayRule, DropRule
-from orchestrator.faults import EVERY, Delay, Drop, Fault, FaultError, Kill, Partition, Stall
+from orchestrator.faults import (
+    EVERY,
+    LINK_KINDS,
+    Delay,
+    Drop,
+    Fault,
+    FaultError,
+    Kill,
+    LinkDelay,
+    LinkDown,
+    LinkLoss,
+    LinkRate,
+    Partition,
+    Stall,
+)
 from orchestrator.procstate import is_frozen
 from orchestrator.supervisor import Child
 from orchestrator.topology import Topology
@@ -43,6 +66,36 @@ class SignalAction:
     signal: str  # "SIGKILL" or "SIGSTOP"
     time: float | None = None  # seconds after the start signal; None: agent hook stops it
     resume_ms: float | None = None  # stall: SIGCONT this long after it is seen stopped
+
+
+@dataclass(frozen=True)
+class NetAction:
+    """A change of the network itself (--netns), on for a span and then undone."""
+
+    fault: int
+    what: str  # "down", "rate" or "impair"
+    links: tuple[tuple[str, str], ...]
+    from_round: int | None = None  # rounds (need a period) ...
+    until_round: int | None = None
+    from_s: float | None = None  # ... or seconds after the start signal
+    until_s: float | None = None
+    rate: str | None = None
+    delay_ms: float = 0.0
+    jitter_ms: float = 0.0
+    loss: float = 0.0
+
+    @property
+    def in_rounds(self) -> bool:
+        return self.from_round is not None or self.until_round is not None
+
+    def times(self, period_s: float, steps: int) -> tuple[float, float | None]:
+        """(on, off) in seconds after the start signal (off None: to the end)."""
+        if self.in_rounds:
+            start = self.from_round or 0
+            until = steps if self.until_round is None else self.until_round
+            on = 0.0 if start == 0 else (start - 0.5) * period_s
+            return on, (until - 0.5) * period_s
+        return self.from_s or 0.0, self.until_s
 
 
 @dataclass(frozen=True)
@@ -79,6 +132,8 @@ class FaultSchedule:
     #: per drop or partition fault (by index): its (receiver, rule) pairs, so its effect can
     #: be credited to it from the receivers' logs
     drop_rules: dict[int, list[tuple[str, DropRule]]] = field(default_factory=dict)
+    #: changes of the network itself (--netns): link state, rate, the relay's delay and loss
+    net: list[NetAction] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.hooks = {rid: Hooks() for rid in self.topology.ids}
@@ -99,6 +154,25 @@ class FaultSchedule:
         """Robots a kill fault takes out of the team."""
         return {f.robot for f in self.faults if isinstance(f, Kill)}
 
+    def relayed(self) -> set[tuple[str, str]]:
+        """Links that need the relay (a delay or loss on them), as in the topology."""
+        return {link for a in self.net if a.what == "impair" for link in a.links}
+
+    def check_network(self, netns: bool, period_ms: float) -> None:
+        """Faults of the network need --netns, and rounds need a period (FaultError)."""
+        for a in self.net:
+            kind = self.faults[a.fault].kind
+            if not netns:
+                raise FaultError(
+                    f"{kind} changes the network itself: it needs --netns (one network "
+                    "namespace per robot, root), or use --drop / --delay in the agents"
+                )
+            if a.in_rounds and not period_ms:
+                raise FaultError(
+                    f"{kind} by round needs --period-ms (the orchestrator acts at the "
+                    "rounds' known times), or give from_s/until_s seconds"
+                )
+
     def stall_ms(self) -> float:
         return sum(f.ms for f in self.faults if isinstance(f, Stall))
 
@@ -116,6 +190,14 @@ class FaultSchedule:
 
     def _check(self, f: Fault) -> None:
         what = f.kind
+        if isinstance(f, LINK_KINDS):
+            self._round(f.from_round, what)
+            if f.link != EVERY:
+                for end in f.link:
+                    self._robot(end, what)
+                if not self.topology.has_link(*f.link):
+                    raise FaultError(f"{what}: there is no link {f.link[0]}-{f.link[1]}")
+            return
         if isinstance(f, (Kill, Stall)):
             self._robot(f.robot, what)
             self._round(f.round, what)
@@ -177,7 +259,38 @@ class FaultSchedule:
                 receivers.append(receiver)
         return total, receivers
 
+    def _links(self, link: tuple[str, str] | str) -> tuple[tuple[str, str], ...]:
+        """The topology's links a link fault names (as the topology orders their ends)."""
+        if isinstance(link, str):  # EVERY
+            return tuple(self.topology.links)
+        a, b = link
+        return tuple(x for x in self.topology.links if set(x) == {a, b})
+
+    def _net(self, k: int, f: Fault) -> str:
+        assert isinstance(f, LINK_KINDS)
+        links = self._links(f.link)
+        if isinstance(f, LinkRate):  # one qdisc per link: spans would not compose
+            shaped = {link for a in self.net if a.what == "rate" for link in a.links}
+            if shaped & set(links):
+                raise FaultError("link-rate: a link has two link-rate faults (one per link)")
+        where = f"{len(links)} link(s)"
+        span = NetAction(k, "down", links, f.from_round, f.until_round, f.from_s, f.until_s)
+        if isinstance(f, LinkDown):
+            self.net.append(span)
+            return f"ip link set down on both ends of {where}, up again after"
+        if isinstance(f, LinkRate):
+            self.net.append(replace(span, what="rate", rate=f.rate))
+            return f"tbf qdisc (rate {f.rate}) on both ends of {where}, removed after"
+        if isinstance(f, LinkDelay):
+            self.net.append(replace(span, what="impair", delay_ms=f.ms, jitter_ms=f.jitter))
+            return f"the relay holds packets {f.ms:g} ms on {where} (tap devices)"
+        assert isinstance(f, LinkLoss)
+        self.net.append(replace(span, what="impair", loss=f.p))
+        return f"the relay loses IP packets with p = {f.p:g} on {where} (tap devices)"
+
     def _apply(self, k: int, f: Fault) -> str:
+        if isinstance(f, LINK_KINDS):
+            return self._net(k, f)
         if isinstance(f, Kill):
             if f.round is not None:
                 if self.hooks[f.robot].exit_at_round is not None:
@@ -227,6 +340,9 @@ class FaultSchedule:
             raise FaultError("partition: needs at least two groups")
         side = {rid: i for i, g in enumerate(groups) for rid in g}
         cut = [(a, b) for a, b in self.topology.links if side[a] != side[b]]
+        if f.by == "network":
+            self.net.append(NetAction(k, "down", tuple(cut), f.from_round, f.until_round))
+            return f"ip link set down on both ends of {len(cut)} link(s) across the cut"
         for a, b in cut:
             self._drop(k, a, b, 1.0, f.from_round, f.until_round)
             self._drop(k, b, a, 1.0, f.from_round, f.until_round)
@@ -326,3 +442,86 @@ class Injector:
             else:
                 wake.append(due)
         return min(wake) if wake else None
+
+
+class NetInjector:
+    """Acts the schedule's network actions at their times (see the module docstring) on a
+    network with ``set_link(a, b, up)``, ``set_rate(a, b, rate | None)`` and ``impair(a, b,
+    delay_ms, jitter_ms, loss)``. Each link's state is recomputed from the actions on at
+    that moment: down while any down action is on, the rate of its rate action, the sum of
+    the delays and the combined loss of its impair actions."""
+
+    def __init__(self, plan: FaultSchedule, net: Any, period_s: float) -> None:
+        self.plan, self.net = plan, net
+        self.events: list[tuple[float, int, NetAction, bool]] = []
+        for n, action in enumerate(plan.net):
+            on, off = action.times(period_s, plan.steps)
+            self.events.append((on, n, action, True))
+            if off is not None:
+                self.events.append((off, n, action, False))
+        self.events.sort(key=lambda e: (e[0], not e[3], e[1]))
+        self.active: set[int] = set()
+        self.fired: list[dict[str, Any]] = []
+        self.errors: list[str] = []
+
+    def next_due(self) -> float | None:
+        return self.events[0][0] if self.events else None
+
+    def _state(self, link: tuple[str, str]) -> tuple[bool, str | None, float, float, float]:
+        on = [a for n, a in enumerate(self.plan.net) if n in self.active and link in a.links]
+        down = any(a.what == "down" for a in on)
+        rate = next((a.rate for a in on if a.what == "rate"), None)
+        imp = [a for a in on if a.what == "impair"]
+        keep = 1.0
+        for a in imp:
+            keep *= 1.0 - a.loss
+        delay = sum(a.delay_ms for a in imp)
+        return down, rate, delay, sum(a.jitter_ms for a in imp), 1.0 - keep
+
+    def due(self, t: float) -> None:
+        """Act on every event due at ``t`` seconds after the start signal."""
+        while self.events and self.events[0][0] <= t:
+            _, n, action, turn_on = self.events.pop(0)
+            before = {link: self._state(link) for link in action.links}
+            (self.active.add if turn_on else self.active.discard)(n)
+            try:
+                for link in action.links:
+                    self._set(link, before[link], self._state(link))
+            except Exception as exc:  # noqa: BLE001 - recorded, the run goes on
+                self.errors.append(str(exc).splitlines()[0] if str(exc) else repr(exc))
+            what = {"down": "down", "rate": "shaped", "impair": "impaired"}[action.what]
+            event = f"{len(action.links)} link(s) {what}" if turn_on else "undone"
+            self.fired.append(
+                {
+                    "fault": action.fault,
+                    "event": event,
+                    "by": "network",
+                    "time_s": round(t, 6),
+                    "links": [list(link) for link in action.links],
+                }
+            )
+
+    def _set(self, link: tuple[str, str], old: tuple, new: tuple) -> None:
+        a, b = link
+        if old[0] != new[0]:
+            self.net.set_link(a, b, not new[0])
+        if old[1] != new[1]:
+            self.net.set_rate(a, b, new[1])
+        if old[2:] != new[2:]:
+            self.net.impair(a, b, *new[2:])
+
+    def close(self, t: float) -> None:
+        """The run ended: events not reached are recorded as such."""
+        for _, _, action, turn_on in self.events:
+            self.fired.append(
+                {
+                    "fault": action.fault,
+                    "event": "not reached: the run ended first"
+                    if turn_on
+                    else "never undone (the run ended first)",
+                    "by": "network",
+                    "time_s": round(t, 6),
+                    "not_fired": turn_on,
+                }
+            )
+        self.events = []

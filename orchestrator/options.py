@@ -147,6 +147,20 @@ class RunOptions:
             "each) or exec (one fresh interpreter per robot)"
         },
     )
+    netns: bool = field(
+        default=False,
+        metadata={
+            "help": "one network namespace per robot and one link per radio link, so link "
+            "faults act in the network itself (root only; docs/netns.md)"
+        },
+    )
+    by_hand: tuple[str, ...] = field(
+        default=(),
+        metadata={
+            "help": "--netns: robots the orchestrator does not start; it prints their "
+            "commands (ip netns exec ...) for you to run, as on another host"
+        },
+    )
     die_with_parent: bool = field(
         default=True, metadata={"help": "agents get SIGKILL if the orchestrator dies (setpriv)"}
     )
@@ -210,6 +224,13 @@ class RunOptions:
             raise ValueError(f"--spawn must be one of {SPAWNS}, not {self.spawn!r}")
         if self.insecure and self.keep_credentials:
             raise ValueError("--keep-credentials needs credentials: drop --insecure")
+        if self.by_hand and not self.netns:
+            raise ValueError(
+                "--by-hand is for --netns (without it, give such robots an 'endpoint' in the "
+                "topology file)"
+            )
+        if self.netns and self.router is not None:
+            raise ValueError("--router cannot be given with --netns (the router is on the hub)")
         if self.router is not None and not re.fullmatch(
             r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}", self.router
         ):

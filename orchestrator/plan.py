@@ -26,10 +26,11 @@ from typing import Any
 from agent import keys
 from agent.config import CLASSICAL_ROUNDS, AgentConfig
 from agent.weights import Weights, load_weights
-from orchestrator import envelope
+from orchestrator import envelope, netns
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
+from orchestrator.netns import Layout
 from orchestrator.options import AGENT_COMMAND, RunOptions
 from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology
@@ -95,6 +96,8 @@ class Plan:
     run_id: str
     #: every robot's configuration except what the launch decides (endpoints, log file)
     agents: Mapping[str, AgentConfig]
+    #: --netns: the names and addresses of the run's network (orchestrator/netns.py)
+    layout: Layout | None = None
 
     @property
     def estimator(self) -> str:
@@ -147,7 +150,9 @@ class Plan:
 
     @cached_property
     def remote(self) -> set[str]:
-        return self.topology.remote()
+        """Robots the orchestrator does not start: an endpoint on another host, or
+        ``--by-hand`` under --netns."""
+        return self.topology.remote() | set(self.options.by_hand)
 
     @cached_property
     def _order(self) -> dict[str, int]:
@@ -170,12 +175,21 @@ class Plan:
     ) -> AgentConfig:
         """Robot ``rid``'s full configuration, once its endpoints and log file are known."""
         base = self.agents[rid]
-        dial = [endpoints[n] for n in dials(rid, base.neighbors, self._order, self.remote)]
-        listen, connect = endpoints[rid], (*dial, router)
-        if self.secure:  # every link TLS: a topology's tcp/ endpoint becomes tls/
-            listen = self.endpoint(listen)
-            connect = tuple(self.endpoint(e) for e in connect)
-        return replace(base, log=str(log), listen=(listen,), connect=connect)
+        peers = dials(rid, base.neighbors, self._order, self.remote)
+        if self.layout is not None:  # one address per link, in the robot's namespace
+            listen = tuple(self.layout.listen(rid))
+            dial = [self.layout.dial(rid, n) for n in peers]
+        else:
+            listen, dial = (endpoints[rid],), [endpoints[n] for n in peers]
+        connect = (*dial, router)
+        # every link TLS (a topology's tcp/ endpoint becomes tls/), or plain tcp
+        listen = tuple(self.endpoint(e) for e in listen)
+        connect = tuple(self.endpoint(e) for e in connect)
+        return replace(base, log=str(log), listen=listen, connect=connect)
+
+    def exec_prefix(self, rid: str) -> list[str]:
+        """What a robot's command starts with to run in its namespace ([] without --netns)."""
+        return [] if self.layout is None else self.layout.exec_prefix(rid)
 
     def security_text(self) -> str:
         """One line: what protects the run's links."""
@@ -198,6 +212,14 @@ class Plan:
         cfg = self.agent_config(rid, endpoints=endpoints, router=router, log=log)
         return [*self.options.agent_command, *cfg.to_argv(), *self.options.agent_args]
 
+    def command(
+        self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
+    ) -> list[str]:
+        """The whole command that starts robot ``rid``: `agent_argv`, in its namespace
+        under --netns (``ip netns exec NS ...``)."""
+        argv = self.agent_argv(rid, endpoints=endpoints, router=router, log=log)
+        return [*self.exec_prefix(rid), *argv]
+
     def dry_run_text(self) -> str:
         """The plan as ``--dry-run`` prints it: topology, truth, weights, faults with their
         mechanism, and every agent's command line (ports are chosen when the run starts)."""
@@ -218,16 +240,30 @@ class Plan:
         ]
         endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
         router = o.router or "tcp/127.0.0.1:<router-port>"
+        if self.layout is not None:
+            lines[-1:-1] = [self.network_text()]
+            router = f"tcp/{self.layout.router_addr}:<router-port>"
         run_dir = RunDir(Path(o.runs_dir) / self.run_id)  # the paths the run will use
         for rid in topo.ids:
             log = run_dir.robot_log(rid)
-            argv = self.agent_argv(rid, endpoints=endpoints, router=router, log=log)
+            argv = self.command(rid, endpoints=endpoints, router=router, log=log)
             if "--parent-pid" in argv:  # the pid of the orchestrator that will run it
                 argv[argv.index("--parent-pid") + 1] = "<orchestrator-pid>"
             where = " (remote: start it by hand)" if rid in self.remote else ""
-            shown = ["python", *argv[1:]] if argv[0] == sys.executable else argv
+            shown = [("python" if a == sys.executable else a) for a in argv]
             lines.append(f"  {rid}{where}: {' '.join(shown)}")
         return "\n".join(lines)
+
+    def network_text(self) -> str:
+        """One line: the run's network (--netns)."""
+        lay = self.layout
+        assert lay is not None
+        relayed = f", {len(lay.relayed)} through the relay (tap devices)" if lay.relayed else ""
+        return (
+            f"network: one namespace per robot ({lay.ns(lay.ids[0])} ...), "
+            f"{len(lay.links)} point-to-point link(s){relayed}, router on {lay.router_addr} "
+            f"(hub {lay.hub})"
+        )
 
 
 def run_credentials(options: RunOptions, run_id: str) -> RunCredentials | None:
@@ -262,13 +298,15 @@ def make_plan(
     else:
         steps = options.rounds or CLASSICAL_ROUNDS
     schedule = FaultSchedule(tuple(faults), topology, steps)
+    schedule.check_network(options.netns, options.period_ms)
+    layout = _layout(topology, options, schedule) if options.netns else None
     run_id = options.run_id or new_run_id(topology.name or "team")
     keys.check_id(run_id, "run id")
     if (Path(options.runs_dir) / run_id).exists():
         raise ValueError(
             f"run directory {Path(options.runs_dir) / run_id} exists: pick another --run-id"
         )
-    remote = topology.remote()
+    remote = topology.remote() | set(options.by_hand)
     watch = os.getpid() if parent_pid is None else parent_pid
     # the orchestrator gives up first (its own deadline), then the agents
     agent_ready_s = float(options.ready_timeout(len(topology)) + 10)
@@ -317,4 +355,22 @@ def make_plan(
         schedule=schedule,
         run_id=run_id,
         agents=MappingProxyType(agents),
+        layout=layout,
     )
+
+
+def _layout(topology: Topology, options: RunOptions, schedule: FaultSchedule) -> Layout:
+    """--netns: check that it can run here and that the team suits it; its layout."""
+    why = netns.unavailable()
+    if why is not None:
+        raise ValueError(why)
+    placed = sorted(r.id for r in topology.robots if r.endpoint is not None)
+    if placed:
+        raise ValueError(
+            f"robot(s) {placed} have an 'endpoint': under --netns the orchestrator gives every "
+            "robot its addresses (use --by-hand for robots you start yourself)"
+        )
+    unknown = sorted(set(options.by_hand) - set(topology.ids))
+    if unknown:
+        raise ValueError(f"--by-hand: robot(s) {unknown} are not in topology {topology.name!r}")
+    return Layout.plan(topology.ids, topology.links, relayed=schedule.relayed())

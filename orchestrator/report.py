@@ -55,6 +55,8 @@ class LogStats:
     round_ms: list[float] = field(default_factory=list)
     faults: list[dict[str, Any]] = field(default_factory=list)
     injected: list[tuple[str, int]] = field(default_factory=list)  # (sender, round) dropped
+    #: (sender, round, end of the round (Unix s), its duration (s)) of every state not heard
+    unheard: list[tuple[str, int, float, float]] = field(default_factory=list)
     estimates: dict[int, float] = field(default_factory=dict)  # round -> the round's estimate
     final: dict[str, Any] | None = None
     last_time: float | None = None
@@ -75,7 +77,12 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
         elif kind in ("round", "agree"):
             s.rounds_completed = max(s.rounds_completed, int(rec.get("round", -1)) + 1)
             late = set(rec.get("late") or [])
-            s.missing += len(set(rec.get("missing") or []) | late)
+            unheard = set(rec.get("missing") or []) | late
+            s.missing += len(unheard)
+            end, ms = rec.get("time"), rec.get("duration_ms")
+            if unheard and isinstance(end, (int, float)) and isinstance(ms, (int, float)):
+                rnd = int(rec.get("round", -1))
+                s.unheard += [(str(n), rnd, float(end), ms / 1e3) for n in sorted(unheard)]
             s.late += len(late)
             for d in rec.get("dead") or []:
                 if d not in s.dead:
@@ -242,6 +249,23 @@ def format_report(summary: Mapping[str, Any]) -> str:
         )
     elif "security" in summary:
         lines.append("security: none (--insecure: plain tcp, no authentication)")
+    net = summary.get("network")
+    if net:
+        kinds = [link["kind"] for link in net["links"]]
+        relayed = kinds.count("tap+relay")
+        lines.append(
+            f"network: one namespace per robot ({len(net['robots'])}), {len(kinds)} "
+            f"point-to-point link(s)"
+            + (f" ({relayed} through the relay)" if relayed else "")
+            + (f", made in {net['setup_s']:.2f} s" if net.get("setup_s") is not None else "")
+            + (
+                "; every namespace removed at the end"
+                if not net.get("left")
+                else f"; NOT removed: {', '.join(net['left'])} (orchestrator cleanup)"
+            )
+        )
+        for err in net.get("errors") or []:
+            lines.append(f"network error: {err}")
     rows = summary.get("by_round") or {}
     if len(rows.get("round") or []) > 1:  # an estimate every round: show its convergence
         pairs = list(zip(rows["round"], rows["mae"], strict=True))
@@ -273,7 +297,8 @@ def _s(x: float | None) -> str:
 
 
 def _fired(e: Mapping[str, Any]) -> str:
-    many = "," in str(e.get("robot", ""))  # a drop fault's receiving robots: not listed here
+    # a drop fault's receiving robots are not listed here; a network fault has no robot
+    many = "," in str(e.get("robot", "")) or "robot" not in e
     where = [e["event"]] if many else [f"robot {e['robot']}", e["event"]]
     if e.get("round") is not None:
         where.append(f"round {e['round']}")

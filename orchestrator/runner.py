@@ -12,20 +12,23 @@ Every wait has a deadline. Ctrl-C (KeyboardInterrupt) inside a wait stops the te
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from agent import wire
 from agent.security import router_acl
-from orchestrator import credentials, report
+from orchestrator import credentials, netns, report
 from orchestrator.assemble import ProcessRecord, RunRecord, build_summary
 from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
-from orchestrator.inject import Injector
+from orchestrator.inject import Injector, NetInjector
+from orchestrator.netns import Network
 from orchestrator.options import AGENT_COMMAND
 from orchestrator.plan import Plan
 from orchestrator.plot import draw
@@ -50,6 +53,20 @@ class TeamRun:
         self.dir = RunDir.create(plan.options.runs_dir, plan.run_id)
         self.sup = Supervisor(die_with_parent=plan.options.die_with_parent)
         self.injector = Injector(plan.schedule, self.sup.children)
+        self.network: Network | None = None
+        self.network_s: float | None = None
+        self.network_removed: list[str] = []
+        self.net_injector: NetInjector | None = None
+        if plan.layout is not None:
+            self.network = Network(
+                plan.layout,
+                plan.run_id,
+                seed=plan.options.seed or 0,
+                relay_output=self.dir.root / "relay.out",
+            )
+            self.net_injector = NetInjector(
+                plan.schedule, self.network, plan.options.period_ms / 1000.0
+            )
         self.control: Control | None = None
         self.progress = Progress(plan.options.progress)
         self.endpoints: dict[str, str] = {}
@@ -73,12 +90,15 @@ class TeamRun:
     # -- life cycle -----------------------------------------------------------------------
     def launch(self) -> None:
         """Open the router, then spawn one agent per local robot."""
+        if self.network is not None:
+            self._make_network(self.network)
         with PortPool() as pool:
             if self.options.router is not None:
                 self.router_endpoint = self.plan.endpoint(self.options.router)
             else:
                 port = pool.reserve()
-                self.router_endpoint = self.plan.endpoint(f"127.0.0.1:{port}")
+                host = "127.0.0.1" if self.plan.layout is None else self.plan.layout.router_addr
+                self.router_endpoint = self.plan.endpoint(f"{host}:{port}")
                 pool.release(port)
             tls, acl = self._make_credentials()
             self.control = Control(
@@ -93,7 +113,7 @@ class TeamRun:
             for r in self.topology.robots:
                 if r.endpoint is not None:
                     self.endpoints[r.id] = r.endpoint
-                else:
+                elif self.plan.layout is None:
                     ports[r.id] = pool.reserve()
                     self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
             fork = self.forks
@@ -101,7 +121,7 @@ class TeamRun:
             if fork:
                 zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self._env())
             n_cmd = len(self.options.agent_command)
-            forked: list[tuple[str, Sequence[str], list[str], Path]] = []
+            forked: list[tuple[str, Sequence[str], list[str], Path, str | None]] = []
             for r in self.topology.robots:
                 self.commands[r.id] = argv = self.agent_argv(r.id)
                 if r.id in self.remote:
@@ -112,10 +132,12 @@ class TeamRun:
                 if zygote is None:
                     self.sup.spawn(r.id, argv, out, env=self._env())
                     continue
-                flags = argv[n_cmd:]
+                prefix = len(self.plan.exec_prefix(r.id))
+                flags = argv[prefix + n_cmd :]
                 if "--parent-pid" in flags:  # a forked robot's parent is the zygote
                     flags[flags.index("--parent-pid") + 1] = str(zygote)
-                forked.append((r.id, argv, flags, out))
+                netns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
+                forked.append((r.id, argv, flags, out, netns))
             self.sup.spawn_forked(forked)
         self.t_spawned = time.monotonic()
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
@@ -137,7 +159,14 @@ class TeamRun:
         t0 = time.monotonic()
         # a robot with an endpoint may be reached on another host: its certificate names it
         hosts = {r.id: [r.host] for r in self.topology.robots if r.host is not None}
-        credentials.make(creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s())
+        router_hosts: list[str] = []
+        lay = self.plan.layout
+        if lay is not None:  # --netns: every address of every robot, and the router's
+            hosts = {rid: lay.hosts(rid) for rid in self.topology.ids}
+            router_hosts = [lay.router_addr]
+        credentials.make(
+            creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s(), router_hosts
+        )
         self.credentials_s = time.monotonic() - t0
         self.progress.milestone(
             f"credentials for {len(self.topology)} robots in {self.credentials_s:.2f} s"
@@ -146,9 +175,23 @@ class TeamRun:
         tls = (str(creds.ca), str(o.cert), str(o.key))
         return tls, router_acl(self.run_id, self.topology.ids)
 
+    def _make_network(self, net: Network) -> None:
+        """--netns: sweep what dead runs left, then make this run's network (timed)."""
+        t0 = time.monotonic()
+        swept = netns.sweep()
+        if swept:
+            self.progress.milestone(f"removed {len(swept)} namespace(s) dead runs left")
+        self.dir.write_json(self.dir.root / "network.json", net.layout.to_dict())
+        net.create()
+        self.network_s = time.monotonic() - t0
+        self.progress.milestone(
+            f"network: {len(net.layout.ids)} namespaces, {len(net.layout.links)} links in "
+            f"{self.network_s:.2f} s"
+        )
+
     def agent_argv(self, rid: str) -> list[str]:
         """The command line of robot ``rid`` (the plan writes it)."""
-        return self.plan.agent_argv(
+        return self.plan.command(
             rid,
             endpoints=self.endpoints,
             router=self.router_endpoint,
@@ -202,7 +245,10 @@ class TeamRun:
             raise
 
     def start(self) -> None:
-        """Declare the start token; the faults' clock starts now."""
+        """Declare the start token; the faults' clock starts now (network faults due at
+        the start act just before it)."""
+        if self.net_injector is not None:
+            self.net_injector.due(0.0)
         self._ctl().start()
         self.t_start, self.start_epoch = time.monotonic(), time.time()
         self.injector.start(self.t_start)
@@ -220,6 +266,11 @@ class TeamRun:
                 alive, _, progress, results = ctl.snapshot()
                 self.injector.finished = set(results)
                 wake = self.injector.tick()
+                if self.net_injector is not None:
+                    self.net_injector.due(time.monotonic() - self.t_start)
+                    nxt = self.net_injector.next_due()
+                    if nxt is not None:
+                        wake = min(wake or math.inf, self.t_start + nxt)
                 running = {c.name for c in self.sup.children.values() if c.running}
                 waiting_remote = {r for r in self.remote if r not in results and r in alive}
                 now = time.monotonic()
@@ -275,6 +326,8 @@ class TeamRun:
             return self.summary
         with signals_handled_by(signal.SIG_IGN):  # the escalation is bounded
             self.injector.close()
+            if self.net_injector is not None and self.t_start is not None:
+                self.net_injector.close(time.monotonic() - self.t_start)
             stopped = self.stop()
             ready_seen: set[str] = set()
             results: dict[str, wire.Result] = {}
@@ -282,6 +335,8 @@ class TeamRun:
                 ready_seen = self.control.seen_ready()
                 results = self.control.snapshot()[3]
                 self.control.close()
+            if self.network is not None:  # after the robots: nothing runs in it now
+                self.network_removed = self.network.destroy()
             creds = self.plan.credentials
             if creds is not None and not self.options.keep_credentials:
                 self.keys_removed = credentials.remove_keys(creds)
@@ -320,7 +375,9 @@ class TeamRun:
             results=results,
             ready_seen=ready_seen,
             rss_max=dict(self.rss_max),
-            fired=list(self.injector.fired),
+            fired=list(self.injector.fired)
+            + ([] if self.net_injector is None else list(self.net_injector.fired)),
+            network=self._network_record(),
             leftover=self.sup.leftover(),
             interrupted=self.interrupted,
             timed_out=self.timed_out,
@@ -334,6 +391,19 @@ class TeamRun:
             credentials_s=self.credentials_s,
             keys_removed=self.keys_removed,
         )
+
+    def _network_record(self) -> dict[str, Any] | None:
+        """--netns: the layout, its cost, the relay's counters, what failed (or None)."""
+        if self.network is None:
+            return None
+        return {
+            **self.network.layout.to_dict(),
+            "setup_s": self.network_s,
+            "relay": self.network.relay_stats or None,
+            "removed": len(self.network_removed),
+            "left": sorted(set(self.network.layout.all_namespaces()) & set(netns.namespaces())),
+            "errors": [] if self.net_injector is None else list(self.net_injector.errors),
+        }
 
     def _sample_rss(self) -> None:
         now = time.monotonic()

@@ -177,12 +177,13 @@ class Supervisor:
         return child
 
     def spawn_forked(
-        self, robots: Sequence[tuple[str, Sequence[str], list[str], Path]]
+        self, robots: Sequence[tuple[str, Sequence[str], list[str], Path, str | None]]
     ) -> list[Child]:
-        """Fork children ``(name, argv, flags, output)`` from the zygote (started on first
-        use), each running the agent with ``flags``; ``argv`` is the command it stands for
-        (recorded, as for `spawn`). All requests go out first, then the pids are collected:
-        the zygote forks while the first robots start."""
+        """Fork children ``(name, argv, flags, output, netns)`` from the zygote (started on
+        first use), each running the agent with ``flags`` (in network namespace ``netns``
+        if not None); ``argv`` is the command it stands for (recorded, as for `spawn`). All
+        requests go out first, then the pids are collected: the zygote forks while the
+        first robots start."""
         from orchestrator.zygote import Zygote
 
         for name, *_ in robots:
@@ -195,10 +196,10 @@ class Supervisor:
         assert isinstance(self.zygote, Zygote)
         out = []
         with _signals_deferred():
-            for name, _, flags, output in robots:
+            for name, _, flags, output, netns in robots:
                 output.parent.mkdir(parents=True, exist_ok=True)
-                self.zygote.request(name, flags, str(output))
-            for name, argv, _, _ in robots:
+                self.zygote.request(name, flags, str(output), netns)
+            for name, argv, *_ in robots:
                 proc = self.zygote.wait_for(name)
                 child = Child(name, list(argv), proc, time.monotonic(), proc_start_ticks(proc.pid))
                 with self._lock:

@@ -4,7 +4,8 @@
 
 The zygote imports what an agent imports (numpy, msgpack, zenoh, agent.runtime) and opens
 no Zenoh session (a session opened before a fork is dead in the child). It reads one JSON
-request per line on stdin, ``{"id": ROBOT, "argv": [agent flags...], "out": PATH}``, forks,
+request per line on stdin, ``{"id": ROBOT, "argv": [agent flags...], "out": PATH,
+"netns": NAME or null}``, forks,
 and answers on stdout ``{"event": "spawned", "id": ROBOT, "pid": PID}``; when a child ends it
 reaps it and answers ``{"event": "exit", "id": ROBOT, "pid": PID, "returncode": RC}`` (RC as
 subprocess gives it: the exit status, or minus the signal). The child:
@@ -13,9 +14,11 @@ subprocess gives it: the exit status, or minus the signal). The child:
 2. sets its parent-death signal to SIGKILL (``prctl(PR_SET_PDEATHSIG)``) and then checks
    that its parent is still this zygote (if the zygote died in between, it exits at once:
    no race);
-3. points stdin at /dev/null and stdout and stderr at ``out``, and closes every other
+3. under --netns, enters its robot's network namespace (``setns``: every socket and
+   thread of its session is then in that namespace, as with ``ip netns exec``);
+4. points stdin at /dev/null and stdout and stderr at ``out``, and closes every other
    descriptor (the zygote's pipes);
-4. runs exactly the agent's entry point, ``agent.__main__.main(argv)``, and exits with its
+5. runs exactly the agent's entry point, ``agent.__main__.main(argv)``, and exits with its
    status.
 
 The zygote itself is started with a parent-death signal too (setpriv, like every agent of
@@ -37,7 +40,7 @@ from typing import Any
 PR_SET_PDEATHSIG = 1
 
 
-def _child(argv: list[str], out: str, zygote: int) -> None:
+def _child(argv: list[str], out: str, zygote: int, netns: str | None) -> None:
     """In the forked child: never returns."""
     code = 1
     try:
@@ -46,6 +49,10 @@ def _child(argv: list[str], out: str, zygote: int) -> None:
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
         if os.getppid() != zygote:  # the zygote died before the death signal was armed
             os._exit(1)
+        if netns is not None:
+            from orchestrator.nsenter import enter
+
+            enter(netns)
         # as in a fresh interpreter: SIGCHLD default, SIGPIPE ignored (Python's own start-up)
         signal.signal(signal.SIGCHLD, signal.SIG_DFL)
         signal.signal(signal.SIGPIPE, signal.SIG_IGN)
@@ -102,7 +109,7 @@ def serve() -> int:
                 req = json.loads(line)
                 pid = os.fork()
                 if pid == 0:
-                    _child(list(req["argv"]), str(req["out"]), me)
+                    _child(list(req["argv"]), str(req["out"]), me, req.get("netns"))
                 names[pid] = req["id"]
                 _send({"event": "spawned", "id": req["id"], "pid": pid})
         while names:
@@ -199,10 +206,11 @@ class Zygote:
     def alive(self) -> bool:
         return self.popen.poll() is None
 
-    def request(self, name: str, argv: list[str], output: str) -> None:
-        """Ask for robot ``name`` (the agent with flags ``argv``); `wait_for` gives it."""
+    def request(self, name: str, argv: list[str], output: str, netns: str | None = None) -> None:
+        """Ask for robot ``name`` (the agent with flags ``argv``, in network namespace
+        ``netns`` if given); `wait_for` gives it."""
         assert self.popen.stdin is not None
-        request = {"id": name, "argv": argv, "out": str(output)}
+        request = {"id": name, "argv": argv, "out": str(output), "netns": netns}
         self.popen.stdin.write((json.dumps(request) + "\n").encode())
         self.popen.stdin.flush()
 

@@ -1,0 +1,364 @@
+"""--netns (issue 14): one network namespace per robot, link faults made by the network.
+
+The layout, the fault vocabulary and the network injector are tested everywhere; the runs
+need root and ``ip netns`` and are skipped with the reason where those are missing. Every
+run must leave no namespace, no link and no marker behind (`assert_clean`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+from conftest import REPO, WAIT_S
+
+from orchestrator import netns
+from orchestrator.faults import FaultError, parse_flag
+from orchestrator.generate import random_geometric, ring
+from orchestrator.inject import FaultSchedule, NetInjector
+from orchestrator.netns import Layout
+from orchestrator.testing import TeamFactory, poll_for
+
+WHY = netns.unavailable()
+needs_netns = pytest.mark.skipif(WHY is not None, reason=f"no network namespaces here: {WHY}")
+
+
+def our_namespaces(tag: str | None = None) -> list[str]:
+    return [n for n in netns.namespaces() if n.startswith(f"gl2-{tag or ''}")]
+
+
+def assert_clean(tag: str) -> None:
+    """Nothing of the run with layout tag ``tag`` is left: namespaces, links, marker."""
+    assert our_namespaces(tag) == []
+    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
+    assert f"gl2{tag}" not in links
+    assert not (netns.MARKERS / f"{tag}.json").exists()
+
+
+# -- everywhere: layout, faults, injector -------------------------------------------------------
+
+
+def test_layout_gives_each_link_its_own_addresses_and_short_device_names() -> None:
+    topo = random_geometric(30, 0.35, seed=2)
+    lay = Layout.plan(topo.ids, topo.links, relayed=[topo.links[0]], tag="abc123", hub_octet=211)
+    seen: set[str] = set()
+    for a, b in topo.links:
+        ab, ba = lay.addr(a, b), lay.addr(b, a)
+        assert ab != ba and not {ab, ba} & seen
+        seen |= {ab, ba}
+        assert lay.dial(a, b) == f"{ba}:{netns.LISTEN_PORT}"  # a reaches b at b's end
+        assert f"{ab}:{netns.LISTEN_PORT}" in lay.listen(a)
+    for rid in topo.ids:
+        assert len(lay.listen(rid)) == len(topo.neighbors(rid))
+        assert lay.hub_addr(rid).startswith("10.211.") and lay.hub_addr(rid) != lay.router_addr
+        assert lay.hub_addr(rid) in lay.hosts(rid)
+    assert len({lay.hub_addr(r) for r in topo.ids}) == len(topo)
+    assert len(lay.host_dev) <= 15 and all(len(lay.dev(a, b)) <= 15 for a, b in topo.links)
+    batch = lay.root_batch()
+    a, b = topo.links[0]
+    assert f"netns {lay.ns(a)}" in batch and f"name {lay.dev(a, b)} netns {lay.ns(a)}" not in batch
+    a, b = topo.links[1]
+    assert f"name {lay.dev(a, b)} netns {lay.ns(a)} type veth" in batch  # a veth link
+    assert lay.to_dict()["links"][0]["kind"] == "tap+relay"
+
+
+def test_link_faults_need_netns_and_rounds_need_a_period() -> None:
+    topo = ring(6)
+    schedule = FaultSchedule((parse_flag("link-down", "link=0:1,from=1,until=3"),), topo, 4)
+    with pytest.raises(FaultError, match="needs --netns"):
+        schedule.check_network(False, 100.0)
+    with pytest.raises(FaultError, match="needs --period-ms"):
+        schedule.check_network(True, 0.0)
+    schedule.check_network(True, 100.0)
+    timed = FaultSchedule((parse_flag("link-loss", "link=*,p=5%,from_s=1"),), topo, 4)
+    timed.check_network(True, 0.0)  # seconds need no period
+    assert timed.relayed() == set(topo.links)
+    with pytest.raises(FaultError, match="no link 0-3"):
+        FaultSchedule((parse_flag("link-rate", "link=0:3,rate=1mbit"),), topo, 4)
+    with pytest.raises(FaultError, match="two link-rate"):
+        FaultSchedule(
+            (
+                parse_flag("link-rate", "link=0:1,rate=1mbit"),
+                parse_flag("link-rate", "link=*,rate=2mbit"),
+            ),
+            topo,
+            4,
+        )
+
+
+class FakeNet:
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def set_link(self, a: str, b: str, up: bool) -> None:
+        self.calls.append(("link", a, b, up))
+
+    def set_rate(self, a: str, b: str, rate: str | None) -> None:
+        self.calls.append(("rate", a, b, rate))
+
+    def impair(self, a: str, b: str, delay: float, jitter: float, loss: float) -> None:
+        self.calls.append(("impair", a, b, delay, jitter, round(loss, 12)))
+
+
+def test_the_network_injector_acts_half_a_period_before_the_round_and_composes_faults() -> None:
+    topo = ring(4)
+    faults = (
+        parse_flag("link-down", "link=0:1,from=2,until=4"),
+        parse_flag("partition", "groups=0:3,by=network,from=3,until=5"),
+        parse_flag("link-loss", "link=*,p=50%,from_s=0.1,until_s=0.3"),
+        parse_flag("link-delay", "link=1:2,ms=20,jitter=2"),
+    )
+    schedule = FaultSchedule(faults, topo, 8)
+    net = FakeNet()
+    inj = NetInjector(schedule, net, period_s=0.2)
+    inj.due(0.0)  # the delay: whole run, acts before the start signal
+    assert net.calls == [("impair", "1", "2", 20.0, 2.0, 0.0)]
+    net.calls.clear()
+    inj.due(0.29)  # loss on at 0.1 on every link (link 1-2 keeps its delay)
+    assert ("impair", "1", "2", 20.0, 2.0, 0.5) in net.calls
+    assert ("impair", "0", "1", 0.0, 0.0, 0.5) in net.calls
+    net.calls.clear()
+    inj.due(0.31)  # loss off at 0.3 = 1.5 periods: link 0-1 down for round 2 at the same time
+    assert ("link", "0", "1", False) in net.calls and (
+        "impair",
+        "1",
+        "2",
+        20.0,
+        2.0,
+        0.0,
+    ) in net.calls
+    net.calls.clear()
+    inj.due(0.51)  # partition from round 3 at 2.5 periods: links 0-1 (already down) and 2-3
+    assert net.calls == [("link", "2", "3", False)]
+    net.calls.clear()
+    inj.due(0.71)  # link-down ends (until 4: 3.5 periods); 0-1 stays down: the partition holds it
+    assert net.calls == []
+    inj.due(0.91)  # the partition ends: both links up
+    assert sorted(net.calls) == [("link", "0", "1", True), ("link", "2", "3", True)]
+    assert inj.next_due() is None
+    events = [(e["fault"], e["event"]) for e in inj.fired]
+    assert events[0] == (3, "1 link(s) impaired") and (1, "undone") in events
+
+
+def test_netns_without_root_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPatch) -> None:
+    from orchestrator.__main__ import main
+
+    monkeypatch.setattr(os, "geteuid", lambda: 1000)
+    assert netns.unavailable() == (
+        "--netns needs root (it creates network namespaces and links): run as root"
+    )
+    assert main(["run", str(REPO / "topologies/ring10.json"), "--netns", "--dry-run"]) == 2
+    assert main(["cleanup"]) == 2
+
+
+# -- root: real namespaces --------------------------------------------------------------------
+
+
+@needs_netns
+def test_a_netns_team_gives_the_loopback_estimates_and_leaves_nothing(team: TeamFactory) -> None:
+    topo = random_geometric(8, 0.55, seed=4)
+    loop = team(topo, picture=False, seed=2, agree_rounds=20).run()
+    ns = team(topo, picture=False, seed=2, agree_rounds=20, netns=True).run()
+    exe = team(topo, picture=False, seed=2, agree_rounds=20, netns=True, spawn="exec").run()
+    assert loop.ok and ns.ok and exe.ok
+    for s in (ns, exe):
+        for rid in topo.ids:
+            assert abs(s.robots[rid]["estimate"] - loop.robots[rid]["estimate"]) <= 1e-12
+            assert abs(s.robots[rid]["agreed"] - loop.robots[rid]["agreed"]) <= 1e-12
+        net = s["network"]
+        assert len(net["robots"]) == 8 and len(net["links"]) == len(topo.links)
+        assert net["removed"] == 9 and net["left"] == []
+        assert_clean(net["tag"])
+
+
+@needs_netns
+def test_a_link_taken_down_by_round_is_not_heard_in_exactly_those_rounds(
+    team: TeamFactory,
+) -> None:
+    topo = ring(6)
+    s = (
+        team(topo, picture=False, netns=True, period_ms=300, round_timeout_ms=150)
+        .add(parse_flag("link-down", "link=0:1,from=1,until=3"))
+        .run()
+    )
+    assert s.status == "ok"
+    for rid, other in (("0", "1"), ("1", "0")):
+        records = [
+            json.loads(line)
+            for line in Path(s.robots[rid]["log"]).read_text().splitlines()
+            if '"type":"round"' in line
+        ]
+        missing = {r["round"] for r in records if other in r["missing"]}
+        heard = {r["round"] for r in records if other in r["heard"]}
+        assert {1, 2} <= missing and 0 in heard, (rid, missing, heard)
+    others = [
+        r["round"]
+        for rid in ("2", "3", "4")
+        for line in Path(s.robots[rid]["log"]).read_text().splitlines()
+        if '"type":"round"' in line
+        for r in [json.loads(line)]
+        if r["missing"]
+    ]
+    assert others == []  # links not taken down lost nothing
+    credit = [e for e in s["faults"][0]["fired"] if "unheard" in e][0]
+    assert credit["unheard"] >= 4
+    assert [e["event"] for e in s["faults"][0]["fired"] if "time_s" in e][:2] == [
+        "1 link(s) down",
+        "undone",
+    ]
+    assert_clean(s["network"]["tag"])
+
+
+@needs_netns
+def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_lossy_one(
+    team: TeamFactory,
+) -> None:
+    topo = ring(6)
+    clean = team(topo, picture=False, period_ms=200, round_timeout_ms=150, seed=1).run()
+    s = (
+        team(topo, picture=False, netns=True, period_ms=200, round_timeout_ms=150, seed=1)
+        .add(parse_flag("link-delay", "link=2:3,ms=10,jitter=2"))
+        .add(parse_flag("link-loss", "link=4:5,p=20%"))
+        .run()
+    )
+    assert clean.ok and s.ok
+    relay = s["network"]["relay"]
+    kinds = {tuple(x["ends"]): x["kind"] for x in s["network"]["links"]}
+    assert kinds[("2", "3")] == kinds[("4", "5")] == "tap+relay"
+    assert kinds[("0", "1")] == "veth"
+    lossy = [e for e in s["faults"][1]["fired"] if "relay_lost" in e][0]
+    assert lossy["relay_lost"] > 0 and lossy["relay_frames"] > lossy["relay_lost"]
+    delayed = [e for e in s["faults"][0]["fired"] if "relay_frames" in e][0]
+    assert delayed["relay_lost"] == 0
+    assert sum(d["delayed"] for link in relay.values() for d in link.values()) > 0
+    for rid in ("0", "1", "2", "3"):  # away from the lossy link: nothing late, same numbers
+        # robots 0-3 hear 4/5 only through 3-4 and 0-5, which are clean veths
+        assert s.robots[rid]["missing"] == 0, rid
+    if all(s.robots[r]["missing"] == 0 for r in topo.ids):  # TCP hid every loss in time
+        for rid in topo.ids:
+            assert abs(s.robots[rid]["estimate"] - clean.robots[rid]["estimate"]) <= 1e-12
+    assert_clean(s["network"]["tag"])
+
+
+def _cli(runs: Path, run_id: str, *extra: str) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "orchestrator", "run", str(REPO / "topologies/ring10.json")]
+    argv += ["--weights", str(REPO / "weights/local-T4.l2w"), "--runs-dir", str(runs)]
+    argv += ["--run-id", run_id, "--no-picture", "--no-progress", "--netns", *extra]
+    return subprocess.Popen(
+        argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+
+
+def _tag(runs: Path, run_id: str) -> str:
+    path = runs / run_id / "network.json"
+    poll_for(path.exists, WAIT_S, what="network.json")
+    return str(json.loads(path.read_text())["tag"])
+
+
+@needs_netns
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_every_exit_path_removes_the_network(tmp_path: Path, sig: signal.Signals) -> None:
+    run_id = f"netns-{sig.name}-{os.getpid()}"
+    proc = _cli(tmp_path, run_id, "--period-ms", "10000")
+    try:
+        tag = _tag(tmp_path, run_id)
+        poll_for(lambda: (tmp_path / run_id / "robots").is_dir(), WAIT_S, what="robots")
+        poll_for(
+            lambda: (
+                all(
+                    '"type":"go"' in p.read_text()
+                    for p in (tmp_path / run_id / "robots").glob("*.jsonl")
+                )
+                and len(list((tmp_path / run_id / "robots").glob("*.jsonl"))) == 10
+            ),
+            WAIT_S,
+            what="the rounds to start",
+        )
+        assert len(our_namespaces(tag)) == 11
+        proc.send_signal(sig)
+        proc.communicate(timeout=WAIT_S)
+        if sig == signal.SIGKILL:  # nothing could clean up: the sweep does
+            assert len(our_namespaces(tag)) == 11
+            poll_for(lambda: not netns._owner_alive(tag), WAIT_S, what="the owner to be gone")
+            done = subprocess.run(
+                [sys.executable, "-m", "orchestrator", "cleanup"],
+                cwd=REPO,
+                capture_output=True,
+                text=True,
+                timeout=WAIT_S,
+            )
+            assert done.returncode == 0 and "removed 11 namespace(s)" in done.stdout
+        else:
+            assert proc.returncode == 130
+            summary = json.loads((tmp_path / run_id / "summary.json").read_text())
+            assert summary["status"] == "interrupted" and summary["network"]["left"] == []
+        assert_clean(tag)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=WAIT_S)
+        netns.sweep()
+
+
+@needs_netns
+def test_a_crash_inside_the_run_still_removes_the_network(team: TeamFactory) -> None:
+    t = team(ring(4), picture=False, netns=True)
+    run = t.start()
+    tag = run.plan.layout.tag
+    assert len(our_namespaces(tag)) == 5
+    with pytest.raises(RuntimeError, match="boom"), run:
+        raise RuntimeError("boom")
+    assert_clean(tag)
+
+
+@needs_netns
+def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates(
+    tmp_path: Path,
+) -> None:
+    period = ["--period-ms", "100", "--seed", "5", "--agree-rounds", "10"]
+    local = _cli(tmp_path, "local", *period, "--json")
+    out, err = local.communicate(timeout=WAIT_S)
+    assert local.returncode == 0, err
+    want = json.loads(out)["robots"]
+    hand = ["5", "6", "7", "8", "9"]
+    proc = _cli(tmp_path, "byhand", *period, "--json", "--by-hand", ",".join(hand))
+    started: list[subprocess.Popen] = []
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stderr.readline, "")))
+    reader.start()
+    try:
+        prefix = "start robot "
+        poll_for(
+            lambda: sum(line.startswith(prefix) for line in lines) == len(hand),
+            WAIT_S,
+            what="the by-hand commands",
+        )
+        for line in lines:
+            if line.startswith(prefix):
+                cmd = shlex.split(line.split(": ", 1)[1])
+                assert cmd[:3] == ["ip", "netns", "exec"]  # its own namespace
+                assert not any(a.startswith(("tls/127.", "tcp/127.")) for a in cmd)
+                started.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL))
+        out, _ = proc.communicate(timeout=WAIT_S)
+        assert proc.returncode == 0
+        got = json.loads(out)
+        for rid, r in want.items():
+            assert abs(got["robots"][rid]["estimate"] - r["estimate"]) <= 1e-12, rid
+            assert abs(got["robots"][rid]["agreed"] - r["agreed"]) <= 1e-12, rid
+        for p in started:
+            assert p.wait(timeout=WAIT_S) == 0
+        assert_clean(got["network"]["tag"])
+    finally:
+        for p in [proc, *started]:
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=WAIT_S)
+        reader.join(timeout=WAIT_S)
+        netns.sweep()
