@@ -25,9 +25,11 @@ robot's state needs no locks. Phases (docs/protocol.md):
    timeout), so that my last state is never lost in my session's close;
 6. put the result, write the final record, close the session (bounded: see `Robot._close`).
 
-A neighbour whose alive token disappears once the rounds have begun is dead for the rest of the
-run: it is not waited for and its later states are dropped (``dead``). One that is alive but
-not heard by the deadline contributes a zero message for that round and is logged as ``late``.
+A neighbour whose alive token disappears once the rounds have begun is dead: it is not waited
+for and its states are dropped (``dead``) until its token comes back (``revived``: a link that
+was down, or so lossy that zenoh's lease expired on it, or a stall longer than the lease; a
+killed robot never comes back). One that is alive but not heard by the deadline contributes a
+zero message for that round and is logged as ``late``.
 """
 
 from __future__ import annotations
@@ -280,10 +282,13 @@ class Robot:
         if what == keys.START:
             self.started = self.started or bool(data)
         elif robot in self.neighbors and what in ("alive", "ready", "done"):
-            if robot in self.inbox.dead:
-                return  # dead once the rounds began: dead for the rest of the run
             members = {"alive": self.alive, "ready": self.ready, "done": self.done}[what]
             if data:
+                if what == "alive" and robot in self.inbox.dead:
+                    # its token is back: it was cut off (a link down or lossy longer than
+                    # the lease, a stall), not killed; its states count again from now on
+                    self.inbox.revive(robot)
+                    self.log.write({"type": "revived", "robot": robot, "round": self.inbox.round})
                 members.add(robot)
             else:
                 members.discard(robot)

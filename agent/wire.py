@@ -460,6 +460,11 @@ class Inbox:
         """From now on drop ``sender``'s states (those already buffered stay: sent before)."""
         self.dead.add(sender)
 
+    def revive(self, sender: str) -> None:
+        """``sender``'s token is back: accept its states again (rounds already past stay
+        stale)."""
+        self.dead.discard(sender)
+
     def advance(self, round_: int) -> None:
         """Move to ``round_``: older states are forgotten and later arrivals are stale."""
         self.round = round_

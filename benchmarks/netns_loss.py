@@ -7,8 +7,9 @@ packet with probability p and holds each for d ms; the robots' TCP (TLS, zenoh) 
 what is lost. For each condition, one run with the default round timeout (2,000 ms) and no
 period: team MAE of the local estimates and of the agreed estimate, rounds completed,
 states missing and late, run time, and the longest round wait it had (the longest round
-among the robots: the round timeout below which it would have lost states). Then the lease
-(zenoh's link lease, 1,000 ms by default) at the heavy losses, to see whether it matters.
+among the robots: the round timeout below which it would have lost states). The lease is
+the default of a run with network faults (4,000 ms, orchestrator/plan.py, chosen from this
+benchmark); then the heavy losses again with 1,000 ms, the default of every other run.
 """
 
 from __future__ import annotations
@@ -92,8 +93,8 @@ def main(argv: list[str] | None = None) -> int:
         runs = Path(tmp)
         plan: list[tuple[float, float, dict[str, Any]]] = [(p, 0.0, {}) for p in LOSSES]
         plan += [(0.0, d, {}) for d in DELAYS]
-        if not args.no_lease:
-            plan += [(p, 0.0, {"lease_ms": 4000}) for p in (0.10, 0.20, 0.30)]
+        if not args.no_lease:  # the lease a team without network faults gets
+            plan += [(p, 0.0, {"lease_ms": 1000}) for p in (0.10, 0.20, 0.30)]
         for loss, delay, extra in plan:
             row = one(args.topology, runs, loss, delay, **extra)
             rows.append(row)

@@ -40,6 +40,10 @@ from orchestrator.topology import Topology
 #: robot forked from the zygote (benchmarks/bench_team.py: 8.7 MB at 100 robots, with TLS;
 #: counted with room to spare)
 AGENT_PSS_MB = 34.0
+#: the lease of a run whose faults act in the network (--netns link faults): at 20 % packet
+#: loss a 1 s lease expired on lossy links (TCP's retransmission backoff outlasts it), zenoh
+#: closed them and 52-81 states were lost; at 4 s none was (benchmarks/netns_loss.py)
+NETWORK_FAULT_LEASE_MS = 4000
 FORKED_PSS_MB = 15.0
 
 
@@ -285,7 +289,8 @@ def make_plan(
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file). ``parent_pid`` is the process
     the agents watch (default: this one)."""
-    options = (options or RunOptions()).validate().scaled(len(topology))
+    given = (options or RunOptions()).validate()
+    options = given.scaled(len(topology))
     forks = options.spawn == "fork" and options.agent_command == AGENT_COMMAND
     check_memory(len(topology) - len(topology.remote()), FORKED_PSS_MB if forks else AGENT_PSS_MB)
     weights: Weights | None = None
@@ -299,6 +304,8 @@ def make_plan(
         steps = options.rounds or CLASSICAL_ROUNDS
     schedule = FaultSchedule(tuple(faults), topology, steps)
     schedule.check_network(options.netns, options.period_ms)
+    if schedule.net and given.lease_ms is None:  # measured: docs/netns.md, the lease
+        options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
     layout = _layout(topology, options, schedule) if options.netns else None
     run_id = options.run_id or new_run_id(topology.name or "team")
     keys.check_id(run_id, "run id")

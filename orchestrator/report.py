@@ -97,6 +97,9 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
             for pair in rec.get("injected") or []:
                 if isinstance(pair, list) and len(pair) == 2 and isinstance(pair[1], int):
                     s.injected.append((str(pair[0]), pair[1]))
+        elif kind == "revived":  # its token came back: not dead at the end
+            if rec.get("robot") in s.dead:
+                s.dead.remove(rec["robot"])
         elif kind == "fault":
             s.faults.append(dict(rec))
         elif kind == "final":

@@ -24,6 +24,8 @@ from orchestrator.faults import FaultError, parse_flag
 from orchestrator.generate import random_geometric, ring
 from orchestrator.inject import FaultSchedule, NetInjector
 from orchestrator.netns import Layout
+from orchestrator.plan import NETWORK_FAULT_LEASE_MS
+from orchestrator.team import Team
 from orchestrator.testing import TeamFactory, poll_for
 
 WHY = netns.unavailable()
@@ -362,3 +364,55 @@ def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates
                 p.wait(timeout=WAIT_S)
         reader.join(timeout=WAIT_S)
         netns.sweep()
+
+
+@needs_netns
+def test_a_link_down_longer_than_the_lease_looks_like_a_death_then_revives(
+    team: TeamFactory,
+) -> None:
+    topo = ring(6)
+    s = (
+        team(
+            topo,
+            picture=False,
+            netns=True,
+            period_ms=400,
+            round_timeout_ms=300,
+            lease_ms=1000,
+            agree_rounds=30,
+        )  # fmt: skip
+        .add(parse_flag("link-down", "link=0:1,from_s=0.3,until_s=2.5"))
+        .run()
+    )
+    assert s.status == "ok" and s["options"]["lease_ms"] == 1000
+    for rid, other in (("0", "1"), ("1", "0")):
+        records = [json.loads(x) for x in Path(s.robots[rid]["log"]).read_text().splitlines()]
+        dead = [
+            r["round"]
+            for r in records
+            if r.get("type") in ("round", "agree") and other in r["dead"]
+        ]
+        revived = [r for r in records if r.get("type") == "revived" and r["robot"] == other]
+        assert dead and revived, (rid, dead, revived)  # zenoh's lease closed the link
+        later = [
+            r["round"]
+            for r in records
+            if r.get("type") in ("round", "agree")
+            and r["round"] > revived[0]["round"]
+            and other in r["heard"]
+        ]
+        assert later, f"robot {rid} never heard {other} again"
+        assert other not in s.robots[rid]["dead_neighbors"]  # alive at the end
+    assert_clean(s["network"]["tag"])
+
+
+def test_a_network_fault_run_gets_the_measured_lease_unless_one_is_given(tmp_path: Path) -> None:
+    if WHY is not None:
+        pytest.skip(f"no network namespaces here: {WHY}")
+    t = Team(ring(4), runs_dir=tmp_path, netns=True).add(parse_flag("link-loss", "link=*,p=1%"))
+    assert t.plan().options.lease_ms == NETWORK_FAULT_LEASE_MS
+    t = Team(ring(4), runs_dir=tmp_path, netns=True)
+    assert t.plan().options.lease_ms == 1000  # no network fault: the usual default
+    t = Team(ring(4), runs_dir=tmp_path, netns=True, lease_ms=1500)
+    t.add(parse_flag("link-loss", "link=*,p=1%"))
+    assert t.plan().options.lease_ms == 1500
