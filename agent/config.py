@@ -19,6 +19,9 @@ from agent import keys
 from agent.faults import DelayRule, DropRule, FaultError, parse_delay, parse_drop
 
 MODES = ("peer", "client")
+#: zenoh reliability of the state publisher; over tcp and tls links both ride the one TCP
+#: stream, which retransmits what a lossy link loses (benchmarks/netns_loss.py: docs/netns.md)
+RELIABILITIES = ("reliable", "best_effort")
 ESTIMATORS = ("gnn", "classical")
 #: the classical estimator's default and least rounds (agent/classical.py)
 CLASSICAL_ROUNDS, CLASSICAL_MIN_ROUNDS = 200, 3
@@ -143,6 +146,10 @@ class AgentConfig:
         False, "zenoh multicast scouting (off: robots dial explicitly)", SWITCH, group="zenoh"
     )
     lease_ms: int = opt(LEASE_MS, "zenoh link lease (keep_alive 4)", INT, group="zenoh")
+    reliability: str = opt(
+        "reliable", "zenoh reliability of my states (docs/netns.md measured both)",
+        group="zenoh", choices=RELIABILITIES,
+    )  # fmt: skip
     tls_ca: str | None = opt(
         None, "the run's CA certificate (PEM): every link mutual TLS, with the per-robot ACL "
         "of agent/security.py; needs --tls-cert and --tls-key and tls/ endpoints",

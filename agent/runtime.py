@@ -231,8 +231,14 @@ class Robot:
         cfg, run = self.cfg, self.cfg.run_id
         t_join = time.monotonic()
         live = session.liveliness()
+        reliability = {"reliable": zenoh.Reliability.RELIABLE}.get(
+            cfg.reliability, zenoh.Reliability.BEST_EFFORT
+        )
         self._state_pub = session.declare_publisher(
-            keys.state(run, cfg.id), congestion_control=zenoh.CongestionControl.BLOCK, express=True
+            keys.state(run, cfg.id),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=True,
+            reliability=reliability,
         )
         self._declared += [
             session.declare_subscriber(
@@ -552,6 +558,9 @@ class Robot:
         }
         if self.algo.ball is not None:  # ball sizes |B(1)|..|B(t)| (agent/hops.py)
             record["hops"] = list(self.algo.ball.sizes)
+        if not self.going:  # ended before the rounds: whose tokens it was still waiting for
+            record["unseen"] = sorted(self.neighbors - self.alive)
+            record["not_ready"] = sorted(n for n in self.neighbors & self.alive if n not in self.ready)
         if error is not None:
             record["error"] = error
         self.log.write(record)

@@ -53,9 +53,7 @@ def one(topology: Path, runs: Path, loss: float, delay: float, **options: Any) -
             if rec.get("type") in ("round", "agree") and not rec.get("missing"):
                 waits.append(float(rec.get("duration_ms", 0.0)))
     agreed = s["agreement"] or {}
-    lost = sum(
-        d["lost"] for link in (s["network"]["relay"] or {}).values() for d in link.values()
-    )
+    lost = sum(d["lost"] for link in (s["network"]["relay"] or {}).values() for d in link.values())
     frames = sum(
         d["frames"] for link in (s["network"]["relay"] or {}).values() for d in link.values()
     )
@@ -63,6 +61,9 @@ def one(topology: Path, runs: Path, loss: float, delay: float, **options: Any) -
         "loss": loss,
         "delay_ms": delay,
         "lease_ms": s["options"]["lease_ms"],
+        "reliability": "best_effort"
+        if "best_effort" in options.get("agent_args", ())
+        else "reliable",
         "status": s["status"],
         "mae": s["mae"],
         "agreed_mae": agreed.get("mae"),
@@ -95,11 +96,14 @@ def main(argv: list[str] | None = None) -> int:
         plan += [(0.0, d, {}) for d in DELAYS]
         if not args.no_lease:  # the lease a team without network faults gets
             plan += [(p, 0.0, {"lease_ms": 1000}) for p in (0.10, 0.20, 0.30)]
+        best_effort = {"agent_args": ("--reliability", "best_effort")}
+        plan += [(p, 0.0, best_effort) for p in (0.10, 0.20)]
         for loss, delay, extra in plan:
             row = one(args.topology, runs, loss, delay, **extra)
             rows.append(row)
             print(
-                f"loss {loss:>4.0%} delay {delay:>5g} ms lease {row['lease_ms']:>5} ms: "
+                f"loss {loss:>4.0%} delay {delay:>5g} ms lease {row['lease_ms']:>5} ms "
+                f"{row['reliability']}: "
                 f"{row['status']}, MAE {row['mae']:.4f}, agreed MAE "
                 f"{row['agreed_mae'] if row['agreed_mae'] is None else round(row['agreed_mae'], 4)}"
                 f", rounds {row['rounds']}, missing {row['missing']} (late {row['late']}), "
@@ -108,13 +112,14 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     print()
-    print("| loss | delay ms | lease ms | MAE | agreed MAE | rounds | missing (late) | run s | "
-          "longest wait ms | frames lost / carried |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| loss | delay ms | lease ms | reliability | status | MAE | agreed MAE | rounds | "
+          "missing (late) | run s | longest wait ms | frames lost / carried |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         am = "-" if r["agreed_mae"] is None else f"{r['agreed_mae']:.4f}"
         print(
-            f"| {r['loss']:.0%} | {r['delay_ms']:g} | {r['lease_ms']} | {r['mae']:.4f} | {am} | "
+            f"| {r['loss']:.0%} | {r['delay_ms']:g} | {r['lease_ms']} | {r['reliability']} | "
+            f"{r['status']} | {r['mae']:.4f} | {am} | "
             f"{r['rounds']} | {r['missing']} ({r['late']}) | {r['run_s']} | {r['max_wait_ms']} | "
             f"{r['frames_lost']} / {r['frames']} |"
         )
@@ -137,10 +142,14 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     except ImportError:
         print("no matplotlib: no figure", file=sys.stderr)
         return
-    base = [r for r in rows if r["lease_ms"] == rows[0]["lease_ms"]]
+    base = [
+        r
+        for r in rows
+        if r["lease_ms"] == rows[0]["lease_ms"] and r["reliability"] == rows[0]["reliability"]
+    ]
     by_loss = [r for r in base if r["delay_ms"] == 0]
     by_delay = [r for r in base if r["loss"] == 0]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(1, 3, figsize=(14, 4))
     x = [100 * r["loss"] for r in by_loss]
     ax[0].plot(x, [r["run_s"] for r in by_loss], "o-", label="run time (s)")
     ax[0].plot(x, [r["max_wait_ms"] / 1000 for r in by_loss], "s--", label="longest round wait (s)")
@@ -150,10 +159,18 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     ax[0].legend()
     d = [r["delay_ms"] for r in by_delay]
     ax[1].plot(d, [r["run_s"] for r in by_delay], "o-", label="run time (s)")
-    ax[1].plot(d, [r["max_wait_ms"] / 1000 for r in by_delay], "s--", label="longest round wait (s)")
+    ax[1].plot(
+        d, [r["max_wait_ms"] / 1000 for r in by_delay], "s--", label="longest round wait (s)"
+    )
     ax[1].set_xlabel("delay on every link (ms)")
     ax[1].set_title("10 robots, link delay")
     ax[1].legend()
+    ax[2].plot(x, [r["mae"] for r in by_loss], "o-", label="local estimates")
+    ax[2].plot(x, [r["agreed_mae"] for r in by_loss], "s--", label="agreed estimate")
+    ax[2].set_xlabel("packet loss on every link (%)")
+    ax[2].set_ylabel("team MAE against the true lambda_2")
+    ax[2].set_title("accuracy under loss")
+    ax[2].legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     print(f"wrote {path}")

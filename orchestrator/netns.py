@@ -204,41 +204,96 @@ class Layout:
         return ["ip", "netns", "exec", self.ns(rid)]
 
     # -- the ip batches that build it -------------------------------------------------------
+    # -- link-layer addresses: fixed, so every neighbour entry can be written in advance --
+    def mac(self, rid: str, neighbour: str | None = None) -> str:
+        """The MAC of ``rid``'s device to ``neighbour`` (None: its hub0); locally
+        administered, unique on each segment (a link, or the hub)."""
+        if neighbour is None:
+            n = (1 << 32) | self._index[rid]
+        else:
+            j = self.link_index(rid, neighbour)
+            n = 2 * j + (0 if self.links[j][0] == rid else 1)
+        return "02:" + ":".join(f"{(n >> s) & 255:02x}" for s in (32, 24, 16, 8, 0))
+
+    @property
+    def router_mac(self) -> str:
+        return "02:01:ff:ff:ff:ff"
+
+    def neigh(self, rid: str, neighbour: str) -> str:
+        """The permanent neighbour entry ``rid`` holds for ``neighbour`` on their link."""
+        return (
+            f"neigh replace {self.addr(neighbour, rid)} lladdr {self.mac(neighbour, rid)} "
+            f"dev {self.dev(rid, neighbour)} nud permanent"
+        )
+
+    # -- the ip batches that build it -------------------------------------------------------
+    #
+    # Every neighbour entry is permanent and written here: the kernel's neighbour table is one
+    # for all namespaces, and its dynamic entries are capped at gc_thresh3 (1,024 by default)
+    # in all; a 100-robot team (433 links, two ends each, and the hub) overflowed it ("neighbor
+    # table overflow", connections that never open), while permanent entries are not counted.
+    # IPv6 is off on every device (addrgenmode none: no link-local address, no ND traffic).
     def root_batch(self) -> str:
         """Namespaces, the hub veths and every veth link, made from the orchestrator's
         namespace (``ip -batch``); tap links are made by the relay."""
         lines = [f"netns add {n}" for n in self.all_namespaces()]
-        lines.append(f"link add name {self.host_dev} type veth peer name host netns {self.hub}")
+        lines.append(
+            f"link add name {self.host_dev} address {self.router_mac} type veth peer name host "
+            f"netns {self.hub}"
+        )
         for rid in self.ids:
             k = self._index[rid]
             lines.append(
-                f"link add name hub0 netns {self.ns(rid)} type veth peer name r{k} netns {self.hub}"
+                f"link add name hub0 netns {self.ns(rid)} address {self.mac(rid)} type veth "
+                f"peer name r{k} netns {self.hub}"
             )
         for a, b in self.links:
             if (a, b) in self.relayed:
                 continue
             lines.append(
-                f"link add name {self.dev(a, b)} netns {self.ns(a)} type veth peer name "
-                f"{self.dev(b, a)} netns {self.ns(b)}"
+                f"link add name {self.dev(a, b)} netns {self.ns(a)} address {self.mac(a, b)} "
+                f"type veth peer name {self.dev(b, a)} netns {self.ns(b)} address "
+                f"{self.mac(b, a)}"
             )
         lines += [
+            f"link set {self.host_dev} addrgenmode none",
             f"addr add {self.router_addr}/16 dev {self.host_dev}",
             f"link set {self.host_dev} up",
+        ]
+        lines += [
+            f"neigh replace {self.hub_addr(rid)} lladdr {self.mac(rid)} dev {self.host_dev} "
+            "nud permanent"
+            for rid in self.ids
         ]
         return "\n".join(lines) + "\n"
 
     def hub_batch(self) -> str:
-        lines = ["link add br0 type bridge", "link set br0 up", "link set host master br0 up"]
-        lines += [f"link set r{self._index[rid]} master br0 up" for rid in self.ids]
+        lines = ["link add br0 type bridge", "link set br0 addrgenmode none", "link set br0 up"]
+        ports = ["host"] + [f"r{self._index[rid]}" for rid in self.ids]
+        for port in ports:
+            lines += [f"link set {port} addrgenmode none", f"link set {port} master br0 up"]
         return "\n".join(lines) + "\n"
 
     def robot_batch(self, rid: str) -> str:
-        lines = ["link set lo up", f"addr add {self.hub_addr(rid)}/16 dev hub0", "link set hub0 up"]
+        lines = [
+            "link set lo up",
+            "link set hub0 addrgenmode none",
+            f"addr add {self.hub_addr(rid)}/16 dev hub0",
+            "link set hub0 up",
+            f"neigh replace {self.router_addr} lladdr {self.router_mac} dev hub0 nud permanent",
+        ]
         for a, b in self.links:
             if rid in (a, b):
                 n = b if a == rid else a
                 dev = self.dev(rid, n)
-                lines += [f"addr add {self.addr(rid, n)}/30 dev {dev}", f"link set {dev} up"]
+                if (a, b) in self.relayed:  # a tap: made without our address
+                    lines.append(f"link set {dev} address {self.mac(rid, n)}")
+                lines += [
+                    f"link set {dev} addrgenmode none",
+                    f"addr add {self.addr(rid, n)}/30 dev {dev}",
+                    f"link set {dev} up",
+                    self.neigh(rid, n),
+                ]
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict[str, object]:
@@ -367,8 +422,9 @@ class Network:
         """Take link a-b down (both ends) or bring it back up."""
         lay = self.layout
         state = "up" if up else "down"
-        ip("link", "set", lay.dev(a, b), state, netns=lay.ns(a))
-        ip("link", "set", lay.dev(b, a), state, netns=lay.ns(b))
+        for x, y in ((a, b), (b, a)):  # a link set down flushes its neighbour entries
+            todo = f"link set {lay.dev(x, y)} {state}\n" + (lay.neigh(x, y) + "\n" if up else "")
+            ip(batch=todo, netns=lay.ns(x))
 
     def set_rate(self, a: str, b: str, rate: str | None) -> None:
         """Shape both directions of link a-b to ``rate`` (a tbf qdisc), or remove it."""

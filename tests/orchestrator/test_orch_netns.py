@@ -67,8 +67,20 @@ def test_layout_gives_each_link_its_own_addresses_and_short_device_names() -> No
     a, b = topo.links[0]
     assert f"netns {lay.ns(a)}" in batch and f"name {lay.dev(a, b)} netns {lay.ns(a)}" not in batch
     a, b = topo.links[1]
-    assert f"name {lay.dev(a, b)} netns {lay.ns(a)} type veth" in batch  # a veth link
+    assert f"name {lay.dev(a, b)} netns {lay.ns(a)} address {lay.mac(a, b)} type veth" in batch
     assert lay.to_dict()["links"][0]["kind"] == "tap+relay"
+    # fixed MACs, unique on each segment, and every neighbour entry written in advance as
+    # permanent: the kernel's one neighbour table caps dynamic entries at 1,024 in all
+    macs = [lay.mac(x, y) for x, y in topo.links] + [lay.mac(y, x) for x, y in topo.links]
+    macs += [lay.mac(r) for r in topo.ids] + [lay.router_mac]
+    assert len(set(macs)) == len(macs)
+    for rid in topo.ids:
+        mine = lay.robot_batch(rid)
+        assert mine.count("nud permanent") == len(topo.neighbors(rid)) + 1  # links, router
+        assert (
+            "dynamic" not in mine and mine.count("addrgenmode none") == len(topo.neighbors(rid)) + 1
+        )
+    assert lay.root_batch().count("nud permanent") == len(topo)
 
 
 def test_link_faults_need_netns_and_rounds_need_a_period() -> None:
@@ -416,3 +428,17 @@ def test_a_network_fault_run_gets_the_measured_lease_unless_one_is_given(tmp_pat
     t = Team(ring(4), runs_dir=tmp_path, netns=True, lease_ms=1500)
     t.add(parse_flag("link-loss", "link=*,p=1%"))
     assert t.plan().options.lease_ms == 1500
+
+
+@needs_netns
+def test_a_100_robot_netns_team_completes_past_the_kernels_neighbour_table_limit(
+    team: TeamFactory,
+) -> None:
+    """With dynamic neighbour entries this team overflowed the kernel's one table (1,024
+    entries for every namespace together): 22 robots never saw a neighbour. About 15 s."""
+    topo = random_geometric(100, 0.18, seed=3, max_tries=10_000)
+    assert len(topo.links) > 400  # 800+ link ends, and the hub: past 1,024 entries
+    s = team(topo, picture=False, netns=True, ready_timeout_s=WAIT_S).run()
+    assert s.ok, s["status"]
+    assert sum(r["missing"] for r in s.robots.values()) == 0
+    assert_clean(s["network"]["tag"])
