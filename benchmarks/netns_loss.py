@@ -33,13 +33,16 @@ LOSSES = (0.0, 0.01, 0.05, 0.10, 0.20, 0.30)
 DELAYS = (10.0, 50.0, 100.0)
 
 
-def one(topology: Path, runs: Path, loss: float, delay: float, **options: Any) -> dict[str, Any]:
+def one(
+    topology: Path, runs: Path, loss: float | None, delay: float, **options: Any
+) -> dict[str, Any]:
+    """One run; ``loss`` None: no relay at all (veth links, no network fault)."""
     team = Team.from_file(topology, runs_dir=runs, netns=True, picture=False, **options)
     if loss:
         team.add(parse_flag("link-loss", f"link=*,p={loss}"))
     if delay:
         team.add(parse_flag("link-delay", f"link=*,ms={delay}"))
-    if not loss and not delay:  # the relay on every link, impairing nothing: its own cost
+    if loss == 0 and not delay:  # the relay on every link, impairing nothing: its own cost
         team.add(parse_flag("link-loss", "link=*,p=0"))
     t0 = time.monotonic()
     s = team.run()
@@ -58,7 +61,8 @@ def one(topology: Path, runs: Path, loss: float, delay: float, **options: Any) -
         d["frames"] for link in (s["network"]["relay"] or {}).values() for d in link.values()
     )
     return {
-        "loss": loss,
+        "relay": loss is not None,
+        "loss": loss or 0.0,
         "delay_ms": delay,
         "lease_ms": s["options"]["lease_ms"],
         "reliability": "best_effort"
@@ -84,15 +88,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--csv", type=Path, help="write the rows here")
     ap.add_argument("--plot", type=Path, help="write the figure here (matplotlib)")
     ap.add_argument("--no-lease", action="store_true", help="skip the lease comparison")
+    ap.add_argument(
+        "--lease-runs", type=int, default=0, metavar="N",
+        help="only compare the lease: N runs each at 20%% loss with 1,000 and 4,000 ms",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     why = netns.unavailable()
     if why is not None:
         print(f"netns_loss: {why}", file=sys.stderr)
         return 2
+    if args.lease_runs:
+        return lease_runs(args.topology, args.lease_runs)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         runs = Path(tmp)
-        plan: list[tuple[float, float, dict[str, Any]]] = [(p, 0.0, {}) for p in LOSSES]
+        plan: list[tuple[float | None, float, dict[str, Any]]] = [(None, 0.0, {})]
+        plan += [(p, 0.0, {}) for p in LOSSES]
         plan += [(0.0, d, {}) for d in DELAYS]
         if not args.no_lease:  # the lease a team without network faults gets
             plan += [(p, 0.0, {"lease_ms": 1000}) for p in (0.10, 0.20, 0.30)]
@@ -102,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
             row = one(args.topology, runs, loss, delay, **extra)
             rows.append(row)
             print(
-                f"loss {loss:>4.0%} delay {delay:>5g} ms lease {row['lease_ms']:>5} ms "
+                f"{'relay' if row['relay'] else 'veth '} loss {row['loss']:>4.0%} delay "
+                f"{delay:>5g} ms lease {row['lease_ms']:>5} ms "
                 f"{row['reliability']}: "
                 f"{row['status']}, MAE {row['mae']:.4f}, agreed MAE "
                 f"{row['agreed_mae'] if row['agreed_mae'] is None else round(row['agreed_mae'], 4)}"
@@ -112,13 +124,14 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
     print()
-    print("| loss | delay ms | lease ms | reliability | status | MAE | agreed MAE | rounds | "
-          "missing (late) | run s | longest wait ms | frames lost / carried |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    head = "links | loss | delay ms | lease ms | reliability | status | MAE | agreed MAE | rounds"
+    print(f"| {head} | missing (late) | run s | longest wait ms | frames lost / carried |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         am = "-" if r["agreed_mae"] is None else f"{r['agreed_mae']:.4f}"
         print(
-            f"| {r['loss']:.0%} | {r['delay_ms']:g} | {r['lease_ms']} | {r['reliability']} | "
+            f"| {'relay' if r['relay'] else 'veth'} | {r['loss']:.0%} | {r['delay_ms']:g} | "
+            f"{r['lease_ms']} | {r['reliability']} | "
             f"{r['status']} | {r['mae']:.4f} | {am} | "
             f"{r['rounds']} | {r['missing']} ({r['late']}) | {r['run_s']} | {r['max_wait_ms']} | "
             f"{r['frames_lost']} / {r['frames']} |"
@@ -130,6 +143,22 @@ def main(argv: list[str] | None = None) -> int:
             w.writerows(rows)
     if args.plot:
         plot(rows, args.plot)
+    return 0
+
+
+def lease_runs(topology: Path, n: int) -> int:
+    """N runs each at 20 % loss with a 1,000 and a 4,000 ms lease: how often states go."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for lease in (1000, 4000):
+            got = [one(topology, Path(tmp), 0.20, 0.0, lease_ms=lease) for _ in range(n)]
+            bad = [r for r in got if r["missing"]]
+            print(
+                f"lease {lease} ms, 20 % loss, {n} runs: {len(bad)} with missing states "
+                f"(missing {[r['missing'] for r in got]}, statuses "
+                f"{[r['status'] for r in got]}, run s {[r['run_s'] for r in got]}, MAE "
+                f"{[round(r['mae'], 4) for r in got]})",
+                flush=True,
+            )
     return 0
 
 
@@ -145,7 +174,7 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     base = [
         r
         for r in rows
-        if r["lease_ms"] == rows[0]["lease_ms"] and r["reliability"] == rows[0]["reliability"]
+        if r["relay"] and r["lease_ms"] == rows[1]["lease_ms"] and r["reliability"] == "reliable"
     ]
     by_loss = [r for r in base if r["delay_ms"] == 0]
     by_delay = [r for r in base if r["loss"] == 0]

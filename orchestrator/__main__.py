@@ -228,10 +228,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
     # ignored (a shell script's background job: `orchestrator run ... &`)
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    from orchestrator.netns import NetnsError
+
     try:
         summary = run.run(picture=False)
     except KeyboardInterrupt:
         summary = run.finish()
+    except NetnsError as exc:  # the network could not be made: nothing ran, nothing is left
+        run.finish()
+        return _error(f"--netns: {exc}")
 
     print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
     if plan.options.picture:

@@ -320,6 +320,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 "seed": plan.options.seed,
                 "agree_rounds": plan.options.agree_rounds,
                 "progress_every": plan.options.progress_every,
+                "netns": plan.options.netns,
                 "router": run.router,
             },
             "true_lambda2": truth,

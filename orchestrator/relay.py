@@ -19,10 +19,10 @@ frames lost, frames delayed, per direction ``ab`` and ``ba``) and exits.
 What it models: each frame of an IPv4 packet is lost with probability P (a coin from a
 generator seeded by (seed, link, direction), so a run repeats its coin sequence; which
 packets the coins fall on depends on timing), then held D +- X ms (uniform), never
-reordered (a frame leaves no earlier than the one before it on that direction). ARP and other
-non-IPv4 frames are delayed but never lost (so a link under loss keeps its neighbour entry:
-the loss is of IP packets, as netem's on an IP link). Not modelled: bandwidth (use
-``link-rate``, a tbf qdisc on the tap), corruption, duplication, reordering.
+reordered (a frame leaves no earlier than the one before it on that direction). Frames that
+are not IPv4 are delayed but never lost; there are hardly any: every neighbour entry is
+permanent (no ARP) and IPv6 is off on the links (orchestrator/netns.py). Not modelled:
+bandwidth (use ``link-rate``, a tbf qdisc on the tap), corruption, duplication, reordering.
 """
 
 from __future__ import annotations

@@ -442,3 +442,23 @@ def test_a_100_robot_netns_team_completes_past_the_kernels_neighbour_table_limit
     assert s.ok, s["status"]
     assert sum(r["missing"] for r in s.robots.values()) == 0
     assert_clean(s["network"]["tag"])
+
+
+@needs_netns
+def test_a_network_that_cannot_be_made_is_one_line_exit_2_and_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from orchestrator.__main__ import main
+
+    before = set(our_namespaces())
+    monkeypatch.setattr(Layout, "hub_batch", lambda self: "link add br0 type no-such-kind\n")
+    topo = str(REPO / "topologies/ring10.json")
+    code = main(["run", topo, "--netns", "--runs-dir", str(tmp_path), "--no-picture", "--json"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err[-1].startswith("orchestrator: error: --netns: ip -n gl2-") and "batch" in err[-1]
+    assert set(our_namespaces()) == before  # what was made before the failure is gone
+    mine = [
+        m for m in netns.MARKERS.glob("*.json") if json.loads(m.read_text())["pid"] == os.getpid()
+    ]
+    assert mine == []  # nor its marker
