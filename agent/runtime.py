@@ -560,7 +560,9 @@ class Robot:
             record["hops"] = list(self.algo.ball.sizes)
         if not self.going:  # ended before the rounds: whose tokens it was still waiting for
             record["unseen"] = sorted(self.neighbors - self.alive)
-            record["not_ready"] = sorted(n for n in self.neighbors & self.alive if n not in self.ready)
+            record["not_ready"] = sorted(
+                n for n in self.neighbors & self.alive if n not in self.ready
+            )
         if error is not None:
             record["error"] = error
         self.log.write(record)

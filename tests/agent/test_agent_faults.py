@@ -333,5 +333,7 @@ def test_router_does_not_relay_between_unlinked_neighbours(
         what="both alive at the router",
     )
     assert team.wait_all() == {"r0": 3, "r1": 3}
-    for robot in team.robots.values():
+    for rid, robot in team.robots.items():
         assert robot.final()["status"] == "not_ready"
+        # the final record names whose token it never saw
+        assert robot.final()["unseen"] == ["r1" if rid == "r0" else "r0"]
