@@ -92,13 +92,17 @@ def main(argv: list[str] | None = None) -> int:
         "--lease-runs", type=int, default=0, metavar="N",
         help="only compare the lease: N runs each at 20%% loss with 1,000 and 4,000 ms",
     )  # fmt: skip
+    ap.add_argument(
+        "--round-timeout-ms", type=float, default=None,
+        help="--lease-runs: the robots' round timeout (default 2,000)",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     why = netns.unavailable()
     if why is not None:
         print(f"netns_loss: {why}", file=sys.stderr)
         return 2
     if args.lease_runs:
-        return lease_runs(args.topology, args.lease_runs)
+        return lease_runs(args.topology, args.lease_runs, args.round_timeout_ms)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         runs = Path(tmp)
@@ -146,14 +150,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def lease_runs(topology: Path, n: int) -> int:
+def lease_runs(topology: Path, n: int, round_timeout_ms: float | None) -> int:
     """N runs each at 20 % loss with a 1,000 and a 4,000 ms lease: how often states go."""
+    extra = {} if round_timeout_ms is None else {"round_timeout_ms": round_timeout_ms}
     with tempfile.TemporaryDirectory() as tmp:
         for lease in (1000, 4000):
-            got = [one(topology, Path(tmp), 0.20, 0.0, lease_ms=lease) for _ in range(n)]
+            got = [one(topology, Path(tmp), 0.20, 0.0, lease_ms=lease, **extra) for _ in range(n)]
             bad = [r for r in got if r["missing"]]
             print(
-                f"lease {lease} ms, 20 % loss, {n} runs: {len(bad)} with missing states "
+                f"lease {lease} ms, round timeout {round_timeout_ms or 2000:g} ms, 20 % loss, "
+                f"{n} runs: {len(bad)} with missing states "
                 f"(missing {[r['missing'] for r in got]}, statuses "
                 f"{[r['status'] for r in got]}, run s {[r['run_s'] for r in got]}, MAE "
                 f"{[round(r['mae'], 4) for r in got]})",

@@ -41,8 +41,9 @@ from orchestrator.topology import Topology
 #: counted with room to spare)
 AGENT_PSS_MB = 34.0
 #: the lease of a run whose faults act in the network (--netns link faults): at 20 % packet
-#: loss a 1 s lease expired on lossy links (TCP's retransmission backoff outlasts it), zenoh
-#: closed them and 52-81 states were lost; at 4 s none was (benchmarks/netns_loss.py)
+#: loss on every link a 1 s lease expired on lossy links (TCP's retransmission backoff
+#: outlasts it) and zenoh closed them: 20-597 states missing in 5 runs of 5, 2 timed out;
+#: at 4 s, 0-5 missing, all ok (benchmarks/netns_loss.py --lease-runs 5, docs/netns.md)
 NETWORK_FAULT_LEASE_MS = 4000
 FORKED_PSS_MB = 15.0
 

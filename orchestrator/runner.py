@@ -136,8 +136,8 @@ class TeamRun:
                 flags = argv[prefix + n_cmd :]
                 if "--parent-pid" in flags:  # a forked robot's parent is the zygote
                     flags[flags.index("--parent-pid") + 1] = str(zygote)
-                netns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
-                forked.append((r.id, argv, flags, out, netns))
+                ns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
+                forked.append((r.id, argv, flags, out, ns))
             self.sup.spawn_forked(forked)
         self.t_spawned = time.monotonic()
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")

@@ -462,3 +462,52 @@ def test_a_network_that_cannot_be_made_is_one_line_exit_2_and_leaves_nothing(
         m for m in netns.MARKERS.glob("*.json") if json.loads(m.read_text())["pid"] == os.getpid()
     ]
     assert mine == []  # nor its marker
+
+
+@needs_netns
+def test_a_netns_run_sweeps_what_a_dead_run_left_and_spares_a_live_ones(team: TeamFactory) -> None:
+    dead, live = "d0d0d0", "a1a1a1"
+    subprocess.run(["ip", "netns", "add", f"gl2-{dead}-0"], check=True)
+    subprocess.run(["ip", "netns", "add", f"gl2-{live}-0"], check=True)
+    netns.MARKERS.mkdir(parents=True, exist_ok=True)
+    gone_pid = (
+        2**22 + 1
+    )  # past the kernel's largest pid (pid_max is at most 2**22): no such process
+    (netns.MARKERS / f"{dead}.json").write_text(json.dumps({"pid": gone_pid}))
+    netns.write_marker(live, "live-run")  # owned by this (live) process
+    try:
+        s = team(ring(4), picture=False, netns=True).run()
+        assert s.ok
+        assert our_namespaces(dead) == [] and not (netns.MARKERS / f"{dead}.json").exists()
+        assert our_namespaces(live) == [f"gl2-{live}-0"]  # its owner is alive: kept
+    finally:
+        netns.delete([f"gl2-{dead}-0", f"gl2-{live}-0"])
+        for tag in (dead, live):
+            (netns.MARKERS / f"{tag}.json").unlink(missing_ok=True)
+
+
+@needs_netns
+def test_dry_run_shows_the_network_and_each_link_fault_with_its_mechanism(tmp_path: Path) -> None:
+    scenario = tmp_path / "net.json"
+    scenario.write_text(
+        json.dumps({"faults": [{"kind": "link-rate", "link": [0, 1], "rate": "1mbit"}]})
+    )
+    before = set(our_namespaces())
+    done = subprocess.run(
+        [
+            sys.executable, "-m", "orchestrator", "run", str(REPO / "topologies/ring10.json"),
+            "--netns", "--dry-run", "--period-ms", "100", "--scenario", str(scenario),
+            "--link-down", "link=2:3,from=1,until=3", "--link-loss", "link=*,p=5%,from_s=1",
+        ],
+        cwd=REPO, capture_output=True, text=True, timeout=WAIT_S,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert "network: one namespace per robot" in out and "10 through the relay" in out
+    assert "tbf qdisc (rate 1mbit) on both ends of 1 link(s)" in out
+    assert "ip link set down on both ends of 1 link(s), up again after" in out
+    assert "the relay loses IP packets with p = 0.05 on 10 link(s)" in out
+    agents = [line for line in out.splitlines() if line.startswith("  ") and "agent --id" in line]
+    assert len(agents) == 10 and all("ip netns exec gl2-" in line for line in agents)
+    assert "127.0.0.1" not in "\n".join(agents)
+    assert set(our_namespaces()) <= before  # a dry run makes nothing
