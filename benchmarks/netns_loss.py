@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         help="--lease-runs: the robots' round timeout (default 2,000)",
     )  # fmt: skip
     args = ap.parse_args(argv)
-    why = netns.unavailable()
+    why = netns.unavailable() or netns.relay_unavailable()
     if why is not None:
         print(f"netns_loss: {why}", file=sys.stderr)
         return 2

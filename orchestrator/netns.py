@@ -56,15 +56,31 @@ class NetnsError(RuntimeError):
     """A namespace operation that failed; the message is one line."""
 
 
+_PROBED: dict[str, str | None] = {}
+
+
 def unavailable() -> str | None:
-    """Why --netns cannot run here (one line), or None when it can."""
+    """Why --netns cannot run here (one line), or None when it can: root, iproute2, and a
+    namespace that can really be made (a container without CAP_NET_ADMIN cannot)."""
     if os.geteuid() != 0:
         return "--netns needs root (it creates network namespaces and links): run as root"
-    if shutil.which("ip") is None:
-        return "--netns needs the 'ip' command (iproute2)"
-    probe = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
-    if probe.returncode != 0:
-        return f"--netns: 'ip netns' does not work here ({probe.stderr.strip() or 'failed'})"
+    if shutil.which("ip") is None or shutil.which("tc") is None:
+        return "--netns needs the 'ip' and 'tc' commands (iproute2)"
+    if "netns" not in _PROBED:
+        probe = f"{PREFIX}-probe-{os.getpid()}"
+        made = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
+        subprocess.run(["ip", "netns", "del", probe], capture_output=True)
+        err = (made.stderr.strip().splitlines() or ["failed"])[0]
+        _PROBED["netns"] = (
+            None if made.returncode == 0 else f"--netns: 'ip netns add' fails here ({err})"
+        )
+    return _PROBED["netns"]
+
+
+def relay_unavailable() -> str | None:
+    """Why link-delay and link-loss cannot run here (they need tap devices), or None."""
+    if not os.path.exists("/dev/net/tun"):
+        return "link-delay and link-loss need /dev/net/tun (tap devices for the relay)"
     return None
 
 

@@ -381,4 +381,7 @@ def _layout(topology: Topology, options: RunOptions, schedule: FaultSchedule) ->
     unknown = sorted(set(options.by_hand) - set(topology.ids))
     if unknown:
         raise ValueError(f"--by-hand: robot(s) {unknown} are not in topology {topology.name!r}")
-    return Layout.plan(topology.ids, topology.links, relayed=schedule.relayed())
+    relayed = schedule.relayed()
+    if relayed and netns.relay_unavailable() is not None:
+        raise ValueError(netns.relay_unavailable())
+    return Layout.plan(topology.ids, topology.links, relayed=relayed)

@@ -196,6 +196,7 @@ def test_every_option_round_trips_through_to_argv() -> None:
         config="z.json5",
         multicast_scouting=True,
         lease_ms=3000,
+        reliability="best_effort",
         round_timeout_ms=123.456789,
         period_ms=0.1 + 0.2,  # a float whose shortest repr has 17 digits
         ready_timeout_s=7.5,

@@ -30,6 +30,8 @@ from orchestrator.testing import TeamFactory, poll_for
 
 WHY = netns.unavailable()
 needs_netns = pytest.mark.skipif(WHY is not None, reason=f"no network namespaces here: {WHY}")
+WHY_RELAY = WHY or netns.relay_unavailable()
+needs_relay = pytest.mark.skipif(WHY_RELAY is not None, reason=f"no relay here: {WHY_RELAY}")
 
 
 def our_namespaces(tag: str | None = None) -> list[str]:
@@ -230,7 +232,7 @@ def test_a_link_taken_down_by_round_is_not_heard_in_exactly_those_rounds(
     assert_clean(s["network"]["tag"])
 
 
-@needs_netns
+@needs_relay
 def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_lossy_one(
     team: TeamFactory,
 ) -> None:
@@ -419,8 +421,8 @@ def test_a_link_down_longer_than_the_lease_looks_like_a_death_then_revives(
 
 
 def test_a_network_fault_run_gets_the_measured_lease_unless_one_is_given(tmp_path: Path) -> None:
-    if WHY is not None:
-        pytest.skip(f"no network namespaces here: {WHY}")
+    if WHY_RELAY is not None:
+        pytest.skip(f"no relay here: {WHY_RELAY}")
     t = Team(ring(4), runs_dir=tmp_path, netns=True).add(parse_flag("link-loss", "link=*,p=1%"))
     assert t.plan().options.lease_ms == NETWORK_FAULT_LEASE_MS
     t = Team(ring(4), runs_dir=tmp_path, netns=True)
@@ -486,7 +488,7 @@ def test_a_netns_run_sweeps_what_a_dead_run_left_and_spares_a_live_ones(team: Te
             (netns.MARKERS / f"{tag}.json").unlink(missing_ok=True)
 
 
-@needs_netns
+@needs_relay
 def test_dry_run_shows_the_network_and_each_link_fault_with_its_mechanism(tmp_path: Path) -> None:
     scenario = tmp_path / "net.json"
     scenario.write_text(
