@@ -180,9 +180,10 @@ def test_netns_without_root_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPat
 @needs_netns
 def test_a_netns_team_gives_the_loopback_estimates_and_leaves_nothing(team: TeamFactory) -> None:
     topo = random_geometric(8, 0.55, seed=4)
-    loop = team(topo, picture=False, seed=2, agree_rounds=20).run()
-    ns = team(topo, picture=False, seed=2, agree_rounds=20, netns=True).run()
-    exe = team(topo, picture=False, seed=2, agree_rounds=20, netns=True, spawn="exec").run()
+    common = {"picture": False, "seed": 2, "agree_rounds": 20, "round_timeout_ms": 10_000}
+    loop = team(topo, **common).run()
+    ns = team(topo, **common, netns=True).run()
+    exe = team(topo, **common, netns=True, spawn="exec").run()
     assert loop.ok and ns.ok and exe.ok
     for s in (ns, exe):
         for rid in topo.ids:
@@ -200,7 +201,9 @@ def test_a_link_taken_down_by_round_is_not_heard_in_exactly_those_rounds(
 ) -> None:
     topo = ring(6)
     s = (
-        team(topo, picture=False, netns=True, period_ms=300, round_timeout_ms=150)
+        # rounds of 600 ms, each waiting at most 400: a loaded machine still hears every
+        # state of the links that stay up
+        team(topo, picture=False, netns=True, period_ms=600, round_timeout_ms=400)
         .add(parse_flag("link-down", "link=0:1,from=1,until=3"))
         .run()
     )
@@ -338,7 +341,9 @@ def test_a_crash_inside_the_run_still_removes_the_network(team: TeamFactory) -> 
 def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates(
     tmp_path: Path,
 ) -> None:
-    period = ["--period-ms", "100", "--seed", "5", "--agree-rounds", "10"]
+    # no period and a long round timeout: every round waits for every state, so the estimates
+    # do not depend on timing (a 100 ms period once missed a state on a loaded machine)
+    period = ["--round-timeout-ms", "10000", "--seed", "5", "--agree-rounds", "10"]
     local = _cli(tmp_path, "local", *period, "--json")
     out, err = local.communicate(timeout=WAIT_S)
     assert local.returncode == 0, err
@@ -365,6 +370,8 @@ def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates
         out, _ = proc.communicate(timeout=WAIT_S)
         assert proc.returncode == 0
         got = json.loads(out)
+        assert sum(r["missing"] for r in got["robots"].values()) == 0
+        assert sum(r["missing"] for r in want.values()) == 0
         for rid, r in want.items():
             assert abs(got["robots"][rid]["estimate"] - r["estimate"]) <= 1e-12, rid
             assert abs(got["robots"][rid]["agreed"] - r["agreed"]) <= 1e-12, rid
