@@ -34,7 +34,8 @@ import re
 import secrets
 import shutil
 import subprocess
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -112,21 +113,50 @@ def _link_addrs(j: int) -> tuple[str, str]:
     return str(ipaddress.IPv4Address(base + 1)), str(ipaddress.IPv4Address(base + 2))
 
 
-def free_hub_octet() -> int:
-    """The first X in 200..254 such that 10.X.0.0/16 meets no address or route here."""
+def _used_networks() -> list[ipaddress.IPv4Network]:
     used: list[ipaddress.IPv4Network] = []
     for cmd in (["ip", "-4", "-o", "addr"], ["ip", "-4", "route"]):
         out = subprocess.run(cmd, capture_output=True, text=True).stdout
         for word in out.split():
+            if "." not in word:
+                continue
             try:
-                used.append(ipaddress.IPv4Network(word, strict=False))
+                net = ipaddress.IPv4Network(word, strict=False)
             except ValueError:
                 continue
+            if net.prefixlen > 0:  # not the default route
+                used.append(net)
+    return used
+
+
+def hub_free(x: int) -> bool:
+    """Whether 10.X.0.0/16 meets no address or route of this namespace."""
+    net = ipaddress.IPv4Network(f"10.{x}.0.0/16")
+    return not any(net.overlaps(u) for u in _used_networks())
+
+
+def free_hub_octet() -> int:
+    """The first X in 200..254 such that 10.X.0.0/16 meets no address or route here."""
+    used = _used_networks()
     for x in HUB_OCTETS:
         net = ipaddress.IPv4Network(f"10.{x}.0.0/16")
-        if not any(net.overlaps(u) for u in used if u.prefixlen > 0):
+        if not any(net.overlaps(u) for u in used):
             return x
     raise NetnsError("no free 10.X.0.0/16 (X in 200..254) for the hub network")
+
+
+@contextmanager
+def _locked() -> Iterator[None]:
+    """One run at a time between "is the hub network free" and taking it."""
+    import fcntl
+
+    MARKERS.mkdir(parents=True, exist_ok=True)
+    with open(MARKERS / ".lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 @dataclass(frozen=True)
@@ -414,8 +444,14 @@ class Network:
         """Namespaces, devices, the relay's taps, addresses; up."""
         lay = self.layout
         write_marker(lay.tag, self.run_id)  # first: a crash from here on is swept
-        self.made = lay.all_namespaces()
-        ip(batch=lay.root_batch())
+        with _locked():  # another run may have taken the hub network since this one planned
+            if not hub_free(lay.hub_octet):
+                raise NetnsError(
+                    f"10.{lay.hub_octet}.0.0/16 was taken (by another --netns run?) after this "
+                    "run was planned: run it again"
+                )
+            self.made = lay.all_namespaces()
+            ip(batch=lay.root_batch())
         ip(batch=lay.hub_batch(), netns=lay.hub)
         relayed = [link for link in lay.links if link in lay.relayed]
         if relayed:

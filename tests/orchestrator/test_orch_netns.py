@@ -520,3 +520,25 @@ def test_dry_run_shows_the_network_and_each_link_fault_with_its_mechanism(tmp_pa
     assert len(agents) == 10 and all("ip netns exec gl2-" in line for line in agents)
     assert "127.0.0.1" not in "\n".join(agents)
     assert set(our_namespaces()) <= before  # a dry run makes nothing
+
+
+@needs_netns
+def test_a_hub_network_taken_after_planning_stops_the_run_cleanly(team: TeamFactory) -> None:
+    t = team(ring(4), picture=False, netns=True)
+    plan = t.plan()
+    x = plan.layout.hub_octet
+    dummy = f"gl2t{os.getpid() % 100000}"
+    # a veth pair (this kernel has no dummy devices) holding an address in 10.X
+    subprocess.run(
+        ["ip", "link", "add", dummy, "type", "veth", "peer", "name", dummy + "p"], check=True
+    )
+    try:
+        subprocess.run(["ip", "addr", "add", f"10.{x}.0.1/16", "dev", dummy], check=True)
+        from orchestrator.runner import TeamRun
+
+        run = TeamRun(plan)
+        with pytest.raises(netns.NetnsError, match=f"10.{x}.0.0/16 was taken"):
+            run.run()
+        assert_clean(plan.layout.tag)
+    finally:
+        subprocess.run(["ip", "link", "del", dummy], check=True)
