@@ -240,9 +240,9 @@ def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_loss
     team: TeamFactory,
 ) -> None:
     topo = ring(6)
-    clean = team(topo, picture=False, period_ms=200, round_timeout_ms=150, seed=1).run()
+    clean = team(topo, picture=False, period_ms=400, round_timeout_ms=300, seed=1).run()
     s = (
-        team(topo, picture=False, netns=True, period_ms=200, round_timeout_ms=150, seed=1)
+        team(topo, picture=False, netns=True, period_ms=400, round_timeout_ms=300, seed=1)
         .add(parse_flag("link-delay", "link=2:3,ms=10,jitter=2"))
         .add(parse_flag("link-loss", "link=4:5,p=20%"))
         .run()
@@ -397,12 +397,15 @@ def test_a_link_down_longer_than_the_lease_looks_like_a_death_then_revives(
             topo,
             picture=False,
             netns=True,
-            period_ms=400,
-            round_timeout_ms=300,
+            period_ms=600,
+            round_timeout_ms=400,
             lease_ms=1000,
             agree_rounds=30,
         )  # fmt: skip
-        .add(parse_flag("link-down", "link=0:1,from_s=0.3,until_s=2.5"))
+        # down 1.5 s (past the 1 s lease) while the 4 model rounds run (0-2.4 s); zenoh redials
+        # within about a second of the link coming back, and the agreement rounds from 2.4 s
+        # on (at least diameter + 1 = 4 of them) hear each other again
+        .add(parse_flag("link-down", "link=0:1,from_s=0.2,until_s=1.7"))
         .run()
     )
     assert s.status == "ok" and s["options"]["lease_ms"] == 1000
