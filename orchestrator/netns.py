@@ -67,14 +67,22 @@ def unavailable() -> str | None:
         return "--netns needs root (it creates network namespaces and links): run as root"
     if shutil.which("ip") is None or shutil.which("tc") is None:
         return "--netns needs the 'ip' and 'tc' commands (iproute2)"
-    if "netns" not in _PROBED:
+    if "netns" not in _PROBED:  # once per process: a namespace, a veth pair and a bridge
         probe = f"{PREFIX}-probe-{os.getpid()}"
-        made = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
+        steps = [
+            ["ip", "netns", "add", probe],
+            ["ip", "-n", probe, "link", "add", "name", "pa", "type", "veth", "peer", "name", "pb"],
+            ["ip", "-n", probe, "link", "add", "name", "pbr", "type", "bridge"],
+        ]
+        _PROBED["netns"] = None
+        for cmd in steps:
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode != 0:
+                err = (done.stderr.strip().splitlines() or ["failed"])[0]
+                what = " ".join(cmd[3:] if cmd[1] == "-n" else cmd[1:3])
+                _PROBED["netns"] = f"--netns: 'ip {what}' fails here ({err})"
+                break
         subprocess.run(["ip", "netns", "del", probe], capture_output=True)
-        err = (made.stderr.strip().splitlines() or ["failed"])[0]
-        _PROBED["netns"] = (
-            None if made.returncode == 0 else f"--netns: 'ip netns add' fails here ({err})"
-        )
     return _PROBED["netns"]
 
 

@@ -545,3 +545,23 @@ def test_a_hub_network_taken_after_planning_stops_the_run_cleanly(team: TeamFact
         assert_clean(plan.layout.tag)
     finally:
         subprocess.run(["ip", "link", "del", dummy], check=True)
+
+
+def test_the_probe_names_the_step_that_fails_here(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A root without veth (or namespaces, or bridges) gets one line naming what failed."""
+    calls: list[list[str]] = []
+
+    def fake_run(cmd: list[str], **kw: object) -> subprocess.CompletedProcess:
+        calls.append(cmd)
+        bad = "veth" in cmd
+        return subprocess.CompletedProcess(cmd, 2 if bad else 0, "", "Unknown device type.")
+
+    monkeypatch.setattr(netns, "_PROBED", {})
+    monkeypatch.setattr(os, "geteuid", lambda: 0)
+    monkeypatch.setattr(netns.shutil, "which", lambda name: f"/usr/sbin/{name}")
+    monkeypatch.setattr(netns.subprocess, "run", fake_run)
+    assert netns.unavailable() == (
+        "--netns: 'ip link add name pa type veth peer name pb' fails here (Unknown device type.)"
+    )
+    assert calls[-1][:3] == ["ip", "netns", "del"]  # the probe namespace is removed
+    assert not any("bridge" in c for c in calls)  # it stops at the first failure
