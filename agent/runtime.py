@@ -231,9 +231,10 @@ class Robot:
         cfg, run = self.cfg, self.cfg.run_id
         t_join = time.monotonic()
         live = session.liveliness()
-        reliability = {"reliable": zenoh.Reliability.RELIABLE}.get(
-            cfg.reliability, zenoh.Reliability.BEST_EFFORT
-        )
+        reliability = {
+            "reliable": zenoh.Reliability.RELIABLE,
+            "best_effort": zenoh.Reliability.BEST_EFFORT,
+        }[cfg.reliability]
         self._state_pub = session.declare_publisher(
             keys.state(run, cfg.id),
             congestion_control=zenoh.CongestionControl.BLOCK,

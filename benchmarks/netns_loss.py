@@ -22,12 +22,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from orchestrator import netns
+from orchestrator.faults import parse_flag
+from orchestrator.report import read_log
+from orchestrator.team import Team
 
-from orchestrator import netns  # noqa: E402
-from orchestrator.faults import parse_flag  # noqa: E402
-from orchestrator.team import Team  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 LOSSES = (0.0, 0.01, 0.05, 0.10, 0.20, 0.30)
 DELAYS = (10.0, 50.0, 100.0)
@@ -49,17 +49,13 @@ def one(
     wall = time.monotonic() - t0
     robots = s["robots"].values()
     waits = []
-    from orchestrator.report import read_log
-
     for r in robots:
         for rec in read_log(Path(r["log"])):
             if rec.get("type") in ("round", "agree") and not rec.get("missing"):
                 waits.append(float(rec.get("duration_ms", 0.0)))
     agreed = s["agreement"] or {}
-    lost = sum(d["lost"] for link in (s["network"]["relay"] or {}).values() for d in link.values())
-    frames = sum(
-        d["frames"] for link in (s["network"]["relay"] or {}).values() for d in link.values()
-    )
+    carried = [d for link in (s["network"]["relay"] or {}).values() for d in link.values()]
+    lost, frames = sum(d["lost"] for d in carried), sum(d["frames"] for d in carried)
     return {
         "relay": loss is not None,
         "loss": loss or 0.0,

@@ -236,7 +236,7 @@ def _net_credit(
     relay = (run.network or {}).get("relay") or {}
     impairs = any(a.what == "impair" for a in plan.schedule.net if a.fault == k)
     if relay and impairs and plan.layout is not None:
-        ids = {str(plan.layout.link_index(*sorted(x, key=plan.topology.ids.index))) for x in links}
+        ids = {str(plan.layout.link_index(*x)) for x in links}
         frames = lost = 0
         for j in ids & set(relay):
             for d in relay[j].values():

@@ -266,7 +266,7 @@ def _round(value: Any, key: str) -> int:
 def _convert(kind: str, key: str, value: Any) -> Any:
     if key == "robot":
         return _robot(value, key, allow_every=(kind == "drop"))
-    if key == "link" and kind.startswith("link-") and value == EVERY:
+    if key == "link" and issubclass(KINDS[kind], _LinkFault) and value == EVERY:
         return EVERY
     if key == "rate":
         text = str(value).strip().lower()
@@ -321,7 +321,8 @@ def make_fault(kind: str, items: Mapping[str, Any]) -> Fault:
             raise FaultError(f"{kind}: unknown key {key!r}; allowed: {', '.join(allowed)}")
         kw[name] = _convert(kind, name, value)
     required = {f.name for f in fields(cls) if f.default is MISSING}
-    if kind.startswith("link-"):  # their value fields have defaults only to follow `link`
+    link_fault = issubclass(cls, _LinkFault)
+    if link_fault:  # their value fields have defaults only to follow `link`
         required = {f.name for f in fields(cls)} - _OPTIONAL_LINK
     missing = sorted(_FIELD_NAMES.get(n, n) for n in required - set(kw))
     if missing:
@@ -333,7 +334,7 @@ def make_fault(kind: str, items: Mapping[str, Any]) -> Fault:
     start, until = kw.get("from_round") or 0, kw.get("until_round")
     if until is not None and until <= start:
         raise FaultError(f"{kind}: until={until} must be after from={start}")
-    if kind.startswith("link-"):
+    if link_fault:
         rounds = "from_round" in kw or "until_round" in kw
         if rounds and ("from_s" in kw or "until_s" in kw):
             raise FaultError(f"{kind}: give rounds (from, until) or times (from_s, until_s)")
@@ -368,7 +369,7 @@ def fault_to_dict(fault: Fault) -> dict[str, Any]:
         value = getattr(fault, f.name)
         if value is None or (f.name == "jitter" and value == 0):
             continue
-        if f.name == "from_round" and value == 0 and not fault.kind.startswith("link-"):
+        if f.name == "from_round" and value == 0 and not isinstance(fault, _LinkFault):
             continue  # a link fault's from=0 says "in rounds" (without it: the whole run)
         if f.name == "by" and value == "agents":
             continue

@@ -40,12 +40,12 @@ from orchestrator.topology import Topology
 #: robot forked from the zygote (benchmarks/bench_team.py: 8.7 MB at 100 robots, with TLS;
 #: counted with room to spare)
 AGENT_PSS_MB = 34.0
+FORKED_PSS_MB = 15.0
 #: the lease of a run whose faults act in the network (--netns link faults): at 20 % packet
 #: loss on every link a 1 s lease expired on lossy links (TCP's retransmission backoff
 #: outlasts it) and zenoh closed them: 20-597 states missing in 5 runs of 5, 2 timed out;
 #: at 4 s, 0-5 missing, all ok (benchmarks/netns_loss.py --lease-runs 5, docs/netns.md)
 NETWORK_FAULT_LEASE_MS = 4000
-FORKED_PSS_MB = 15.0
 
 
 def available_mb() -> float | None:

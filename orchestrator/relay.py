@@ -55,11 +55,13 @@ def open_tap(netns: str, dev: str) -> int:
 
 
 class Direction:
-    """One direction of one link: its coins, its queue position and its counters."""
+    """One direction of one link: its impairment, its coins, its queue position, its
+    counters."""
 
     def __init__(self, seed: int, link: int, name: str, out_fd: int) -> None:
         self.rng = random.Random(f"gnnl2-relay:{seed}:{link}:{name}")
         self.out = out_fd
+        self.delay = self.jitter = self.loss = 0.0  # seconds, seconds, probability
         self.last_release = 0.0
         self.stats = {"frames": 0, "bytes": 0, "lost": 0, "delayed": 0}
 
@@ -68,48 +70,42 @@ class Relay:
     def __init__(self, seed: int, links: list[dict[str, Any]]) -> None:
         self.dirs: dict[int, Direction] = {}  # by the fd frames are read from
         self.links: dict[int, tuple[Direction, Direction]] = {}
-        self.impair: dict[int, tuple[float, float, float]] = {}
         for spec in links:
             j = int(spec["id"])
             fa, fb = open_tap(*spec["a"]), open_tap(*spec["b"])
             ab, ba = Direction(seed, j, "ab", fb), Direction(seed, j, "ba", fa)
             self.dirs[fa], self.dirs[fb] = ab, ba
             self.links[j] = (ab, ba)
-            self.impair[fa] = self.impair[fb] = (0.0, 0.0, 0.0)
-        self.link_fds = {j: (d[1].out, d[0].out) for j, d in self.links.items()}
-        self.queue: list[tuple[float, int, int, bytes, Direction]] = []
+        self.queue: list[tuple[float, int, bytes, Direction]] = []
         self._seq = 0
 
     def set(self, j: int, delay_ms: float, jitter_ms: float, loss: float) -> None:
-        for fd in self.link_fds[j]:
-            self.impair[fd] = (delay_ms / 1e3, jitter_ms / 1e3, loss)
+        for d in self.links[j]:
+            d.delay, d.jitter, d.loss = delay_ms / 1e3, jitter_ms / 1e3, loss
 
     def carry(self, fd: int, now: float) -> None:
         d = self.dirs[fd]
-        delay, jitter, loss = self.impair[fd]
         while True:
             try:
                 frame = os.read(fd, 65536)
-            except BlockingIOError:
-                return
-            except OSError:
+            except OSError:  # BlockingIOError: nothing more to read now
                 return
             if not frame:
                 return
             d.stats["frames"] += 1
             d.stats["bytes"] += len(frame)
-            if loss and frame[12:14] == ETH_IPV4 and d.rng.random() < loss:
+            if d.loss and frame[12:14] == ETH_IPV4 and d.rng.random() < d.loss:
                 d.stats["lost"] += 1
                 continue
-            if not delay and not jitter and d.last_release <= now:
+            if not d.delay and not d.jitter and d.last_release <= now:
                 self._write(d, frame)
                 continue
-            hold = max(0.0, delay + (d.rng.uniform(-jitter, jitter) if jitter else 0.0))
-            release = max(now + hold, d.last_release)
+            jitter = d.rng.uniform(-d.jitter, d.jitter) if d.jitter else 0.0
+            release = max(now + max(0.0, d.delay + jitter), d.last_release)
             d.last_release = release
             d.stats["delayed"] += 1
             self._seq += 1
-            heapq.heappush(self.queue, (release, self._seq, d.out, frame, d))
+            heapq.heappush(self.queue, (release, self._seq, frame, d))
 
     @staticmethod
     def _write(d: Direction, frame: bytes) -> None:
@@ -121,7 +117,7 @@ class Relay:
     def due(self, now: float) -> float | None:
         """Send what is due; seconds to the next frame (None: nothing queued)."""
         while self.queue and self.queue[0][0] <= now:
-            _, _, _, frame, d = heapq.heappop(self.queue)
+            _, _, frame, d = heapq.heappop(self.queue)
             self._write(d, frame)
         return None if not self.queue else max(0.0, self.queue[0][0] - now)
 
@@ -184,25 +180,9 @@ class RelayProcess:
     (gone with the orchestrator), one request line per change, its stats at the end."""
 
     def __init__(self, links: list[dict[str, Any]], seed: int, output: str | os.PathLike[str]):
-        import shutil
-        import subprocess
+        from orchestrator.helper import start_helper
 
-        cmd = [sys.executable, "-m", "orchestrator.relay"]
-        setpriv = shutil.which("setpriv")
-        if setpriv is not None:
-            cmd = [setpriv, "--pdeathsig", "KILL", "--", *cmd]
-        err = open(output, "wb")  # noqa: SIM115 - handed to the process, closed below
-        try:
-            self.popen = subprocess.Popen(
-                cmd,
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=err,
-                start_new_session=True,
-                close_fds=True,
-            )
-        finally:
-            err.close()
+        self.popen = start_helper("orchestrator.relay", output)
         self.stats: dict[str, Any] = {}
         self._send({"seed": seed, "links": links})
         reply = self._read()

@@ -12,7 +12,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import os
-import shutil
 import signal
 import subprocess
 import threading
@@ -23,9 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from orchestrator.helper import SETPRIV as _SETPRIV
 from orchestrator.procstate import ProcState, is_alive, is_frozen, proc_start_ticks, rss_bytes
 
-_SETPRIV = shutil.which("setpriv")
 _LIVE: weakref.WeakSet[Supervisor] = weakref.WeakSet()
 
 
@@ -214,10 +213,9 @@ class Supervisor:
 
         if self.zygote is None:
             env = dict(os.environ if env is None else env)
-            setpriv = str(_SETPRIV) if self.die_with_parent else None
             output.parent.mkdir(parents=True, exist_ok=True)
             with _signals_deferred():
-                self.zygote = Zygote(env, output, setpriv)
+                self.zygote = Zygote(env, output, self.die_with_parent)
         return int(self.zygote.pid)
 
     def close_zygote(self) -> None:

@@ -162,26 +162,14 @@ class Zygote:
     """The zygote process (see the module docstring) and its reports, read by a thread that
     only stores them (no lock is shared with the caller's thread)."""
 
-    def __init__(self, env: dict[str, str], output: str | os.PathLike[str], setpriv: str | None):
-        import subprocess
+    def __init__(
+        self, env: dict[str, str], output: str | os.PathLike[str], die_with_parent: bool = True
+    ):
         import threading
 
-        cmd = [sys.executable, "-m", "orchestrator.zygote"]
-        if setpriv is not None:
-            cmd = [setpriv, "--pdeathsig", "KILL", "--", *cmd]
-        err = open(output, "wb")  # noqa: SIM115 - handed to the process, closed below
-        try:
-            self.popen = subprocess.Popen(
-                cmd,
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=err,
-                env=env,
-                start_new_session=True,
-                close_fds=True,
-            )
-        finally:
-            err.close()
+        from orchestrator.helper import start_helper
+
+        self.popen = start_helper("orchestrator.zygote", output, env, die_with_parent)
         self.pids: dict[str, int] = {}
         self.codes: dict[int, int] = {}
         self._reader = threading.Thread(target=self._read, name="zygote-reader", daemon=True)
