@@ -37,6 +37,7 @@ import subprocess
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -197,9 +198,22 @@ class Layout:
         )
 
     # -- names ----------------------------------------------------------------------------
-    @property
+    # built once: every name, address and batch line looks robots and links up here
+    @cached_property
     def _index(self) -> dict[str, int]:
         return {rid: k for k, rid in enumerate(self.ids)}
+
+    @cached_property
+    def _link_of(self) -> dict[frozenset[str], int]:
+        return {frozenset(link): j for j, link in enumerate(self.links)}
+
+    @cached_property
+    def _neighbours(self) -> dict[str, list[str]]:
+        out: dict[str, list[str]] = {rid: [] for rid in self.ids}
+        for a, b in self.links:
+            out[a].append(b)
+            out[b].append(a)
+        return out
 
     def ns(self, rid: str) -> str:
         return f"{PREFIX}-{self.tag}-{self._index[rid]}"
@@ -229,10 +243,10 @@ class Layout:
         return f"10.{self.hub_octet}.{k >> 8}.{k & 255}"
 
     def link_index(self, a: str, b: str) -> int:
-        for j, link in enumerate(self.links):
-            if link == (a, b) or link == (b, a):
-                return j
-        raise KeyError(f"no link {a}-{b}")
+        try:
+            return self._link_of[frozenset((a, b))]
+        except KeyError:
+            raise KeyError(f"no link {a}-{b}") from None
 
     def addr(self, rid: str, neighbour: str) -> str:
         """``rid``'s address on its link to ``neighbour``."""
@@ -242,8 +256,7 @@ class Layout:
 
     def listen(self, rid: str) -> list[str]:
         """The host:port pairs robot ``rid`` listens on: one per link."""
-        nbrs = [b if a == rid else a for a, b in self.links if rid in (a, b)]
-        return [f"{self.addr(rid, n)}:{LISTEN_PORT}" for n in nbrs]
+        return [f"{self.addr(rid, n)}:{LISTEN_PORT}" for n in self._neighbours[rid]]
 
     def dial(self, rid: str, neighbour: str) -> str:
         """Where ``rid`` reaches ``neighbour``: the neighbour's address on their link."""
@@ -336,18 +349,16 @@ class Layout:
             "link set hub0 up",
             f"neigh replace {self.router_addr} lladdr {self.router_mac} dev hub0 nud permanent",
         ]
-        for a, b in self.links:
-            if rid in (a, b):
-                n = b if a == rid else a
-                dev = self.dev(rid, n)
-                if (a, b) in self.relayed:  # a tap: made without our address
-                    lines.append(f"link set {dev} address {self.mac(rid, n)}")
-                lines += [
-                    f"link set {dev} addrgenmode none",
-                    f"addr add {self.addr(rid, n)}/30 dev {dev}",
-                    f"link set {dev} up",
-                    self.neigh(rid, n),
-                ]
+        for n in self._neighbours[rid]:
+            dev = self.dev(rid, n)
+            if self.links[self.link_index(rid, n)] in self.relayed:  # a tap: no MAC yet
+                lines.append(f"link set {dev} address {self.mac(rid, n)}")
+            lines += [
+                f"link set {dev} addrgenmode none",
+                f"addr add {self.addr(rid, n)}/30 dev {dev}",
+                f"link set {dev} up",
+                self.neigh(rid, n),
+            ]
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict[str, object]:
@@ -394,24 +405,58 @@ def _owner_alive(tag: str) -> bool:
         return False
 
 
-def _stop_pids_in(name: str) -> None:
-    out = subprocess.run(["ip", "netns", "pids", name], capture_output=True, text=True).stdout
-    for word in out.split():
+def pids_in(names: Iterable[str]) -> list[int]:
+    """The processes whose network namespace is one of ``names`` (what ``ip netns pids``
+    finds, for all of them in one pass over /proc)."""
+    from orchestrator.nsenter import NETNS_DIR
+
+    wanted = set()
+    for name in names:
         try:
-            os.kill(int(word), 9)
-        except (ValueError, ProcessLookupError):
-            pass
+            st = os.stat(NETNS_DIR / name)
+            wanted.add((st.st_dev, st.st_ino))
+        except OSError:
+            continue
+    found: list[int] = []
+    if not wanted:
+        return found
+    me = os.getpid()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit() or int(entry) == me:
+            continue
+        try:
+            st = os.stat(f"/proc/{entry}/ns/net")
+        except OSError:
+            continue
+        if (st.st_dev, st.st_ino) in wanted:
+            found.append(int(entry))
+    return found
+
+
+def wait_empty(names: Sequence[str], grace_s: float) -> None:
+    """Give what still runs in ``names`` (robots started by hand) up to ``grace_s`` to exit."""
+    import time
+
+    deadline = time.monotonic() + grace_s
+    while pids_in(names) and time.monotonic() < deadline:
+        time.sleep(0.05)  # deliberate: polling processes that are not our children
 
 
 def delete(names: Iterable[str]) -> list[str]:
-    """Delete namespaces ``names`` (stopping what still runs in them); the ones deleted."""
-    gone = []
-    for name in names:
-        _stop_pids_in(name)
-        done = subprocess.run(["ip", "netns", "del", name], capture_output=True, text=True)
-        if done.returncode == 0:
-            gone.append(name)
-    return gone
+    """Delete namespaces ``names`` in one ``ip -batch``, first SIGKILLing by PID what still
+    runs in them (a robot started by hand, or one a SIGKILLed run left). Returns the
+    namespaces that are gone now."""
+    names = list(names)
+    for pid in pids_in(names):
+        try:
+            os.kill(pid, 9)
+        except ProcessLookupError:
+            pass
+    if names:
+        batch = "".join(f"netns del {n}\n" for n in names)
+        subprocess.run(["ip", "-force", "-batch", "-"], input=batch, capture_output=True, text=True)
+    present = set(namespaces())
+    return [n for n in names if n not in present]
 
 
 def sweep(everything: bool = False) -> list[str]:
@@ -505,17 +550,20 @@ class Network:
             raise NetnsError(f"link {a}-{b} is not relayed")
         self.relay.set(self.layout.link_index(a, b), delay_ms, jitter_ms, loss)
 
-    def destroy(self) -> list[str]:
-        """Stop the relay (keeping its counters), delete every namespace of the run (and so
-        every device in them) and its marker."""
+    def destroy(self, grace_s: float = 0.0) -> list[str]:
+        """Stop the relay (keeping its counters), give robots started by hand ``grace_s`` to
+        exit, delete every namespace of the run (and so every device in them) and its
+        marker."""
         if self.relay is not None:
             self.relay_stats = self.relay.close()
             self.relay = None
-        # the orchestrator's end first: a namespace is torn down by the kernel a little
-        # after its name is deleted, and its devices with it, so a peer here would linger
-        subprocess.run(["ip", "link", "del", self.layout.host_dev], capture_output=True)
         present = set(namespaces())
-        gone = delete(n for n in self.made if n in present)
+        names = [n for n in self.made if n in present]
+        wait_empty(names, grace_s)  # robots started by hand close their own sessions first
+        # then the orchestrator's end: a namespace is torn down by the kernel a little after
+        # its name is deleted, and its devices with it, so a peer here would linger
+        subprocess.run(["ip", "link", "del", self.layout.host_dev], capture_output=True)
+        gone = delete(names)
         _marker(self.layout.tag).unlink(missing_ok=True)
         self.made = []
         return gone

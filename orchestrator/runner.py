@@ -336,7 +336,8 @@ class TeamRun:
                 results = self.control.snapshot()[3]
                 self.control.close()
             if self.network is not None:  # after the robots: nothing runs in it now
-                self.network_removed = self.network.destroy()
+                # robots started by hand finish on their own (their result is in): a grace
+                self.network_removed = self.network.destroy(self.options.exit_grace_s)
             creds = self.plan.credentials
             if creds is not None and not self.options.keep_credentials:
                 self.keys_removed = credentials.remove_keys(creds)
