@@ -87,16 +87,24 @@ class Control:
         self._start_token: Any = None
 
     def open(self) -> Control:
+        """Open the router and subscribe. If anything fails half-way, the session is closed
+        again: an open session's callback threads would keep the interpreter from exiting."""
         self._session = zenoh.open(
             router_config(self.listen, self.lease_ms, self.tls, self.acl, self.max_sessions)
         )
         run = self.run_id
-        live = self._session.liveliness()
-        self._handles = [
-            live.declare_subscriber(keys.everything(run), self._on_token, history=True),
-            self._session.declare_subscriber(keys.all_of(run, "progress"), self._on_put),
-            self._session.declare_subscriber(keys.all_of(run, "result"), self._on_put),
-        ]
+        try:
+            live = self._session.liveliness()
+            self._handles.append(
+                live.declare_subscriber(keys.everything(run), self._on_token, history=True)
+            )
+            for kind in ("progress", "result"):
+                self._handles.append(
+                    self._session.declare_subscriber(keys.all_of(run, kind), self._on_put)
+                )
+        except BaseException:
+            self.close()
+            raise
         return self
 
     @property

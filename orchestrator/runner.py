@@ -36,7 +36,7 @@ from orchestrator.ports import PortPool
 from orchestrator.progress import Progress
 from orchestrator.rundir import RunDir
 from orchestrator.summary import Summary
-from orchestrator.supervisor import Supervisor, signals_handled_by
+from orchestrator.supervisor import Supervisor, signals_deferred, signals_handled_by
 
 
 class TeamRun:
@@ -101,14 +101,20 @@ class TeamRun:
                 self.router_endpoint = self.plan.endpoint(f"{host}:{port}")
                 pool.release(port)
             tls, acl = self._make_credentials()
-            self.control = Control(
+            control = Control(
                 self.run_id,
                 self.router_endpoint,
                 lease_ms=int(self.options.lease_ms or 0),
                 tls=tls,
                 acl=acl,
                 max_sessions=len(self.topology) + 64,
-            ).open()
+            )
+            # A Ctrl-C inside the open would leave a session that nothing closes, and its
+            # callback threads keep the interpreter from exiting: hold it until `finish`
+            # can close the router.
+            with signals_deferred():
+                self.control = control
+                control.open()
             ports: dict[str, int] = {}
             for r in self.topology.robots:
                 if r.endpoint is not None:

@@ -109,7 +109,7 @@ def signals_handled_by(handler: Any) -> Iterator[dict[signal.Signals, Any] | Non
 
 
 @contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
+def signals_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM (main thread only) until the block ends, then act on the
     first that came with the handler that was in place. The handlers, not the signal mask,
     are swapped, so a child spawned meanwhile starts with the usual signals."""
@@ -155,7 +155,7 @@ class Supervisor:
         # SIGINT / SIGTERM wait (in the main thread) until the child is recorded: a Ctrl-C
         # that lands between "the process exists" and "it is in self.children" would
         # otherwise leave a robot nobody stops
-        with _signals_deferred():
+        with signals_deferred():
             try:
                 popen = subprocess.Popen(
                     cmd,
@@ -194,7 +194,7 @@ class Supervisor:
             self.start_zygote(robots[0][3].parent / "zygote.out")
         assert isinstance(self.zygote, Zygote)
         out = []
-        with _signals_deferred():
+        with signals_deferred():
             for name, _, flags, output, netns in robots:
                 output.parent.mkdir(parents=True, exist_ok=True)
                 self.zygote.request(name, flags, str(output), netns)
@@ -214,7 +214,7 @@ class Supervisor:
         if self.zygote is None:
             env = dict(os.environ if env is None else env)
             output.parent.mkdir(parents=True, exist_ok=True)
-            with _signals_deferred():
+            with signals_deferred():
                 self.zygote = Zygote(env, output, self.die_with_parent)
         return int(self.zygote.pid)
 

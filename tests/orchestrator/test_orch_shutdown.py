@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -144,3 +145,53 @@ def test_a_run_past_its_deadline_is_stopped_and_reported(team: TeamFactory) -> N
     assert set(summary.statuses().values()) == {"timeout"}
     assert {r["stopped_by"] for r in summary.robots.values()} <= {"SIGINT", "SIGTERM"}
     assert all(r["final_status"] == "terminated" for r in summary.robots.values())
+
+
+def new_threads(before: set[threading.Thread]) -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t not in before and t.is_alive()]
+
+
+def test_a_ctrl_c_just_after_the_router_opens_is_held_until_the_run_owns_it(
+    team: TeamFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A SIGINT that landed inside the router's zenoh.open once left a session nothing
+    closed; its callback threads (not daemons) then kept the orchestrator from exiting."""
+    from orchestrator import control
+    from orchestrator.runner import TeamRun
+
+    real_open = control.zenoh.open
+
+    def open_then_interrupted(config: object) -> object:
+        session = real_open(config)
+        os.kill(os.getpid(), signal.SIGINT)  # handled at once, before `open` can keep it
+        return session
+
+    before = set(threading.enumerate())
+    run = TeamRun(team(ring(3), picture=False).plan())
+    monkeypatch.setattr(control.zenoh, "open", open_then_interrupted)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run.launch()
+        assert run.control is not None and run.control.session is not None
+        assert run.sup.children == {}  # the interrupt came before any robot
+    finally:
+        run.finish()
+    assert run.control.session is None
+    poll_for(lambda: new_threads(before) == [], WAIT_S, what="the router's threads to end")
+
+
+def test_a_router_that_fails_half_way_through_its_open_is_closed_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from orchestrator import control
+
+    def interrupted(run: str, kind: str) -> str:
+        raise KeyboardInterrupt
+
+    before = set(threading.enumerate())
+    router = control.Control("half", "tcp/127.0.0.1:0")
+    monkeypatch.setattr(control.keys, "all_of", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        router.open()
+    assert router.session is None
+    poll_for(lambda: new_threads(before) == [], WAIT_S, what="the router's threads to end")
