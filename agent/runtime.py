@@ -62,6 +62,12 @@ CLOSE_TIMEOUT_S = 2.0
 #: at most this many received states wait for the main thread; more are dropped and counted
 #: (``overflow`` in the final record's ``dropped``): a flood cannot grow the robot's memory
 MAX_QUEUED = 1024
+#: ... and at most this many bytes of them (1,024 payloads of up to 64 KiB would be 64 MiB)
+MAX_QUEUED_BYTES = 512 << 10
+#: capacity of zenoh's channel from its receive threads to the robot's state reader. A sample
+#: waiting there keeps its whole receive batch (up to 64 KiB) alive; zenoh's default channel
+#: for a Python callback holds 256, and a flood filled it (+10-25 % RSS, session 7-8)
+STATE_CHANNEL = 16
 
 
 def watch_parent(pid: int, every_s: float = 0.25) -> threading.Thread:
@@ -113,7 +119,9 @@ class Robot:
             hops=weights is not None and weights.config.uses_hops,
         )
         self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
-        self.overflow = 0  # states dropped because MAX_QUEUED were waiting (zenoh thread)
+        self.overflow = 0  # states dropped because MAX_QUEUED(_BYTES) were waiting
+        self._bytes_in = 0  # bytes of states queued, ever: written by the reader thread only
+        self._bytes_out = 0  # ... and taken off the queue: written by the main thread only
         self.oversized = 0  # payloads over wire.MAX_MESSAGE_BYTES, dropped on arrival
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -136,15 +144,27 @@ class Robot:
 
     # -- zenoh threads: enqueue only -------------------------------------------------------
 
+    def _read_states(self, channel: Any) -> None:
+        """The state reader thread: zenoh's bounded channel to ``_on_state``, until the
+        subscriber is undeclared or the session closes (then ``recv`` raises)."""
+        while True:
+            try:
+                sample = channel.recv()
+            except Exception:  # noqa: BLE001 - zenoh's "channel is empty and closed"
+                return
+            self._on_state(sample)
+
     def _on_state(self, sample: zenoh.Sample) -> None:
-        if self.events.qsize() >= MAX_QUEUED:  # a flood: drop (counted), do not grow
-            self.overflow += 1
-            return
-        payload = sample.payload.to_bytes()
-        if len(payload) > wire.MAX_MESSAGE_BYTES:  # never queued (the inbox would drop it)
+        size = len(sample.payload)
+        if size > wire.MAX_MESSAGE_BYTES:  # never copied or queued (the inbox would drop it)
             self.oversized += 1
             return
-        self.events.put((_STATE, str(sample.key_expr), payload))
+        queued = self._bytes_in - self._bytes_out
+        if self.events.qsize() >= MAX_QUEUED or queued + size > MAX_QUEUED_BYTES:
+            self.overflow += 1  # a flood: drop (counted), do not grow
+            return
+        self._bytes_in += size
+        self.events.put((_STATE, str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_live(self, sample: zenoh.Sample) -> None:  # tokens are never dropped
         self.events.put((_LIVE, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
@@ -241,10 +261,16 @@ class Robot:
             express=True,
             reliability=reliability,
         )
+        states = session.declare_subscriber(
+            keys.all_of(run, "state"),
+            zenoh.handlers.FifoChannel(STATE_CHANNEL),
+            allowed_origin=zenoh.Locality.REMOTE,
+        )
+        threading.Thread(
+            target=self._read_states, args=(states.handler,), name="states", daemon=True
+        ).start()
         self._declared += [
-            session.declare_subscriber(
-                keys.all_of(run, "state"), self._on_state, allowed_origin=zenoh.Locality.REMOTE
-            ),
+            states,
             live.declare_subscriber(keys.everything(run), self._on_live, history=True),
         ]
         # the token last: whoever sees it can be sure my subscribers are matched
@@ -280,6 +306,7 @@ class Robot:
     def _handle(self, event: tuple[int, str, Any]) -> None:
         kind, key, data = event
         if kind == _STATE:
+            self._bytes_out += len(data)
             self.inbox.offer(key, data)
             return
         parsed = keys.parse(self.cfg.run_id, key)

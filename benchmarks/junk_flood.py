@@ -4,11 +4,12 @@
 
 A 6-robot ring runs the classical estimator at a fixed period for about ``--seconds``. In the
 flooded runs an attacker floods robot 2, as fast as zenoh takes it, with a battery of junk
-(random bytes, oversized, wrong dimension, NaN, forged sender, a stranger, another run, and
-states for rounds far ahead): with ``--insecure`` a peer on robot 2's radio link (so junk
-reaches its decoder), and on a secure run a peer holding robot 1's stolen credentials (a
-neighbour of robot 2, the only identity whose messages its ACL lets in). Printed per run:
-robot 2's peak RSS (the final record's ``max_rss_kb``) and what it dropped, by reason.
+(random bytes, the largest payload that is queued, oversized, wrong dimension, NaN, forged
+sender, a stranger, another run, and states for rounds far ahead): with ``--insecure`` a
+peer on robot 2's radio link (so junk reaches its decoder), and on a secure run a peer
+holding robot 1's stolen credentials (a neighbour of robot 2, the only identity whose
+messages its ACL lets in). Printed per run: robot 2's peak RSS (the final record's
+``max_rss_kb``) and what it dropped, by reason.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ def junk(run_id: str) -> list[tuple[str, bytes]]:
     out = [
         (keys.state(run_id, "1"), os.urandom(64)),
         (keys.state(run_id, "1"), b"\x00" * (wire.MAX_MESSAGE_BYTES + 1)),
+        (keys.state(run_id, "1"), os.urandom(wire.MAX_MESSAGE_BYTES)),  # the largest queued
         (keys.state(run_id, "1"), wire.encode(wire.State(run_id, "1", 1, np.ones(DIM + 3)))),
         (keys.state(run_id, "1"), nan),
         (keys.state(run_id, "3"), wire.encode(wire.State(run_id, "1", 1, h))),
@@ -128,13 +130,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="junk-flood-") as tmp:
         for insecure in (True, False):
             for rep in range(ns.repeat):
+                quiet = 0.0
                 for flood in (False, True):
                     r = one(ns.seconds, flood, insecure, Path(tmp) / "runs")
                     dropped = sum(r["dropped"].values())
+                    growth = f" ({100 * (r['peak_mb'] / quiet - 1):+.1f} %)" if flood else ""
+                    quiet = r["peak_mb"]
                     print(
                         f"{'tcp' if insecure else 'tls'} {'flood' if flood else 'quiet'} "
                         f"#{rep}: robot 2 RSS {r['rss_mb']:.1f} MB (largest sample), peak "
-                        f"{r['peak_mb']:.1f} MB (ru_maxrss), {r['rounds']} rounds, "
+                        f"{r['peak_mb']:.1f} MB{growth} (ru_maxrss), {r['rounds']} rounds, "
                         f"{r['status']}, dropped {dropped} {json.dumps(r['dropped'])}",
                         flush=True,
                     )

@@ -5,10 +5,17 @@
 
 Two real processes on loopback (a free port, multicast scouting off): one publishes
 ``--messages`` state-sized payloads (the agent's wire size at hidden size 100) at one every
-``--gap-us``; the other receives them, in the agent's way (a Python callback that hands the
-sample to the main thread through a ``queue.Queue``) and, for comparison, through Zenoh's
-own FIFO channel (``subscriber.recv()`` on the main thread, no Python callback). Each side
-reports its process CPU time (all threads, Zenoh's included) per message.
+``--gap-us``; the other receives them in one of four ways:
+
+- ``agent``: the agent's way (agent/runtime.py): a reader thread takes samples from a
+  bounded zenoh channel (``FifoChannel(16)``) and hands them to the main thread through a
+  ``queue.Queue``;
+- ``callback``: a Python callback, which zenoh runs in a Python thread of its own fed by a
+  256-sample channel (the agent's way until session 9);
+- ``direct``: the same callback run in zenoh's receive thread (``indirect=False``);
+- ``channel``: zenoh's FIFO channel read on the main thread (``subscriber.recv()``).
+
+Each side reports its process CPU time (all threads, Zenoh's included) per message.
 
 A round of a team costs every robot one put and one receive per neighbour, so with the
 medians measured here a round cannot take less than
@@ -27,7 +34,7 @@ import sys
 import time
 
 CHILD = r"""
-import json, queue, sys, time
+import json, queue, sys, threading, time
 import zenoh
 role, mode, endpoint, n, gap, size = sys.argv[1:7]
 n, gap, size = int(n), int(gap) / 1e6, int(size)
@@ -49,9 +56,31 @@ with zenoh.open(conf) as s:
         sys.stdin.read()  # stay until the receiver is done
     else:
         got = 0
-        if mode == "callback":
+        if mode == "agent":  # agent/runtime.py: a reader thread on a bounded channel
             q = queue.Queue()
-            sub = s.declare_subscriber("bench/msg", lambda smp: q.put(bytes(smp.payload)))
+            sub = s.declare_subscriber("bench/msg", zenoh.handlers.FifoChannel(16))
+            def read(channel=sub.handler):
+                while True:
+                    try:
+                        smp = channel.recv()
+                    except Exception:
+                        return
+                    q.put(smp.payload.to_bytes())
+            threading.Thread(target=read, daemon=True).start()
+            print("ready", flush=True)
+            q.get()
+            c0, got = time.process_time(), 1
+            while got < n:
+                try:
+                    q.get(timeout=5)
+                except queue.Empty:
+                    break
+                got += 1
+        elif mode in ("callback", "direct"):
+            q = queue.Queue()
+            cb = zenoh.handlers.Callback(lambda smp: q.put(bytes(smp.payload)),
+                                         indirect=mode == "callback")
+            sub = s.declare_subscriber("bench/msg", cb)
             print("ready", flush=True)
             q.get()
             c0, got = time.process_time(), 1
@@ -125,7 +154,8 @@ def main() -> None:
 
     size = len(wire.encode(wire.State("run", "r0", 0, np.zeros(100, np.float32))))
     print(f"payload {size} bytes (one state at hidden size 100), {ns.messages} messages per run")
-    results: dict[str, list[tuple[float, float, int]]] = {"callback": [], "channel": []}
+    modes = ("agent", "callback", "direct", "channel")
+    results: dict[str, list[tuple[float, float, int]]] = {m: [] for m in modes}
     for rep in range(ns.repeats):
         for mode in results:
             put, recv, got = one(mode, ns, size)
