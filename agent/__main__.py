@@ -35,6 +35,25 @@ if "hashlib" not in sys.modules and any(importlib.util.find_spec(m) for m in ("_
     sys.modules.setdefault("_hashlib", None)  # type: ignore[arg-type]
 
 
+def warm(argv: Sequence[str]) -> None:
+    """Go through the start of a robot's start-up in this process, keeping what it builds:
+    the zygote does it once before forking, so its robots find the flag parser built, the
+    weights loaded (`agent.weights.preload`) and zenoh's lazily built state ready, shared
+    copy-on-write instead of made again in each. Opens no session and no file for writing;
+    a bad ``argv`` is left for the robot itself to report."""
+    from agent.config import parse_args
+    from agent.transport import zenoh_config
+    from agent.weights import preload
+
+    try:
+        cfg = parse_args(argv)
+        if cfg.estimator == "gnn":
+            preload(cfg.weights)
+        zenoh_config(cfg)
+    except Exception:  # noqa: BLE001, S110 - never the zygote's problem: the robot reports it
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse flags, load and check everything, then run the robot; returns the exit status."""
     from agent.config import CLASSICAL_ROUNDS, ConfigError, parse_args

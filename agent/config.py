@@ -8,6 +8,7 @@ with ``_``); unknown keys are errors; flags given on the command line override i
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import os
@@ -443,9 +444,16 @@ def _from_file(path: str) -> dict[str, Any]:
     return out
 
 
+@functools.cache
+def _parser() -> argparse.ArgumentParser:
+    """The parser, built once per process (and so once in the zygote for all its robots:
+    parse_args does not change it)."""
+    return build_parser()
+
+
 def parse_args(argv: Sequence[str] | None = None) -> AgentConfig:
     """Flags over the robot config file over the defaults; raises ConfigError (one line)."""
-    ns = vars(build_parser().parse_args(argv))
+    ns = vars(_parser().parse_args(argv))
     values: dict[str, Any] = {}
     file_path = ns.pop("robot_config", None)
     if file_path is not None:

@@ -368,9 +368,34 @@ def write_weights(
     return path
 
 
+#: weights files loaded by `preload`, by path: (the file's identity then, the weights)
+_PRELOADED: dict[str, tuple[tuple[int, int, int, int], Weights]] = {}
+
+
+def _identity(path: Path) -> tuple[int, int, int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def preload(path: str | Path) -> None:
+    """Load ``path`` now and keep it (the zygote, orchestrator/zygote.py): a robot forked
+    afterwards gets these weights from `load_weights` without reading or checking the file
+    again, as long as it is the same file, unchanged (device, inode, size, mtime)."""
+    path = Path(path)
+    ident = _identity(path)
+    if ident is not None:
+        _PRELOADED[str(path)] = (ident, load_weights(path))
+
+
 def load_weights(path: str | Path) -> Weights:
     """Read and validate a weights file, or raise a one-line `WeightsError`."""
     path = Path(path)
+    kept = _PRELOADED.get(str(path))
+    if kept is not None and kept[0] == _identity(path):
+        return kept[1]
 
     def fail(problem: str) -> WeightsError:
         return WeightsError(f"{path}: {problem}")

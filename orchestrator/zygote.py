@@ -95,6 +95,7 @@ def serve() -> int:
     names: dict[int, str] = {}
     buf = b""
     stdin_open = True
+    warmed = False
     while stdin_open or names:
         ready, _, _ = select.select([0] if stdin_open else [], [], [], 0.02)
         if ready:
@@ -107,6 +108,9 @@ def serve() -> int:
                 if not line.strip():
                     continue
                 req = json.loads(line)
+                if not warmed:  # the first robot's start-up, once, here (agent.__main__.warm)
+                    agent.__main__.warm(list(req["argv"]))
+                    warmed = True
                 pid = os.fork()
                 if pid == 0:
                     _child(list(req["argv"]), str(req["out"]), me, req.get("netns"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import struct
 from pathlib import Path
 
@@ -366,3 +367,44 @@ def test_a_team_readout_is_a_second_mlp_the_agreement_pools(tmp_path: Path) -> N
         got = np.stack([numpy_model.agree_value(numpy_model.final_states(a)) for a in adj])
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
         assert not np.allclose(got, local)
+
+
+def test_preloaded_weights_are_reused_only_while_the_file_is_unchanged(
+    weights_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The zygote preloads the run's weights for the robots it forks (agent.__main__.warm);
+    a file changed since is read and checked again, never answered from the old load."""
+    from agent import weights as w
+
+    monkeypatch.setattr(w, "_PRELOADED", {})
+    path = tmp_path / "kept.l2w"
+    path.write_bytes(weights_file.read_bytes())
+    w.preload(path)
+    assert load_weights(path) is load_weights(str(path))  # the kept object, by either spelling
+    data = bytearray(path.read_bytes())
+    data[-7] ^= 0x40  # same size and inode, new contents
+    before = path.stat().st_mtime_ns
+    path.write_bytes(bytes(data))
+    # file times move in clock ticks: make sure this write is seen as one
+    os.utime(path, ns=(before + 10**6, before + 10**6))
+    _fails(path, "corrupt", "checksum")
+    path.unlink()
+    _fails(path, "cannot read")
+
+
+def test_warm_never_raises_and_keeps_only_good_weights(
+    weights_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from agent import weights as w
+    from agent.__main__ import warm
+
+    monkeypatch.setattr(w, "_PRELOADED", {})
+    base = ["--id", "1", "--neighbors", "0", "--run-id", "r", "--log", str(tmp_path / "1.jsonl")]
+    bad = tmp_path / "bad.l2w"
+    bad.write_bytes(b"junk")
+    warm([*base, "--weights", str(bad)])  # the robot itself reports it
+    warm(["--no-such-flag"])
+    assert w._PRELOADED == {}
+    warm([*base, "--weights", str(weights_file)])
+    assert list(w._PRELOADED) == [str(weights_file)]
+    assert not (tmp_path / "1.jsonl").exists()  # warm opens no log
