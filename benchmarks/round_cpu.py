@@ -43,6 +43,20 @@ def main() -> None:
     p.add_argument("--topology", default="topologies/rgg10.json")
     p.add_argument("--weights", default="weights/local-T8.l2w")
     p.add_argument("--profile", action="store_true", help="also write a cProfile per agent")
+    p.add_argument(
+        "--progress-every",
+        type=int,
+        default=None,
+        help="the run's --progress-every (default: its own)",
+    )
+    p.add_argument("--insecure", action="store_true", help="plain tcp instead of TLS")
+    p.add_argument(
+        "--agree-rounds",
+        type=int,
+        default=0,
+        help="agreement rounds after the model's T (default 0: model rounds only, so the CPU "
+        "per round is the model round's)",
+    )
     ns = p.parse_args()
     from orchestrator import Team
 
@@ -57,6 +71,9 @@ def main() -> None:
         agent_command=cmd,
         picture=False,
         progress=False,
+        insecure=ns.insecure,
+        agree_rounds=ns.agree_rounds,
+        **({} if ns.progress_every is None else {"progress_every": ns.progress_every}),
     ).run()
     recs = {f.stem: json.loads(f.read_text()) for f in sorted(out.glob("*.json"))}
     steps = max(r["rounds_completed"] for r in summary.robots.values())

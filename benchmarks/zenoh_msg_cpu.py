@@ -2,8 +2,10 @@
 
     .venv/bin/python benchmarks/zenoh_msg_cpu.py [--messages 3000] [--repeats 3]
                                                  [--topology topologies/rgg10.json]
+                                                 [--security tls|tcp]
 
-Two real processes on loopback (a free port, multicast scouting off): one publishes
+Two real processes on loopback (a free port, multicast scouting off; mutual TLS as the
+agents' links unless ``--security tcp``): one publishes
 ``--messages`` state-sized payloads (the agent's wire size at hidden size 100) at one every
 ``--gap-us``; the other receives them in one of four ways:
 
@@ -36,12 +38,18 @@ import time
 CHILD = r"""
 import json, queue, sys, threading, time
 import zenoh
-role, mode, endpoint, n, gap, size = sys.argv[1:7]
+role, mode, endpoint, n, gap, size, tls = sys.argv[1:8]
 n, gap, size = int(n), int(gap) / 1e6, int(size)
 conf = zenoh.Config()
 conf.insert_json5("scouting/multicast/enabled", "false")
+if tls != "-":  # mutual TLS, as the agents' links (agent/security.py)
+    from agent.security import tls_settings
+    for key, value in tls_settings(*json.loads(tls)):
+        conf.insert_json5(key, json.dumps(value))
 conf.insert_json5("listen/endpoints" if role == "pub" else "connect/endpoints",
                   json.dumps([endpoint]))
+if role == "sub":
+    conf.insert_json5("listen/endpoints", "[]")
 with zenoh.open(conf) as s:
     if role == "pub":
         pub = s.declare_publisher("bench/msg")
@@ -103,18 +111,21 @@ with zenoh.open(conf) as s:
 """
 
 
-def one(mode: str, ns: argparse.Namespace, size: int) -> tuple[float, float, int]:
+def one(
+    mode: str, ns: argparse.Namespace, size: int, tls: dict[str, list[str]] | None
+) -> tuple[float, float, int]:
     """Publisher CPU/message, receiver CPU/message and messages received, for one pair."""
     from orchestrator.ports import PortPool
 
     pool = PortPool()
     port = pool.reserve()
     pool.release(port)
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"{'tls' if tls else 'tcp'}/127.0.0.1:{port}"
     args = [str(ns.messages), str(ns.gap_us), str(size)]
     cmd = [sys.executable, "-c", CHILD]
+    files = {r: "-" if tls is None else json.dumps(tls[r]) for r in ("pub", "sub")}
     pub = subprocess.Popen(
-        [*cmd, "pub", "-", endpoint, *args],
+        [*cmd, "pub", "-", endpoint, *args, files["pub"]],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
@@ -123,7 +134,7 @@ def one(mode: str, ns: argparse.Namespace, size: int) -> tuple[float, float, int
     try:
         time.sleep(0.3)  # the publisher listens; the receiver dials it (with retries)
         sub = subprocess.Popen(
-            [*cmd, "sub", mode, endpoint, *args], stdout=subprocess.PIPE, text=True
+            [*cmd, "sub", mode, endpoint, *args, files["sub"]], stdout=subprocess.PIPE, text=True
         )
         assert sub.stdout is not None and pub.stdout is not None and pub.stdin is not None
         sub.stdout.readline()  # "ready"
@@ -145,6 +156,12 @@ def main() -> None:
     p.add_argument("--gap-us", type=int, default=500, help="publisher pause between puts")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--topology", default="topologies/rgg10.json")
+    p.add_argument(
+        "--security",
+        choices=("tls", "tcp"),
+        default="tls",
+        help="the link: mutual TLS (the agents' default) or plain tcp",
+    )
     ns = p.parse_args()
 
     import numpy as np
@@ -156,9 +173,21 @@ def main() -> None:
     print(f"payload {size} bytes (one state at hidden size 100), {ns.messages} messages per run")
     modes = ("agent", "callback", "direct", "channel")
     results: dict[str, list[tuple[float, float, int]]] = {m: [] for m in modes}
+    tls = None
+    if ns.security == "tls":  # a throwaway CA and one certificate for each side
+        import tempfile
+
+        from orchestrator import credentials
+
+        creds = credentials.make(tempfile.mkdtemp(prefix="msg-cpu-"), ["pub", "sub"])
+        tls = {
+            r: [str(creds.ca), str(creds.robot(r).cert), str(creds.robot(r).key)]
+            for r in ("pub", "sub")
+        }
+    print(f"links: {'mutual TLS' if tls else 'plain tcp'}")
     for rep in range(ns.repeats):
         for mode in results:
-            put, recv, got = one(mode, ns, size)
+            put, recv, got = one(mode, ns, size, tls)
             results[mode].append((put, recv, got))
             print(
                 f"  {rep} {mode:8s}: put {put:6.1f} us, receive {recv:6.1f} us CPU/message,"
