@@ -39,6 +39,7 @@ import os
 import queue
 import resource
 import signal
+import sys
 import threading
 import time
 from collections import Counter
@@ -152,7 +153,10 @@ class Robot:
                 sample = channel.recv()
             except Exception:  # noqa: BLE001 - zenoh's "channel is empty and closed"
                 return
-            self._on_state(sample)
+            try:
+                self._on_state(sample)
+            except Exception as exc:  # noqa: BLE001 - a bad sample must not leave me deaf
+                print(f"gnn-agent: state reader: {one_line(exc)}", file=sys.stderr)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         size = len(sample.payload)

@@ -64,3 +64,23 @@ def test_an_oversized_payload_is_dropped_before_it_is_copied(robot: runtime.Robo
     sample = Sample(b"\x00" * (wire.MAX_MESSAGE_BYTES + 1))
     robot._on_state(sample)
     assert robot.oversized == 1 and robot.events.qsize() == 0 and sample.payload.copies == 0
+
+
+class Channel:
+    """zenoh's channel stand-in: gives these samples, then raises as a closed channel does."""
+
+    def __init__(self, *samples: object) -> None:
+        self.samples = list(samples)
+
+    def recv(self) -> object:
+        if not self.samples:
+            raise RuntimeError("channel is empty and closed")
+        return self.samples.pop(0)
+
+
+def test_the_reader_survives_a_bad_sample_and_ends_with_the_channel(
+    robot: runtime.Robot, capsys: pytest.CaptureFixture[str]
+) -> None:
+    robot._read_states(Channel(object(), Sample(b"\x01" * 8)))  # returns: the channel closed
+    assert robot.events.qsize() == 1  # the good sample after the bad one got through
+    assert "state reader" in capsys.readouterr().err
