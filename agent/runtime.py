@@ -1,7 +1,8 @@
 """One robot's life: join Zenoh, barrier on liveliness, T synchronous rounds, result, close.
 
-Zenoh callbacks only enqueue what arrived; the main thread does everything else, so the
-robot's state needs no locks. Phases (docs/protocol.md):
+Zenoh's threads only enqueue what arrived (states through a bounded channel and the
+robot's reader thread, tokens through a callback); the main thread does everything else, so
+the robot's state needs no locks. Phases (docs/protocol.md):
 
 1. declare the state subscriber and the liveliness subscriber, then the ``alive`` token;
 2. ready once every neighbour's ``alive`` token is visible: declare ``ready``;
