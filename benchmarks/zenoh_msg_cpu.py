@@ -64,47 +64,39 @@ with zenoh.open(conf) as s:
         sys.stdin.read()  # stay until the receiver is done
     else:
         got = 0
-        if mode == "agent":  # agent/runtime.py: a reader thread on a bounded channel
-            q = queue.Queue()
-            sub = s.declare_subscriber("bench/msg", zenoh.handlers.FifoChannel(16))
-            def read(channel=sub.handler):
-                while True:
-                    try:
-                        smp = channel.recv()
-                    except Exception:
-                        return
-                    q.put(smp.payload.to_bytes())
-            threading.Thread(target=read, daemon=True).start()
-            print("ready", flush=True)
-            q.get()
-            c0, got = time.process_time(), 1
-            while got < n:
-                try:
-                    q.get(timeout=5)
-                except queue.Empty:
-                    break
-                got += 1
-        elif mode in ("callback", "direct"):
-            q = queue.Queue()
-            cb = zenoh.handlers.Callback(lambda smp: q.put(bytes(smp.payload)),
-                                         indirect=mode == "callback")
-            sub = s.declare_subscriber("bench/msg", cb)
-            print("ready", flush=True)
-            q.get()
-            c0, got = time.process_time(), 1
-            while got < n:
-                try:
-                    q.get(timeout=5)
-                except queue.Empty:
-                    break
-                got += 1
-        else:
+        if mode == "channel":
             sub = s.declare_subscriber("bench/msg")
             print("ready", flush=True)
             bytes(sub.recv().payload)
             c0, got = time.process_time(), 1
             while got < n:
                 bytes(sub.recv().payload)
+                got += 1
+        else:  # the sample reaches the main thread through a queue.Queue
+            q = queue.Queue()
+            if mode == "agent":  # agent/runtime.py: a reader thread on a bounded channel
+                from agent.runtime import STATE_CHANNEL
+                sub = s.declare_subscriber("bench/msg", zenoh.handlers.FifoChannel(STATE_CHANNEL))
+                def read(channel=sub.handler):
+                    while True:
+                        try:
+                            smp = channel.recv()
+                        except Exception:
+                            return
+                        q.put(smp.payload.to_bytes())
+                threading.Thread(target=read, daemon=True).start()
+            else:  # callback: zenoh's own callback thread; direct: its receive thread
+                cb = zenoh.handlers.Callback(lambda smp: q.put(bytes(smp.payload)),
+                                             indirect=mode == "callback")
+                sub = s.declare_subscriber("bench/msg", cb)
+            print("ready", flush=True)
+            q.get()
+            c0, got = time.process_time(), 1
+            while got < n:
+                try:
+                    q.get(timeout=5)
+                except queue.Empty:
+                    break
                 got += 1
         print(json.dumps({"cpu_us": 1e6 * (time.process_time() - c0) / got, "got": got}),
               flush=True)
