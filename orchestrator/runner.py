@@ -93,6 +93,11 @@ class TeamRun:
         if self.network is not None:
             self._make_network(self.network)
         with PortPool() as pool:
+            # the zygote first: its imports (about 0.2 s) overlap the credentials and the
+            # router's open
+            zygote = None
+            if self.forks:
+                zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self._env())
             if self.options.router is not None:
                 self.router_endpoint = self.plan.endpoint(self.options.router)
             else:
@@ -122,10 +127,6 @@ class TeamRun:
                 elif self.plan.layout is None:
                     ports[r.id] = pool.reserve()
                     self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
-            fork = self.forks
-            zygote = None
-            if fork:
-                zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self._env())
             n_cmd = len(self.options.agent_command)
             forked: list[tuple[str, Sequence[str], list[str], Path, str | None]] = []
             for r in self.topology.robots:

@@ -174,9 +174,12 @@ def test_a_ctrl_c_just_after_the_router_opens_is_held_until_the_run_owns_it(
             run.launch()
         assert run.control is not None and run.control.session is not None
         assert run.sup.children == {}  # the interrupt came before any robot
+        # the zygote starts before the router (its imports overlap the open)
+        assert run.sup.zygote is not None and run.sup.zygote.alive()
     finally:
         run.finish()
     assert run.control.session is None
+    assert not run.sup.zygote.alive()  # the failed launch took its zygote along
     poll_for(lambda: new_threads(before) == [], WAIT_S, what="the router's threads to end")
 
 
