@@ -4,6 +4,10 @@ For each team size, one run of a random geometric team (mean degree about 8) wit
 given weights (default: the shipped weights/local-T8.l2w; random weights of the same shape
 when it is absent): time to all ready, median time per round, total wall time, RSS per
 agent, messages missing. Then the CLI's command-to-printed-report time for a 10-robot run.
+With the floor on (the default; --no-floor skips it, about 10 s a link mode), it first
+measures zenoh_msg_cpu.py's put and receive CPU per message (the agent's receive path, three
+pairs) in the same link mode, and each row shows its topology's round floor and the median
+round against it (issue 15's goal: within 1.5x at 10 robots).
 Targets on a 2-core machine: 10 robots T = 8 command to report < 2 s, rounds < 1 ms at 10
 robots, a 100-robot team that completes with no missing message.
 """
@@ -96,6 +100,16 @@ def one_team(
     }
 
 
+def floor_cells(row: dict, per_msg: tuple[float, float] | None) -> str:
+    """The row's round floor (zenoh_msg_cpu.py's formula) and its median round against it."""
+    if per_msg is None:
+        return ""
+    from zenoh_msg_cpu import floor_ms
+
+    floor = floor_ms(int(row["robots"]), int(row["links"]), *per_msg)
+    return f" {floor:>8.2f} {row['round_ms'] / floor:>7.2f}"
+
+
 def command_to_report(weights: Path, runs: Path) -> float:
     """Seconds from starting ``orchestrator run topologies/rgg10.json`` to its last line."""
     argv = [sys.executable, "-m", "orchestrator", "run", str(REPO / "topologies/rgg10.json")]
@@ -129,6 +143,13 @@ def main() -> None:
         default="both",
         help="links: mutual TLS + ACL (the default of a run), plain tcp, or both side by side",
     )
+    p.add_argument(
+        "--floor",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="measure zenoh_msg_cpu.py's per-message CPU first and show each round against "
+        "that floor (default on)",
+    )
     args = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-team-") as tmp:
         runs = Path(tmp) / "runs"
@@ -139,8 +160,20 @@ def main() -> None:
             f"{'spawn s':>7} {'ready s':>8} {'round ms':>9} {'rounds s':>9} "
             f"{'wall s':>7} {'PSS MB':>6} {'priv MB':>7} {'RSS MB/agent':>13} {'missing':>7} status"
         )
-        print(head)
         modes = {"both": (False, True), "tls": (False,), "insecure": (True,)}[args.security]
+        per_msg: dict[bool, tuple[float, float]] = {}
+        if args.floor:
+            from zenoh_msg_cpu import measure
+
+            for insecure in modes:
+                put, recv = per_msg[insecure] = measure("tcp" if insecure else "tls")
+                print(
+                    f"floor ({'tcp' if insecure else 'tls'}, zenoh_msg_cpu.py agent mode): put "
+                    f"{put:.1f} us, receive {recv:.1f} us CPU a message",
+                    flush=True,
+                )
+            head += f" {'floor ms':>8} {'x floor':>7}"
+        print(head)
         spawns = {"both": ("fork", "exec"), "fork": ("fork",), "exec": ("exec",)}[args.spawn]
         for n, sp, insecure in ((n, sp, m) for n in args.sizes for sp in spawns for m in modes):
             try:
@@ -155,7 +188,8 @@ def main() -> None:
                 f"{r['rounds_s']:>9.2f} {r['wall_s']:>7.2f} "
                 f"{r['pss_mb']:>6.1f} {r['private_mb']:>7.1f} "
                 f"{r['rss_mean']:>6.1f} (max {r['rss_max']:.0f}) {r['missing']:>7} {r['status']}"
-                + ("" if r["min_rounds"] == 8 else f" (min rounds {r['min_rounds']})"),
+                + ("" if r["min_rounds"] == 8 else f" (min rounds {r['min_rounds']})")
+                + floor_cells(r, per_msg.get(insecure)),
                 flush=True,
             )
         times = [command_to_report(weights, runs) for _ in range(args.repeat)]

@@ -142,6 +142,45 @@ def one(
                 proc.wait(timeout=10)
 
 
+def credentials_for(security: str) -> dict[str, list[str]] | None:
+    """A throwaway CA and one certificate for each side (TLS), or None (plain tcp)."""
+    if security != "tls":
+        return None
+    import tempfile
+
+    from orchestrator import credentials
+
+    creds = credentials.make(tempfile.mkdtemp(prefix="msg-cpu-"), ["pub", "sub"])
+    return {
+        r: [str(creds.ca), str(creds.robot(r).cert), str(creds.robot(r).key)]
+        for r in ("pub", "sub")
+    }
+
+
+def payload_size() -> int:
+    """The agent's wire size of one state at hidden size 100."""
+    import numpy as np
+
+    from agent import wire
+
+    return len(wire.encode(wire.State("run", "r0", 0, np.zeros(100, np.float32))))
+
+
+def floor_ms(robots: int, links: int, put_us: float, recv_us: float) -> float:
+    """The round-time floor: every robot's put and every link's two receives on the cores."""
+    return (robots * put_us + 2 * links * recv_us) / (os.cpu_count() or 1) / 1e3
+
+
+def measure(
+    security: str, mode: str = "agent", messages: int = 3000, gap_us: int = 500, repeats: int = 3
+) -> tuple[float, float]:
+    """Median put and receive CPU per message (us) over ``repeats`` pairs (for bench_team)."""
+    ns = argparse.Namespace(messages=messages, gap_us=gap_us)
+    size, tls = payload_size(), credentials_for(security)
+    rows = [one(mode, ns, size, tls) for _ in range(repeats)]
+    return statistics.median(r[0] for r in rows), statistics.median(r[1] for r in rows)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--messages", type=int, default=3000)
@@ -156,26 +195,13 @@ def main() -> None:
     )
     ns = p.parse_args()
 
-    import numpy as np
-
-    from agent import wire
     from orchestrator.formats import load_topology
 
-    size = len(wire.encode(wire.State("run", "r0", 0, np.zeros(100, np.float32))))
+    size = payload_size()
     print(f"payload {size} bytes (one state at hidden size 100), {ns.messages} messages per run")
     modes = ("agent", "callback", "direct", "channel")
     results: dict[str, list[tuple[float, float, int]]] = {m: [] for m in modes}
-    tls = None
-    if ns.security == "tls":  # a throwaway CA and one certificate for each side
-        import tempfile
-
-        from orchestrator import credentials
-
-        creds = credentials.make(tempfile.mkdtemp(prefix="msg-cpu-"), ["pub", "sub"])
-        tls = {
-            r: [str(creds.ca), str(creds.robot(r).cert), str(creds.robot(r).key)]
-            for r in ("pub", "sub")
-        }
+    tls = credentials_for(ns.security)
     print(f"links: {'mutual TLS' if tls else 'plain tcp'}")
     for rep in range(ns.repeats):
         for mode in results:
@@ -190,7 +216,7 @@ def main() -> None:
     for mode, rows in results.items():
         put = statistics.median(r[0] for r in rows)
         recv = statistics.median(r[1] for r in rows)
-        floor = (robots * put + 2 * links * recv) / cores / 1e3
+        floor = floor_ms(robots, links, put, recv)
         print(
             f"{mode:8s}: median put {put:.1f} us, receive {recv:.1f} us; {ns.topology}"
             f" ({robots} robots, {links} links, {cores} cores): a round needs >= {floor:.2f} ms"
