@@ -61,11 +61,16 @@ def smaps(pid: int) -> tuple[float, float]:
     return pss / 1024, private / 1024
 
 
+def team_topology(n: int, seed: int):
+    """The benchmark's team of ``n``: random geometric, mean degree about 8."""
+    radius = math.sqrt(8.0 / (math.pi * n))
+    return random_geometric(n, radius, seed=seed, max_tries=10_000)
+
+
 def one_team(
     n: int, weights: Path, runs: Path, seed: int, insecure: bool = False, spawn: str = "fork"
 ) -> dict[str, float]:
-    radius = math.sqrt(8.0 / (math.pi * n))
-    topo = random_geometric(n, radius, seed=seed, max_tries=10_000)
+    topo = team_topology(n, seed)
     t0 = time.perf_counter()
     team = Team(
         topo, weights=weights, runs_dir=runs, picture=False, insecure=insecure, spawn=spawn,

@@ -1,0 +1,105 @@
+"""Where a team's start goes: CPU from the run's creation to every ready token, by process
+and by thread, for one run of a random geometric team (bench_team.py's teams).
+
+    .venv/bin/python benchmarks/start_cpu.py [--robots 100] [--seed 1] [--insecure]
+        [--spawn fork|exec]
+
+Prints the start's wall time, the whole machine's user, system and interrupt CPU over it
+(/proc/stat), the orchestrator's, the zygote's and the robots' own CPU, and the robots'
+CPU by thread name summed over the team (zenoh's threads by name, the
+agent's main thread as "main" and its reader thread as "python"; from
+/proc/<pid>/task/*/schedstat, nanoseconds). Two cores must do all of it before the team
+is ready, which is what bounds issue 15's "100 robots ready in 1.5 s".
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from bench_team import team_topology, weights_file
+
+from orchestrator.team import Team
+
+HZ = os.sysconf("SC_CLK_TCK")
+
+
+def process_cpu(pid: int) -> float:
+    """CPU-s of one process so far, all its live threads (schedstat: the tick counts of
+    /proc/<pid>/stat miss much of the short bursts of a start)."""
+    return sum(thread_cpu(pid).values())
+
+
+def thread_cpu(pid: int) -> collections.Counter[str]:
+    """CPU-s by thread name of one process (schedstat); its main thread as "main"."""
+    out: collections.Counter[str] = collections.Counter()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as fh:
+                name = "main" if int(tid) == pid else fh.read().strip()
+            with open(f"/proc/{pid}/task/{tid}/schedstat") as fh:
+                out[name] += int(fh.read().split()[0]) / 1e9
+        except OSError:  # the thread ended meanwhile
+            pass
+    return out
+
+
+def machine() -> list[float]:
+    """CPU-s of the whole machine so far: user, nice, system, idle, iowait, irq, softirq."""
+    with open("/proc/stat") as fh:
+        return [int(x) / HZ for x in fh.readline().split()[1:8]]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robots", type=int, default=100)
+    p.add_argument("--seed", type=int, default=1, help="topology seed")
+    p.add_argument("--weights", help="weights file (default: the shipped T = 8)")
+    p.add_argument("--insecure", action="store_true", help="plain tcp instead of TLS + ACL")
+    p.add_argument("--spawn", choices=("fork", "exec"), default="fork")
+    args = p.parse_args()
+    with tempfile.TemporaryDirectory(prefix="start-cpu-") as tmp:
+        topo = team_topology(args.robots, args.seed)
+        weights = weights_file(Path(args.weights) if args.weights else None, Path(tmp))
+        team = Team(
+            topo, weights=weights, runs_dir=os.path.join(tmp, "runs"), picture=False,
+            progress=False, insecure=args.insecure, spawn=args.spawn,
+            ready_timeout_s=max(60.0, 0.5 * args.robots),
+        )  # fmt: skip
+        m0, t0, me0 = machine(), time.monotonic(), process_cpu(os.getpid())
+        with team.start() as run:
+            ready = run.wait_ready()
+            t1, m1, me1 = time.monotonic(), machine(), process_cpu(os.getpid())
+            pids = [c.pid for c in run.sup.children.values()]
+            robots = [process_cpu(pid) for pid in pids]
+            zygote = run.sup.zygote
+            zy = process_cpu(zygote.pid) if zygote is not None else 0.0
+            threads: collections.Counter[str] = collections.Counter()
+            for pid in pids:
+                threads.update(thread_cpu(pid))
+            run.finish()
+    d = [b - a for a, b in zip(m0, m1, strict=True)]
+    link = "tcp" if args.insecure else "mutual TLS + ACL"
+    print(f"{len(topo)} robots, {len(topo.links)} links, {args.spawn}, {link}")
+    print(f"{'ready' if ready else 'NOT ready'} {t1 - t0:.2f} s after the run's creation")
+    print(
+        f"machine: user {d[0] + d[1]:.2f}, system {d[2]:.2f}, irq {d[5] + d[6]:.2f}, "
+        f"idle {d[3]:.2f} CPU-s"
+    )
+    print(
+        f"orchestrator {me1 - me0:.2f} CPU-s, zygote {zy:.2f}, robots {sum(robots):.2f} "
+        f"({1e3 * sum(robots) / len(robots):.1f} ms each)"
+    )
+    total = sum(threads.values())
+    print(f"robots by thread ({total:.2f} CPU-s in all):")
+    for name, s in threads.most_common():
+        if s >= 0.005:
+            print(f"  {name:>8}: {s:5.2f} CPU-s ({1e3 * s / len(pids):5.1f} ms a robot)")
+
+
+if __name__ == "__main__":
+    main()
