@@ -164,11 +164,14 @@ class ForkedProcess:
 
 class Zygote:
     """The zygote process (see the module docstring) and its reports, read by a thread that
-    only stores them (no lock is shared with the caller's thread)."""
+    only stores them (no lock is shared with the caller's thread: the thread also puts each
+    forked robot's name on a `queue.SimpleQueue`, which has none at the Python level, so
+    `wait_for` sleeps until a report instead of polling)."""
 
     def __init__(
         self, env: dict[str, str], output: str | os.PathLike[str], die_with_parent: bool = True
     ):
+        import queue
         import threading
 
         from orchestrator.helper import start_helper
@@ -176,6 +179,7 @@ class Zygote:
         self.popen = start_helper("orchestrator.zygote", output, env, die_with_parent)
         self.pids: dict[str, int] = {}
         self.codes: dict[int, int] = {}
+        self._forked: queue.SimpleQueue[str] = queue.SimpleQueue()
         self._reader = threading.Thread(target=self._read, name="zygote-reader", daemon=True)
         self._reader.start()
 
@@ -192,6 +196,7 @@ class Zygote:
                 continue
             if msg.get("event") == "spawned":
                 self.pids[msg["id"]] = int(msg["pid"])
+                self._forked.put(msg["id"])
             elif msg.get("event") == "exit":
                 self.codes[int(msg["pid"])] = int(msg["returncode"])
 
@@ -208,13 +213,18 @@ class Zygote:
 
     def wait_for(self, name: str, timeout: float = 30.0) -> ForkedProcess:
         """The robot requested as ``name``, once the zygote has forked it."""
+        import queue
         import time
 
         deadline = time.monotonic() + timeout
         while name not in self.pids:
-            if not self.alive() or time.monotonic() > deadline:
+            left = deadline - time.monotonic()
+            if not self.alive() or left <= 0:
                 raise RuntimeError(f"the zygote did not fork robot {name!r} (see its output)")
-            time.sleep(0.0005)
+            try:  # woken by the next report (this robot's or another's), or re-check alive
+                self._forked.get(timeout=min(left, 0.05))
+            except queue.Empty:
+                pass
         return ForkedProcess(self, name, self.pids[name])
 
     def close(self, timeout: float = 5.0) -> None:
