@@ -23,27 +23,13 @@ from pathlib import Path
 
 WRAPPER = """
 import cProfile, json, os, sys, time
+sys.path.insert(0, BENCH_DIR)
+from threadcpu import by_name, threads
 import agent.runtime as rt
 from agent.__main__ import main
 out, profile, split = sys.argv.pop(1), sys.argv.pop(1) == "1", sys.argv.pop(1) == "1"
 rid = sys.argv[sys.argv.index("--id") + 1]
 rounds = rt.Robot._rounds
-def threads():
-    # CPU ns by thread, from schedstat (ns resolution; /proc/<tid>/stat counts 10 ms ticks)
-    got = {}
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            comm = open(f"/proc/self/task/{tid}/comm").read().strip()
-            name = "main" if int(tid) == os.getpid() else comm
-            got[tid] = (name, int(open(f"/proc/self/task/{tid}/schedstat").read().split()[0]))
-        except OSError:
-            pass
-    return got
-def by_name(before, after):
-    out = {}
-    for tid, (name, ns) in after.items():
-        out[name] = out.get(name, 0.0) + (ns - before.get(tid, (name, 0))[1]) / 1e6
-    return out
 parts = {}
 def part(owner, attr, name):
     # the main thread's own CPU inside owner.attr, accumulated under name
@@ -74,7 +60,8 @@ def timed(self):
     rounds(self)
     if prof: prof.disable(); prof.dump_stats(f"{out}/{rid}.prof")
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    rec = {"wall_ms": 1e3 * wall, "cpu_ms": 1e3 * cpu, "threads_ms": by_name(before, threads())}
+    ms = {k: 1e3 * v for k, v in by_name(threads(), before).items()}
+    rec = {"wall_ms": 1e3 * wall, "cpu_ms": 1e3 * cpu, "threads_ms": ms}
     rec["parts_ms"] = {k: v / 1e6 for k, v in parts.items()}
     open(f"{out}/{rid}.json", "w").write(json.dumps(rec))
 rt.Robot._rounds = timed
@@ -111,7 +98,7 @@ def main() -> None:
 
     out = Path(tempfile.mkdtemp(prefix="round-cpu-"))
     wrapper = out / "wrapper.py"
-    wrapper.write_text(WRAPPER)
+    wrapper.write_text(WRAPPER.replace("BENCH_DIR", repr(str(Path(__file__).parent))))
     cmd = (
         sys.executable,
         str(wrapper),

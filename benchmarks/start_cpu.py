@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from bench_team import team_topology, weights_file
+from threadcpu import by_name, threads
 
 from orchestrator.team import Team
 
@@ -29,23 +30,8 @@ HZ = os.sysconf("SC_CLK_TCK")
 
 
 def process_cpu(pid: int) -> float:
-    """CPU-s of one process so far, all its live threads (schedstat: the tick counts of
-    /proc/<pid>/stat miss much of the short bursts of a start)."""
-    return sum(thread_cpu(pid).values())
-
-
-def thread_cpu(pid: int) -> collections.Counter[str]:
-    """CPU-s by thread name of one process (schedstat); its main thread as "main"."""
-    out: collections.Counter[str] = collections.Counter()
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/comm") as fh:
-                name = "main" if int(tid) == pid else fh.read().strip()
-            with open(f"/proc/{pid}/task/{tid}/schedstat") as fh:
-                out[name] += int(fh.read().split()[0]) / 1e9
-        except OSError:  # the thread ended meanwhile
-            pass
-    return out
+    """CPU-s of one process so far, all its live threads."""
+    return sum(s for _, s in threads(pid).values())
 
 
 def machine() -> list[float]:
@@ -78,9 +64,9 @@ def main() -> None:
             robots = [process_cpu(pid) for pid in pids]
             zygote = run.sup.zygote
             zy = process_cpu(zygote.pid) if zygote is not None else 0.0
-            threads: collections.Counter[str] = collections.Counter()
+            per_thread: collections.Counter[str] = collections.Counter()
             for pid in pids:
-                threads.update(thread_cpu(pid))
+                per_thread.update(by_name(threads(pid)))
             run.finish()
     d = [b - a for a, b in zip(m0, m1, strict=True)]
     link = "tcp" if args.insecure else "mutual TLS + ACL"
@@ -94,9 +80,9 @@ def main() -> None:
         f"orchestrator {me1 - me0:.2f} CPU-s, zygote {zy:.2f}, robots {sum(robots):.2f} "
         f"({1e3 * sum(robots) / len(robots):.1f} ms each)"
     )
-    total = sum(threads.values())
+    total = sum(per_thread.values())
     print(f"robots by thread ({total:.2f} CPU-s in all):")
-    for name, s in threads.most_common():
+    for name, s in per_thread.most_common():
         if s >= 0.005:
             print(f"  {name:>8}: {s:5.2f} CPU-s ({1e3 * s / len(pids):5.1f} ms a robot)")
 
