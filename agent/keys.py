@@ -19,7 +19,8 @@ import re
 
 ROOT = "gnnl2"
 #: ids: letters, digits, "_" and "-", 1-64 characters, not starting with "-" (an id is also
-#: a command-line value: "--help" must not be one)
+#: a command-line value: "--help" must not be one). Always applied with ``fullmatch``: with
+#: ``match``, ``$`` also matches before a final newline, and "a\n" passed as an id
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]{0,63}$")
 
 #: kinds of per-robot keys, in the order of the table above
@@ -29,7 +30,7 @@ START = "start"
 
 def check_id(value: str, what: str = "robot id") -> str:
     """Return ``value`` if it is a valid robot or run id, else raise ValueError naming it."""
-    if not isinstance(value, str) or not ID_PATTERN.match(value):
+    if not isinstance(value, str) or not ID_PATTERN.fullmatch(value):
         raise ValueError(f"bad {what} {value!r}: must match {ID_PATTERN.pattern}")
     return value
 
@@ -102,6 +103,6 @@ def parse(run: str, key: str) -> tuple[str, str | None] | None:
     if rest == START:
         return (START, None)
     kind, sep, robot = rest.partition("/")
-    if not sep or kind not in ROBOT_KINDS or not ID_PATTERN.match(robot):
+    if not sep or kind not in ROBOT_KINDS or not ID_PATTERN.fullmatch(robot):
         return None
     return (kind, robot)

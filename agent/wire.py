@@ -226,7 +226,7 @@ def _ids_out(ids: Any) -> list[str]:
 def _ids_in(raw: object, sender: str) -> list[str]:
     """A received ``ids`` list: robot ids, none twice, the sender's own among them."""
     if not isinstance(raw, list) or not all(
-        isinstance(i, str) and keys.ID_PATTERN.match(i) for i in raw
+        isinstance(i, str) and keys.ID_PATTERN.fullmatch(i) for i in raw
     ):
         raise WireError("malformed", "ids must be a list of robot ids")
     if len(set(raw)) != len(raw):
@@ -287,7 +287,7 @@ def decode(
         raise WireError("malformed", "run and from must be strings")
     if msg_run != run:
         raise WireError("foreign", f"message of run {msg_run!r}, expected {run!r}")
-    if not keys.ID_PATTERN.match(sender):
+    if not keys.ID_PATTERN.fullmatch(sender):
         raise WireError("malformed", f"bad sender id {sender!r}")
     key_kind = "state" if kind == "agree" else kind  # agree messages go on the state key
     if key is not None and keys.parse(run, key) != (key_kind, sender):

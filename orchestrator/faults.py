@@ -226,7 +226,7 @@ def _robot(value: Any, key: str, allow_every: bool = False) -> str:
     rid = str(value).strip()
     if allow_every and rid == EVERY:
         return rid
-    if not ID_PATTERN.match(rid):
+    if not ID_PATTERN.fullmatch(rid):
         raise FaultError(f"{key}={rid!r} is not a robot id")
     return rid
 
@@ -270,7 +270,7 @@ def _convert(kind: str, key: str, value: Any) -> Any:
         return EVERY
     if key == "rate":
         text = str(value).strip().lower()
-        if not RATE_PATTERN.match(text) or float(re.sub(r"[a-z]+$", "", text)) <= 0:
+        if not RATE_PATTERN.fullmatch(text) or float(re.sub(r"[a-z]+$", "", text)) <= 0:
             raise FaultError(f"rate={value!r}: expected a rate such as 1mbit, 500kbit, 2mbps")
         return text
     if key == "by":

@@ -464,7 +464,7 @@ def sweep(everything: bool = False) -> list[str]:
     live ones too); returns the namespaces deleted."""
     tags: dict[str, list[str]] = {}
     for name in namespaces():
-        m = _NAME.match(name)
+        m = _NAME.fullmatch(name)
         if m:
             tags.setdefault(m.group(1), []).append(name)
     gone: list[str] = []

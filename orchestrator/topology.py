@@ -184,7 +184,7 @@ def robot_id(value: object, source: str, what: str = "robot id") -> str:
     if isinstance(value, bool) or not isinstance(value, (str, int)):
         raise TopologyError(f"{source}: {what} {value!r} must be a string or an integer")
     rid = str(value)
-    if not ID_PATTERN.match(rid):
+    if not ID_PATTERN.fullmatch(rid):
         raise TopologyError(
             f"{source}: {what} {rid!r} is not valid (letters, digits, '_' or '-', 1-64 "
             "characters, not starting with '-')"
@@ -234,7 +234,7 @@ def _assemble(
         robot_id(robot.id, source)
         if robot.id in seen:
             raise TopologyError(f"{source}: duplicate robot id {robot.id!r}")
-        if robot.endpoint is not None and not ENDPOINT_PATTERN.match(robot.endpoint):
+        if robot.endpoint is not None and not ENDPOINT_PATTERN.fullmatch(robot.endpoint):
             raise TopologyError(
                 f"{source}: robot {robot.id!r} has endpoint {robot.endpoint!r}, expected "
                 "'<protocol>/<host>:<port>' such as 'tcp/127.0.0.1:7447'"

@@ -59,7 +59,8 @@ def test_keys_are_namespaced_by_run_and_parse_back() -> None:
     assert keys.parse(RUN, "gnnl2/run1/state/a/b") is None
 
 
-@pytest.mark.parametrize("bad", ["", "a/b", "a*", "$x", "x" * 65, "a b", "**"])
+# "a\n": `$` alone also matches before a final newline, so ids are checked with fullmatch
+@pytest.mark.parametrize("bad", ["", "a/b", "a*", "$x", "x" * 65, "a b", "**", "a\n"])
 def test_bad_ids_are_refused(bad: str) -> None:
     with pytest.raises(ValueError, match="must match"):
         keys.state(RUN, bad)
@@ -117,6 +118,7 @@ BAD = {
     "malformed-negative-round": _pack(_state_body(round=-1)),
     "malformed-h-type": _pack(_state_body(h=[0.0] * H)),
     "malformed-sender": _pack(_state_body(**{"from": "b/../c"})),
+    "malformed-sender-newline": _pack(_state_body(**{"from": "b\n"})),  # `$` matches before it
     "malformed-type": _pack(_state_body(type="gossip")),
     "version": _pack(_state_body(v=1)),  # the first wire format: no agreement messages
     "version-next": _pack(_state_body(v=wire.WIRE_VERSION + 1)),
@@ -320,7 +322,7 @@ def test_a_state_with_its_ball_round_trips_in_the_documented_layout() -> None:
 @pytest.mark.parametrize(
     ("ids", "why"),
     [(["a", "a", "b"], "twice"), (["a", "c"], "lacks the sender"), (["b", "x/y"], "robot ids"),
-     ("b", "robot ids"), ([1, "b"], "robot ids")],
+     ("b", "robot ids"), ([1, "b"], "robot ids"), (["b", "c\n"], "robot ids")],
 )  # fmt: skip
 def test_a_bad_ball_is_refused(ids: object, why: str) -> None:
     with pytest.raises(wire.WireError, match=why) as err:

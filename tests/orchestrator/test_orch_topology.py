@@ -69,9 +69,14 @@ BAD = [
     ({"robots": [0, 1], "links": [[0, 1]], "colour": 1}, "unknown key(s) ['colour']"),
     ({"robots": [{"id": 0, "speed": 1}, 1], "links": [[0, 1]]}, "unknown key(s) ['speed']"),
     ({"robots": ["a b", 1], "links": []}, "'a b' is not valid"),
+    ({"robots": ["a\n", 1], "links": []}, "'a\\n' is not valid"),  # `$` before a newline
     ({"robots": [0, 1], "links": [[0]]}, "expected [id, id]"),
     ({"robots": [{"id": 0, "pos": [1]}, 1], "links": [[0, 1]]}, "has pos [1]"),
     ({"robots": [{"id": 0, "endpoint": "7447"}, 1], "links": [[0, 1]]}, "has endpoint"),
+    (
+        {"robots": [{"id": 0, "endpoint": "tcp/10.0.0.5:7447\n"}, 1], "links": [[0, 1]]},
+        "has endpoint",
+    ),
     ({"links": [[0, 1]]}, "missing 'robots'"),
     ({"robots": [0, 1], "links": [[0, 1]], "version": 2}, "version 2"),
     (
