@@ -89,7 +89,8 @@ class TeamRun:
 
     # -- life cycle -----------------------------------------------------------------------
     def launch(self) -> None:
-        """Open the router, then spawn one agent per local robot."""
+        """Start the zygote (the fork path), open the router, then spawn one agent per local
+        robot."""
         if self.network is not None:
             self._make_network(self.network)
         with PortPool() as pool:
