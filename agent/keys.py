@@ -28,6 +28,24 @@ ROBOT_KINDS = ("state", "alive", "ready", "done", "progress", "result")
 START = "start"
 
 
+#: many ids joined by newlines (which no id can hold): `all_ids` checks a list in one match
+_IDS_PATTERN = re.compile(rf"(?:{ID_PATTERN.pattern[1:-1]}\n)*{ID_PATTERN.pattern[1:-1]}")
+
+
+def all_ids(values: list) -> bool:
+    """True when every item of ``values`` is a valid id (strings only), as ``fullmatch`` on
+    each would say, in one match over all of them: an agreement message carries up to a
+    team's worth of ids, and a Python loop over them was most of its decoding."""
+    if not values:
+        return True
+    try:
+        joined = "\n".join(values)
+    except TypeError:  # an item is not a string
+        return False
+    # as many newlines as separators: no item holds one of its own
+    return joined.count("\n") == len(values) - 1 and bool(_IDS_PATTERN.fullmatch(joined))
+
+
 def check_id(value: str, what: str = "robot id") -> str:
     """Return ``value`` if it is a valid robot or run id, else raise ValueError naming it."""
     if not isinstance(value, str) or not ID_PATTERN.fullmatch(value):

@@ -440,11 +440,13 @@ class Robot:
             msg = wire.Agree(cfg.run_id, cfg.id, t, dict(self.known), settled=settled)
             got, begin = self._exchange(t, wire.encode(msg))
             before = len(self.known)
-            for sender in sorted(got):
-                for robot, value in got[sender].values.items():
-                    self.known.setdefault(robot, value)
-            for robot, value in self.inbox.take_late().items():  # a neighbour catching up
-                self.known.setdefault(robot, value)
+            for values in [*(got[sender].values for sender in sorted(got)), self.inbox.take_late()]:
+                # what I knew stays, and the first sender (in id order) of a new one wins;
+                # the late values come last (a neighbour catching up). Set operations, not a
+                # Python loop over every pair: a message carries up to a team's worth
+                fresh = values.keys() - self.known.keys()
+                if fresh:
+                    self.known.update({robot: values[robot] for robot in fresh})
             self.rounds_completed = t + 1
             record = self._round_record("agree", t, got, begin)
             record["known"] = len(self.known)

@@ -189,7 +189,8 @@ def encode(msg: Message) -> bytes:
         ids = _ids_out(msg.values)
         body["round"] = int(msg.round)
         body["ids"] = ids
-        body["values"] = _vector_bytes(np.array([msg.values[i] for i in ids], dtype=np.float64))
+        values = np.fromiter(map(msg.values.__getitem__, ids), dtype=np.float64, count=len(ids))
+        body["values"] = _vector_bytes(values)
         body["settled"] = bool(msg.settled)
         body["final"] = bool(msg.final)
     elif isinstance(msg, Progress):
@@ -218,16 +219,15 @@ def _ids_out(ids: Any) -> list[str]:
     out = sorted(ids)
     if len(out) > MAX_AGREE_IDS:
         raise WireError("oversized", f"{len(out)} ids > {MAX_AGREE_IDS}")
-    for i in out:
-        keys.check_id(i)
+    if not keys.all_ids(out):
+        for i in out:  # the first bad one raises, naming it
+            keys.check_id(i)
     return out
 
 
 def _ids_in(raw: object, sender: str) -> list[str]:
     """A received ``ids`` list: robot ids, none twice, the sender's own among them."""
-    if not isinstance(raw, list) or not all(
-        isinstance(i, str) and keys.ID_PATTERN.fullmatch(i) for i in raw
-    ):
+    if not isinstance(raw, list) or not keys.all_ids(raw):
         raise WireError("malformed", "ids must be a list of robot ids")
     if len(set(raw)) != len(raw):
         raise WireError("malformed", "ids lists a robot twice")

@@ -68,6 +68,18 @@ def test_bad_ids_are_refused(bad: str) -> None:
         keys.prefix(bad)
 
 
+@pytest.mark.parametrize(
+    "ids",
+    [[], ["a"], ["a", "b-1", "_c"], [str(i) for i in range(1000)], ["a\nb"], ["a", "b\n"],
+     ["a", ""], ["a\n", "b"], ["x" * 64], ["x" * 65, "a"], ["a", 1], [b"a"], ["a", None],
+     ["-a"], ["a b"], ["a", "a*"], ["\n"], ["a", "\nb"]],
+)  # fmt: skip
+def test_all_ids_says_what_fullmatch_on_each_says(ids: list) -> None:
+    """The one-match check of a whole ids list (agreement messages) against the rule."""
+    each = all(isinstance(i, str) and keys.ID_PATTERN.fullmatch(i) for i in ids)
+    assert keys.all_ids(ids) == each
+
+
 # -- round trips and layout -------------------------------------------------------------------
 
 
