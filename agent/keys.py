@@ -19,9 +19,10 @@ import re
 
 ROOT = "gnnl2"
 #: ids: letters, digits, "_" and "-", 1-64 characters, not starting with "-" (an id is also
-#: a command-line value: "--help" must not be one). Always applied with ``fullmatch``: with
-#: ``match``, ``$`` also matches before a final newline, and "a\n" passed as an id
-ID_PATTERN = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_-]{0,63}$")
+#: a command-line value: "--help" must not be one). `is_id` applies it; with ``match``
+#: instead of ``fullmatch``, ``$`` also matches before a final newline and "a\n" passed
+_ID_RULE = r"[A-Za-z0-9_][A-Za-z0-9_-]{0,63}"
+ID_PATTERN = re.compile(rf"^{_ID_RULE}$")
 
 #: kinds of per-robot keys, in the order of the table above
 ROBOT_KINDS = ("state", "alive", "ready", "done", "progress", "result")
@@ -29,7 +30,12 @@ START = "start"
 
 
 #: many ids joined by newlines (which no id can hold): `all_ids` checks a list in one match
-_IDS_PATTERN = re.compile(rf"(?:{ID_PATTERN.pattern[1:-1]}\n)*{ID_PATTERN.pattern[1:-1]}")
+_IDS_PATTERN = re.compile(rf"(?:{_ID_RULE}\n)*{_ID_RULE}")
+
+
+def is_id(value: object) -> bool:
+    """True when ``value`` is a valid robot or run id: the one place the rule is applied."""
+    return isinstance(value, str) and ID_PATTERN.fullmatch(value) is not None
 
 
 def all_ids(values: list) -> bool:
@@ -48,7 +54,7 @@ def all_ids(values: list) -> bool:
 
 def check_id(value: str, what: str = "robot id") -> str:
     """Return ``value`` if it is a valid robot or run id, else raise ValueError naming it."""
-    if not isinstance(value, str) or not ID_PATTERN.fullmatch(value):
+    if not is_id(value):
         raise ValueError(f"bad {what} {value!r}: must match {ID_PATTERN.pattern}")
     return value
 
@@ -121,6 +127,6 @@ def parse(run: str, key: str) -> tuple[str, str | None] | None:
     if rest == START:
         return (START, None)
     kind, sep, robot = rest.partition("/")
-    if not sep or kind not in ROBOT_KINDS or not ID_PATTERN.fullmatch(robot):
+    if not sep or kind not in ROBOT_KINDS or not is_id(robot):
         return None
     return (kind, robot)

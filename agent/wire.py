@@ -287,7 +287,7 @@ def decode(
         raise WireError("malformed", "run and from must be strings")
     if msg_run != run:
         raise WireError("foreign", f"message of run {msg_run!r}, expected {run!r}")
-    if not keys.ID_PATTERN.fullmatch(sender):
+    if not keys.is_id(sender):
         raise WireError("malformed", f"bad sender id {sender!r}")
     key_kind = "state" if kind == "agree" else kind  # agree messages go on the state key
     if key is not None and keys.parse(run, key) != (key_kind, sender):

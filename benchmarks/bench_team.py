@@ -67,15 +67,20 @@ def team_topology(n: int, seed: int):
     return random_geometric(n, radius, seed=seed, max_tries=10_000)
 
 
+def bench_team(topo, weights: Path, runs: Path, insecure: bool, spawn: str) -> Team:
+    """The benchmarks' team run: no picture, a ready deadline that grows with the team."""
+    return Team(
+        topo, weights=weights, runs_dir=runs, picture=False,
+        insecure=insecure, spawn=spawn, ready_timeout_s=max(60.0, 0.5 * len(topo)),
+    )  # fmt: skip
+
+
 def one_team(
     n: int, weights: Path, runs: Path, seed: int, insecure: bool = False, spawn: str = "fork"
 ) -> dict[str, float]:
     topo = team_topology(n, seed)
     t0 = time.perf_counter()
-    team = Team(
-        topo, weights=weights, runs_dir=runs, picture=False, insecure=insecure, spawn=spawn,
-        ready_timeout_s=max(60.0, 0.5 * n),
-    )  # fmt: skip
+    team = bench_team(topo, weights, runs, insecure, spawn)
     with team.start() as run:
         ready = run.wait_ready()
         mem = [smaps(c.pid) for c in run.sup.children.values()]

@@ -21,10 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_team import team_topology, weights_file
+from bench_team import bench_team, team_topology, weights_file
 from threadcpu import by_name, threads
-
-from orchestrator.team import Team
 
 HZ = os.sysconf("SC_CLK_TCK")
 
@@ -51,11 +49,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="start-cpu-") as tmp:
         topo = team_topology(args.robots, args.seed)
         weights = weights_file(Path(args.weights) if args.weights else None, Path(tmp))
-        team = Team(
-            topo, weights=weights, runs_dir=os.path.join(tmp, "runs"), picture=False,
-            progress=False, insecure=args.insecure, spawn=args.spawn,
-            ready_timeout_s=max(60.0, 0.5 * args.robots),
-        )  # fmt: skip
+        team = bench_team(topo, weights, Path(tmp) / "runs", args.insecure, args.spawn)
         m0, t0, me0 = machine(), time.monotonic(), process_cpu(os.getpid())
         with team.start() as run:
             ready = run.wait_ready()

@@ -36,7 +36,7 @@ from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
-from orchestrator.topology import ID_PATTERN
+from agent.keys import is_id
 
 EVERY = "*"
 
@@ -226,7 +226,7 @@ def _robot(value: Any, key: str, allow_every: bool = False) -> str:
     rid = str(value).strip()
     if allow_every and rid == EVERY:
         return rid
-    if not ID_PATTERN.fullmatch(rid):
+    if not is_id(rid):
         raise FaultError(f"{key}={rid!r} is not a robot id")
     return rid
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from agent.graphs import lambda2  # one place for the graph math
-from agent.keys import ID_PATTERN  # one id rule
+from agent.keys import is_id  # one id rule
 
 ENDPOINT_PATTERN = re.compile(r"^[a-z0-9]+/\S+:\d{1,5}$")
 FORMAT = "gnnl2-topology"
@@ -184,7 +184,7 @@ def robot_id(value: object, source: str, what: str = "robot id") -> str:
     if isinstance(value, bool) or not isinstance(value, (str, int)):
         raise TopologyError(f"{source}: {what} {value!r} must be a string or an integer")
     rid = str(value)
-    if not ID_PATTERN.fullmatch(rid):
+    if not is_id(rid):
         raise TopologyError(
             f"{source}: {what} {rid!r} is not valid (letters, digits, '_' or '-', 1-64 "
             "characters, not starting with '-')"

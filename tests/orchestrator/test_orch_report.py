@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from agent.keys import ID_PATTERN
 from orchestrator.report import classify, format_report, log_stats, read_log, run_status
 from orchestrator.rundir import new_run_id
-from orchestrator.topology import ID_PATTERN
 
 RECORDS = [
     {"type": "start", "time": 1.0},
