@@ -56,7 +56,7 @@ def warm(argv: Sequence[str]) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse flags, load and check everything, then run the robot; returns the exit status."""
-    from agent.config import CLASSICAL_ROUNDS, ConfigError, parse_args
+    from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, ConfigError, parse_args
     from agent.log import JsonLog, LogError
     from agent.weights import WeightsError, load_weights
 
@@ -66,9 +66,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if cfg.estimator == "gnn":
             weights = load_weights(cfg.weights)
             cfg.check_model(weights.config)
-        else:  # the classical estimator: no weights file (agent/classical.py)
+        else:  # classical and flood: no weights file (agent/classical.py, agent/flood.py)
             weights = None
-            cfg.check_steps(cfg.rounds or CLASSICAL_ROUNDS)
+            default = CLASSICAL_ROUNDS if cfg.estimator == "classical" else FLOOD_ROUNDS
+            cfg.check_steps(cfg.rounds or default)
         from agent.transport import zenoh_config
 
         zconf = zenoh_config(cfg)

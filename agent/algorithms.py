@@ -1,11 +1,16 @@
-"""A robot's algorithm: the exported GNN (`Learned`) or the classical power iteration.
+"""A robot's algorithm: the exported GNN (`Learned`), the classical power iteration, or the
+exact link-state flood (`FloodAlgorithm`).
 
-Both give the runtime (agent/runtime.py) the same interface: ``name``, ``hidden_size`` (the
-length of the state vector h on the wire), ``steps`` (the model rounds T), ``readout``
-("local" or "global"), ``agreeable`` (its team estimate is a mean of per-robot readouts),
-``envelope`` (what it was trained on, or None), ``start(cfg)`` (h(0)), ``step(h, heard,
-absent)`` (h(t+1) from the neighbours' states heard, by id, and the ids of the live neighbours
-not heard), ``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
+All give the runtime (agent/runtime.py) the same interface: ``name``, ``hidden_size`` (the
+length of the state vector h on the wire), ``steps`` (the model rounds T; the flood's most
+rounds), ``readout`` ("local" or "global"), ``agreeable`` (its team estimate is a mean of
+per-robot readouts), ``envelope`` (what it was trained on, or None), ``start(cfg)`` (h(0)),
+``message(run, me, t, h, final)`` (what the robot sends in round t), ``step(h, heard, absent,
+gone, t)`` (h(t+1) from what the neighbours sent, by id, the ids of the live neighbours not
+heard, and those whose liveliness token vanished), ``quiet()`` (True once the robot may stop
+early: only the flood), ``round_extra()`` and ``final_extra()`` (fields of its own for the
+round and final log records), ``round_estimate(t, h)`` (the estimate after round t, or None),
+``readout_local``,
 ``to_estimate``, ``estimate_local`` and ``agree_value`` (what the robot puts into the agreement,
 whose mean is the team's readout); and, for a model whose readout reads hop profiles
 (agent/hops.py), ``ball``: the robot's `Ball` (None otherwise), whose ids go with each state.
@@ -18,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from agent import flood, wire
 from agent.classical import DEFAULT_ROUNDS, PowerIteration
-from agent.config import AgentConfig
+from agent.config import FLOOD_ROUNDS, AgentConfig
 from agent.hops import Ball
 from agent.inputs import random_input
 from agent.model import NumpyGNN
@@ -35,7 +41,26 @@ def gnn_step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) ->
     return model.update(model.aggregate(msgs), h)
 
 
-class Learned:
+class _StateAlgorithm:
+    """What the GNN and the power iteration share: a state vector h on the wire, no early stop."""
+
+    ball: Ball | None = None
+
+    def message(self, run: str, me: str, t: int, h: np.ndarray, final: bool = False) -> Any:
+        ids = None if self.ball is None else tuple(self.ball.ids())
+        return wire.State(run, me, t, h, ids)
+
+    def quiet(self) -> bool:
+        return False
+
+    def round_extra(self) -> dict[str, Any]:
+        return {}
+
+    def final_extra(self) -> dict[str, Any]:
+        return {}
+
+
+class Learned(_StateAlgorithm):
     """The exported gated GNN (agent/model.py) as a robot's algorithm."""
 
     name = "gnn"
@@ -65,7 +90,12 @@ class Learned:
         )
 
     def step(
-        self, h: np.ndarray, heard: Mapping[str, np.ndarray], absent: Iterable[str] = ()
+        self,
+        h: np.ndarray,
+        heard: Mapping[str, np.ndarray],
+        absent: Iterable[str] = (),
+        gone: Iterable[str] = (),
+        t: int = 0,
     ) -> np.ndarray:
         """A neighbour not heard contributes nothing (the zero message: how it was trained)."""
         return gnn_step(self.model, h, heard)
@@ -97,7 +127,7 @@ class Learned:
         return self.model.estimate_local(h, self.hops())
 
 
-class Classical(PowerIteration):
+class Classical(_StateAlgorithm, PowerIteration):
     """The classical estimator (agent/classical.py) as a robot's algorithm."""
 
     random_input = None
@@ -106,10 +136,96 @@ class Classical(PowerIteration):
     def start(self, cfg: AgentConfig) -> np.ndarray:
         return self.initial_state(float(len(cfg.neighbors)), cfg.seed, cfg.id)
 
+    def step(
+        self,
+        h: np.ndarray,
+        heard: Mapping[str, np.ndarray],
+        absent: Iterable[str] = (),
+        gone: Iterable[str] = (),
+        t: int = 0,
+    ) -> np.ndarray:
+        return PowerIteration.step(self, h, heard, absent)
+
+
+class FloodAlgorithm:
+    """The exact estimator (agent/flood.py) as a robot's algorithm: no state vector on the
+    wire, `wire.Flood` messages instead; h is its `LinkState.state` (flood.STATE_FIELDS)."""
+
+    name = "flood"
+    readout = "local"
+    hidden_size = flood.DIM
+    agreeable = False  # every robot solves the whole topology: nothing to agree on
+    envelope = None
+    random_input = None
+    ball = None
+
+    def __init__(self, rounds: int) -> None:
+        self.steps = int(rounds)
+        self.links: flood.LinkState | None = None
+        #: the neighbours whose ``done`` token is up (the runtime's set, kept current)
+        self.finished: set[str] = set()
+
+    def start(self, cfg: AgentConfig) -> np.ndarray:
+        self.links = flood.LinkState(cfg.id, cfg.neighbors)
+        return self.links.state()
+
+    def _db(self) -> flood.LinkState:
+        assert self.links is not None, "start() first"
+        return self.links
+
+    def message(self, run: str, me: str, t: int, h: np.ndarray, final: bool = False) -> Any:
+        return self._db().message(run, t, final)
+
+    def step(
+        self,
+        h: np.ndarray,
+        heard: Mapping[str, Any],
+        absent: Iterable[str] = (),
+        gone: Iterable[str] = (),
+        t: int = 0,
+    ) -> np.ndarray:
+        db = self._db()
+        db.step(t, heard, gone, self.finished)
+        return db.state()
+
+    def quiet(self) -> bool:
+        return self._db().quiet()
+
+    def round_extra(self) -> dict[str, Any]:
+        db = self._db()
+        return {"closed": db.closed, "component": len(db.component), "records": len(db.db)}
+
+    def final_extra(self) -> dict[str, Any]:
+        db = self._db()
+        return {
+            "closed": db.closed,
+            "exact_round": db.exact_round,
+            "component": list(db.component),
+            "records": len(db.db),
+            "rewinds": db.rewinds,
+        }
+
+    def round_estimate(self, t: int, h: np.ndarray) -> float | None:
+        return self._db().estimate
+
+    def estimate_local(self, h: np.ndarray) -> float | None:  # type: ignore[override]
+        return self._db().estimate
+
+    readout_local = estimate_local
+
+    def agree_value(self, h: np.ndarray) -> float:
+        raise NotImplementedError("the flood estimator has no agreement")
+
+    @staticmethod
+    def to_estimate(mean: float) -> float:
+        return float(mean)
+
 
 def make_algorithm(cfg: AgentConfig, weights: Weights | None) -> Any:
     """The algorithm ``cfg.estimator`` names (``weights`` loaded for "gnn")."""
     if cfg.estimator == "classical":
         return Classical(cfg.rounds or DEFAULT_ROUNDS, cfg.team_size)
+    if cfg.estimator == "flood":
+        return FloodAlgorithm(cfg.rounds or FLOOD_ROUNDS)
     assert weights is not None
     return Learned(weights)

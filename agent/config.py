@@ -23,9 +23,14 @@ MODES = ("peer", "client")
 #: zenoh reliability of the state publisher; over tcp and tls links both ride the one TCP
 #: stream, which retransmits what a lossy link loses (benchmarks/netns_loss.py: docs/netns.md)
 RELIABILITIES = ("reliable", "best_effort")
-ESTIMATORS = ("gnn", "classical")
+ESTIMATORS = ("gnn", "classical", "flood")
 #: the classical estimator's default and least rounds (agent/classical.py)
 CLASSICAL_ROUNDS, CLASSICAL_MIN_ROUNDS = 200, 3
+#: the flood estimator's most rounds by default (agent/flood.py: it stops by itself at its
+#: eccentricity + 3 in a fault-free team, so this is a cap: a team's hop diameter + 3)
+FLOOD_ROUNDS, FLOOD_MIN_ROUNDS = 128, 1
+#: estimators that take --rounds (and no weights file), with their least rounds
+ROUND_ESTIMATORS = {"classical": CLASSICAL_MIN_ROUNDS, "flood": FLOOD_MIN_ROUNDS}
 MAX_ROUNDS = 1_000_000
 #: defaults the orchestrator shares (orchestrator/options.py): declared once, here
 ROUND_TIMEOUT_MS = 2000.0
@@ -118,14 +123,16 @@ class AgentConfig:
     weights: str = opt("", "exported weights file (required with --estimator gnn)", metavar="FILE")
     estimator: str = opt(
         "gnn",
-        "the robot's algorithm: gnn (the exported weights) or classical (distributed power "
-        "iteration, agent/classical.py: no weights file)",
+        "the robot's algorithm: gnn (the exported weights), classical (distributed power "
+        "iteration, agent/classical.py) or flood (link-state flooding and an exact local "
+        "solve, agent/flood.py); the last two need no weights file",
         choices=ESTIMATORS,
     )
     rounds: int | None = opt(
         None,
         f"--estimator classical: communication rounds in all (default {CLASSICAL_ROUNDS}; at "
-        f"least {CLASSICAL_MIN_ROUNDS}); a GNN's T is in its weights file",
+        f"least {CLASSICAL_MIN_ROUNDS}); --estimator flood: the most rounds (default "
+        f"{FLOOD_ROUNDS}; it stops by itself once exact); a GNN's T is in its weights file",
         INT, metavar="N",
     )  # fmt: skip
     run_id: str = opt("", "run id; namespaces every key (required)")
@@ -242,15 +249,15 @@ class AgentConfig:
                 raise ConfigError("--weights is required")
             if self.rounds is not None:
                 raise ConfigError(
-                    "--rounds is for --estimator classical (a GNN's T is in its weights file)"
+                    "--rounds is for --estimator classical or flood (a GNN's T is in its "
+                    "weights file)"
                 )
         else:
+            least = ROUND_ESTIMATORS[self.estimator]
             if self.weights:
-                raise ConfigError("--weights is for --estimator gnn (classical needs none)")
-            if self.rounds is not None and not CLASSICAL_MIN_ROUNDS <= self.rounds <= MAX_ROUNDS:
-                raise ConfigError(
-                    f"--rounds must be in {CLASSICAL_MIN_ROUNDS}..{MAX_ROUNDS}, not {self.rounds}"
-                )
+                raise ConfigError(f"--weights is for --estimator gnn ({self.estimator} needs none)")
+            if self.rounds is not None and not least <= self.rounds <= MAX_ROUNDS:
+                raise ConfigError(f"--rounds must be in {least}..{MAX_ROUNDS}, not {self.rounds}")
         if self.id in self.neighbors:
             raise ConfigError(f"robot {self.id!r} lists itself as a neighbour")
         if len(set(self.neighbors)) != len(self.neighbors):
@@ -463,7 +470,7 @@ def parse_args(argv: Sequence[str] | None = None) -> AgentConfig:
             ns[f.name] = tuple(ns[f.name])
     values.update(ns)
     required = ["id", "weights", "run_id"]
-    if values.get("estimator") == "classical":
+    if values.get("estimator") in ROUND_ESTIMATORS:
         required.remove("weights")
     missing = [n for n in required if not values.get(n)]
     if "neighbors" not in values:

@@ -87,6 +87,47 @@ def watch_parent(pid: int, every_s: float = 0.25) -> threading.Thread:
     return thread
 
 
+class Traffic:
+    """Messages and payload bytes on the state keys, sent and received: per round (taken by
+    `round`) and in all (`totals`, with the median and largest message sent)."""
+
+    def __init__(self) -> None:
+        self.sizes_sent: list[int] = []
+        self.msgs_in = self.bytes_in = 0
+        self._mark = (0, 0, 0, 0)  # (msgs out, bytes out, msgs in, bytes in) at the last round
+        self._bytes_out = 0
+
+    def sent(self, size: int) -> None:
+        self.sizes_sent.append(size)
+        self._bytes_out += size
+
+    def received(self, size: int) -> None:
+        self.msgs_in += 1
+        self.bytes_in += size
+
+    def _now(self) -> tuple[int, int, int, int]:
+        return (len(self.sizes_sent), self._bytes_out, self.msgs_in, self.bytes_in)
+
+    def round(self) -> dict[str, int]:
+        """What crossed the wire since the last call: the round record's ``traffic``."""
+        now, mark = self._now(), self._mark
+        self._mark = now
+        names = ("sent_msgs", "sent_bytes", "recv_msgs", "recv_bytes")
+        return {k: a - b for k, a, b in zip(names, now, mark, strict=True)}
+
+    def totals(self) -> dict[str, Any]:
+        """The final record's ``traffic``."""
+        sizes = sorted(self.sizes_sent)
+        return {
+            "sent_msgs": len(sizes),
+            "sent_bytes": self._bytes_out,
+            "recv_msgs": self.msgs_in,
+            "recv_bytes": self.bytes_in,
+            "msg_bytes_median": float(np.median(sizes)) if sizes else None,
+            "msg_bytes_max": sizes[-1] if sizes else None,
+        }
+
+
 class Terminated(BaseException):
     """Raised in the main thread by SIGTERM or SIGINT (once), so the session gets closed."""
 
@@ -119,12 +160,16 @@ class Robot:
             drop=faults.drop_predicate(cfg.drop, cfg.seed, cfg.id),
             agree_rounds=self.agree_rounds,
             hops=weights is not None and weights.config.uses_hops,
+            flood=self.algo.name == "flood",
         )
         self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
         self.overflow = 0  # states dropped because MAX_QUEUED(_BYTES) were waiting
         self._bytes_in = 0  # bytes of states queued, ever: written by the reader thread only
         self._bytes_out = 0  # ... and taken off the queue: written by the main thread only
         self.oversized = 0  # payloads over wire.MAX_MESSAGE_BYTES, dropped on arrival
+        #: what crossed the wire on the state keys: messages and payload bytes, sent and
+        #: received (every arrival the main thread took, before the inbox's checks)
+        self.traffic = Traffic()
         self.alive: set[str] = set()
         self.ready: set[str] = set()
         self.done: set[str] = set()
@@ -133,6 +178,12 @@ class Robot:
         self.outbox: list[tuple[float, int, bytes]] = []  # heap of (due, round, state)
         self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, cfg.id)
         self.h = self.algo.start(cfg)
+        #: a neighbour whose ``done`` token is up is not waited for: only in a flood run,
+        #: whose robots stop once their last messages carry nothing (agent/flood.py); the
+        #: token can overtake a neighbour's last message, which would lose an agreement's
+        self._done_ends = self.algo.name == "flood"
+        if self._done_ends:
+            self.algo.finished = self.done  # the same set: the done tokens seen
         self.random_input = self.algo.random_input
         self.rounds_completed = 0
         self.status = "error"
@@ -312,6 +363,7 @@ class Robot:
         kind, key, data = event
         if kind == _STATE:
             self._bytes_out += len(data)
+            self.traffic.received(len(data))
             self.inbox.offer(key, data)
             return
         parsed = keys.parse(self.cfg.run_id, key)
@@ -381,10 +433,12 @@ class Robot:
     def _round_record(self, kind: str, t: int, got: dict[str, Any], begin: float) -> dict:
         # a neighbour that sent its final agreement message earlier is not missing
         silent = sorted(
-            n for n in self.neighbors - set(got) if not self.inbox.finished_before(n, t)
+            n
+            for n in self.neighbors - set(got)
+            if not self.inbox.finished_before(n, t) and not (self._done_ends and n in self.done)
         )
         dropped = self.inbox.discarded(t)  # arrived, dropped by a fault: not late
-        record = {
+        record: dict[str, Any] = {
             "type": kind,
             "round": t,
             "duration_ms": 1e3 * (time.monotonic() - begin),
@@ -398,6 +452,7 @@ class Robot:
             record["injected"] = [list(x) for x in self.inbox.injected[self._injected_logged :]]
             self._injected_logged = len(self.inbox.injected)
         self._counted = Counter(self.inbox.dropped)
+        record["traffic"] = self.traffic.round()
         return record
 
     def _rounds(self) -> None:
@@ -405,23 +460,33 @@ class Robot:
         self._t_rounds = time.monotonic()
         self._counted = Counter()  # drops already in a round record
         ball = self.algo.ball  # agent/hops.py: my ball goes with my state (hop models)
+        algo = self.algo
         for t in range(self.steps):
-            ids = None if ball is None else ball.ids()
-            payload = wire.encode(wire.State(cfg.run_id, cfg.id, t, self.h, ids))
+            payload = wire.encode(algo.message(cfg.run_id, cfg.id, t, self.h))
             got, begin = self._exchange(t, payload)
             c0 = time.perf_counter()
             absent = [n for n in self.neighbors - set(got) if n in self.alive]
-            self.h = self.algo.step(self.h, got, absent)
+            gone = [n for n in self.neighbors if n not in self.alive]
+            self.h = algo.step(self.h, got, absent, gone, t)
             if ball is not None:
                 ball.hear(self.inbox.balls(t))  # stored with the states in `got`
             compute_ms = 1e3 * (time.perf_counter() - c0)
             self.rounds_completed = t + 1
             record = self._round_record("round", t, got, begin)
             record["compute_ms"] = compute_ms
-            estimate = self.algo.round_estimate(t, self.h)
+            estimate = algo.round_estimate(t, self.h)
             if estimate is not None:
                 record["estimate"] = estimate
+            record.update(algo.round_extra())
+            quiet = algo.quiet()
+            if quiet:
+                record["final"] = True
             self.log.write(record)
+            if quiet:  # the flood: exact and nothing left to tell (agent/flood.py)
+                if t + 1 < self.steps:
+                    final = algo.message(cfg.run_id, cfg.id, t + 1, self.h, final=True)
+                    self._send(t + 1, wire.encode(final))
+                break
         self._agreement()
         self.inbox.closed = True
         # delayed states still held must go out: a neighbour may be waiting for them
@@ -503,7 +568,11 @@ class Robot:
         t = self.inbox.round
         dropped = self.inbox.discarded(t)
         return lambda: all(
-            n in got or n in dropped or n not in self.alive or self.inbox.finished_before(n, t)
+            n in got
+            or n in dropped
+            or n not in self.alive
+            or (self._done_ends and n in self.done)
+            or self.inbox.finished_before(n, t)
             for n in self.neighbors
         )
 
@@ -535,6 +604,7 @@ class Robot:
             )
 
     def _send(self, t: int, payload: bytes) -> None:
+        self.traffic.sent(len(payload))
         hold = self._delay(t)
         if hold > 0:
             heapq.heappush(self.outbox, (time.monotonic() + hold, t, payload))
@@ -593,6 +663,9 @@ class Robot:
         }
         if self.algo.ball is not None:  # ball sizes |B(1)|..|B(t)| (agent/hops.py)
             record["hops"] = list(self.algo.ball.sizes)
+        record["traffic"] = self.traffic.totals()
+        if self.going:
+            record.update(self.algo.final_extra())
         if not self.going:  # ended before the rounds: whose tokens it was still waiting for
             record["unseen"] = sorted(self.neighbors - self.alive)
             record["not_ready"] = sorted(

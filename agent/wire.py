@@ -50,8 +50,8 @@ round is not dropped: its readouts are kept for the next merge (`take_late`). It
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import msgpack
@@ -59,7 +59,7 @@ import numpy as np
 
 from agent import keys
 
-WIRE_VERSION = 2
+WIRE_VERSION = 3
 MAX_MESSAGE_BYTES = 1 << 16
 MAX_AGREE_IDS = 4096
 #: a state or agree message for a round this far (or further) ahead of the robot's is dropped
@@ -89,6 +89,7 @@ _FIELDS = {
     "state": ("v", "type", "run", "from", "round", "h"),
     "state+ids": ("v", "type", "run", "from", "round", "h", "ids"),
     "agree": ("v", "type", "run", "from", "round", "ids", "values", "settled", "final"),
+    "flood": ("v", "type", "run", "from", "round", "records", "start", "end", "acks", "final"),
     "progress": ("v", "type", "run", "from", "round"),
     "result": (
         "v", "type", "run", "from", "status", "rounds", "estimate", "readout", "h",
@@ -129,6 +130,34 @@ class Agree:
     settled: bool = True
 
 
+@dataclass(frozen=True)
+class Record:
+    """A robot's link-state record: its up links, as of sequence number ``seq``."""
+
+    origin: str
+    seq: int
+    neighbors: frozenset[str]
+
+    def size(self) -> int:
+        """About its msgpack size in bytes (for the message budget)."""
+        return 8 + len(self.origin) + sum(len(n) + 1 for n in self.neighbors)
+
+
+@dataclass(frozen=True, eq=False)
+class Flood:
+    """One flood message: the sender's log[start:end] (its records still current) and its
+    acks: for each neighbour, how much of that neighbour's log it holds without a gap."""
+
+    run: str
+    sender: str
+    round: int
+    records: tuple[Record, ...]
+    start: int
+    end: int
+    acks: Mapping[str, int] = field(default_factory=dict)
+    final: bool = False
+
+
 @dataclass(frozen=True, eq=False)
 class Progress:
     """The round a robot has reached (for the orchestrator)."""
@@ -153,12 +182,12 @@ class Result:
     agreed_over: int = 0
 
 
-Message = State | Agree | Progress | Result
+Message = State | Agree | Flood | Progress | Result
 
 
 def key_of(msg: Message) -> str:
     """The key a message is put on."""
-    if isinstance(msg, State | Agree):
+    if isinstance(msg, State | Agree | Flood):
         return keys.state(msg.run, msg.sender)
     if isinstance(msg, Progress):
         return keys.progress(msg.run, msg.sender)
@@ -178,7 +207,9 @@ def encode(msg: Message) -> bytes:
     """Serialize a message; raises WireError for a message no decoder would accept."""
     keys.check_id(msg.run, "run id")
     keys.check_id(msg.sender)
-    kind = {State: "state", Agree: "agree", Progress: "progress", Result: "result"}[type(msg)]
+    kind = {State: "state", Agree: "agree", Flood: "flood", Progress: "progress", Result: "result"}[
+        type(msg)
+    ]
     body: dict[str, Any] = {"v": WIRE_VERSION, "type": kind, "run": msg.run, "from": msg.sender}
     if isinstance(msg, State):
         body["round"] = int(msg.round)
@@ -192,6 +223,15 @@ def encode(msg: Message) -> bytes:
         values = np.fromiter(map(msg.values.__getitem__, ids), dtype=np.float64, count=len(ids))
         body["values"] = _vector_bytes(values)
         body["settled"] = bool(msg.settled)
+        body["final"] = bool(msg.final)
+    elif isinstance(msg, Flood):
+        body["round"] = int(msg.round)
+        body["records"] = [_record_out(r) for r in msg.records]
+        if not 0 <= msg.start <= msg.end:
+            raise WireError("malformed", f"flood range {msg.start}..{msg.end}")
+        body["start"], body["end"] = int(msg.start), int(msg.end)
+        acks = _ids_out(msg.acks) if msg.acks else []
+        body["acks"] = [[n, int(msg.acks[n])] for n in acks]
         body["final"] = bool(msg.final)
     elif isinstance(msg, Progress):
         body["round"] = int(msg.round)
@@ -223,6 +263,49 @@ def _ids_out(ids: Any) -> list[str]:
         for i in out:  # the first bad one raises, naming it
             keys.check_id(i)
     return out
+
+
+def _record_out(rec: Record) -> list[Any]:
+    keys.check_id(rec.origin)
+    if rec.origin in rec.neighbors:
+        raise WireError("malformed", f"record of {rec.origin!r} lists itself")
+    return [rec.origin, int(rec.seq), _ids_out(rec.neighbors)]
+
+
+def _record_in(raw: object) -> Record:
+    if not (isinstance(raw, list) and len(raw) == 3):
+        raise WireError("malformed", "a record must be [origin, seq, [ids]]")
+    origin, seq, ids = raw
+    if not isinstance(origin, str) or not keys.is_id(origin):
+        raise WireError("malformed", f"bad record origin {origin!r}")
+    if not _is_int(seq) or seq < 0:
+        raise WireError("malformed", "a record's seq must be an int >= 0")
+    if not isinstance(ids, list) or not keys.all_ids(ids):
+        raise WireError("malformed", "a record's links must be a list of robot ids")
+    links = frozenset(ids)
+    if len(links) != len(ids) or origin in links:
+        raise WireError("malformed", f"record of {origin!r} lists a robot twice or itself")
+    return Record(origin, seq, links)
+
+
+def _flood(run: str, sender: str, body: dict[str, Any]) -> Flood:
+    round_, start, end = body["round"], body["start"], body["end"]
+    if not all(_is_int(x) and x >= 0 for x in (round_, start, end)) or start > end:
+        raise WireError("malformed", "round, start and end must be ints >= 0, start <= end")
+    if not isinstance(body["records"], list) or not isinstance(body["acks"], list):
+        raise WireError("malformed", "records and acks must be lists")
+    records = tuple(_record_in(r) for r in body["records"])
+    acks: dict[str, int] = {}
+    for pair in body["acks"]:
+        if not (isinstance(pair, list) and len(pair) == 2):
+            raise WireError("malformed", "an ack must be [id, int]")
+        n, k = pair
+        if not isinstance(n, str) or not keys.is_id(n) or n in acks or not _is_int(k) or k < 0:
+            raise WireError("malformed", "an ack must be [id, int >= 0], no id twice")
+        acks[n] = k
+    if not isinstance(body["final"], bool):
+        raise WireError("malformed", "final must be a boolean")
+    return Flood(run, sender, round_, records, start, end, acks, body["final"])
 
 
 def _ids_in(raw: object, sender: str) -> list[str]:
@@ -289,7 +372,8 @@ def decode(
         raise WireError("foreign", f"message of run {msg_run!r}, expected {run!r}")
     if not keys.is_id(sender):
         raise WireError("malformed", f"bad sender id {sender!r}")
-    key_kind = "state" if kind == "agree" else kind  # agree messages go on the state key
+    # agree and flood messages go on the state key
+    key_kind = "state" if kind in ("agree", "flood") else kind
     if key is not None and keys.parse(run, key) != (key_kind, sender):
         raise WireError("forged", f"sender {sender!r} does not match key {key!r}")
     if kind == "progress":
@@ -298,6 +382,8 @@ def decode(
         return Progress(run, sender, body["round"])
     if kind == "agree":
         return _agree(run, sender, body)
+    if kind == "flood":
+        return _flood(run, sender, body)
     h = _vector(body["h"], hidden_size)
     if kind == "state":
         if not _is_int(body["round"]) or body["round"] < 0:
@@ -351,8 +437,11 @@ class Inbox:
         drop: Callable[[str, int], bool] | None = None,
         agree_rounds: int = 0,
         hops: bool = False,
+        flood: bool = False,
     ) -> None:
         self.run, self.neighbors = run, neighbors
+        #: a flood run (agent/flood.py): its model rounds carry `Flood` messages, not states
+        self.flood = flood
         #: states carry the sender's ball (agent/hops.py): required, and kept by round
         self.hops = hops
         self._balls: dict[int, dict[str, tuple[str, ...]]] = {}
@@ -376,7 +465,7 @@ class Inbox:
         #: knowledge only grows, so they still count (`take_late`), but not as heard
         self._late_values: dict[str, float] = {}
 
-    def offer(self, key: str, payload: bytes) -> State | Agree | None:
+    def offer(self, key: str, payload: bytes) -> State | Agree | Flood | None:
         """Accept one received payload into the buffer, or count why it was dropped.
 
         A ``state`` must be for a model round 0..T-1, an ``agree`` for an agreement round
@@ -386,13 +475,15 @@ class Inbox:
             return None
         try:
             msg = decode(payload, run=self.run, key=key, hidden_size=self.hidden_size)
-            if not isinstance(msg, State | Agree):
+            if not isinstance(msg, State | Agree | Flood):
                 raise WireError("malformed", f"a {type(msg).__name__} on a state key")
+            if isinstance(msg, State | Flood) and isinstance(msg, Flood) != self.flood:
+                raise WireError("malformed", f"a {type(msg).__name__.lower()} in this run")
             if msg.sender not in self.neighbors:
                 raise WireError("not_neighbor", f"{msg.sender!r} is not a neighbour")
             if msg.sender in self.dead:
                 raise WireError("dead", f"{msg.sender!r} was declared dead")
-            if isinstance(msg, State) and msg.round >= self.steps:
+            if isinstance(msg, State | Flood) and msg.round >= self.steps:
                 raise WireError("bad_round", f"state for round {msg.round} >= T = {self.steps}")
             if isinstance(msg, State) and (msg.ids is not None) != self.hops:
                 raise WireError("malformed", "state without ids" if self.hops else "state with ids")
@@ -427,7 +518,7 @@ class Inbox:
         slot[msg.sender] = msg.h if isinstance(msg, State) else msg
         if isinstance(msg, State) and msg.ids is not None:
             self._balls.setdefault(msg.round, {})[msg.sender] = msg.ids
-        if isinstance(msg, Agree) and msg.final:
+        if isinstance(msg, Agree | Flood) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
 
@@ -449,7 +540,8 @@ class Inbox:
 
     def states(self, round_: int) -> dict[str, Any]:
         """What is buffered so far for ``round_``, by sender (a live view): state vectors
-        for a model round, `Agree` messages for an agreement round."""
+        for a model round (`Flood` messages in a flood run), `Agree` messages for an
+        agreement round."""
         return self._buffer.setdefault(round_, {})
 
     def balls(self, round_: int) -> dict[str, tuple[str, ...]]:

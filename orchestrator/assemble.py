@@ -16,7 +16,7 @@ import numpy as np
 
 from agent import wire
 from agent.model import NumpyGNN
-from orchestrator import report
+from orchestrator import report, trust
 from orchestrator.faults import Delay, Drop, Partition, fault_to_dict
 from orchestrator.plan import Plan
 from orchestrator.rundir import RunDir
@@ -154,14 +154,34 @@ def _agreed(
         over = res.agreed_over if res is not None else final.get("agreed_over", 0)
         r["agreed"] = float(agreed) if isinstance(agreed, (int, float)) else None
         r["agreed_over"] = over if isinstance(over, int) else 0
-        r["agreed_error"] = None if r["agreed"] is None else r["agreed"] - truth
     vals = [r["agreed"] for r in robots.values() if r["agreed"] is not None]
     return {
         "rounds": plan.options.agree_rounds,
         "robots": len(vals),
         "estimate": float(np.mean(vals)) if vals else None,
         "spread": float(max(vals) - min(vals)) if vals else None,
-        "mae": float(np.mean([abs(v - truth) for v in vals])) if vals else None,
+    }
+
+
+def _traffic(robots: dict[str, Any], stats: dict[str, Any]) -> dict[str, Any]:
+    """Each robot's traffic (its final record's) and the team's: messages and payload bytes
+    on the state keys, sent and received; bytes per message sent, median and largest."""
+    per: dict[str, Any] = {}
+    for rid in robots:
+        t = (stats[rid].final or {}).get("traffic")
+        per[rid] = t if isinstance(t, dict) else None
+        robots[rid]["traffic"] = per[rid]
+    have = [t for t in per.values() if t]
+    names = ("sent_msgs", "sent_bytes", "recv_msgs", "recv_bytes")
+    team = {k: sum(int(t.get(k) or 0) for t in have) for k in names}
+    sent = [t["sent_bytes"] for t in have]
+    medians = [t["msg_bytes_median"] for t in have if t.get("msg_bytes_median") is not None]
+    maxes = [t["msg_bytes_max"] for t in have if t.get("msg_bytes_max") is not None]
+    return {
+        "team": team,
+        "sent_bytes_per_robot_median": report.median(sent),
+        "msg_bytes_median": report.median(medians),
+        "msg_bytes_max": max(maxes) if maxes else None,
     }
 
 
@@ -267,9 +287,6 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)
     env = plan.envelope
-    errs, mae = report.errors({r: v["estimate"] for r, v in robots.items()}, truth)
-    for rid, e in errs.items():
-        robots[rid]["error"] = e
     statuses = {rid: r["status"] for rid, r in robots.items()}
     status = report.run_status(
         statuses,
@@ -282,6 +299,28 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     surv = topo.without(lost)
     surv_truth = surv.lambda2()
     _, surv_mae = report.errors({r: robots[r]["estimate"] for r in surv.ids}, surv_truth)
+    scored, why = trust.groups(topo, lost, plan.faults)
+    trust.score(robots, scored)
+    abs_errs = [abs(r["error"]) for r in robots.values() if r["error"] is not None]
+    mae = float(np.mean(abs_errs)) if abs_errs else None
+    agreed_errs = [abs(r["agreed_error"]) for r in robots.values() if r["agreed_error"] is not None]
+    agreement["mae"] = float(np.mean(agreed_errs)) if agreed_errs else None
+    finals = {rid: st.final or {} for rid, st in stats.items()}
+    waited = sum(st.heard + st.missing for st in stats.values())
+    late = sum(st.late for st in stats.values())
+    warnings = trust.warnings(
+        envelope_reasons=env["reasons"] if env["outside"] else [],
+        robots=robots,
+        finals=finals,
+        waited=waited,
+        late=late,
+        faults=plan.faults,
+        estimator=plan.estimator,
+    )
+    for rid, f in finals.items():
+        if plan.estimator == "flood" and f:
+            robots[rid]["closed"] = f.get("closed")
+            robots[rid]["exact_round"] = f.get("exact_round")
     dropped: dict[str, int] = {}
     for st in stats.values():
         for reason, n in st.dropped.items():
@@ -324,6 +363,16 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 "router": run.router,
             },
             "true_lambda2": truth,
+            "scored_against": {
+                "groups": [{"robots": list(g.robots), "lambda2": g.lambda2} for g in scored],
+                "why": why,
+            },
+            "rel_error": trust.spread_stats([r["rel_error"] for r in robots.values()]),
+            "agreed_rel_error": trust.spread_stats(
+                [r["agreed_rel_error"] for r in robots.values()]
+            ),
+            "warnings": warnings,
+            "traffic": _traffic(robots, stats),
             "surviving": {
                 "robots": list(surv.ids),
                 "lost": lost,

@@ -8,12 +8,13 @@ from pathlib import Path
 
 from agent.config import (
     AGREE_ROUNDS,
-    CLASSICAL_MIN_ROUNDS,
     CLASSICAL_ROUNDS,
     ESTIMATORS,
+    FLOOD_ROUNDS,
     LEASE_MS,
     MAX_AGREE_ROUNDS,
     MAX_ROUNDS,
+    ROUND_ESTIMATORS,
     ROUND_TIMEOUT_MS,
 )
 
@@ -53,15 +54,17 @@ class RunOptions:
     estimator: str = field(
         default="gnn",
         metadata={
-            "help": "the robots' algorithm: gnn (the weights file) or classical (distributed "
-            "power iteration, agent/classical.py: no weights)"
+            "help": "the robots' algorithm: gnn (the weights file), classical (distributed "
+            "power iteration, agent/classical.py) or flood (exact: link-state flooding and a "
+            "local solve, agent/flood.py); the last two need no weights"
         },
     )
     rounds: int | None = field(
         default=None,
         metadata={
             "help": f"--estimator classical: its rounds in all (default {CLASSICAL_ROUNDS}); "
-            "a GNN's T is in its weights file"
+            f"--estimator flood: its most rounds (default {FLOOD_ROUNDS}: it stops by itself "
+            "once exact); a GNN's T is in its weights file"
         },
     )
     runs_dir: Path = field(default=Path("runs"), metadata={"help": "where runs/<run-id>/ goes"})
@@ -202,20 +205,22 @@ class RunOptions:
                 raise ValueError(f"{flag(name)} must be an integer in {lo}..{hi}, not {value!r}")
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"--estimator must be one of {ESTIMATORS}, not {self.estimator!r}")
-        if self.estimator == "classical" and Path(self.weights) != AUTO:
-            raise ValueError("--weights is for --estimator gnn (classical needs no weights)")
+        if self.estimator in ROUND_ESTIMATORS and Path(self.weights) != AUTO:
+            raise ValueError(
+                f"--weights is for --estimator gnn ({self.estimator} needs no weights)"
+            )
         if self.rounds is not None:
-            if self.estimator != "classical":
+            if self.estimator not in ROUND_ESTIMATORS:
                 raise ValueError(
-                    "--rounds is for --estimator classical (a GNN's T is in its weights file)"
+                    "--rounds is for --estimator classical or flood (a GNN's T is in its "
+                    "weights file)"
                 )
             r = self.rounds
             if isinstance(r, bool) or not isinstance(r, int):
                 raise ValueError(f"--rounds must be an integer, not {r!r}")
-            if not CLASSICAL_MIN_ROUNDS <= r <= MAX_ROUNDS:
-                raise ValueError(
-                    f"--rounds must be in {CLASSICAL_MIN_ROUNDS}..{MAX_ROUNDS}, not {r}"
-                )
+            least = ROUND_ESTIMATORS[self.estimator]
+            if not least <= r <= MAX_ROUNDS:
+                raise ValueError(f"--rounds must be in {least}..{MAX_ROUNDS}, not {r}")
         if self.seed is not None and (
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):

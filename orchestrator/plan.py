@@ -24,7 +24,7 @@ from types import MappingProxyType
 from typing import Any
 
 from agent import keys
-from agent.config import CLASSICAL_ROUNDS, AgentConfig
+from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, AgentConfig
 from agent.weights import Weights, load_weights
 from orchestrator import envelope, netns
 from orchestrator.credentials import RunCredentials
@@ -88,6 +88,11 @@ def dials(
     return out
 
 
+def default_rounds(estimator: str) -> int:
+    """The rounds of an estimator without weights when --rounds is not given."""
+    return FLOOD_ROUNDS if estimator == "flood" else CLASSICAL_ROUNDS
+
+
 @dataclass(frozen=True)
 class Plan:
     """Everything a run needs, checked; see the module docstring."""
@@ -110,9 +115,10 @@ class Plan:
 
     @property
     def steps(self) -> int:
-        """The model rounds: the GNN's T, or the classical estimator's rounds."""
+        """The model rounds: the GNN's T, the classical estimator's rounds, or the flood's
+        most rounds."""
         if self.weights is None:
-            return self.options.rounds or CLASSICAL_ROUNDS
+            return self.options.rounds or default_rounds(self.options.estimator)
         return self.weights.config.steps
 
     @property
@@ -122,6 +128,8 @@ class Plan:
     @property
     def model_text(self) -> str:
         """What the robots run, for the report and --dry-run."""
+        if self.estimator == "flood":
+            return f"estimator flood (link-state flooding, exact; at most {self.steps} rounds)"
         if self.weights is None:
             return f"estimator classical (power iteration, {self.steps} rounds)"
         return f"weights {self.options.weights.name} ({self.readout}, T = {self.steps})"
@@ -302,7 +310,7 @@ def make_plan(
         weights = loaded if loaded is not None else load_weights(options.weights)
         steps = weights.config.steps
     else:
-        steps = options.rounds or CLASSICAL_ROUNDS
+        steps = options.rounds or default_rounds(options.estimator)
     schedule = FaultSchedule(tuple(faults), topology, steps)
     schedule.check_network(options.netns, options.period_ms)
     if schedule.net and given.lease_ms is None:  # measured: docs/netns.md, the lease

@@ -49,6 +49,7 @@ class LogStats:
     ready_time: float | None = None
     rounds_completed: int = 0
     missing: int = 0
+    heard: int = 0  # states heard in time, over every round
     late: int = 0
     dead: list[str] = field(default_factory=list)
     dropped: dict[str, int] = field(default_factory=dict)
@@ -79,6 +80,7 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
             late = set(rec.get("late") or [])
             unheard = set(rec.get("missing") or []) | late
             s.missing += len(unheard)
+            s.heard += len(rec.get("heard") or [])
             end, ms = rec.get("time"), rec.get("duration_ms")
             if unheard and isinstance(end, (int, float)) and isinstance(ms, (int, float)):
                 rnd = int(rec.get("round", -1))
@@ -208,38 +210,60 @@ def format_report(summary: Mapping[str, Any]) -> str:
     width = max([5] + [len(r) for r in robots])
     agree = summary.get("agreement") or {}
     show_agreed = bool(agree.get("robots"))
+    scored = summary.get("scored_against") or {}
+    by_group = bool(scored.get("why"))
     lines.append(
-        f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  "
+        f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  {'rel_err':>7}  "
+        + (f"{'truth':>7}  " if by_group else "")
         + (f"{'agreed':>9}  " if show_agreed else "")
         + f"{'rounds':>6}  {'missing':>7}  status"
     )
     for rid, r in robots.items():
+        rel = r.get("rel_error")
         lines.append(
             f"{rid.ljust(width)}  {_num(r['estimate'], 9)}  {_num(r['error'], 9, signed=True)}"
+            + f"  {'-' if rel is None else f'{100 * rel:.1f}%':>7}"
+            + (f"  {_num(r.get('truth'), 7)}" if by_group else "")
             + (f"  {_num(r.get('agreed'), 9)}" if show_agreed else "")
             + f"  {r['rounds_completed']:>6}  {r['missing']:>7}  {r['status']}"
         )
     truth, surv = summary["true_lambda2"], summary["surviving"]
     mae = summary["mae"]
     line = f"true lambda_2 {truth:.4f}"
-    if surv["lost"]:
-        conn = "connected" if surv["connected"] else "disconnected"
+    if by_group:
+        groups = scored["groups"]
         line += (
-            f"; surviving team ({len(surv['robots'])} robots, {conn}) lambda_2 "
-            f"{surv['lambda2']:.4f}"
+            f"; scored against each robot's group ({scored['why']}): {len(groups)} group(s), "
+            + ", ".join(f"{len(g['robots'])} robots {g['lambda2']:.4f}" for g in groups[:4])
+            + (" ..." if len(groups) > 4 else "")
         )
     if mae is not None:
         line += (
             f"; MAE {mae:.4f} (paper's L1 {summary['paper_l1']:.4f}) over "
             f"{summary['estimated']} robots"
         )
+    rel = summary.get("rel_error") or {}
+    if rel.get("median") is not None:
+        line += (
+            f"; relative error median {100 * rel['median']:.1f} %, worst {100 * rel['max']:.1f} %"
+        )
     if summary.get("team_estimate") is not None:
         line += f"; team estimate (global readout) {summary['team_estimate']:.4f}"
     lines.append(line)
     if show_agreed:
+        arel = (summary.get("agreed_rel_error") or {}).get("median")
         lines.append(
             f"agreed team estimate {agree['estimate']:.4f} on {agree['robots']} robots "
             f"(spread {agree['spread']:.2e}), MAE {agree['mae']:.4f}"
+            + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
+        )
+    traffic = summary.get("traffic") or {}
+    if traffic.get("msg_bytes_median") is not None:
+        team = traffic["team"]
+        lines.append(
+            f"traffic: {team['sent_msgs']} messages, {team['sent_bytes']} bytes sent "
+            f"(per robot median {traffic['sent_bytes_per_robot_median']:.0f} bytes; a message "
+            f"median {traffic['msg_bytes_median']:.0f}, largest {traffic['msg_bytes_max']} bytes)"
         )
     sec = summary.get("security") or {}
     if sec.get("tls"):
@@ -274,9 +298,8 @@ def format_report(summary: Mapping[str, Any]) -> str:
         pairs = list(zip(rows["round"], rows["mae"], strict=True))
         shown = [p for p in pairs if p[0] & (p[0] - 1) == 0 or p is pairs[-1]]
         lines.append("MAE by round: " + ", ".join(f"{t}: {m:.2g}" for t, m in shown))
-    env = summary.get("envelope") or {}
-    if env.get("outside"):
-        lines.append("warning: outside the model's training envelope: " + "; ".join(env["reasons"]))
+    for w in summary.get("warnings") or []:
+        lines.append(f"warning: {w['message']}")
     for f in summary["faults"]:
         fired = ", ".join(_fired(e) for e in f["fired"]) or "did not fire"
         lines.append(f"fault [{f['index']}] {f['description']}: {fired}")

@@ -49,13 +49,14 @@ def test_run_a_shipped_topology_prints_the_table_and_fills_the_run_dir(
     )
     assert res.returncode == 0, res.stderr
     lines = res.stdout.splitlines()
-    header = ["robot", "estimate", "error", "agreed", "rounds", "missing", "status"]
-    assert lines[1].split() == header
+    header = ["robot", "estimate", "error", "rel_err", "truth", "agreed", "rounds"]
+    assert lines[1].split() == [*header, "missing", "status"]  # truth: robot 7 is lost
     rows = [ln.split() for ln in lines[2:12]]
     assert [r[0] for r in rows] == [str(i) for i in range(10)]
     assert rows[7][-1] == "killed" and all(r[-1] == "done" for i, r in enumerate(rows) if i != 7)
     # the nine survivors agree on one team estimate (robot 7 died in model round 1)
-    assert len({r[3] for i, r in enumerate(rows) if i != 7}) == 1 and rows[7][3] == "-"
+    assert len({r[5] for i, r in enumerate(rows) if i != 7}) == 1 and rows[7][5] == "-"
+    assert {r[4] for i, r in enumerate(rows) if i != 7} == {"0.1206"}  # scored: a 9-robot line
     assert "true lambda_2 0.3820" in res.stdout and "lost: 7" in res.stdout
     assert "agreed team estimate" in res.stdout
     # a ring: every robot has degree 2, and the test model has no random input

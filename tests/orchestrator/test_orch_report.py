@@ -105,7 +105,9 @@ def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
         "robots": {
             "0": {
                 "estimate": 0.9,
-                "error": -0.1,
+                "error": 0.9,
+                "rel_error": None,
+                "truth": 0.0,
                 "rounds_completed": 4,
                 "missing": 0,
                 "status": "done",
@@ -113,12 +115,15 @@ def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
             "1": {
                 "estimate": None,
                 "error": None,
+                "rel_error": None,
+                "truth": None,
                 "rounds_completed": 2,
                 "missing": 0,
                 "status": "killed",
             },
         },
         "true_lambda2": 1.0,
+        "scored_against": {"groups": [{"robots": ["0"], "lambda2": 0.0}], "why": "robot(s) 1 lost"},
         "surviving": {"lost": ["1"], "robots": ["0"], "connected": False, "lambda2": 0.0},
         "mae": 0.1,
         "paper_l1": 0.05,
@@ -135,8 +140,12 @@ def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
         "timings": {"ready_s": 0.5, "rounds_s": 0.1, "round_median_ms": 0.8, "total_s": 0.7},
     }
     text = format_report(summary)
-    assert "1              -          -       2        0  killed" in text
-    assert "surviving team (1 robots, disconnected) lambda_2 0.0000" in text
+    assert "1              -          -        -        -       2        0  killed" in text
+    assert "rel_err" in text.splitlines()[1]
+    assert "0         0.9000    +0.9000        -   0.0000       4        0  done" in text
+    assert (
+        "scored against each robot's group (robot(s) 1 lost): 1 group(s), 1 robots 0.0000" in text
+    )
     assert "robot 1 exit (agent hook) round 2 t = 0.010 s" in text and "lost: 1" in text
 
 

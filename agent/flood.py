@@ -1,0 +1,330 @@
+"""The exact estimator: flood link-state records, then solve the team's Laplacian locally.
+
+As a link-state routing protocol (OSPF, IS-IS) does, every robot originates one record,
+(robot, sequence number, its up links), and forwards each record that is new to it, once.
+After ecc(i) rounds robot i holds every record of its connected team and computes lambda_2 of
+that topology exactly (numpy ``eigvalsh``), with no weights and no training. A message holds
+only what its sender learnt since its last one (the whole database never travels at once), so
+it stays small at 1,000 robots (docs/protocol.md "flood" measures it).
+
+**What a robot holds.** ``db``: the newest record of every robot it has heard of. A link u-v
+is *confirmed* when u's record lists v and v's record lists u. Its *component* is the robots
+it reaches over confirmed links; the component is *closed* when every link that a member's
+record lists is confirmed (every robot it names has reported, and agrees). In a fault-free
+run the component is then the whole team and the estimate exact; the log's ``exact_round``
+is the round after which it was last closed. Before that the estimate is lambda_2 of the
+component held so far: the value of a sub-team, **not a bound** (a sub-team's lambda_2 may lie
+above or below the team's: adding robots can lower it, adding links raises it).
+
+**Forwarding, reliably.** Robot j keeps a log of the records it forwards (its own versions
+included), in the order it learnt them, and sends log[start:end] (the records of it still
+current, at most ``BUDGET_BYTES`` of them; the rest goes next round). Each message also acks,
+per neighbour, how much of that neighbour's log the sender holds without a gap. A robot whose
+neighbour's ack is short of what it had sent (a message lost: dropped, late, a stall) goes
+back to that point (go-back-N): a lost message costs rounds, never a record.
+
+**Links that go.** A neighbour whose liveliness token vanishes (a kill: zenoh sees the TCP link
+close) is cut at once; one not heard for ``EXPIRE_ROUNDS`` rounds in a row (a partition, a
+stall) is cut then; either way the robot originates a new record (sequence + 1) without it.
+A dead robot's own last record still lists its neighbours, but no survivor lists it back, so
+none of its links is confirmed: the survivors' component, closed, is the surviving team, or
+after a partition each robot's own group. A cut neighbour heard again is linked again (a new
+record). A neighbour that sent its final message is finished, not cut.
+
+**When a robot stops.** After a round in which its component was closed, it learnt nothing,
+sent nothing, and every linked, unfinished neighbour was heard and acked its whole log, it
+sends one last message marked final and stops, and declares its ``done`` token (its
+neighbours then wait for it no more, and never cut it: the token tells them even when the
+final message is lost): in a fault-free run after its eccentricity + 2 rounds. It stops at
+``--rounds`` in any case.
+
+**The solve.** The Laplacian of the component in robot-id order, dense ``numpy.linalg
+.eigvalsh`` (benchmarks/flood_solve.py measures it against a numpy Lanczos: dense wins up
+to 1,000 robots and is exact), redone only when the component's links change; before
+closure only for components of at most ``PARTIAL_SOLVE_MAX`` robots (the estimate is then
+None), so a 1,000-robot team does not solve a growing graph every round.
+
+`simulate` is the batch form: every robot's `LinkState` in lockstep, fed by the same masks
+as agent/simulate.py (drops, kills, late robots), the reference real runs are checked against.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.wire import Flood, Record, encode
+
+#: a linked neighbour not heard for this many rounds in a row is cut (a partition, a stall):
+#: at 20 % drops a link flaps once in 1 / 0.2^4 = 625 link-rounds
+EXPIRE_ROUNDS = 4
+#: at most this many bytes of records in one message (the wire's limit is 64 KiB)
+BUDGET_BYTES = 32 << 10
+#: a component that is not closed yet is solved only up to this many robots
+PARTIAL_SOLVE_MAX = 300
+#: the state vector a flood robot reports (``h`` of its result): these, in this order
+STATE_FIELDS = ("estimate", "component", "closed", "records")
+DIM = len(STATE_FIELDS)
+
+
+def laplacian_lambda2(ids: Sequence[str], links: Iterable[tuple[str, str]]) -> float:
+    """lambda_2 of the graph on ``ids`` (in this order) with these links; 0 for one robot."""
+    n = len(ids)
+    if n < 2:
+        return 0.0
+    index = {r: k for k, r in enumerate(ids)}
+    lap = np.zeros((n, n))
+    for u, v in links:
+        i, j = index[u], index[v]
+        lap[i, j] = lap[j, i] = -1.0
+    lap[np.diag_indices(n)] = -lap.sum(axis=1)
+    return float(max(0.0, np.linalg.eigvalsh(lap)[1]))
+
+
+class LinkState:
+    """One robot's link-state database, its forwarding log and its estimate."""
+
+    def __init__(
+        self, me: str, neighbors: Iterable[str], expire_rounds: int = EXPIRE_ROUNDS
+    ) -> None:
+        self.me = me
+        self.neighbors = frozenset(neighbors)
+        self.expire_rounds = expire_rounds
+        self.linked: set[str] = set(self.neighbors)
+        self.silent = dict.fromkeys(self.neighbors, 0)  # rounds in a row not heard
+        self.finished: set[str] = set()
+        self.got = dict.fromkeys(self.neighbors, 0)  # their logs, held without a gap
+        self.acked = dict.fromkeys(self.neighbors, 0)  # my log, as they last acked it
+        self.db: dict[str, Record] = {}
+        self.log: list[Record] = []
+        self.cursor = 0  # the next log entry to send
+        self.sent_end = 0  # my log's length after my last message
+        self.sent_any = False  # my last message carried records
+        self.learnt = False  # the last step accepted a record (or made mine anew)
+        self.seq = -1
+        self.estimate: float | None = None
+        self.component: tuple[str, ...] = ()
+        self.closed = False
+        self.exact_round: int | None = None
+        self.rewinds = 0
+        self._rewound: dict[str, tuple[int, int]] = {}  # neighbour -> (ack, round) gone back to
+        self._solved: tuple[tuple[str, ...], tuple[tuple[str, str], ...]] | None = None
+        self._originate()
+        self._update(-1)
+
+    # -- records --------------------------------------------------------------------------
+
+    def _originate(self) -> None:
+        self.seq += 1
+        rec = Record(self.me, self.seq, frozenset(self.linked))
+        self.db[self.me] = rec
+        self.log.append(rec)
+
+    def _accept(self, rec: Record) -> bool:
+        if rec.origin == self.me:  # I am the authority on my own links
+            return False
+        old = self.db.get(rec.origin)
+        if old is not None and old.seq >= rec.seq:
+            return False
+        self.db[rec.origin] = rec
+        self.log.append(rec)
+        return True
+
+    # -- a round --------------------------------------------------------------------------
+
+    def message(self, run: str, t: int, final: bool = False) -> Flood:
+        """My message of round t: log[cursor:...] up to BUDGET_BYTES, and my acks."""
+        start = end = self.cursor
+        out: list[Record] = []
+        used = 0
+        while end < len(self.log):
+            rec = self.log[end]
+            if self.db.get(rec.origin) is rec:  # superseded entries are skipped
+                if out and used + rec.size() > BUDGET_BYTES:
+                    break
+                out.append(rec)
+                used += rec.size()
+            end += 1
+        self.cursor = self.sent_end = end
+        self.sent_any = end > start
+        acks = {n: self.got[n] for n in sorted(self.neighbors)}
+        return Flood(run, self.me, t, tuple(out), start, end, acks, final)
+
+    def step(
+        self,
+        t: int,
+        heard: Mapping[str, Flood],
+        gone: Iterable[str] = (),
+        finished: Iterable[str] = (),
+    ) -> None:
+        """Take round t's messages (by sender); ``gone``: neighbours whose liveliness token
+        vanished; ``finished``: those whose ``done`` token is up (their final message may
+        have been lost: a token is not). A finished neighbour is never cut."""
+        self.finished.update(finished)
+        learnt = False
+        for sender in sorted(heard):
+            msg = heard[sender]
+            if msg.start <= self.got[sender]:
+                self.got[sender] = max(self.got[sender], msg.end)
+            for rec in msg.records:
+                learnt |= self._accept(rec)
+            self.acked[sender] = int(msg.acks.get(self.me, 0))
+            if msg.final:
+                self.finished.add(sender)
+        links = set(self.linked)
+        gone = set(gone) - self.finished
+        for n in sorted(self.neighbors):
+            if n in heard:
+                self.silent[n] = 0
+                links.add(n)
+            elif n not in self.finished:
+                self.silent[n] += 1
+                if self.silent[n] >= self.expire_rounds:
+                    links.discard(n)
+            if n in gone:
+                links.discard(n)
+        if links != self.linked:
+            self.linked = links
+            self._originate()
+            learnt = True
+        # go back to what a neighbour acked, if it holds less than I had sent before this
+        # round (its ack in this round's message covers my messages up to the last round)
+        # (the ack of the round after a rewind predates the resend: not a second loss)
+        for n in sorted(heard):
+            ack = self.acked[n]
+            if n in self.linked and ack < self._before and self._rewound.get(n) != (ack, t - 1):
+                self.cursor = min(self.cursor, ack)
+                self._rewound[n] = (ack, t)
+                self.rewinds += 1
+        self._before = self.sent_end
+        self.learnt = learnt
+        if learnt:
+            self._update(t)
+
+    _before = 0  # my log's length before my last message (what acks should reach)
+
+    def _update(self, t: int) -> None:
+        """Component, closure and (when its links changed) the estimate."""
+        db = self.db
+
+        def confirmed(u: str, v: str) -> bool:
+            rec = db.get(v)
+            return rec is not None and u in rec.neighbors
+
+        seen, todo = {self.me}, [self.me]
+        while todo:
+            u = todo.pop()
+            for v in db[u].neighbors:
+                if v not in seen and confirmed(u, v):
+                    seen.add(v)
+                    todo.append(v)
+        comp = tuple(sorted(seen))
+        closed = all(confirmed(u, v) for u in comp for v in db[u].neighbors)
+        links = tuple(
+            sorted((u, v) for u in comp for v in db[u].neighbors if u < v and confirmed(u, v))
+        )
+        if closed or len(comp) <= PARTIAL_SOLVE_MAX:
+            if self._solved != (comp, links):
+                self.estimate = laplacian_lambda2(comp, links)
+                self._solved = (comp, links)
+        elif self._solved is None or self._solved[0] != comp:
+            self.estimate = None
+        if closed and not (self.closed and self.component == comp):
+            self.exact_round = t
+        if not closed:
+            self.exact_round = None
+        self.component, self.closed = comp, closed
+
+    def quiet(self) -> bool:
+        """Whether I may stop: closed, nothing learnt or sent last round, nothing left to
+        send, and every linked, unfinished neighbour heard and holding my whole log."""
+        if not self.closed or self.learnt or self.sent_any or self.cursor < len(self.log):
+            return False
+        waiting = self.linked - self.finished
+        return all(self.silent[n] == 0 and self.acked[n] >= len(self.log) for n in waiting)
+
+    def state(self) -> np.ndarray:
+        """The state vector of STATE_FIELDS (estimate -1 when there is none)."""
+        est = -1.0 if self.estimate is None else self.estimate
+        return np.array([est, len(self.component), float(self.closed), len(self.db)])
+
+
+@dataclass
+class Outcome:
+    """The batch form's result for one robot."""
+
+    estimate: float | None
+    closed: bool
+    exact_round: int | None
+    rounds: int
+    component: tuple[str, ...]
+    estimates: list[float | None]  # after each round
+    sent_bytes: int = 0  # the encoded size of every message it sent (agent/wire.py)
+    msg_bytes_max: int = 0
+
+
+def simulate(
+    ids: Sequence[str],
+    adjacency: np.ndarray,
+    rounds: int,
+    heard: object | None = None,
+    killed: Mapping[str, int] | None = None,
+    expire_rounds: int = EXPIRE_ROUNDS,
+    count_bytes: bool = False,
+) -> dict[str, Outcome]:
+    """Every robot's flood in lockstep, as the runtime runs it: round t, each robot still
+    going sends its message; robot i takes those of its neighbours that ``heard.mask(t)``
+    (agent/simulate.Heard; default: every link) lets through; a robot in ``killed`` dies at
+    the start of that round (its neighbours see its token go in that round); a robot stops
+    after its final message, as in agent/runtime.py, and its neighbours see its ``done``
+    token from the next round on. ``count_bytes``: encode every message to count its bytes."""
+    a = np.asarray(adjacency) > 0
+    index = {r: k for k, r in enumerate(ids)}
+    nbrs = {r: [ids[int(j)] for j in np.nonzero(a[index[r]])[0]] for r in ids}
+    robots = {r: LinkState(r, nbrs[r], expire_rounds) for r in ids}
+    killed = dict(killed or {})
+    stopped: dict[str, int] = {}  # robot -> the round of its final message
+    history: dict[str, list[float | None]] = {r: [] for r in ids}
+    done_rounds = dict.fromkeys(ids, 0)
+    sizes: dict[str, list[int]] = {r: [] for r in ids}
+    for t in range(rounds):
+        live = [r for r in ids if killed.get(r, rounds + 1) > t and r not in stopped]
+        if not live:
+            break
+        msgs = {r: robots[r].message("sim", t, final=robots[r].quiet()) for r in live}
+        if count_bytes:
+            for r, m in msgs.items():
+                sizes[r].append(len(encode(m)))
+        mask = None if heard is None else heard.mask(t)  # type: ignore[attr-defined]
+        finals = [r for r in live if msgs[r].final]
+        for r in live:
+            if msgs[r].final:
+                continue
+            got = {
+                s: msgs[s]
+                for s in nbrs[r]
+                if s in msgs and (mask is None or mask[index[r], index[s]] > 0)
+            }
+            gone = [s for s in nbrs[r] if killed.get(s, rounds + 1) <= t]
+            done = [s for s in nbrs[r] if stopped.get(s, t) < t]  # done token seen by now
+            robots[r].step(t, got, gone, done)
+            history[r].append(robots[r].estimate)
+            done_rounds[r] = t + 1
+        for r in finals:
+            stopped[r] = t
+    return {
+        r: Outcome(
+            s.estimate,
+            s.closed,
+            s.exact_round,
+            done_rounds[r],
+            s.component,
+            history[r],
+            sum(sizes[r]),
+            max(sizes[r], default=0),
+        )
+        for r, s in robots.items()
+        if r not in killed
+    }

@@ -1,0 +1,201 @@
+"""How good a run's answer is: what each robot is scored against, and the run's warnings.
+
+**Scoring.** A robot is scored against the lambda_2 of the team it ended up in: the original
+topology when no robot was lost and no cut is still on at the end; otherwise its *group*, the
+connected component holding it once the lost robots (killed, crashed, ...) are removed and
+the links cut by a partition or a link-down still on at the end are taken out. A robot alone
+in its group has lambda_2 0 and no relative error (there is nothing to divide by).
+
+**Warnings.** Each is computed from what the run knows without the true lambda_2 (a deployed
+team would not know it): the envelope of the weights file (size, degree), the robots' agreed
+values, the flood estimator's own closure, and the states that did not arrive in time.
+`warnings` returns them as ``{"kind", "message", "robots"}``; the report prints each once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from orchestrator.faults import Fault, LinkDown, Partition
+from orchestrator.topology import Topology, _components, algebraic_connectivity
+
+#: agreed values further apart than this are a warning (the agreement is exact: bit for bit)
+AGREE_SPREAD = 1e-9
+#: states that arrived late (not dropped by a fault, not from a dead robot) above this share
+#: of all the states a run's robots waited for are a warning
+LATE_SHARE = 0.01
+
+
+@dataclass(frozen=True)
+class Group:
+    """Robots that ended up connected to each other, and their lambda_2."""
+
+    robots: tuple[str, ...]
+    lambda2: float
+
+
+def _cut_at_end(faults: Sequence[Fault], topology: Topology) -> set[frozenset[str]]:
+    """Links a partition or a link-down still cuts at the end of the run."""
+    cut: set[frozenset[str]] = set()
+    links = [frozenset(lk) for lk in topology.links]
+    for f in faults:
+        if isinstance(f, Partition) and f.until_round is None:
+            side = {r: k for k, g in enumerate(f.groups) for r in g}
+            cut |= {lk for lk in links if len({side.get(r, -1) for r in lk}) == 2}
+        elif isinstance(f, LinkDown) and f.until_round is None and f.until_s is None:
+            if f.link == "*":
+                cut |= set(links)
+            else:
+                cut.add(frozenset(f.link))
+    return cut
+
+
+def groups(
+    topology: Topology, lost: Sequence[str], faults: Sequence[Fault]
+) -> tuple[list[Group], str | None]:
+    """The groups robots are scored against, and why they are not the whole team (None when
+    they are: one group, the original topology)."""
+    gone = set(lost)
+    cut = _cut_at_end(faults, topology)
+    if not gone and not cut:
+        return [Group(topology.ids, topology.lambda2())], None
+    ids = tuple(r for r in topology.ids if r not in gone)
+    links = [lk for lk in topology.links if not gone & set(lk) and frozenset(lk) not in cut]
+    out = []
+    for comp in _components(ids, links):
+        members = set(comp)
+        sub = [lk for lk in links if lk[0] in members]
+        out.append(Group(tuple(comp), _lambda2(comp, sub)))
+    why = []
+    if gone:
+        why.append(f"robot(s) {', '.join(sorted(gone))} lost")
+    if cut:
+        why.append(f"{len(cut)} link(s) still cut at the end")
+    return out, "; ".join(why)
+
+
+def _lambda2(ids: Sequence[str], links: Sequence[tuple[str, str]]) -> float:
+    index = {r: k for k, r in enumerate(ids)}
+    adj = np.zeros((len(ids), len(ids)))
+    for a, b in links:
+        adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
+    return algebraic_connectivity(adj) if len(ids) > 1 else 0.0
+
+
+def score(robots: Mapping[str, dict[str, Any]], scored: Sequence[Group]) -> None:
+    """Fill each robot's ``truth``, ``error`` and ``rel_error`` (None without an estimate, or
+    with a truth of 0); a lost robot is scored against nothing."""
+    truth = {r: g.lambda2 for g in scored for r in g.robots}
+    for rid, r in robots.items():
+        t, est = truth.get(rid), r.get("estimate")
+        r["truth"] = t
+        r["error"] = None if t is None or est is None else est - t
+        r["rel_error"] = None if r["error"] is None or not t else abs(r["error"]) / t
+        agreed = r.get("agreed")
+        r["agreed_error"] = None if t is None or agreed is None else agreed - t
+        r["agreed_rel_error"] = (
+            None if r["agreed_error"] is None or not t else (abs(r["agreed_error"]) / t)
+        )
+
+
+def spread_stats(values: Sequence[float | None]) -> dict[str, float | None]:
+    """Median, 90th percentile and largest of the values that are not None."""
+    vals = np.array([v for v in values if v is not None], dtype=np.float64)
+    if not vals.size:
+        return {"median": None, "p90": None, "max": None}
+    return {
+        "median": float(np.median(vals)),
+        "p90": float(np.percentile(vals, 90)),
+        "max": float(vals.max()),
+    }
+
+
+def _short(ids: Sequence[str], limit: int = 8) -> str:
+    ids = list(ids)
+    return ", ".join(ids[:limit]) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
+
+
+def warnings(
+    *,
+    envelope_reasons: Sequence[str],
+    robots: Mapping[str, Mapping[str, Any]],
+    finals: Mapping[str, Mapping[str, Any]],
+    waited: int,
+    late: int,
+    faults: Sequence[Fault],
+    estimator: str,
+) -> list[dict[str, Any]]:
+    """The run's warnings (module docstring); ``waited``: the states the robots waited for in
+    all, ``late``: how many of them did not arrive in time."""
+    out: list[dict[str, Any]] = []
+    if envelope_reasons:
+        out.append(
+            {
+                "kind": "envelope",
+                "message": "outside the model's training envelope: " + "; ".join(envelope_reasons),
+                "robots": [],
+            }
+        )
+    kinds = sorted({f.kind for f in faults})
+    agreed = {rid: r["agreed"] for rid, r in robots.items() if r.get("agreed") is not None}
+    if agreed and max(agreed.values()) - min(agreed.values()) > AGREE_SPREAD:
+        values, counts = np.unique(list(agreed.values()), return_counts=True)
+        common = values[int(np.argmax(counts))]
+        odd = sorted(rid for rid, v in agreed.items() if abs(v - common) > AGREE_SPREAD)
+        why = (
+            f"the faults ({', '.join(kinds)}) held back or cut off part of the agreement"
+            if kinds
+            else "states arrived late during the agreement"
+        )
+        out.append(
+            {
+                "kind": "agreement",
+                "message": f"the robots' agreed estimates differ by "
+                f"{max(agreed.values()) - min(agreed.values()):.3g}: robot(s) {_short(odd)} "
+                f"agreed on other values than the {int(counts.max())} robot(s) at "
+                f"{common:.4f} ({why})",
+                "robots": odd,
+            }
+        )
+    if estimator == "flood":
+        done = {rid: f for rid, f in finals.items() if f.get("status") == "done"}
+        open_ = sorted(rid for rid, f in done.items() if f.get("closed") is False)
+        if open_:
+            out.append(
+                {
+                    "kind": "not-closed",
+                    "message": f"robot(s) {_short(open_)} ended with a topology that is not "
+                    "closed: their estimate is the lambda_2 of a part of their team, not of "
+                    "the team (raise --rounds, or see the faults)",
+                    "robots": open_,
+                }
+            )
+        teams = {
+            tuple(f["component"]) for f in done.values() if isinstance(f.get("component"), list)
+        }
+        if len(teams) > 1:
+            sizes = sorted((len(t) for t in teams), reverse=True)
+            out.append(
+                {
+                    "kind": "split",
+                    "message": f"the robots ended in {len(teams)} different teams (sizes "
+                    f"{', '.join(map(str, sizes))}): each estimate is its own team's lambda_2"
+                    + (f" (faults: {', '.join(kinds)})" if kinds else ""),
+                    "robots": [],
+                }
+            )
+    if waited and late / waited > LATE_SHARE:
+        out.append(
+            {
+                "kind": "late",
+                "message": f"{late} of {waited} states ({100 * late / waited:.1f} %) arrived "
+                "after their round ended (round timeout, or a period shorter than a round): "
+                "those rounds went on without them",
+                "robots": [],
+            }
+        )
+    return out
