@@ -60,7 +60,8 @@ from agent.wire import Flood, Record, encode
 #: a linked neighbour not heard for this many rounds in a row is cut (a partition, a stall):
 #: at 20 % drops a link flaps once in 1 / 0.2^4 = 625 link-rounds
 EXPIRE_ROUNDS = 4
-#: at most this many bytes of records in one message (the wire's limit is 64 KiB)
+#: at most about this many bytes of records and acks in one message (the wire's limit is
+#: 64 KiB); one record is always sent, so a record bigger than this goes alone
 BUDGET_BYTES = 32 << 10
 #: a component that is not closed yet is solved only up to this many robots
 PARTIAL_SOLVE_MAX = 300
@@ -138,7 +139,7 @@ class LinkState:
         """My message of round t: log[cursor:...] up to BUDGET_BYTES, and my acks."""
         start = end = self.cursor
         out: list[Record] = []
-        used = 0
+        used = sum(len(n) + 8 for n in self.neighbors)  # the acks come first
         while end < len(self.log):
             rec = self.log[end]
             if self.db.get(rec.origin) is rec:  # superseded entries are skipped

@@ -316,6 +316,8 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
         late=late,
         faults=plan.faults,
         estimator=plan.estimator,
+        steps=plan.steps,
+        team_size=len(topo),
     )
     for rid, f in finals.items():
         if plan.estimator == "flood" and f:

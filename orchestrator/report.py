@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 SUMMARY_FORMAT = "gnnl2-run-summary"
-SUMMARY_VERSION = 2  # 2: "estimator", and "weights" null for the classical estimator
+SUMMARY_VERSION = 3  # 3: scoring by group, warnings, traffic (docs/orchestrator.md)
 
 #: run status -> orchestrator exit status
 EXIT_STATUS = {"ok": 0, "failed": 1, "not-ready": 3, "timeout": 4, "interrupted": 130}
@@ -201,7 +201,9 @@ def format_report(summary: Mapping[str, Any]) -> str:
     if w is not None:
         what = f"weights {Path(w['file']).name} ({w['readout']}, T = {w['steps']})"
     else:
-        what = f"estimator {summary['estimator']['name']} ({summary['estimator']['steps']} rounds)"
+        est = summary["estimator"]
+        most = "at most " if est["name"] == "flood" else ""
+        what = f"estimator {est['name']} ({most}{est['steps']} rounds)"
     lines = [
         f"run {summary['run_id']}: {topo['name']} ({topo['robots']} robots, {topo['links']} "
         f"links), {what}",

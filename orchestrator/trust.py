@@ -8,7 +8,8 @@ in its group has lambda_2 0 and no relative error (there is nothing to divide by
 
 **Warnings.** Each is computed from what the run knows without the true lambda_2 (a deployed
 team would not know it): the envelope of the weights file (size, degree), the robots' agreed
-values, the flood estimator's own closure, and the states that did not arrive in time.
+values, how far the robots saw in the model's T rounds (their hop balls, or the agreement's
+rounds), the flood estimator's own closure, and the states that did not arrive in time.
 `warnings` returns them as ``{"kind", "message", "robots"}``; the report prints each once.
 """
 
@@ -119,6 +120,23 @@ def _short(ids: Sequence[str], limit: int = 8) -> str:
     return ", ".join(ids[:limit]) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
+def _wider_than(
+    final: Mapping[str, Any], robot: Mapping[str, Any], steps: int, team_size: int
+) -> bool:
+    """Whether a robot's view after T rounds is short of the team: its hop ball (a model that
+    reads hops: the final record's ``hops``), else its eccentricity as the agreement measured
+    it (a fault-free agreement stops after eccentricity + 1 rounds)."""
+    if final.get("status") != "done":
+        return False
+    hops = final.get("hops")
+    if isinstance(hops, list) and hops:
+        return int(hops[-1]) < team_size
+    rounds = robot.get("rounds_completed")
+    if robot.get("agreed") is None or not isinstance(rounds, int):
+        return False
+    return rounds - steps - 1 > steps
+
+
 def warnings(
     *,
     envelope_reasons: Sequence[str],
@@ -128,9 +146,11 @@ def warnings(
     late: int,
     faults: Sequence[Fault],
     estimator: str,
+    steps: int,
+    team_size: int,
 ) -> list[dict[str, Any]]:
     """The run's warnings (module docstring); ``waited``: the states the robots waited for in
-    all, ``late``: how many of them did not arrive in time."""
+    all, ``late``: how many of them did not arrive in time; ``steps``: the model's T."""
     out: list[dict[str, Any]] = []
     if envelope_reasons:
         out.append(
@@ -161,6 +181,21 @@ def warnings(
                 "robots": odd,
             }
         )
+    if estimator == "gnn":
+        short = sorted(
+            rid for rid, f in finals.items() if _wider_than(f, robots[rid], steps, team_size)
+        )
+        if short:
+            out.append(
+                {
+                    "kind": "wide",
+                    "message": f"the team is more than T = {steps} hops across for robot(s) "
+                    f"{_short(short)}: the model's messages reach only part of the team, and on "
+                    "such teams the learned estimates were 20-100 % off (docs/trust.md); "
+                    "--estimator flood is exact once every robot has heard across the team",
+                    "robots": short,
+                }
+            )
     if estimator == "flood":
         done = {rid: f for rid, f in finals.items() if f.get("status") == "done"}
         open_ = sorted(rid for rid, f in done.items() if f.get("closed") is False)
