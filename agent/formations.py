@@ -2,14 +2,14 @@
 trees, clusters and unit-square random geometric teams (each family many graphs, not one per
 size).
 
-``draw(family, n, rng)`` returns a connected team of about ``n`` robots (exactly ``n`` except
-for lattices and platoons, whose shape rounds it) as (adjacency [m, m] bool, positions [m, 2]).
+``draw(family, n, rng)`` returns a connected team of exactly ``n`` robots as (adjacency
+[n, n] bool, positions [n, 2]).
 The families and how each is drawn:
 
 ==========  ==============================================================================
 lattice     an r x c grid (aspect 1..3) with 0-15 % of its robots missing and 0-3 extra
             diagonal links (missing robots that would disconnect it are kept)
-platoon     a 2 x k ladder, 0-2 rungs missing
+platoon     a 2 x k ladder, 0-2 rungs missing (k = n / 2; an odd team lacks one end robot)
 line        a path with 0-2 chords of 2-4 hops
 ring        a cycle with 0-2 chords
 star        a hub and its leaves; half of the time a second level (leaves of leaves)
@@ -72,24 +72,25 @@ def _grid(rows: int, cols: int) -> Drawn:
 
 
 def _remove(adj: np.ndarray, pos: np.ndarray, count: int, rng: np.random.Generator) -> Drawn:
-    """Take up to ``count`` random robots out, each only if the rest stays connected."""
+    """Take ``count`` random robots out, each only if the rest stays connected (a connected
+    graph always has a robot whose loss keeps it so: a leaf of a spanning tree)."""
     keep = np.ones(len(adj), dtype=bool)
-    for k in rng.permutation(len(adj)):
-        if count <= 0:
-            break
-        trial = keep.copy()
-        trial[k] = False
-        if trial.sum() >= 2 and connected(adj[np.ix_(trial, trial)]):
-            keep, count = trial, count - 1
+    while count > 0:
+        for k in rng.permutation(np.nonzero(keep)[0]):
+            trial = keep.copy()
+            trial[k] = False
+            if connected(adj[np.ix_(trial, trial)]):
+                keep, count = trial, count - 1
+                break
     return adj[np.ix_(keep, keep)], pos[keep]
 
 
 def lattice(n: int, rng: np.random.Generator) -> Drawn:
     miss = rng.uniform(0.0, 0.15)
     aspect = rng.uniform(1.0, 3.0)
-    total = max(4, round(n / (1.0 - miss)))
+    total = max(n, round(n / (1.0 - miss)))
     rows = max(2, round(np.sqrt(total / aspect)))
-    cols = max(2, round(total / rows))
+    cols = max(2, -(-total // rows))  # rows * cols >= n
     adj, pos = _grid(rows, cols)
     adj, pos = _remove(adj, pos, rows * cols - n, rng)
     for _ in range(int(rng.integers(0, 4))):  # a few diagonal links
@@ -102,11 +103,14 @@ def lattice(n: int, rng: np.random.Generator) -> Drawn:
 
 
 def platoon(n: int, rng: np.random.Generator) -> Drawn:
-    k = max(2, round(n / 2))
+    k = max(2, -(-n // 2))
     adj, pos = _grid(2, k)
     rungs = [c for c in range(1, k - 1)]
     for c in rng.permutation(rungs)[: int(rng.integers(0, 3))] if rungs else []:
         adj[c, c + k] = adj[c + k, c] = False  # still connected: both rails stay whole
+    if 2 * k > n:  # an odd team: the last robot of the second rail is not there
+        keep = np.arange(2 * k) != 2 * k - 1
+        adj, pos = adj[np.ix_(keep, keep)], pos[keep]
     return adj, pos
 
 
@@ -228,11 +232,11 @@ _DRAW: dict[str, Callable[[int, np.random.Generator], Drawn]] = {
 
 
 def draw(family: str, n: int, rng: np.random.Generator) -> Drawn:
-    """One connected team of ``family`` with about ``n`` robots (module docstring)."""
+    """One connected team of ``family`` with ``n`` robots (module docstring)."""
     if family not in _DRAW:
         raise ValueError(f"family must be one of {FAMILIES}, not {family!r}")
     if n < 3:
         raise ValueError(f"a formation needs at least 3 robots, not {n}")
     adj, pos = _DRAW[family](n, rng)
-    assert connected(adj), family
+    assert connected(adj) and len(adj) == n, family
     return adj, pos

@@ -1,0 +1,120 @@
+"""What a robot is scored against, and the run's warnings (orchestrator/trust.py)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from orchestrator import trust
+from orchestrator.faults import parse_flag
+from orchestrator.generate import grid, line
+
+
+def test_a_fault_free_team_is_scored_against_itself() -> None:
+    topo = grid(3, 3)
+    groups, why = trust.groups(topo, [], [])
+    assert why is None and len(groups) == 1
+    assert groups[0].robots == topo.ids and groups[0].lambda2 == pytest.approx(topo.lambda2())
+
+
+def test_a_kill_that_splits_the_team_scores_each_group_and_a_lone_robot_by_nothing() -> None:
+    topo = line(5)  # 0-1-2-3-4: losing 1 leaves 0 alone and the line 2-3-4
+    groups, why = trust.groups(topo, ["1"], [])
+    assert why == "robot(s) 1 lost"
+    assert {g.robots: round(g.lambda2, 9) for g in groups} == {("2", "3", "4"): 1.0, ("0",): 0.0}
+    robots: dict[str, dict[str, Any]] = {
+        r: {"estimate": 1.0, "agreed": None} for r in ("0", "2", "3", "4")
+    }
+    robots["1"] = {"estimate": None, "agreed": None}
+    trust.score(robots, groups)
+    assert robots["2"]["truth"] == pytest.approx(1.0) and robots["2"]["rel_error"] == pytest.approx(
+        0
+    )
+    assert robots["0"]["truth"] == 0.0 and robots["0"]["rel_error"] is None  # nothing to divide by
+    assert robots["1"]["truth"] is None and robots["1"]["error"] is None
+
+
+def test_only_a_partition_still_on_at_the_end_cuts_links() -> None:
+    topo = line(4)
+    healed = parse_flag("partition", "groups=0:1/2:3,from=1,until=3")
+    open_ended = parse_flag("partition", "groups=0:1/2:3,from=1")
+    assert trust.groups(topo, [], [healed])[1] is None
+    groups, why = trust.groups(topo, [], [open_ended])
+    assert why == "1 link(s) still cut at the end"
+    assert sorted(g.robots for g in groups) == [("0", "1"), ("2", "3")]
+    assert all(g.lambda2 == pytest.approx(2.0) for g in groups)
+
+
+def _warn(**changes: Any) -> list[dict[str, Any]]:
+    args: dict[str, Any] = {
+        "envelope_reasons": [],
+        "robots": {
+            "a": {"agreed": 0.5, "rounds_completed": 12},
+            "b": {"agreed": 0.5, "rounds_completed": 12},
+        },
+        "finals": {"a": {"status": "done"}, "b": {"status": "done"}},
+        "waited": 100,
+        "late": 0,
+        "faults": [],
+        "estimator": "gnn",
+        "steps": 8,
+        "team_size": 2,
+    }
+    args.update(changes)
+    return trust.warnings(**args)
+
+
+def test_a_clean_run_has_no_warning() -> None:
+    assert _warn() == []
+
+
+def test_agreed_values_that_differ_name_the_odd_robots() -> None:
+    robots = {r: {"agreed": 0.5, "rounds_completed": 12} for r in "abcd"}
+    robots["c"]["agreed"] = 0.5 + 2e-9
+    (w,) = _warn(robots=robots, faults=[parse_flag("stall", "robot=c,round=1,ms=10")])
+    assert w["kind"] == "agreement" and w["robots"] == ["c"] and "stall" in w["message"]
+    robots["c"]["agreed"] = 0.5 + 5e-10  # within 1e-9: the agreement is exact
+    assert _warn(robots=robots) == []
+
+
+def test_a_team_wider_than_t_is_told_by_the_balls_or_by_the_agreement_rounds() -> None:
+    finals = {"a": {"status": "done", "hops": [2, 5]}, "b": {"status": "done", "hops": [2, 6]}}
+    (w,) = _warn(finals=finals, team_size=6, steps=2)
+    assert w["kind"] == "wide" and w["robots"] == ["a"]
+    # no hops: a fault-free agreement took eccentricity + 1 rounds after the T = 8
+    robots = {
+        "a": {"agreed": 0.5, "rounds_completed": 8 + 10},
+        "b": {"agreed": 0.5, "rounds_completed": 8 + 9},
+    }
+    (w,) = _warn(robots=robots)
+    assert w["kind"] == "wide" and w["robots"] == ["a"]
+
+
+def test_flood_warnings_say_what_is_not_closed_and_that_the_team_split() -> None:
+    finals = {
+        "a": {"status": "done", "closed": True, "component": ["a", "b"]},
+        "b": {"status": "done", "closed": False, "component": ["a", "b"]},
+        "c": {"status": "done", "closed": True, "component": ["c"]},
+    }
+    robots = {r: {"agreed": None, "rounds_completed": 5} for r in finals}
+    kinds = {w["kind"]: w for w in _warn(finals=finals, robots=robots, estimator="flood")}
+    assert set(kinds) == {"not-closed", "split"} and kinds["not-closed"]["robots"] == ["b"]
+    assert "sizes 2, 1" in kinds["split"]["message"]
+
+
+def test_late_states_above_one_percent_are_a_warning() -> None:
+    assert _warn(waited=1000, late=10) == []
+    (w,) = _warn(waited=1000, late=11)
+    assert w["kind"] == "late" and "11 of 1000" in w["message"]
+
+
+def test_the_envelope_is_a_warning_of_its_own() -> None:
+    (w,) = _warn(envelope_reasons=["50 robots, trained on 9-11"])
+    assert w["kind"] == "envelope" and "50 robots" in w["message"]
+
+
+def test_spread_stats_over_robots() -> None:
+    stats = trust.spread_stats([0.1, None, 0.3, 0.2])
+    assert stats["median"] == pytest.approx(0.2) and stats["max"] == pytest.approx(0.3)
+    assert trust.spread_stats([None]) == {"median": None, "p90": None, "max": None}
