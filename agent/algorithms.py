@@ -28,6 +28,7 @@ from agent.classical import DEFAULT_ROUNDS, PowerIteration
 from agent.config import FLOOD_ROUNDS, AgentConfig
 from agent.hops import Ball
 from agent.inputs import random_input
+from agent.interval import spread
 from agent.model import NumpyGNN
 from agent.weights import Weights
 
@@ -45,6 +46,12 @@ class _StateAlgorithm:
     """What the GNN and the power iteration share: a state vector h on the wire, no early stop."""
 
     ball: Ball | None = None
+
+    def interval_local(self, h: np.ndarray) -> tuple[float, float] | None:
+        return None
+
+    def interval_agreed(self, known: Mapping[str, float]) -> tuple[float, float] | None:
+        return None
 
     def message(self, run: str, me: str, t: int, h: np.ndarray, final: bool = False) -> Any:
         ids = None if self.ball is None else tuple(self.ball.ids())
@@ -76,6 +83,8 @@ class Learned(_StateAlgorithm):
         self.random_input: np.ndarray | None = None
         self.ball: Ball | None = None
         self.team_size: int | None = None
+        #: the file's error-bar calibration (agent/interval.py), or None: no interval
+        self.interval = weights.interval
 
     def start(self, cfg: AgentConfig) -> np.ndarray:
         k = self.config.random_inputs
@@ -125,6 +134,27 @@ class Learned(_StateAlgorithm):
 
     def estimate_local(self, h: np.ndarray) -> float:
         return self.model.estimate_local(h, self.hops())
+
+    def interval_local(self, h: np.ndarray) -> tuple[float, float] | None:
+        """My own estimate's interval (agent/interval.py), or None without a calibration."""
+        if self.interval is None or not self.team_size:
+            return None
+        wide = (
+            self.ball is not None
+            and bool(self.ball.sizes)
+            and (self.ball.sizes[-1] < self.team_size)
+        )
+        return self.interval.local(self.estimate_local(h), self.team_size, wide)
+
+    def interval_agreed(self, known: Mapping[str, float]) -> tuple[float, float] | None:
+        """The agreed estimate's interval from the readouts the agreement gathered (the same
+        at every robot that holds the same readouts), or None without a calibration."""
+        if self.interval is None or not self.team_size or not known:
+            return None
+        order = sorted(known)
+        agreed = self.to_estimate(float(np.mean([known[r] for r in order])))
+        s = spread(self.to_estimate(known[r]) for r in order)
+        return self.interval.agreed(agreed, self.team_size, s)
 
 
 class Classical(_StateAlgorithm, PowerIteration):
@@ -190,6 +220,12 @@ class FloodAlgorithm:
 
     def quiet(self) -> bool:
         return self._db().quiet()
+
+    def interval_local(self, h: np.ndarray) -> tuple[float, float] | None:
+        return None  # exact once closed: docs/protocol.md
+
+    def interval_agreed(self, known: Mapping[str, float]) -> tuple[float, float] | None:
+        return None
 
     def round_extra(self) -> dict[str, Any]:
         db = self._db()

@@ -666,6 +666,11 @@ class Robot:
         record["traffic"] = self.traffic.totals()
         if self.going:
             record.update(self.algo.final_extra())
+        if self.status == "done":  # error bars (agent/interval.py): none without a calibration
+            local = self.algo.interval_local(self.h) if self.readout == "local" else None
+            agreed = self.algo.interval_agreed(self.known)
+            record["interval"] = None if local is None else list(local)
+            record["agreed_interval"] = None if agreed is None else list(agreed)
         if not self.going:  # ended before the rounds: whose tokens it was still waiting for
             record["unseen"] = sorted(self.neighbors - self.alive)
             record["not_ready"] = sorted(

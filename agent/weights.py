@@ -1,6 +1,6 @@
 """The exported weights file: one writer, one validating reader, no torch needed.
 
-Byte layout (all integers little-endian), format version 2 (the one written)::
+Byte layout (all integers little-endian), format version 3 (the one written)::
 
     offset    size  field
     0         8     magic  b"L2GNNWTS"
@@ -10,14 +10,15 @@ Byte layout (all integers little-endian), format version 2 (the one written)::
     16+H      P     payload: the tensors, float32 little-endian, C order, back to back
     16+H+P    32    SHA-256 of bytes 0 .. 16+H+P (magic, version, header and payload)
 
-Version 1 (the files of the first three sessions) is the same without the trailing
-32 bytes: its checksum (``payload_sha256``) covers the payload only. Both are read.
+Version 1 is the same without the trailing 32 bytes: its checksum (``payload_sha256``)
+covers the payload only. Version 2 has no ``interval``. All three are read.
 
 The header holds::
 
     {"config": {...model config: ModelConfig.to_dict()...},
      "provenance": {...free-form: data generator, epochs, validation error...},
      "envelope": {...what the model was trained on, see ENVELOPE_KEYS...} | null,
+     "interval": {...a calibration of error bars, agent/interval.py...} | null,   (version 3)
      "tensors": [{"name": str, "shape": [int, ...], "offset": int, "nbytes": int}, ...],
      "payload_nbytes": int,
      "payload_sha256": str}
@@ -36,6 +37,14 @@ robots is the team estimate the agreement computes). Any other key is refused.
 provenance's training data) is ``{"sizes": [lo, hi], "mean_degree": [lo, hi], "degree":
 [lo, hi], "families": [str, ...]}``: the team sizes, mean degrees, robot degrees and graph
 families of the training set, measured on it.
+
+``interval`` (version 3; null or absent: the model reports no interval) is the
+calibration agent/interval.py documents and checks: residual quantiles of ln lambda_2 by
+team size and readout spread (the agreed estimate) and by team size and hop coverage (each
+robot's own), at a level such as 0.9.
+
+The tensors tile the payload: listed in the config's order, back to back from offset 0, so
+no two share bytes and none is left over.
 
 `write_weights` is the only writer and `load_weights` the only reader. The reader
 checks magic, version, lengths, the checksums, every header field's type and range
@@ -59,9 +68,10 @@ import numpy as np
 
 from agent.hops import READOUT_INPUTS
 from agent.hops import width as hop_width
+from agent.interval import Calibration
 
 MAGIC = b"L2GNNWTS"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 _PREFIX = struct.Struct("<8sII")
 _MAX_HEADER = 1 << 20
 _DIGEST = 32  # bytes of the version-2 trailer
@@ -320,6 +330,8 @@ class Weights:
     provenance: dict[str, Any] = field(default_factory=dict)
     version: int = FORMAT_VERSION
     envelope_: dict[str, Any] | None = None
+    #: the error-bar calibration (agent/interval.py), or None: no interval
+    interval: Calibration | None = None
 
     @property
     def envelope(self) -> dict[str, Any] | None:
@@ -335,6 +347,7 @@ def write_weights(
     tensors: Mapping[str, np.ndarray],
     provenance: Mapping[str, Any] | None = None,
     envelope: Mapping[str, Any] | None = None,
+    interval: Calibration | None = None,
 ) -> Path:
     """Write a weights file; the tensors must match `config.tensor_shapes()` exactly."""
     path = Path(path)
@@ -355,6 +368,7 @@ def write_weights(
         "config": config.to_dict(),
         "provenance": dict(provenance or {}),
         "envelope": None if envelope is None else _checked_envelope(envelope),
+        "interval": None if interval is None else interval.to_dict(),
         "tensors": entries,
         "payload_nbytes": len(payload),
         "payload_sha256": hashlib.sha256(payload).hexdigest(),
@@ -451,10 +465,17 @@ def load_weights(path: str | Path) -> Weights:
             envelope = check_envelope(envelope)
         except ValueError as exc:
             raise fail(f"bad envelope ({exc})") from None
+    interval = None
+    if version >= 3 and header.get("interval") is not None:
+        try:
+            interval = Calibration.from_dict(header["interval"])
+        except ValueError as exc:
+            raise fail(f"bad interval ({exc})") from None
     shapes = config.tensor_shapes()
     tensors: dict[str, np.ndarray] = {}
     if not isinstance(header["tensors"], list):
         raise fail("corrupt header (tensors must be a list)")
+
     for entry in header["tensors"]:
         if not isinstance(entry, dict):
             raise fail("corrupt header (a tensor entry is not an object)")
@@ -482,7 +503,14 @@ def load_weights(path: str | Path) -> Weights:
     if absent:
         raise fail(f"missing tensors {sorted(absent)}")
     prov = header["provenance"] if isinstance(header["provenance"], dict) else {}
-    return Weights(config, tensors, prov, version, envelope)
+    end = 0
+    for off, nbytes in sorted((e["offset"], e["nbytes"]) for e in header["tensors"]):
+        if off != end:
+            raise fail("tensors do not tile the payload (two share bytes, or a gap)")
+        end = off + nbytes
+    if end != len(payload):
+        raise fail("tensors do not tile the payload (bytes left over)")
+    return Weights(config, tensors, prov, version, envelope, interval)
 
 
 def _is_int(x: object) -> bool:

@@ -308,8 +308,10 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     finals = {rid: st.final or {} for rid, st in stats.items()}
     waited = sum(st.heard + st.missing for st in stats.values())
     late = sum(st.late for st in stats.values())
+    intervals = trust.intervals(robots, finals)
     warnings = trust.warnings(
         envelope_reasons=env["reasons"] if env["outside"] else [],
+        intervals=intervals,
         robots=robots,
         finals=finals,
         waited=waited,
@@ -323,6 +325,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
         if plan.estimator == "flood" and f:
             robots[rid]["closed"] = f.get("closed")
             robots[rid]["exact_round"] = f.get("exact_round")
+    agreement["interval"] = intervals["agreed"]
     dropped: dict[str, int] = {}
     for st in stats.values():
         for reason, n in st.dropped.items():
@@ -374,6 +377,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 [r["agreed_rel_error"] for r in robots.values()]
             ),
             "warnings": warnings,
+            "interval": intervals,
             "traffic": _traffic(robots, stats),
             "surviving": {
                 "robots": list(surv.ids),

@@ -254,10 +254,19 @@ def format_report(summary: Mapping[str, Any]) -> str:
     lines.append(line)
     if show_agreed:
         arel = (summary.get("agreed_rel_error") or {}).get("median")
+        iv = agree.get("interval")
         lines.append(
             f"agreed team estimate {agree['estimate']:.4f} on {agree['robots']} robots "
             f"(spread {agree['spread']:.2e}), MAE {agree['mae']:.4f}"
             + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
+            + ("" if iv is None else f"; 90 % interval [{iv[0]:.4f}, {iv[1]:.4f}]")
+        )
+    ivs = summary.get("interval") or {}
+    if ivs.get("local_rel_halfwidth_median") is not None:
+        cover = ivs.get("local_coverage")
+        lines.append(
+            f"robots' own error bars: median +/- {100 * ivs['local_rel_halfwidth_median']:.0f} %"
+            + ("" if cover is None else f", holding the truth for {100 * cover:.0f} % of robots")
         )
     traffic = summary.get("traffic") or {}
     if traffic.get("msg_bytes_median") is not None:

@@ -8,7 +8,7 @@ in its group has lambda_2 0 and no relative error (there is nothing to divide by
 
 **Warnings.** Each is computed from what the run knows without the true lambda_2 (a deployed
 team would not know it): the envelope of the weights file (size, degree), the robots' agreed
-values, how far the robots saw in the model's T rounds (their hop balls, or the agreement's
+values, the width of the error bars (agent/interval.py), how far the robots saw in the model's T rounds (their hop balls, or the agreement's
 rounds), the flood estimator's own closure, and the states that did not arrive in time.
 `warnings` returns them as ``{"kind", "message", "robots"}``; the report prints each once.
 """
@@ -21,9 +21,12 @@ from typing import Any
 
 import numpy as np
 
+from agent.interval import relative_width
 from orchestrator.faults import Fault, LinkDown, Partition
 from orchestrator.topology import Topology, _components, algebraic_connectivity
 
+#: an interval whose half-width, relative to its estimate, is above this is a warning
+INTERVAL_BOUND = 0.25
 #: agreed values further apart than this are a warning (the agreement is exact: bit for bit)
 AGREE_SPREAD = 1e-9
 #: states that arrived late (not dropped by a fault, not from a dead robot) above this share
@@ -137,9 +140,54 @@ def _wider_than(
     return rounds - steps - 1 > steps
 
 
+def _is_num(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+def intervals(
+    robots: Mapping[str, dict[str, Any]], finals: Mapping[str, Mapping[str, Any]]
+) -> dict[str, Any]:
+    """Fill each robot's ``interval`` and ``agreed_interval`` (its final record's; None without
+    one) and ``covered`` / ``agreed_covered`` (whether the interval holds its ``truth``); the
+    run's ``level``, the agreed interval most robots hold (``agreed``), its relative
+    half-width, and the local intervals' median relative half-width and coverage."""
+    widths, covers, agreed_all = [], [], []
+    for rid, r in robots.items():
+        f = finals.get(rid) or {}
+        for key in ("interval", "agreed_interval"):
+            raw = f.get(key)
+            if isinstance(raw, list) and len(raw) == 2 and all(_is_num(x) for x in raw):
+                r[key] = [float(raw[0]), float(raw[1])]
+            else:
+                r[key] = None
+        truth = r.get("truth")
+        for key, cover in (("interval", "covered"), ("agreed_interval", "agreed_covered")):
+            iv = r[key]
+            r[cover] = None if iv is None or truth is None else bool(iv[0] <= truth <= iv[1])
+        if r["interval"] is not None and r.get("estimate") is not None:
+            widths.append(relative_width(tuple(r["interval"]), r["estimate"]))
+            if r["covered"] is not None:
+                covers.append(r["covered"])
+        if r["agreed_interval"] is not None and r.get("agreed") is not None:
+            agreed_all.append((tuple(r["agreed_interval"]), r["agreed"]))
+    agreed = width = None
+    if agreed_all:
+        values, counts = np.unique([a for a, _ in agreed_all], axis=0, return_counts=True)
+        agreed = [float(x) for x in values[int(np.argmax(counts))]]
+        est = next(e for a, e in agreed_all if list(a) == agreed)
+        width = relative_width((agreed[0], agreed[1]), est)
+    return {
+        "agreed": agreed,
+        "agreed_rel_halfwidth": width,
+        "local_rel_halfwidth_median": float(np.median(widths)) if widths else None,
+        "local_coverage": float(np.mean(covers)) if covers else None,
+    }
+
+
 def warnings(
     *,
     envelope_reasons: Sequence[str],
+    intervals: Mapping[str, Any] | None = None,
     robots: Mapping[str, Mapping[str, Any]],
     finals: Mapping[str, Mapping[str, Any]],
     waited: int,
@@ -161,6 +209,21 @@ def warnings(
             }
         )
     kinds = sorted({f.kind for f in faults})
+    iv = intervals or {}
+    width = iv.get("agreed_rel_halfwidth")
+    which = "agreed estimate's"
+    if width is None:
+        width, which = iv.get("local_rel_halfwidth_median"), "robots' own estimates' (median)"
+    if width is not None and width > INTERVAL_BOUND:
+        out.append(
+            {
+                "kind": "interval",
+                "message": f"the {which} error bar is wide: +/- {100 * width:.0f} % (the "
+                f"bound is {100 * INTERVAL_BOUND:.0f} %): on teams like this the model was "
+                "often far off (docs/trust.md)",
+                "robots": [],
+            }
+        )
     agreed = {rid: r["agreed"] for rid, r in robots.items() if r.get("agreed") is not None}
     if agreed and max(agreed.values()) - min(agreed.values()) > AGREE_SPREAD:
         values, counts = np.unique(list(agreed.values()), return_counts=True)

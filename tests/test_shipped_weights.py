@@ -42,7 +42,7 @@ def test_shipped_file_loads_and_matches_its_name(name: str) -> None:
     readout, steps = name.split("-T")
     assert (w.config.readout, w.config.steps, w.config.hidden_size) == (readout, int(steps), 100)
     # version 2: the checksum covers the header; the envelope is the paper setting's
-    assert w.version == FORMAT_VERSION == 2
+    assert 2 <= w.version <= FORMAT_VERSION == 3  # 3: the files that carry an interval
     assert w.envelope == {"sizes": [9, 11], "families": ["rgg"], **PAPER_DEGREES}
     prov = w.provenance
     assert prov["train_data"]["count"] == 100_000 and prov["train_data"]["family"] == "rgg"

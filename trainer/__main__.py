@@ -59,6 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import importlib
 
     for mod in (
+        "trainer.calibrate",
         "trainer.evaluate",
         "trainer.figures",
         "trainer.head",

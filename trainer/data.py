@@ -10,6 +10,13 @@ Families:
   ws   Watts-Strogatz small world: a ring where each robot links its k nearest, each link
        rewired to a random robot with probability beta (beta 0: a k-regular ring lattice).
   mix  each graph's family drawn from MIX (rgg half the time, er and ws a quarter each).
+  mixf each graph's family drawn from MIXF: the mix half the time (rgg, er, ws as 2:1:1),
+       robot formations the other half (agent/formations.py: lattice, platoon, line, ring,
+       star, rgg-square, a twelfth each); the formations ``tree`` and ``clusters``
+       (HELD_OUT) are in no training set, to measure what the models do on families they
+       never saw.
+  lattice, platoon, line, ring, star, tree, clusters, rgg-square: one formation family
+       (agent/formations.py; density and arena options do not apply).
 
 Density. With ``degree`` empty, rgg uses the fixed ``radius`` in the unit square and er
 the fixed ``p`` (the paper's setting). With ``degree = (LO, HI)`` every graph draws a target
@@ -38,6 +45,7 @@ from typing import Any
 import numpy as np
 
 # the graph math lives in agent/graphs.py; re-exported here for the trainer's callers
+from agent import formations
 from agent.graphs import (  # noqa: F401
     CONNECTED_TOL,
     algebraic_connectivity,
@@ -45,9 +53,19 @@ from agent.graphs import (  # noqa: F401
     laplacian,
 )
 
-FAMILIES = ("rgg", "er", "ws", "mix")
+FAMILIES = ("rgg", "er", "ws", "mix", "mixf", *formations.FAMILIES)
 MIX = {"rgg": 0.5, "er": 0.25, "ws": 0.25}
-FAMILY_CODE = {"rgg": 0, "er": 1, "ws": 2}
+#: the formation families held out of every training set (evaluated apart: docs/trust.md)
+HELD_OUT = ("tree", "clusters")
+#: ``mixf``: the mix and the formations (agent/formations.py) but the held-out ones, half each
+MIXF = {
+    "rgg": 0.25,
+    "er": 0.125,
+    "ws": 0.125,
+    **{f: 0.5 / 6 for f in formations.FAMILIES if f not in HELD_OUT},
+}
+FAMILY_CODE = {"rgg": 0, "er": 1, "ws": 2, **{f: 3 + k for k, f in enumerate(formations.FAMILIES)}}
+MIXES = {"mix": MIX, "mixf": MIXF}
 #: how sizes are drawn: uniformly (as many graphs of each size), or "inverse" (P(n) ~ 1/n:
 #: as many robots of each size, so small teams are not swamped by big ones in the loss)
 SIZE_WEIGHTS = ("uniform", "inverse")
@@ -83,7 +101,7 @@ class GraphSpec:
             raise ValueError("count must be >= 1")
         if self.degree and (len(self.degree) != 2 or not 0 <= self.degree[0] <= self.degree[1]):
             raise ValueError(f"degree takes LO HI with 0 <= LO <= HI, got {list(self.degree)}")
-        if self.family in ("ws", "mix") and not self.degree:
+        if self.family in ("ws", "mix", "mixf") and not self.degree:
             raise ValueError(f"family {self.family} needs a degree range (--degree LO HI)")
         if self.size_weight not in SIZE_WEIGHTS:
             raise ValueError(f"size_weight must be one of {SIZE_WEIGHTS}")
@@ -216,7 +234,20 @@ def _draw_ws(spec: GraphSpec, n: int, k: int, rng: np.random.Generator):
     return adj, np.zeros((k, n, 2))
 
 
-_DRAW = {"rgg": _draw_rgg, "er": _draw_er, "ws": _draw_ws}
+def _formation(family: str):  # noqa: ANN202 - a draw function like the others
+    def draw(spec: GraphSpec, n: int, k: int, rng: np.random.Generator):  # noqa: ANN202
+        drawn = [formations.draw(family, n, rng) for _ in range(k)]
+        return np.stack([a for a, _ in drawn]), np.stack([p for _, p in drawn])
+
+    return draw
+
+
+_DRAW = {
+    "rgg": _draw_rgg,
+    "er": _draw_er,
+    "ws": _draw_ws,
+    **{f: _formation(f) for f in formations.FAMILIES},
+}
 
 
 def _draw(spec: GraphSpec, family: str, n: int, k: int, rng: np.random.Generator):
@@ -251,12 +282,13 @@ def generate(spec: GraphSpec, chunk: int = 20_000) -> GraphSet:
     else:
         sizes = rng.choice(choices, size=spec.count)
     out = GraphSet(spec)
-    if spec.family == "mix":
-        names = list(MIX)
-        fams = rng.choice(len(names), size=spec.count, p=[MIX[f] for f in names])
+    mix = MIXES.get(spec.family)
+    if mix is not None:
+        names = list(mix)
+        fams = rng.choice(len(names), size=spec.count, p=[mix[f] for f in names])
     for n in sorted(set(int(s) for s in sizes)):
         need = int((sizes == n).sum())
-        if spec.family != "mix":
+        if mix is None:
             adj, lam, pos = _draw_connected(spec, spec.family, n, need, rng, chunk)
             code = np.full(need, FAMILY_CODE[spec.family], dtype=np.uint8)
         else:

@@ -16,7 +16,10 @@ runs as it runs any other.
 
 Data: the base's training distribution (its provenance) with ``--train-count`` graphs (the
 same seed, so with the base's own count these are its training graphs) and the base's
-validation set, whose median relative error is printed per epoch. Cost on this 2-core
+validation set, whose median relative error is printed per epoch; ``--family`` draws both
+from another family instead (``mixf``: the mix and the robot formations, trainer/data.py),
+and the exported file then records that set's envelope. A base that already has a hop
+readout (weights/general.l2w) keeps its message function and GRU; its readouts are replaced. Cost on this 2-core
 machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000 graphs, then
 6-15 s an epoch of each readout (docs/general-model.md).
 """
@@ -47,6 +50,7 @@ class HeadConfig:
     seed: int = 0  # initialisation and shuffling
     threads: int = 0  # torch threads (0: torch's default)
     cache_dir: str = "data/cache"  # dataset cache
+    family: str = ""  # training and validation family ("": the base's; mixf adds formations)
 
 
 def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, late import
@@ -154,17 +158,19 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
         torch.set_num_threads(cfg.threads)
     base_w = load_weights(base_path)
     bc = base_w.config
-    if bc.output != "log" or bc.readout != "local" or bc.random_inputs or bc.uses_hops:
+    if bc.output != "log" or bc.readout != "local" or bc.random_inputs:
         raise SystemExit(
             f"error: {base_path}: the head needs a local, log-output base without random "
-            "inputs or a hop readout"
+            "inputs (a base with a hop readout keeps its GRU; its readouts are replaced)"
         )
     base = model_from_weights(base_path)
     prov = base_w.provenance
     t0 = time.time()
-    train_spec = GraphSpec.from_record(prov["train_data"], count=cfg.train_count)
+    family = {"family": cfg.family} if cfg.family else {}
+    train_spec = GraphSpec.from_record(prov["train_data"], count=cfg.train_count, **family)
     train_set = load_or_generate(train_spec, cfg.cache_dir)
-    val_set = load_or_generate(GraphSpec.from_record(prov["val_data"]), cfg.cache_dir)
+    val_set = load_or_generate(GraphSpec.from_record(prov["val_data"], **family), cfg.cache_dir)
+    envelope = train_set.envelope() if cfg.family else base_w.envelope
     x, y, g = inputs(base, train_set)
     xv, yv, gv = inputs(base, val_set)
     print(f"inputs: {len(y)} training robots, {len(yv)} validation ({time.time() - t0:.0f}s)")
@@ -194,7 +200,7 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
         "team_history": fitted[True][4],
         "torch": torch.__version__,
     }
-    path = export_model(model, cfg.out, provenance, base_w.envelope)
+    path = export_model(model, cfg.out, provenance, envelope)
     print(f"exported {path}")
     return path
 

@@ -118,3 +118,59 @@ def test_spread_stats_over_robots() -> None:
     stats = trust.spread_stats([0.1, None, 0.3, 0.2])
     assert stats["median"] == pytest.approx(0.2) and stats["max"] == pytest.approx(0.3)
     assert trust.spread_stats([None]) == {"median": None, "p90": None, "max": None}
+
+
+def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
+    team: Any, make_weights: Any, tmp_path: Any
+) -> None:
+    """Real processes: the final records' intervals are the calibration applied to what the
+    robots know (team size, the agreed readouts' spread), the same at every robot, and the
+    summary says whether each holds the truth."""
+    import math
+
+    import numpy as np
+
+    from agent.interval import Calibration, spread
+    from agent.model import NumpyGNN
+    from agent.weights import load_weights, write_weights
+    from orchestrator.generate import random_geometric
+
+    base = load_weights(make_weights(3, features=("one", "degree", "log_size"), output="log"))
+    cal = Calibration.from_dict(
+        {
+            "level": 0.9,
+            "size_edges": [8],
+            "spread_edges": [0.05],
+            "agreed_lo": [[-0.1, -0.2], [-0.3, -0.4]],
+            "agreed_hi": [[0.1, 0.2], [0.3, 0.4]],
+            "local_lo": [[-0.5, -0.6], [-0.7, -0.8]],
+            "local_hi": [[0.5, 0.6], [0.7, 0.8]],
+            "calibrated_on": {"test": True},
+        }
+    )
+    path = write_weights(tmp_path / "cal.l2w", base.config, base.tensors, {}, None, cal)
+    topo = random_geometric(9, 0.55, seed=5)
+    summary = team(topo, picture=False, weights=path, agree_rounds=20).run()
+    assert summary.ok
+    model = NumpyGNN(load_weights(path))
+    h = model.final_states(topo.adjacency())
+    readouts = np.asarray(model.agree_value(h))  # what each robot puts into the agreement
+    local = model.run_graph(topo.adjacency())  # estimates
+    agreed = float(model.to_estimate(np.mean(readouts)))
+    s = spread(np.exp(readouts))  # the readouts as estimates (a log-output model)
+    j = int(s >= 0.05)
+    want_agreed = [agreed * math.exp(cal.agreed_lo[1][j]), agreed * math.exp(cal.agreed_hi[1][j])]
+    for k, rid in enumerate(topo.ids):
+        r = summary.robots[rid]
+        assert r["agreed_interval"] == pytest.approx(want_agreed, rel=1e-9), rid
+        assert r["interval"] == pytest.approx(
+            [local[k] * math.exp(-0.7), local[k] * math.exp(0.7)], rel=1e-9
+        )
+        assert r["covered"] == (r["interval"][0] <= r["truth"] <= r["interval"][1])
+    iv = summary["interval"]
+    assert iv["agreed"] == pytest.approx(want_agreed, rel=1e-9)
+    assert iv["local_rel_halfwidth_median"] == pytest.approx(math.sinh(0.7), rel=1e-9)
+    assert summary["agreement"]["interval"] == iv["agreed"]
+    kinds = [w["kind"] for w in summary["warnings"]]
+    wide = (want_agreed[1] - want_agreed[0]) / (2 * agreed) > 0.25
+    assert ("interval" in kinds) == wide

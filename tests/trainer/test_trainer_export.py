@@ -408,3 +408,74 @@ def test_warm_never_raises_and_keeps_only_good_weights(
     warm([*base, "--weights", str(weights_file)])
     assert list(w._PRELOADED) == [str(weights_file)]
     assert not (tmp_path / "1.jsonl").exists()  # warm opens no log
+
+
+def test_tensors_that_share_bytes_are_refused_even_with_a_fresh_checksum(
+    weights_file: Path, tmp_path: Path
+) -> None:
+    version, header, payload = _split(weights_file.read_bytes())
+    bad = _tamper(header, "tensors.1.offset", header["tensors"][0]["offset"])  # both at 0
+    path = tmp_path / "shared.l2w"
+    path.write_bytes(_join(version, bad, payload, digest=True))
+    _fails(path, "tile")
+    padded = tmp_path / "padded.l2w"
+    header["payload_nbytes"] = len(payload) + 4
+    import hashlib
+
+    header["payload_sha256"] = hashlib.sha256(payload + b"\0" * 4).hexdigest()
+    padded.write_bytes(_join(version, header, payload + b"\0" * 4, digest=True))
+    _fails(padded, "tile")
+
+
+def _calibration():  # noqa: ANN202
+    from agent.interval import Calibration
+
+    return Calibration.from_dict(
+        {
+            "level": 0.9,
+            "size_edges": [10, 50],
+            "spread_edges": [0.3],
+            "agreed_lo": [[-0.1, -0.5], [-0.1, -0.6], [-0.2, -0.9]],
+            "agreed_hi": [[0.1, 0.4], [0.1, 0.5], [0.2, 0.8]],
+            "local_lo": [[-0.2, -1.0], [-0.3, -1.2], [-0.4, -1.5]],
+            "local_hi": [[0.2, 0.9], [0.3, 1.0], [0.4, 1.3]],
+            "calibrated_on": {"family": "mixf"},
+        }
+    )
+
+
+def test_an_interval_is_written_read_back_and_applied(tmp_path: Path) -> None:
+    import math
+
+    from agent.weights import write_weights
+
+    model = lively_model(2, "local")
+    tensors = {k: v.detach().numpy() for k, v in model.export_tensors().items()}
+    cal = _calibration()
+    path = write_weights(tmp_path / "i.l2w", model.config, tensors, {}, None, cal)
+    w = load_weights(path)
+    assert w.version == 3 and w.interval == cal
+    lo, hi = w.interval.agreed(2.0, 60, 0.5)  # size bin 2, spread bin 1
+    assert (lo, hi) == pytest.approx((2.0 * math.exp(-0.9), 2.0 * math.exp(0.8)))
+    assert w.interval.local(1.0, 9, True) == pytest.approx((math.exp(-1.0), math.exp(0.9)))
+    assert load_weights(export_model(model, tmp_path / "n.l2w", {})).interval is None
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"level": 1.5}, "level"),
+        ({"size_edges": [50, 10]}, "increase"),
+        ({"agreed_lo": [[0.5, 0.5], [0, 0], [0, 0]]}, "above"),
+        ({"local_hi": [[1, 1]]}, "rows"),
+        ({"extra": 1}, "keys"),
+    ],
+)
+def test_a_bad_interval_is_refused_in_one_line(
+    change: dict, words: str, weights_file: Path, tmp_path: Path
+) -> None:
+    version, header, payload = _split(weights_file.read_bytes())
+    header["interval"] = {**_calibration().to_dict(), **change}
+    path = tmp_path / "bad-interval.l2w"
+    path.write_bytes(_join(3, header, payload, digest=True))
+    _fails(path, "interval", words)
