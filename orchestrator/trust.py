@@ -6,11 +6,12 @@ connected component holding it once the lost robots (killed, crashed, ...) are r
 the links cut by a partition or a link-down still on at the end are taken out. A robot alone
 in its group has lambda_2 0 and no relative error (there is nothing to divide by).
 
-**Warnings.** Each is computed from what the run knows without the true lambda_2 (a deployed
-team would not know it): the envelope of the weights file (size, degree), the robots' agreed
-values, the width of the error bars (agent/interval.py), how far the robots saw in the model's T rounds (their hop balls, or the agreement's
-rounds), the flood estimator's own closure, and the states that did not arrive in time.
-`warnings` returns them as ``{"kind", "message", "robots"}``; the report prints each once.
+**Warnings.** Each is computed from what the run knows without the true lambda_2 (a
+deployed team would not know it): the envelope of the weights file (size, degree), the
+robots' agreed values, the width of the error bars (agent/interval.py), how far the robots
+saw in the model's T rounds (their hop balls, or the agreement's rounds), the flood
+estimator's own closure, and the states that did not arrive in time. `warnings` returns them
+as ``{"kind", "message", "robots"}``; the report prints each once.
 """
 
 from __future__ import annotations

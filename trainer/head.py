@@ -19,8 +19,8 @@ same seed, so with the base's own count these are its training graphs) and the b
 validation set, whose median relative error is printed per epoch; ``--family`` draws both
 from another family instead (``mixf``: the mix and the robot formations, trainer/data.py),
 and the exported file then records that set's envelope. A base that already has a hop
-readout (weights/general.l2w) keeps its message function and GRU; its readouts are replaced. Cost on this 2-core
-machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000 graphs, then
+readout (weights/general.l2w) keeps its message function and GRU; its readouts are
+replaced. Cost on this 2-core machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000 graphs, then
 6-15 s an epoch of each readout (docs/general-model.md).
 """
 
