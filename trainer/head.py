@@ -20,8 +20,8 @@ validation set, whose median relative error is printed per epoch; ``--family`` d
 from another family instead (``mixf``: the mix and the robot formations, trainer/data.py),
 and the exported file then records that set's envelope. A base that already has a hop
 readout (weights/general.l2w) keeps its message function and GRU; its readouts are
-replaced. Cost on this 2-core machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000 graphs, then
-6-15 s an epoch of each readout (docs/general-model.md).
+replaced. Cost on this 2-core machine, one thread: about 2.5 min to compute h(T) and the
+profiles of 30,000 graphs, then 6-15 s an epoch of each readout (docs/general-model.md).
 """
 
 from __future__ import annotations
