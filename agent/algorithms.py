@@ -28,7 +28,6 @@ from agent.classical import DEFAULT_ROUNDS, PowerIteration
 from agent.config import FLOOD_ROUNDS, AgentConfig
 from agent.hops import Ball
 from agent.inputs import random_input
-from agent.interval import spread
 from agent.model import NumpyGNN
 from agent.weights import Weights
 
@@ -47,10 +46,14 @@ class _StateAlgorithm:
 
     ball: Ball | None = None
 
-    def interval_local(self, h: np.ndarray) -> tuple[float, float] | None:
+    def interval_local(
+        self, h: np.ndarray, degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
         return None
 
-    def interval_agreed(self, known: Mapping[str, float]) -> tuple[float, float] | None:
+    def interval_agreed(
+        self, known: Mapping[str, float], degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
         return None
 
     def message(self, run: str, me: str, t: int, h: np.ndarray, final: bool = False) -> Any:
@@ -135,26 +138,31 @@ class Learned(_StateAlgorithm):
     def estimate_local(self, h: np.ndarray) -> float:
         return self.model.estimate_local(h, self.hops())
 
-    def interval_local(self, h: np.ndarray) -> tuple[float, float] | None:
-        """My own estimate's interval (agent/interval.py), or None without a calibration."""
-        if self.interval is None or not self.team_size:
+    def interval_local(
+        self, h: np.ndarray, degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
+        """My own estimate's interval (agent/interval.py) from the team's degrees the
+        agreement gathered, or None (no calibration, or no agreement)."""
+        if self.interval is None or not self.team_size or not degrees:
             return None
         wide = (
             self.ball is not None
             and bool(self.ball.sizes)
             and (self.ball.sizes[-1] < self.team_size)
         )
-        return self.interval.local(self.estimate_local(h), self.team_size, wide)
+        d = [degrees[r] for r in sorted(degrees)]
+        return self.interval.local(self.estimate_local(h), self.team_size, d, wide)
 
-    def interval_agreed(self, known: Mapping[str, float]) -> tuple[float, float] | None:
-        """The agreed estimate's interval from the readouts the agreement gathered (the same
-        at every robot that holds the same readouts), or None without a calibration."""
+    def interval_agreed(
+        self, known: Mapping[str, float], degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
+        """The agreed estimate's interval from the degrees the agreement gathered (the same at
+        every robot that holds the same ones), or None without a calibration."""
         if self.interval is None or not self.team_size or not known:
             return None
-        order = sorted(known)
-        agreed = self.to_estimate(float(np.mean([known[r] for r in order])))
-        s = spread(self.to_estimate(known[r]) for r in order)
-        return self.interval.agreed(agreed, self.team_size, s)
+        agreed = self.to_estimate(float(np.mean([known[r] for r in sorted(known)])))
+        d = [degrees[r] for r in sorted(degrees)]
+        return self.interval.agreed(agreed, self.team_size, d)
 
 
 class Classical(_StateAlgorithm, PowerIteration):
@@ -221,10 +229,14 @@ class FloodAlgorithm:
     def quiet(self) -> bool:
         return self._db().quiet()
 
-    def interval_local(self, h: np.ndarray) -> tuple[float, float] | None:
+    def interval_local(
+        self, h: np.ndarray, degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
         return None  # exact once closed: docs/protocol.md
 
-    def interval_agreed(self, known: Mapping[str, float]) -> tuple[float, float] | None:
+    def interval_agreed(
+        self, known: Mapping[str, float], degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
         return None
 
     def round_extra(self) -> dict[str, Any]:

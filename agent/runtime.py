@@ -151,6 +151,7 @@ class Robot:
         # agreement: for algorithms whose team estimate is a mean of per-robot readouts
         self.agree_rounds = cfg.agree_rounds if self.algo.agreeable else 0
         self.known: dict[str, float] = {}  # readouts learnt in the agreement, by robot
+        self.known_degrees: dict[str, int] = {}  # ... and those robots' degrees
         self.envelope = self.algo.envelope
         self.inbox = wire.Inbox(
             run=cfg.run_id,
@@ -499,19 +500,25 @@ class Robot:
             return
         cfg = self.cfg
         self.known = {cfg.id: float(self.algo.agree_value(self.h))}
+        self.known_degrees = {cfg.id: len(self.neighbors)}
         settled = True
         for k in range(self.agree_rounds):
             t = self.steps + k
-            msg = wire.Agree(cfg.run_id, cfg.id, t, dict(self.known), settled=settled)
+            msg = wire.Agree(
+                cfg.run_id, cfg.id, t, dict(self.known), settled=settled,
+                degrees=dict(self.known_degrees),
+            )  # fmt: skip
             got, begin = self._exchange(t, wire.encode(msg))
             before = len(self.known)
-            for values in [*(got[sender].values for sender in sorted(got)), self.inbox.take_late()]:
+            heard = [(got[s].values, got[s].degrees) for s in sorted(got)]
+            for values, degrees in [*heard, self.inbox.take_late()]:
                 # what I knew stays, and the first sender (in id order) of a new one wins;
                 # the late values come last (a neighbour catching up). Set operations, not a
                 # Python loop over every pair: a message carries up to a team's worth
                 fresh = values.keys() - self.known.keys()
                 if fresh:
                     self.known.update({robot: values[robot] for robot in fresh})
+                    self.known_degrees.update({r: int(degrees.get(r, 0)) for r in fresh})
             self.rounds_completed = t + 1
             record = self._round_record("agree", t, got, begin)
             record["known"] = len(self.known)
@@ -522,7 +529,10 @@ class Robot:
             record["final"] = quiet
             self.log.write(record)
             if quiet:
-                final = wire.Agree(cfg.run_id, cfg.id, t + 1, dict(self.known), final=True)
+                final = wire.Agree(
+                    cfg.run_id, cfg.id, t + 1, dict(self.known), final=True,
+                    degrees=dict(self.known_degrees),
+                )  # fmt: skip
                 if t + 1 < self.steps + self.agree_rounds:
                     self._send(t + 1, wire.encode(final))
                 break
@@ -667,8 +677,9 @@ class Robot:
         if self.going:
             record.update(self.algo.final_extra())
         if self.status == "done":  # error bars (agent/interval.py): none without a calibration
-            local = self.algo.interval_local(self.h) if self.readout == "local" else None
-            agreed = self.algo.interval_agreed(self.known)
+            degrees = self.known_degrees
+            local = self.algo.interval_local(self.h, degrees) if self.readout == "local" else None
+            agreed = self.algo.interval_agreed(self.known, self.known_degrees)
             record["interval"] = None if local is None else list(local)
             record["agreed_interval"] = None if agreed is None else list(agreed)
         if not self.going:  # ended before the rounds: whose tokens it was still waiting for

@@ -7,8 +7,12 @@ Every message is one msgpack map (``use_bin_type``) with exactly these keys, in 
               or, in a run whose model reads hop profiles (agent/hops.py),
               {"v": 2, "type": "state", "run": str, "from": str, "round": int,
                "h": bin, "ids": [str, ...]}
-    agree     {"v": 2, "type": "agree", "run": str, "from": str, "round": int,
-               "ids": [str, ...], "values": bin, "settled": bool, "final": bool}
+    agree     {"v": 3, "type": "agree", "run": str, "from": str, "round": int,
+               "ids": [str, ...], "values": bin, "degrees": bin, "settled": bool,
+               "final": bool}
+    flood     {"v": 3, "type": "flood", "run": str, "from": str, "round": int,
+               "records": [[str, int, [str, ...]], ...], "start": int, "end": int,
+               "acks": [[str, int], ...], "final": bool}
     progress  {"v": 2, "type": "progress", "run": str, "from": str, "round": int}
     result    {"v": 2, "type": "result", "run": str, "from": str, "status": str,
                "rounds": int, "estimate": float | nil, "readout": "local" | "global",
@@ -62,6 +66,7 @@ from agent import keys
 WIRE_VERSION = 3
 MAX_MESSAGE_BYTES = 1 << 16
 MAX_AGREE_IDS = 4096
+MAX_DEGREE = 65535  # a degree in an agree message is a uint16
 #: a state or agree message for a round this far (or further) ahead of the robot's is dropped
 #: (``ahead``): a neighbour's buffered future is bounded (MAX_AHEAD messages per neighbour)
 MAX_AHEAD = 256
@@ -88,7 +93,9 @@ REASONS = (
 _FIELDS = {
     "state": ("v", "type", "run", "from", "round", "h"),
     "state+ids": ("v", "type", "run", "from", "round", "h", "ids"),
-    "agree": ("v", "type", "run", "from", "round", "ids", "values", "settled", "final"),
+    "agree": (
+        "v", "type", "run", "from", "round", "ids", "values", "degrees", "settled", "final",
+    ),
     "flood": ("v", "type", "run", "from", "round", "records", "start", "end", "acks", "final"),
     "progress": ("v", "type", "run", "from", "round"),
     "result": (
@@ -128,6 +135,8 @@ class Agree:
     values: dict[str, float]
     final: bool = False
     settled: bool = True
+    #: the robots' degrees, by id (the same ids as ``values``; 0 on the wire: not known)
+    degrees: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -222,6 +231,10 @@ def encode(msg: Message) -> bytes:
         body["ids"] = ids
         values = np.fromiter(map(msg.values.__getitem__, ids), dtype=np.float64, count=len(ids))
         body["values"] = _vector_bytes(values)
+        degrees = [int(msg.degrees.get(i, 0)) for i in ids]
+        if any(not 0 <= d <= MAX_DEGREE for d in degrees):
+            raise WireError("malformed", f"a degree outside 0..{MAX_DEGREE}")
+        body["degrees"] = np.asarray(degrees, dtype="<u2").tobytes()
         body["settled"] = bool(msg.settled)
         body["final"] = bool(msg.final)
     elif isinstance(msg, Flood):
@@ -418,10 +431,16 @@ def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
         raise WireError("malformed", "round must be an int >= 0")
     ids = _ids_in(body["ids"], sender)
     values = _vector(body["values"], len(ids))
+    raw = body["degrees"]
+    if not isinstance(raw, bytes):
+        raise WireError("malformed", "degrees is not a byte string")
+    if len(raw) != 2 * len(ids):
+        raise WireError("dimension", f"degrees must be {2 * len(ids)} bytes (uint16 per id)")
     if not isinstance(body["final"], bool) or not isinstance(body["settled"], bool):
         raise WireError("malformed", "final and settled must be booleans")
     values_by_id = dict(zip(ids, values.tolist(), strict=True))
-    return Agree(run, sender, body["round"], values_by_id, body["final"], body["settled"])
+    degrees = dict(zip(ids, np.frombuffer(raw, dtype="<u2").tolist(), strict=True))
+    return Agree(run, sender, body["round"], values_by_id, body["final"], body["settled"], degrees)
 
 
 class Inbox:
@@ -461,9 +480,11 @@ class Inbox:
         #: the robot does not wait for it (a drop costs no round timeout, and a run with
         #: drops is reproducible from its seed: agent/simulate.py)
         self._discarded: dict[int, set[str]] = {}
-        #: readouts from agree messages of rounds already past (a neighbour catching up):
-        #: knowledge only grows, so they still count (`take_late`), but not as heard
+        #: readouts (and degrees) from agree messages of rounds already past (a neighbour
+        #: catching up): knowledge only grows, so they still count (`take_late`), but not as
+        #: heard
         self._late_values: dict[str, float] = {}
+        self._late_degrees: dict[str, int] = {}
 
     def offer(self, key: str, payload: bytes) -> State | Agree | Flood | None:
         """Accept one received payload into the buffer, or count why it was dropped.
@@ -497,7 +518,9 @@ class Inbox:
             if msg.round < self.round:
                 if isinstance(msg, Agree):
                     for robot, value in msg.values.items():
-                        self._late_values.setdefault(robot, value)
+                        if robot not in self._late_values:
+                            self._late_values[robot] = value
+                            self._late_degrees[robot] = int(msg.degrees.get(robot, 0))
                     if msg.final:
                         self.finished[msg.sender] = msg.round
                     return msg
@@ -527,10 +550,12 @@ class Inbox:
         live view, like `states`)."""
         return self._discarded.setdefault(round_, set())
 
-    def take_late(self) -> dict[str, float]:
-        """The readouts of past-round agree messages received since the last call."""
+    def take_late(self) -> tuple[dict[str, float], dict[str, int]]:
+        """The readouts (and degrees) of past-round agree messages received since the last
+        call."""
         late, self._late_values = self._late_values, {}
-        return late
+        degrees, self._late_degrees = self._late_degrees, {}
+        return late, degrees
 
     def finished_before(self, sender: str, round_: int) -> bool:
         """True when ``sender``'s final agreement message was for a round before ``round_``:

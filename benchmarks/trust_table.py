@@ -1,26 +1,31 @@
 """Per-graph accuracy of what `orchestrator run` gives, family by family, beside the exact
-flood estimator's rounds and bytes: the figures of docs/trust.md.
+flood estimator's rounds and bytes, and how well its warnings and error bars tell a bad
+answer: the figures of docs/trust.md.
 
     .venv/bin/python benchmarks/trust_table.py [--count 20] [--sizes 10 25 50 100]
 
-For every family of agent/formations.py (and the trainer's rgg, er and ws beside them) and
-every size, ``--count`` fresh connected graphs (seeded: ``--seed``), and per graph:
+For every family of agent/formations.py and every size, ``--count`` fresh connected graphs
+(seeded: ``--seed``), and per graph:
 
-* the default learned estimate (``--weights auto``: the paper's local-T8 inside its envelope,
-  the general model elsewhere; the batch form, equal to real runs): the agreed team estimate's
-  relative error |est - lambda_2| / lambda_2, and the median over the graph's robots of their
-  own estimates' relative error (``local``);
+* the default learned estimate (``--weights auto``: the paper's local-T8 inside its
+  envelope, the general model elsewhere; the batch form, equal to real runs, fault-free):
+  the agreed team estimate's relative error |est - lambda_2| / lambda_2, and the median over
+  the graph's robots of their own estimates' relative error (``local``);
 * the flood estimator's batch form (agent/flood.py `simulate`, the same code the robots run):
   whether every robot is exact to 1e-9, the rounds until every robot is exact (the hop
   diameter D), the rounds until the last robot stops, and the bytes each robot sends
-  (every message encoded as on the wire).
+  (every message encoded as on the wire);
+* the run's ``wide`` warning (the team's hop diameter exceeds the chosen model's T) and
+  ``interval`` warning (the agreed estimate's error bar is wider than +/- 25 %:
+  orchestrator/trust.py): on how many graphs one fires, how many graphs missed by over 25 %
+  without one ("silent"), and on how many of the graphs whose agreed estimate is within 10 %
+  one fired; and, for calibrated files (agent/interval.py), how often the agreed interval
+  holds lambda_2 (over graphs), how often a robot's own does (over robots), and the agreed
+  interval's median half-width relative to the estimate.
 
 Printed per family and size: the median and 90th percentile over graphs of each error, the
 median hop diameter, the learned estimate's rounds (T + the agreement's eccentricity + 1,
-the median over graphs), and the flood's; and the run's ``wide`` warning (the team's hop
-diameter exceeds the chosen model's T: orchestrator/trust.py): on how many graphs it fires,
-how many graphs missed by over 25 % without it ("silent"), and on how many of the graphs
-whose agreed estimate is within 10 % it fired.
+the median over graphs), and the flood's.
 """
 
 from __future__ import annotations
@@ -33,13 +38,13 @@ import numpy as np
 
 from agent import flood, formations
 from agent.graphs import lambda2
+from agent.interval import relative_width
 from agent.weights import load_weights, range_reasons
-from trainer.sizes import auto_estimator, gnn_estimator
+from orchestrator.trust import INTERVAL_BOUND
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "weights" / "local-T8.l2w"
 GENERAL = REPO / "weights" / "general.l2w"
-PAPER_STEPS = load_weights(PAPER).config.steps
 
 
 def hop_eccentricities(adj: np.ndarray) -> np.ndarray:
@@ -61,35 +66,78 @@ def hop_eccentricities(adj: np.ndarray) -> np.ndarray:
     return out
 
 
-def one_graph(adj: np.ndarray, steps: int, estimate: object, paper_env: dict) -> dict[str, float]:
+class Learned:
+    """One weights file as the robots run it, fault-free (the batch form): local estimates,
+    the agreed estimate, and, with a calibration, both intervals (agent/interval.py)."""
+
+    def __init__(self, path: Path) -> None:
+        from trainer.export import model_from_weights
+
+        self.weights = load_weights(path)
+        self.model = model_from_weights(path)
+        self.steps = self.weights.config.steps
+
+    def __call__(self, adj: np.ndarray, ecc: np.ndarray):  # noqa: ANN204 - arrays
+        import torch
+
+        a = torch.from_numpy(adj[None].astype(np.float32))
+        with torch.no_grad():
+            out, pooled = (x.double() for x in self.model.readouts(a))
+        local = self.model.to_estimate(out).numpy()[0]
+        agreed = float(self.model.to_estimate(pooled.mean(dim=1)).numpy()[0])
+        cal, n = self.weights.interval, len(adj)
+        if cal is None:
+            return local, agreed, None, None
+        wide = ecc > self.steps if self.weights.config.uses_hops else np.zeros(n, bool)
+        deg = adj.sum(axis=1).astype(int).tolist()
+        ivs = np.array([cal.local(local[i], n, deg, bool(wide[i])) for i in range(n)])
+        return local, agreed, ivs, cal.agreed(agreed, n, deg)
+
+
+def one_graph(
+    adj: np.ndarray, paper: Learned, general: Learned, no_flood: bool = False
+) -> dict[str, float]:
     n = len(adj)
     lam = lambda2(adj.astype(np.float64))
     ecc = hop_eccentricities(adj)
-    if not range_reasons(adj, paper_env):  # --weights auto picks the paper's local-T8
-        steps = PAPER_STEPS
-    local, agreed = estimate(adj[None].astype(np.float64), np.array([0]))  # type: ignore[operator]
+    # --weights auto: the paper's local-T8 inside its envelope, the general model elsewhere
+    model = general if range_reasons(adj, paper.weights.envelope) else paper
+    local, agreed, local_iv, agreed_iv = model(adj, ecc)
     ids = [str(i) for i in range(n)]
     t0 = time.perf_counter()
-    out = flood.simulate(ids, adj, 4 * n + 8, count_bytes=True)
+    out = {} if no_flood else flood.simulate(ids, adj, 4 * n + 8, count_bytes=True)
     exact = all(o.estimate is not None and abs(o.estimate - lam) <= 1e-9 for o in out.values())
-    agreed_err = abs(float(agreed[0]) - lam) / lam
-    wide = float(ecc.max() > steps)  # the run's "wide" warning (orchestrator/trust.py)
+    agreed_err = abs(agreed - lam) / lam
+    wide_iv = agreed_iv is not None and relative_width(agreed_iv, agreed) > INTERVAL_BOUND
+    warned = float(ecc.max() > model.steps or wide_iv)
+    nan = float("nan")
     return {
         "agreed": agreed_err,
-        "wide": wide,
-        "silent_miss": float(agreed_err > 0.25 and not wide),
-        "false_alarm": float(agreed_err <= 0.10 and wide),
+        "warned": warned,
+        "silent_miss": float(agreed_err > 0.25 and not warned),
+        "false_alarm": float(agreed_err <= 0.10 and warned),
         "good": float(agreed_err <= 0.10),
-        "local": float(np.median(np.abs(local[0] - lam) / lam)),
+        "covered": nan if agreed_iv is None else float(agreed_iv[0] <= lam <= agreed_iv[1]),
+        "local_covered": nan
+        if local_iv is None
+        else float(np.mean((local_iv[:, 0] <= lam) & (lam <= local_iv[:, 1]))),
+        "halfwidth": nan if agreed_iv is None else relative_width(agreed_iv, agreed),
+        "local": float(np.median(np.abs(local - lam) / lam)),
         "diameter": float(ecc.max()),
-        "learned_rounds": float(steps + ecc.max() + 1),
+        "learned_rounds": float(model.steps + ecc.max() + 1),
         "flood_exact": float(exact),
-        "flood_exact_rounds": float(max((o.exact_round or 0) + 1 for o in out.values())),
-        "flood_rounds": float(max(o.rounds for o in out.values())),
-        "flood_bytes": float(np.median([o.sent_bytes for o in out.values()])),
-        "flood_msg_max": float(max(o.msg_bytes_max for o in out.values())),
+        "flood_exact_rounds": float(
+            max(((o.exact_round or 0) + 1 for o in out.values()), default=0)
+        ),
+        "flood_rounds": float(max((o.rounds for o in out.values()), default=0)),
+        "flood_bytes": float(np.median([o.sent_bytes for o in out.values()])) if out else 0.0,
+        "flood_msg_max": float(max((o.msg_bytes_max for o in out.values()), default=0)),
         "flood_s": time.perf_counter() - t0,
     }
+
+
+def _pct(x: float, width: int) -> str:
+    return "-".rjust(width) if np.isnan(x) else f"{100 * x:{width - 1}.0f}%"
 
 
 def main() -> None:
@@ -98,21 +146,23 @@ def main() -> None:
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 25, 50, 100])
     p.add_argument("--families", nargs="+", default=list(formations.FAMILIES))
     p.add_argument("--seed", type=int, default=2026)
+    p.add_argument("--general", type=Path, default=GENERAL, help="the general model's file")
+    p.add_argument("--paper", type=Path, default=PAPER, help="the paper model's file")
+    p.add_argument("--no-flood", action="store_true", help="skip the flood columns (faster)")
     ns = p.parse_args()
-    paper_env = load_weights(PAPER).envelope
-    estimate = auto_estimator([(PAPER, gnn_estimator(PAPER))], gnn_estimator(GENERAL))
-    steps = load_weights(GENERAL).config.steps
+    paper, general = Learned(ns.paper), Learned(ns.general)
     print(
         f"{'family':>10} {'n':>4} {'graphs':>6}  {'agreed med':>10} {'p90':>6}  "
         f"{'local med':>9} {'p90':>6}  {'D':>4} {'learned rds':>11}  {'flood exact':>11} "
         f"{'rds exact':>9} {'rds stop':>8} {'bytes/robot':>11} {'msg max':>7}  "
-        f"{'warned':>6} {'silent >25%':>11} {'warned <=10%':>12}",
+        f"{'warned':>6} {'silent >25%':>11} {'warned <=10%':>12}  {'agreed cover':>12} "
+        f"{'local cover':>11} {'+/- median':>10}",
         flush=True,
     )
     for fam in ns.families:
         for n in ns.sizes:
             rng = np.random.default_rng([ns.seed, n, formations.FAMILIES.index(fam)])
-            rows = [one_graph(formations.draw(fam, n, rng)[0], steps, estimate, paper_env)
+            rows = [one_graph(formations.draw(fam, n, rng)[0], paper, general, ns.no_flood)
                     for _ in range(ns.count)]  # fmt: skip
             col = {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
@@ -126,8 +176,11 @@ def main() -> None:
                 f"{q('learned_rounds'):11.0f}  {int(col['flood_exact'].sum()):>5}/{len(rows):<5} "
                 f"{q('flood_exact_rounds'):9.0f} {q('flood_rounds'):8.0f} "
                 f"{q('flood_bytes'):11.0f} {col['flood_msg_max'].max():7.0f}  "
-                f"{int(col['wide'].sum()):>6} {int(col['silent_miss'].sum()):>11} "
-                f"{int(col['false_alarm'].sum()):>5}/{int(col['good'].sum()):<6}",
+                f"{int(col['warned'].sum()):>6} {int(col['silent_miss'].sum()):>11} "
+                f"{int(col['false_alarm'].sum()):>5}/{int(col['good'].sum()):<6}  "
+                f"{_pct(float(np.nanmean(col['covered'])) if not np.isnan(col['covered']).all() else np.nan, 12)} "
+                f"{_pct(float(np.nanmean(col['local_covered'])) if not np.isnan(col['local_covered']).all() else np.nan, 11)} "
+                f"{_pct(float(np.nanmedian(col['halfwidth'])) if not np.isnan(col['halfwidth']).all() else np.nan, 10)}",
                 flush=True,
             )
 

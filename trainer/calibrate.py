@@ -8,9 +8,10 @@ On ``--count`` fresh graphs of ``--family`` (default ``mixf``: the training mix 
 robot formations, trainer/data.py; seeds no training or validation set uses) at sizes
 ``--sizes LO HI``, it runs the model as the robots do (batch form, fault-free) and measures
 the residual ln lambda_2 - ln estimate of the agreed estimate (per graph) and of every
-robot's own (per robot). Per bucket of what the robots know (agent/interval.py: team size,
-and the spread of the readouts the agreement gathers; for a robot's own, team size and
-whether its hop ball after T rounds is short of the team) it keeps the split-conformal
+robot's own (per robot). Per bucket of what the robots know after the agreement
+(agent/interval.py: team size, the spread of the team's degrees, the share of robots of
+degree 1 or 2; for a robot's own also whether its hop ball after T rounds is short of the
+team) it keeps the split-conformal
 quantiles at (1 - level) / 2 and (1 + level) / 2 (the ceil((m + 1) q)-th of the m residuals;
 a bucket with fewer than ``MIN_BUCKET`` falls back to its size bin's). The weights file is
 written again with that ``interval`` (weights format version 3), tensors unchanged.
@@ -32,7 +33,8 @@ from trainer.cli import add_dataclass_args, dataclass_from_args
 #: a bucket with fewer samples than this takes its size bin's quantiles
 MIN_BUCKET = 40
 SIZE_EDGES = (8, 16, 32, 64)
-SPREAD_QUANTILES = (0.25, 0.5, 0.75)  # the spread bins' edges, over the calibration graphs
+CV_QUANTILES = (0.25, 0.5, 0.75)  # the degree spread's edges, over the calibration graphs
+LOW_EDGES = (0.1, 0.5)  # the share of robots of degree 1 or 2
 SEED = 3_000_017  # no training or validation set uses it
 
 
@@ -67,10 +69,11 @@ def eccentricities(adj: np.ndarray) -> np.ndarray:
 
 
 def residuals(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - arrays, below
-    """Per graph (n, spread, agreed residual) and per robot (n, wide, local residual)."""
+    """Per graph [n, degree spread, low-degree share, agreed residual] and per robot
+    [n, spread, share, wide, local residual] (agent/interval.py `features`)."""
     import torch
 
-    from agent.interval import TINY
+    from agent.interval import TINY, features
     from agent.weights import load_weights, range_reasons
     from trainer.data import GraphSpec, load_or_generate
     from trainer.export import model_from_weights
@@ -90,23 +93,21 @@ def residuals(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - arrays,
             adj, lam = adj[keep], lam[keep]
         if not len(adj):
             continue
+        a = torch.from_numpy(adj.astype(np.float32))
         with torch.no_grad():
-            out, pooled = (
-                x.double() for x in model.readouts(torch.from_numpy(adj.astype(np.float32)))
-            )
+            out, pooled = (x.double() for x in model.readouts(a))
             local = model.to_estimate(out).numpy()
-            values = model.to_estimate(pooled).numpy()  # each robot's readout as an estimate
             agreed = model.to_estimate(pooled.mean(dim=1)).numpy()
-        logv = np.log(np.maximum(values, TINY))
-        spread = logv.std(axis=1)
-        wide = (
-            eccentricities(adj) > steps if weights.config.uses_hops else np.zeros(local.shape, bool)
-        )
+        if weights.config.uses_hops:
+            wide = eccentricities(adj) > steps
+        else:
+            wide = np.zeros(local.shape, bool)
         ln_lam = np.log(lam)
         for g in range(len(adj)):
-            graphs.append((n, spread[g], ln_lam[g] - np.log(max(agreed[g], TINY))))
-            for i in range(n):
-                robots.append((n, wide[g, i], ln_lam[g] - np.log(max(local[g, i], TINY))))
+            cv, low = features(adj[g].sum(axis=1))
+            graphs.append((n, cv, low, ln_lam[g] - np.log(max(agreed[g], TINY))))
+            res = ln_lam[g] - np.log(np.maximum(local[g], TINY))
+            robots += [(n, cv, low, float(wide[g, i]), res[i]) for i in range(n)]
     return np.array(graphs, dtype=np.float64), np.array(robots, dtype=np.float64), spec
 
 
@@ -120,44 +121,56 @@ def conformal(res: np.ndarray, level: float) -> tuple[float, float]:
     return float(s[k_lo - 1]), float(s[k_hi - 1])
 
 
+def _quantiles(keys: np.ndarray, res: np.ndarray, shape: tuple[int, ...], level: float,
+               fallback: np.ndarray) -> np.ndarray:  # fmt: skip
+    """[2, *shape] (lo, hi) per bucket; a bucket with fewer than MIN_BUCKET residuals takes
+    ``fallback`` [2, shape[0]] of its size bin."""
+    out = np.zeros((2, *shape))
+    for index in np.ndindex(*shape):
+        pick = np.all(keys == np.array(index), axis=1)
+        if pick.sum() >= MIN_BUCKET:
+            out[(slice(None), *index)] = conformal(res[pick], level)
+        else:
+            out[(slice(None), *index)] = fallback[:, index[0]]
+    return out
+
+
 def calibrate(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - a Calibration
     """The calibration of one model (module docstring)."""
     from agent.interval import Calibration
 
     t0 = time.time()
     graphs, robots, spec = residuals(path, cfg)
-    size_bins = np.searchsorted(SIZE_EDGES, graphs[:, 0], side="right")
-    spread_edges = [float(x) for x in np.quantile(graphs[:, 1], SPREAD_QUANTILES)]
-    spread_bins = np.searchsorted(spread_edges, graphs[:, 1], side="right")
-    robot_bins = np.searchsorted(SIZE_EDGES, robots[:, 0], side="right")
-    rows = len(SIZE_EDGES) + 1
-    agreed = np.zeros((2, rows, len(spread_edges) + 1))
-    local = np.zeros((2, rows, 2))
-    everything = conformal(graphs[:, 2], cfg.level)
-    for i in range(rows):
-        in_size = size_bins == i
-        pooled = (
-            conformal(graphs[in_size, 2], cfg.level) if in_size.sum() >= MIN_BUCKET else everything
+    cv_edges = [float(x) for x in np.quantile(graphs[:, 1], CV_QUANTILES)]
+    edges = (SIZE_EDGES, cv_edges, LOW_EDGES)
+
+    def keys(rows: np.ndarray) -> np.ndarray:
+        return np.stack(
+            [np.searchsorted(e, rows[:, k], side="right") for k, e in enumerate(edges)], axis=1
         )
-        for j in range(len(spread_edges) + 1):
-            pick = in_size & (spread_bins == j)
-            agreed[:, i, j] = (
-                conformal(graphs[pick, 2], cfg.level) if pick.sum() >= MIN_BUCKET else pooled
-            )
-        r_size = robot_bins == i
-        r_pooled = (
-            conformal(robots[r_size, 2], cfg.level) if r_size.sum() >= MIN_BUCKET else everything
-        )
-        for w in (0, 1):
-            pick = r_size & (robots[:, 1] == w)
-            local[:, i, w] = (
-                conformal(robots[pick, 2], cfg.level) if pick.sum() >= MIN_BUCKET else r_pooled
-            )
+
+    shape = tuple(len(e) + 1 for e in edges)
+    g_keys, r_keys = keys(graphs), keys(robots)
+    everything = conformal(graphs[:, -1], cfg.level)
+    by_size = np.array([
+        conformal(graphs[g_keys[:, 0] == i, -1], cfg.level)
+        if (g_keys[:, 0] == i).sum() >= MIN_BUCKET else everything
+        for i in range(shape[0])
+    ]).T  # fmt: skip
+    r_by_size = np.array([
+        conformal(robots[r_keys[:, 0] == i, -1], cfg.level)
+        if (r_keys[:, 0] == i).sum() >= MIN_BUCKET else everything
+        for i in range(shape[0])
+    ]).T  # fmt: skip
+    agreed = _quantiles(g_keys, graphs[:, -1], shape, cfg.level, by_size)
+    r_full = np.concatenate([r_keys, robots[:, 3:4].astype(int)], axis=1)
+    local = _quantiles(r_full, robots[:, -1], (*shape, 2), cfg.level, r_by_size)
     cal = Calibration.from_dict(
         {
             "level": cfg.level,
             "size_edges": list(SIZE_EDGES),
-            "spread_edges": spread_edges,
+            "cv_edges": cv_edges,
+            "low_edges": list(LOW_EDGES),
             "agreed_lo": agreed[0].tolist(),
             "agreed_hi": agreed[1].tolist(),
             "local_lo": local[0].tolist(),

@@ -191,10 +191,14 @@ def _agree_body(**over: object) -> dict[str, object]:
         "round": 4,
         "ids": ["a", "b"],
         "values": np.array([0.5, -1.25], dtype="<f8").tobytes(),
+        "degrees": b"",
         "settled": True,
         "final": False,
     }
     body.update(over)
+    if "degrees" not in over:  # 0 (not known) for every id, uint16 each
+        ids = body["ids"]
+        body["degrees"] = bytes(2 * len(ids)) if isinstance(ids, list) else b""
     return body
 
 
@@ -208,6 +212,11 @@ def test_agree_round_trip_and_documented_layout() -> None:
     assert not back.final
     final = wire.decode(wire.encode(wire.Agree(RUN, "b", 5, {"b": 1.0}, final=True)), run=RUN)
     assert isinstance(final, wire.Agree) and final.final
+    with_degrees = wire.Agree(RUN, "b", 4, {"b": 1.0, "a": 2.0}, degrees={"a": 3, "b": 700})
+    body = msgpack.unpackb(wire.encode(with_degrees))
+    assert body["degrees"] == np.array([3, 700], dtype="<u2").tobytes()  # in the ids' order
+    back = wire.decode(wire.encode(with_degrees), run=RUN)
+    assert isinstance(back, wire.Agree) and back.degrees == {"a": 3, "b": 700}
 
 
 BAD_AGREE = {
@@ -218,6 +227,8 @@ BAD_AGREE = {
     "malformed-final": _pack(_agree_body(final=1)),
     "malformed-settled": _pack(_agree_body(settled=None)),
     "dimension": _pack(_agree_body(values=np.zeros(3).tobytes())),
+    "dimension-degrees": _pack(_agree_body(degrees=bytes(3))),
+    "malformed-degrees": _pack(_agree_body(degrees=[1, 2])),
     "nonfinite": _pack(_agree_body(values=np.array([0.0, math.nan]).tobytes())),
     "forged": _pack(_agree_body(**{"from": "c"}, ids=["c"], values=np.zeros(1).tobytes())),
     "oversized": _pack(_agree_body(ids=[f"r{i}" for i in range(wire.MAX_AGREE_IDS + 1)])),
@@ -248,7 +259,8 @@ def test_inbox_takes_agreement_rounds_only_after_the_model_rounds() -> None:
     inbox.advance(5)
     late = _agree_body(round=4, ids=["b", "z"], values=np.array([1.0, 2.0]).tobytes())
     assert inbox.offer(key_b, _pack(late)) is not None
-    assert inbox.take_late() == {"b": 1.0, "z": 2.0} and inbox.take_late() == {}
+    assert inbox.take_late() == ({"b": 1.0, "z": 2.0}, {"b": 0, "z": 0})
+    assert inbox.take_late() == ({}, {})
     assert inbox.dropped == {"bad_round": 2}
     inbox.closed = True  # the robot's rounds are over: nothing more is counted
     assert inbox.offer(key_b, b"junk") is None and inbox.dropped == {"bad_round": 2}

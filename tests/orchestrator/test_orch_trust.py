@@ -124,27 +124,31 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     team: Any, make_weights: Any, tmp_path: Any
 ) -> None:
     """Real processes: the final records' intervals are the calibration applied to what the
-    robots know (team size, the agreed readouts' spread), the same at every robot, and the
-    summary says whether each holds the truth."""
+    robots know after the agreement (team size, the degrees it gathered, the robot's hop
+    coverage), the same agreed interval at every robot, and the summary says whether each
+    holds the truth."""
     import math
 
     import numpy as np
 
-    from agent.interval import Calibration, spread
+    from agent.interval import Calibration
     from agent.model import NumpyGNN
     from agent.weights import load_weights, write_weights
     from orchestrator.generate import random_geometric
 
     base = load_weights(make_weights(3, features=("one", "degree", "log_size"), output="log"))
+    # one size bin edge (8), one spread edge (0.3), one share edge (0.5): each cell its own
+    lo = [[[-0.01 * (1 + i + 2 * j + 4 * k) for k in range(2)] for j in range(2)] for i in range(2)]
     cal = Calibration.from_dict(
         {
             "level": 0.9,
             "size_edges": [8],
-            "spread_edges": [0.05],
-            "agreed_lo": [[-0.1, -0.2], [-0.3, -0.4]],
-            "agreed_hi": [[0.1, 0.2], [0.3, 0.4]],
-            "local_lo": [[-0.5, -0.6], [-0.7, -0.8]],
-            "local_hi": [[0.5, 0.6], [0.7, 0.8]],
+            "cv_edges": [0.3],
+            "low_edges": [0.5],
+            "agreed_lo": lo,
+            "agreed_hi": [[[-x for x in r] for r in m] for m in lo],
+            "local_lo": [[[[3 * x, 3 * x] for x in r] for r in m] for m in lo],
+            "local_hi": [[[[-3 * x, -3 * x] for x in r] for r in m] for m in lo],
             "calibrated_on": {"test": True},
         }
     )
@@ -157,20 +161,19 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     readouts = np.asarray(model.agree_value(h))  # what each robot puts into the agreement
     local = model.run_graph(topo.adjacency())  # estimates
     agreed = float(model.to_estimate(np.mean(readouts)))
-    s = spread(np.exp(readouts))  # the readouts as estimates (a log-output model)
-    j = int(s >= 0.05)
-    want_agreed = [agreed * math.exp(cal.agreed_lo[1][j]), agreed * math.exp(cal.agreed_hi[1][j])]
-    for k, rid in enumerate(topo.ids):
+    deg = topo.adjacency().sum(axis=1)
+    j = int(deg.std() / deg.mean() >= 0.3)
+    k = int(np.mean(deg <= 2) >= 0.5)
+    q = 0.01 * (1 + 1 + 2 * j + 4 * k)  # size 9: bin 1
+    want_agreed = [agreed * math.exp(-q), agreed * math.exp(q)]
+    for i, rid in enumerate(topo.ids):
         r = summary.robots[rid]
         assert r["agreed_interval"] == pytest.approx(want_agreed, rel=1e-9), rid
-        assert r["interval"] == pytest.approx(
-            [local[k] * math.exp(-0.7), local[k] * math.exp(0.7)], rel=1e-9
-        )
+        want = [local[i] * math.exp(-3 * q), local[i] * math.exp(3 * q)]
+        assert r["interval"] == pytest.approx(want, rel=1e-9), rid
         assert r["covered"] == (r["interval"][0] <= r["truth"] <= r["interval"][1])
     iv = summary["interval"]
     assert iv["agreed"] == pytest.approx(want_agreed, rel=1e-9)
-    assert iv["local_rel_halfwidth_median"] == pytest.approx(math.sinh(0.7), rel=1e-9)
+    assert iv["local_rel_halfwidth_median"] == pytest.approx(math.sinh(3 * q), rel=1e-9)
     assert summary["agreement"]["interval"] == iv["agreed"]
-    kinds = [w["kind"] for w in summary["warnings"]]
-    wide = (want_agreed[1] - want_agreed[0]) / (2 * agreed) > 0.25
-    assert ("interval" in kinds) == wide
+    assert "interval" not in [w["kind"] for w in summary["warnings"]]  # +/- 4-8 %: narrow

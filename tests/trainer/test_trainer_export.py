@@ -430,15 +430,24 @@ def test_tensors_that_share_bytes_are_refused_even_with_a_fresh_checksum(
 def _calibration():  # noqa: ANN202
     from agent.interval import Calibration
 
+    # size bins 2 (edges [10, 50]), spread bins 2 (edge [0.3]), share bins 2 (edge [0.5])
+    def table(base: float, wide: bool) -> list:
+        cell = lambda i, j, k: base * (1 + i + 2 * j + 4 * k)  # noqa: E731
+        if wide:
+            return [[[[cell(i, j, k), 2 * cell(i, j, k)] for k in range(2)] for j in range(2)]
+                    for i in range(3)]  # fmt: skip
+        return [[[cell(i, j, k) for k in range(2)] for j in range(2)] for i in range(3)]
+
     return Calibration.from_dict(
         {
             "level": 0.9,
             "size_edges": [10, 50],
-            "spread_edges": [0.3],
-            "agreed_lo": [[-0.1, -0.5], [-0.1, -0.6], [-0.2, -0.9]],
-            "agreed_hi": [[0.1, 0.4], [0.1, 0.5], [0.2, 0.8]],
-            "local_lo": [[-0.2, -1.0], [-0.3, -1.2], [-0.4, -1.5]],
-            "local_hi": [[0.2, 0.9], [0.3, 1.0], [0.4, 1.3]],
+            "cv_edges": [0.3],
+            "low_edges": [0.5],
+            "agreed_lo": table(-0.01, False),
+            "agreed_hi": table(0.01, False),
+            "local_lo": table(-0.02, True),
+            "local_hi": table(0.02, True),
             "calibrated_on": {"family": "mixf"},
         }
     )
@@ -447,6 +456,7 @@ def _calibration():  # noqa: ANN202
 def test_an_interval_is_written_read_back_and_applied(tmp_path: Path) -> None:
     import math
 
+    from agent.interval import features
     from agent.weights import write_weights
 
     model = lively_model(2, "local")
@@ -455,9 +465,16 @@ def test_an_interval_is_written_read_back_and_applied(tmp_path: Path) -> None:
     path = write_weights(tmp_path / "i.l2w", model.config, tensors, {}, None, cal)
     w = load_weights(path)
     assert w.version == 3 and w.interval == cal
-    lo, hi = w.interval.agreed(2.0, 60, 0.5)  # size bin 2, spread bin 1
-    assert (lo, hi) == pytest.approx((2.0 * math.exp(-0.9), 2.0 * math.exp(0.8)))
-    assert w.interval.local(1.0, 9, True) == pytest.approx((math.exp(-1.0), math.exp(0.9)))
+    ring = [2] * 60  # spread 0 (bin 0), all of degree 2 (share 1: bin 1); size 60: bin 2
+    assert features(ring) == (0.0, 1.0)
+    lo, hi = w.interval.agreed(2.0, 60, ring)
+    cell = 1 + 2 + 0 + 4  # i = 2, j = 0, k = 1
+    assert (lo, hi) == pytest.approx((2.0 * math.exp(-0.01 * cell), 2.0 * math.exp(0.01 * cell)))
+    star = [8] + [1] * 8  # spread > 0.3 (bin 1), share 8/9 (bin 1); size 9: bin 0
+    cell = 1 + 0 + 2 + 4
+    assert w.interval.local(1.0, 9, star, True) == pytest.approx(
+        (math.exp(-0.04 * cell), math.exp(0.04 * cell))
+    )
     assert load_weights(export_model(model, tmp_path / "n.l2w", {})).interval is None
 
 
@@ -466,8 +483,8 @@ def test_an_interval_is_written_read_back_and_applied(tmp_path: Path) -> None:
     [
         ({"level": 1.5}, "level"),
         ({"size_edges": [50, 10]}, "increase"),
-        ({"agreed_lo": [[0.5, 0.5], [0, 0], [0, 0]]}, "above"),
-        ({"local_hi": [[1, 1]]}, "rows"),
+        ({"agreed_lo": [[[0.5, 0.5], [0.5, 0.5]]] * 3}, "above"),
+        ({"local_hi": [[1, 1]]}, "shape"),
         ({"extra": 1}, "keys"),
     ],
 )
