@@ -136,6 +136,14 @@ def one_graph(
     }
 
 
+def _mean(x: np.ndarray, median: bool = False) -> float:
+    """The mean (or median) of the values that are not NaN; NaN when all are."""
+    x = x[~np.isnan(x)]
+    if not len(x):
+        return float("nan")
+    return float(np.median(x) if median else np.mean(x))
+
+
 def _pct(x: float, width: int) -> str:
     return "-".rjust(width) if np.isnan(x) else f"{100 * x:{width - 1}.0f}%"
 
@@ -178,9 +186,8 @@ def main() -> None:
                 f"{q('flood_bytes'):11.0f} {col['flood_msg_max'].max():7.0f}  "
                 f"{int(col['warned'].sum()):>6} {int(col['silent_miss'].sum()):>11} "
                 f"{int(col['false_alarm'].sum()):>5}/{int(col['good'].sum()):<6}  "
-                f"{_pct(float(np.nanmean(col['covered'])) if not np.isnan(col['covered']).all() else np.nan, 12)} "
-                f"{_pct(float(np.nanmean(col['local_covered'])) if not np.isnan(col['local_covered']).all() else np.nan, 11)} "
-                f"{_pct(float(np.nanmedian(col['halfwidth'])) if not np.isnan(col['halfwidth']).all() else np.nan, 10)}",
+                f"{_pct(_mean(col['covered']), 12)} {_pct(_mean(col['local_covered']), 11)} "
+                f"{_pct(_mean(col['halfwidth'], median=True), 10)}",
                 flush=True,
             )
 
