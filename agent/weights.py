@@ -271,6 +271,55 @@ def range_reasons(adj: np.ndarray, env: dict[str, Any] | None) -> list[str]:
     return reasons
 
 
+def outside_reasons(adj: np.ndarray, weights: Weights) -> list[str]:
+    """Why a team is outside what a model was trained on (empty: inside): its size or
+    degrees (`range_reasons`), or, for a model with no random input and no hop readout, a
+    regular team (an anonymous message-passing network gives every d-regular team one
+    answer: the 1-WL limit; the hop profile of agent/hops.py tells such teams apart)."""
+    reasons = range_reasons(adj, weights.envelope)
+    deg = np.asarray(adj).sum(axis=1)
+    cfg = weights.config
+    if len(deg) > 1 and np.all(deg == deg[0]) and not ("random" in cfg.features or cfg.uses_hops):
+        reasons.append(
+            f"every robot has degree {int(deg[0])} and the model has no random input, so it "
+            f"gives every {int(deg[0])}-regular team the same estimate"
+        )
+    return reasons
+
+
+def agreed_halfwidth(weights: Weights, adj: np.ndarray) -> float | None:
+    """The relative half-width of the agreed estimate's error bar that ``weights``'
+    calibration (agent/interval.py) gives a team of this adjacency, or None without one."""
+    if weights.interval is None:
+        return None
+    degrees = [int(d) for d in np.asarray(adj).sum(axis=1)]
+    lo, hi = weights.interval.agreed(1.0, len(degrees), degrees)
+    return (hi - lo) / 2.0
+
+
+def choose_auto(paper: Weights, general: Weights, adj: np.ndarray) -> tuple[str, str]:
+    """What ``--weights auto`` runs a team of this adjacency with: ("paper" | "general",
+    why). The paper model is a candidate only inside its training envelope
+    (`outside_reasons`); then, when both files carry a calibration, the one whose error bar
+    for a team of this size and degrees is narrower (the calibration is the measurement:
+    docs/trust.md), else the paper model (the most accurate on its training family)."""
+    outside = outside_reasons(adj, paper)
+    if outside:
+        return "general", f"outside the paper model's envelope ({'; '.join(outside)})"
+    n = len(adj)
+    hp, hg = agreed_halfwidth(paper, adj), agreed_halfwidth(general, adj)
+    inside = f"{n} robots inside the paper model's training envelope"
+    if hp is not None and hg is not None:
+        bars = (
+            f"90 % error bars for a team of this size and degrees: the general model "
+            f"+/- {100 * hg:.0f} %, the paper model +/- {100 * hp:.0f} %"
+        )
+        if hg < hp:
+            return "general", f"{inside}, but the general model's bar is narrower ({bars})"
+        return "paper", f"{inside}, and its bar is the narrower ({bars})"
+    return "paper", f"{inside}: the most accurate there (weights/README.md)"
+
+
 def check_envelope(env: Any) -> dict[str, Any]:
     """An envelope as written in a header, checked (ValueError naming the problem)."""
     if not isinstance(env, dict) or set(env) != set(ENVELOPE_KEYS):

@@ -59,7 +59,7 @@ def topology_mae(weights: Path, name: str) -> tuple[float, float]:
 def estimator(weights: Path, auto: bool) -> Estimate:
     if not auto:
         return gnn_estimator(weights)
-    return auto_estimator([(PAPER, gnn_estimator(PAPER))], gnn_estimator(weights))
+    return auto_estimator([(PAPER, gnn_estimator(PAPER))], gnn_estimator(weights), weights)
 
 
 def paper_val_mae(weights: Path, cache_dir: str, auto: bool) -> tuple[float, float]:

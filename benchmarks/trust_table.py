@@ -39,7 +39,7 @@ import numpy as np
 from agent import flood, formations
 from agent.graphs import lambda2
 from agent.interval import relative_width
-from agent.weights import load_weights, range_reasons
+from agent.weights import choose_auto, load_weights
 from orchestrator.trust import INTERVAL_BOUND
 
 REPO = Path(__file__).resolve().parents[1]
@@ -100,8 +100,8 @@ def one_graph(
     n = len(adj)
     lam = lambda2(adj.astype(np.float64))
     ecc = hop_eccentricities(adj)
-    # --weights auto: the paper's local-T8 inside its envelope, the general model elsewhere
-    model = general if range_reasons(adj, paper.weights.envelope) else paper
+    # --weights auto (agent/weights.py choose_auto)
+    model = paper if choose_auto(paper.weights, general.weights, adj)[0] == "paper" else general
     local, agreed, local_iv, agreed_iv = model(adj, ecc)
     ids = [str(i) for i in range(n)]
     t0 = time.perf_counter()

@@ -14,32 +14,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from agent.weights import Weights, range_reasons
+from agent.weights import Weights, outside_reasons
 from orchestrator.topology import Topology
 
 
 def check(topology: Topology, weights: Weights | None) -> dict[str, Any]:
     """``{"outside": bool, "reasons": [str, ...], "trained_on": envelope | None}``; the
-    classical estimator (``weights`` None) has no envelope: never outside."""
+    classical and flood estimators (``weights`` None) have no envelope: never outside."""
     if weights is None:
         return {"outside": False, "reasons": [], "trained_on": None}
-    env = weights.envelope
-    adj = topology.adjacency()
-    deg = adj.sum(axis=1)
-    n = len(topology)
-    reasons = range_reasons(adj, env)
-    if (
-        n > 1
-        and np.all(deg == deg[0])
-        and not ("random" in weights.config.features or weights.config.uses_hops)
-    ):
-        reasons.append(
-            f"every robot has degree {int(deg[0])} and the model has no random input, so it "
-            f"gives every {int(deg[0])}-regular team the same estimate"
-        )
-    return {"outside": bool(reasons), "reasons": reasons, "trained_on": env}
+    reasons = outside_reasons(topology.adjacency(), weights)
+    return {"outside": bool(reasons), "reasons": reasons, "trained_on": weights.envelope}
 
 
 def warning_line(result: dict[str, Any]) -> str | None:
@@ -55,23 +40,19 @@ def warning_line(result: dict[str, Any]) -> str | None:
 
 def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None, Weights | None]:
     """``(file, why, loaded)``: ``weights`` itself (why and loaded None), or for ``auto`` the
-    paper's local-T8 when the team is inside its training envelope (9-11 robots of its
-    degrees: there it is the most accurate, weights/README.md) and the general model
-    otherwise. ``loaded`` is the chosen file's weights when choosing had to read it (so a
-    plan reads each file once)."""
-    from agent.weights import load_weights
+    paper's local-T8 or the general model, as agent/weights.py `choose_auto` decides (the
+    paper model only inside its envelope, then the narrower calibrated error bar).
+    ``loaded`` is the chosen file's weights (so a plan reads each file once)."""
+    from agent.weights import choose_auto, load_weights
     from orchestrator.options import AUTO, GENERAL_WEIGHTS, PAPER_WEIGHTS
 
     if Path(weights) != AUTO:
         return Path(weights), None, None
-    n = len(topology)
-    paper = load_weights(PAPER_WEIGHTS)
-    outside = range_reasons(topology.adjacency(), paper.envelope)
-    if not outside:
-        why = (
-            f"{n} robots inside {PAPER_WEIGHTS.name}'s training envelope: the paper model, "
-            "the most accurate there (weights/README.md)"
-        )
+    paper, general = load_weights(PAPER_WEIGHTS), load_weights(GENERAL_WEIGHTS)
+    which, why = choose_auto(paper, general, topology.adjacency())
+    names = {"the paper model": PAPER_WEIGHTS.name, "the general model": GENERAL_WEIGHTS.name}
+    for k, v in names.items():
+        why = why.replace(k, v)
+    if which == "paper":
         return PAPER_WEIGHTS, why, paper
-    why = f"outside {PAPER_WEIGHTS.name}'s envelope ({'; '.join(outside)})"
-    return GENERAL_WEIGHTS, why, None
+    return GENERAL_WEIGHTS, why, general

@@ -3,8 +3,9 @@
     .venv/bin/python scripts/general_table.py [--weights weights/general.l2w] [--count 100]
 
 Fresh graphs (trainer/sizes.py: the general training distribution, never a training seed):
-median and 90th-percentile relative error |est - lambda_2| / lambda_2 over robots and graphs,
-and the MAE, at sizes 4 .. 100 and per family, for the default model (its local and its
+per graph (each graph's agreed error, and the median of its robots' own errors), the median
+and 90th percentile over graphs of the relative error |est - lambda_2| / lambda_2, and the
+MAE over robots, at sizes 4 .. 100 and per family, for the default model (its local and its
 agreed estimate), the paper's local-T8 (local and agreed) and the constant predictor (one
 value for every team: the median lambda_2 of the general model's training set). Then one
 row per shipped topology (run seed 0, as `orchestrator run` uses), and the figure
@@ -124,16 +125,22 @@ def main() -> None:
     p.add_argument("--weights", type=Path, default=REPO / "weights" / "general.l2w")
     p.add_argument("--paper", type=Path, default=REPO / "weights" / "local-T8.l2w")
     p.add_argument("--count", type=int, default=100, help="graphs per family and size")
+    p.add_argument(
+        "--families", nargs="+", default=["rgg", "er", "ws"],
+        help="graph families (trainer/data.py; the formations too, held-out ones included)",
+    )  # fmt: skip
     p.add_argument("--cache-dir", default="data/cache")
     p.add_argument("--csv", default="", help="also write the rows here")
     p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "rel_vs_size.png")
     ns = p.parse_args()
     constant = training_median(ns.weights, ns.cache_dir)
-    cfg = SizeConfig(sizes=SIZES, count_per_size=ns.count)
+    cfg = SizeConfig(sizes=SIZES, count_per_size=ns.count, family=tuple(ns.families))
     sets = fresh_sets(cfg)
     models = {ns.weights.stem: gnn_estimator(ns.weights), ns.paper.stem: gnn_estimator(ns.paper)}
     estimators = {
-        "auto": auto_estimator([(ns.paper, models[ns.paper.stem])], models[ns.weights.stem]),
+        "auto": auto_estimator(
+            [(ns.paper, models[ns.paper.stem])], models[ns.weights.stem], ns.weights
+        ),
         **models,
         "constant": constant_estimator(constant),
     }

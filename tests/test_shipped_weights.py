@@ -16,6 +16,7 @@ from agent.model import NumpyGNN
 from agent.weights import FORMAT_VERSION, PAPER_DEGREES, load_weights
 from orchestrator import envelope
 from orchestrator.formats import load_topology
+from orchestrator.topology import Topology
 from orchestrator.options import AUTO, DEFAULT_WEIGHTS
 from trainer.data import GraphSpec, generate
 from trainer.sizes import SizeConfig, fresh_sets, gnn_estimator, rel_stats
@@ -82,12 +83,23 @@ def test_auto_picks_the_paper_model_inside_its_envelope_and_the_general_one_else
     teams = {name: load_topology(tops / f"{name}.json") for name in ("rgg10", "rgg50", "ring10")}
     teams["rgg6"] = random_geometric(6, 0.6, seed=1)  # below local-T8's 9-11 robots
     teams["rgg16"] = random_geometric(16, 0.45, seed=1)
-    want = {"rgg10": "local-T8", "ring10": "local-T8", "rgg6": "general", "rgg16": "general",
-            "rgg50": "general"}  # fmt: skip
+    petersen = [(i, (i + 1) % 5) for i in range(5)] + [(i, i + 5) for i in range(5)]
+    petersen += [(i + 5, (i + 2) % 5 + 5) for i in range(5)]
+    teams["petersen"] = Topology.build(range(10), petersen)  # 3-regular
+    chords = [(i, (i + 1) % 10) for i in range(10)] + [(0, 3), (5, 8)]
+    teams["ring+chords"] = Topology.build(range(10), chords)  # inside the degree range
+    # a regular team is outside local-T8's envelope (no random input, no hops); inside it,
+    # the narrower calibrated error bar decides (agent/weights.py choose_auto)
+    want = {"rgg10": "local-T8", "ring10": "general", "rgg6": "general", "rgg16": "general",
+            "rgg50": "general", "petersen": "general", "ring+chords": "general"}  # fmt: skip
     for name, topo in teams.items():
         chosen, why, loaded = envelope.resolve(AUTO, topo)
         assert chosen.stem == want[name] and why, name
-        assert loaded is None or loaded.config == load_weights(chosen).config  # handed to the plan
+        assert loaded is not None and loaded.config == load_weights(chosen).config  # for the plan
+        if name in ("rgg10", "ring+chords"):
+            assert "error bars" in why, why
+        outside = envelope.check(topo, load_weights(chosen))["outside"]
+        assert not outside, name  # one consistent statement: the chosen model's envelope holds
     given = envelope.resolve(WEIGHTS / "local-T4.l2w", teams["rgg50"])
     assert given[1] is None and given[2] is None
 
@@ -97,8 +109,13 @@ def test_the_general_model_records_its_envelope() -> None:
     assert w.config.output == "log" and w.config.readout == "local"
     env = w.envelope
     assert env is not None and env["sizes"] == [4, 100]
-    assert env["families"] == ["rgg", "er", "ws"] and env["mean_degree"][1] >= 14.0
-    assert w.provenance["train_data"]["family"] == "mix"
+    assert env["families"][:3] == ["rgg", "er", "ws"] and env["mean_degree"][1] >= 14.0
+    assert w.provenance["train_data"]["family"] == "mix"  # the GRU's
+    # the readouts were fitted on the mix and the formations, held-out families not among them
+    assert w.provenance["head"]["train_data"]["family"] == "mixf"
+    assert {"lattice", "line", "ring", "star"} <= set(env["families"])
+    assert not {"tree", "clusters"} & set(env["families"])
+    assert w.interval is not None and w.interval.level == 0.9
     assert "log_size" in w.config.features  # robots are told the team size (--team-size)
     # session 7: both readouts read the hop profile; the agreement pools the team readout
     assert w.config.readout_inputs == ("hops",) and w.config.team_readout

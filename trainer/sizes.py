@@ -107,23 +107,22 @@ def gnn_estimator(path: str | Path) -> Estimate:
 
 
 def auto_estimator(
-    specialised: Sequence[tuple[str | Path, Estimate]], fallback: Estimate
+    specialised: Sequence[tuple[str | Path, Estimate]], fallback: Estimate, general: str | Path
 ) -> Estimate:
-    """What ``orchestrator run --weights auto`` gives: per graph the first of ``specialised``
-    (weights file, its estimator) whose training envelope holds the graph (the same test as
-    orchestrator/envelope.py), else ``fallback`` (the general model)."""
-    from agent.weights import load_weights, range_reasons
+    """What ``orchestrator run --weights auto`` gives: per graph the paper model (the one
+    (weights file, its estimator) of ``specialised``) where agent/weights.py `choose_auto`
+    picks it, else ``fallback`` (the general model, file ``general``)."""
+    from agent.weights import choose_auto, load_weights
 
-    envs = [load_weights(path).envelope for path, _ in specialised]
+    ((paper_path, paper_fn),) = specialised
+    paper, gen = load_weights(paper_path), load_weights(general)
 
     def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        outs = [fn(adj, seeds) for _, fn in specialised] + [fallback(adj, seeds)]
-        local, agreed = outs[-1][0].copy(), outs[-1][1].copy()
+        outs = [paper_fn(adj, seeds), fallback(adj, seeds)]
+        local, agreed = outs[1][0].copy(), outs[1][1].copy()
         for g in range(adj.shape[0]):
-            for k, env in enumerate(envs):
-                if not range_reasons(adj[g], env):
-                    local[g], agreed[g] = outs[k][0][g], outs[k][1][g]
-                    break
+            if choose_auto(paper, gen, adj[g])[0] == "paper":
+                local[g], agreed[g] = outs[0][0][g], outs[0][1][g]
         return local, agreed
 
     return run
@@ -147,12 +146,16 @@ def constant_estimator(value: float) -> Estimate:
 
 
 def rel_stats(est: np.ndarray, lam2: np.ndarray) -> tuple[float, float, float]:
-    """(median, 90th percentile of |est - lambda_2| / lambda_2, MAE) over all entries;
-    ``est`` is [B] or [B, n], ``lam2`` [B]."""
+    """(median, 90th percentile over graphs of the relative error |est - lambda_2| /
+    lambda_2, MAE over every entry). Per graph: ``est`` [B] (one estimate per graph: the
+    agreed one) gives each graph's error; ``est`` [B, n] (every robot's own) each graph's
+    median over its robots. A user runs one team at a time: per-graph statistics are what
+    they meet (pooling robots lets the big teams' many robots hide the small ones)."""
     y = lam2 if est.ndim == 1 else lam2[:, None]
     err = np.abs(est - y)
     rel = err / y
-    return float(np.median(rel)), float(np.quantile(rel, 0.9)), float(err.mean())
+    per_graph = rel if rel.ndim == 1 else np.median(rel, axis=1)
+    return float(np.median(per_graph)), float(np.quantile(per_graph, 0.9)), float(err.mean())
 
 
 def evaluate(

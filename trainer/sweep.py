@@ -150,15 +150,17 @@ def classical(rounds: int) -> Estimator:
     return run
 
 
-def auto(paper: tuple[Estimator, object], general: Estimator) -> Estimator:
-    """``--weights auto``: the paper model inside its envelope, the general one elsewhere."""
-    from agent.weights import range_reasons
+def auto(paper: tuple[Estimator, object], general: tuple[Estimator, object]) -> Estimator:
+    """``--weights auto``: agent/weights.py `choose_auto` (the paper model only inside its
+    envelope, then the narrower calibrated error bar)."""
+    from agent.weights import choose_auto
 
     fn, weights = paper
+    gen_fn, gen_weights = general
 
     def run(adj, ids, seed, faults):
-        inside = not range_reasons(adj, weights.envelope)  # type: ignore[attr-defined]
-        return (fn if inside else general)(adj, ids, seed, faults)
+        which = choose_auto(weights, gen_weights, adj)[0]  # type: ignore[arg-type]
+        return (fn if which == "paper" else gen_fn)(adj, ids, seed, faults)
 
     return run
 
@@ -191,11 +193,11 @@ def kill_set(adj: np.ndarray, ids: tuple[str, ...], count: int, seed: int) -> tu
 
 def estimators(cfg: SweepConfig) -> dict[str, tuple[Estimator, int]]:
     """The cells' estimators with their rounds."""
-    general, general_steps, _ = gnn(_path(cfg.weights))
+    general, general_steps, general_w = gnn(_path(cfg.weights))
     paper_fn, paper_steps, paper_w = gnn(_path(cfg.paper))
     value = cfg.constant or training_constant(cfg)
     out = {
-        "learned": (auto((paper_fn, paper_w), general), general_steps),
+        "learned": (auto((paper_fn, paper_w), (general, general_w)), general_steps),
         "local-T8": (paper_fn, paper_steps),
         "classical": (classical(cfg.classical_rounds), cfg.classical_rounds),
         "constant": (constant(value), 0),

@@ -59,5 +59,17 @@ def test_the_head_keeps_the_gru_learns_a_hop_readout_and_exports_a_runnable_file
         want = model_from_weights(out).agree_values(torch.from_numpy(adj).float()).numpy()
     np.testing.assert_allclose(pooled, want, rtol=1e-5, atol=1e-6)
     assert not np.allclose(pooled, np.log(ours))  # the team readout is another MLP
+    # a hop model is a base too (its GRU stays, its readouts are fitted anew), here on the
+    # mix and the formations: the file then records that set's envelope
+    again = tmp_path / "again.l2w"
+    train_head(out, dataclasses.replace(head, out=str(again), family="mixf"))
+    w2 = load_weights(again)
+    for name in ("message.weight", "gru.weight_ih", "gru.bias_hh"):
+        np.testing.assert_array_equal(w2.tensors[name], b.tensors[name])
+    assert w2.provenance["head"]["train_data"]["family"] == "mixf"
+    assert {"ring", "star"} <= set(w2.envelope["families"]) and "tree" not in w2.envelope[
+        "families"
+    ]
+    linear = train(dataclasses.replace(cfg, output="linear", name="linear"))
     with pytest.raises(SystemExit, match="local, log-output base"):
-        train_head(out, head)  # a hop model is no base
+        train_head(linear, head)  # a linear-output model is no base
