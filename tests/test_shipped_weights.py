@@ -16,8 +16,8 @@ from agent.model import NumpyGNN
 from agent.weights import FORMAT_VERSION, PAPER_DEGREES, load_weights
 from orchestrator import envelope
 from orchestrator.formats import load_topology
-from orchestrator.topology import Topology
 from orchestrator.options import AUTO, DEFAULT_WEIGHTS
+from orchestrator.topology import Topology
 from trainer.data import GraphSpec, generate
 from trainer.sizes import SizeConfig, fresh_sets, gnn_estimator, rel_stats
 
