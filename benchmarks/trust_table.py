@@ -15,9 +15,8 @@ For every family of agent/formations.py and every size, ``--count`` fresh connec
   whether every robot is exact to 1e-9, the rounds until every robot is exact (the hop
   diameter D), the rounds until the last robot stops, and the bytes each robot sends
   (every message encoded as on the wire);
-* the run's ``wide`` warning (the team's hop diameter exceeds the chosen model's T) and
-  ``interval`` warning (the agreed estimate's error bar is wider than +/- 25 %:
-  orchestrator/trust.py): on how many graphs one fires, how many graphs missed by over 25 %
+* the run's ``interval`` warning (the agreed estimate's error bar is wider than +/- 25 %:
+  orchestrator/trust.py): on how many graphs it fires, how many graphs missed by over 25 %
   without one ("silent"), and on how many of the graphs whose agreed estimate is within 10 %
   one fired; and, for calibrated files (agent/interval.py), how often the agreed interval
   holds lambda_2 (over graphs), how often a robot's own does (over robots), and the agreed
@@ -109,7 +108,7 @@ def one_graph(
     exact = all(o.estimate is not None and abs(o.estimate - lam) <= 1e-9 for o in out.values())
     agreed_err = abs(agreed - lam) / lam
     wide_iv = agreed_iv is not None and relative_width(agreed_iv, agreed) > INTERVAL_BOUND
-    warned = float(ecc.max() > model.steps or wide_iv)
+    warned = float(wide_iv)
     nan = float("nan")
     return {
         "agreed": agreed_err,
@@ -159,6 +158,8 @@ def main() -> None:
     p.add_argument("--no-flood", action="store_true", help="skip the flood columns (faster)")
     ns = p.parse_args()
     paper, general = Learned(ns.paper), Learned(ns.general)
+    trained = set((general.weights.envelope or {}).get("families", []))
+    verdicts: list[str] = []
     print(
         f"{'family':>10} {'n':>4} {'graphs':>6}  {'agreed med':>10} {'p90':>6}  "
         f"{'local med':>9} {'p90':>6}  {'D':>4} {'learned rds':>11}  {'flood exact':>11} "
@@ -190,6 +191,35 @@ def main() -> None:
                 f"{_pct(_mean(col['halfwidth'], median=True), 10)}",
                 flush=True,
             )
+            verdicts += goals(fam, n, col, fam in trained, ns.no_flood)
+    print(f"\ngoals (issue 24, point 7) not met: {len(verdicts)}")
+    for line in verdicts:
+        print(f"  {line}")
+
+
+def goals(fam: str, n: int, col: dict, trained: bool, no_flood: bool) -> list[str]:
+    """The cell's unmet goals: on a trained family agreed median <= 10 %, p90 <= 25 %, local
+    median <= 15 %; on every family interval coverage 85-95 %, no miss over 25 % without a
+    warning, warnings on at most 10 % of the graphs within 10 %; the flood exact."""
+    out = []
+    where = f"{fam} {n}{'' if trained else ' (held out)'}"
+    if trained:
+        med, p90 = np.median(col["agreed"]), np.percentile(col["agreed"], 90)
+        if med > 0.10 or p90 > 0.25:
+            out.append(f"{where}: agreed median {100 * med:.1f} %, p90 {100 * p90:.1f} %")
+        if np.median(col["local"]) > 0.15:
+            out.append(f"{where}: local median {100 * np.median(col['local']):.1f} %")
+    cover = _mean(col["covered"])
+    if not np.isnan(cover) and not 0.85 <= cover <= 0.95:
+        out.append(f"{where}: agreed interval coverage {100 * cover:.0f} %")
+    if col["silent_miss"].sum():
+        out.append(f"{where}: {int(col['silent_miss'].sum())} miss(es) over 25 % with no warning")
+    good = col["good"].sum()
+    if good and col["false_alarm"].sum() > 0.10 * good:
+        out.append(f"{where}: warned on {int(col['false_alarm'].sum())} of {int(good)} good graphs")
+    if not no_flood and col["flood_exact"].sum() < len(col["flood_exact"]):
+        out.append(f"{where}: flood not exact on every graph")
+    return out
 
 
 if __name__ == "__main__":

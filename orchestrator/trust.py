@@ -8,9 +8,11 @@ in its group has lambda_2 0 and no relative error (there is nothing to divide by
 
 **Warnings.** Each is computed from what the run knows without the true lambda_2 (a
 deployed team would not know it): the envelope of the weights file (size, degree), the
-robots' agreed values, the width of the error bars (agent/interval.py), how far the robots
-saw in the model's T rounds (their hop balls, or the agreement's rounds), the flood
-estimator's own closure, and the states that did not arrive in time. `warnings` returns them
+robots' agreed values, the width of the error bars (agent/interval.py), the flood
+estimator's own closure, and the states that did not arrive in time. (A team wider than the
+model's T hops is no warning of its own: the shipped general model is 1-10 % off on lattices,
+platoons, lines and rings of 50-100 robots, 14-98 hops across, docs/trust.md; the robots'
+hop coverage goes into their error bars instead.) `warnings` returns them
 as ``{"kind", "message", "robots"}``; the report prints each once.
 """
 
@@ -124,23 +126,6 @@ def _short(ids: Sequence[str], limit: int = 8) -> str:
     return ", ".join(ids[:limit]) + (f" and {len(ids) - limit} more" if len(ids) > limit else "")
 
 
-def _wider_than(
-    final: Mapping[str, Any], robot: Mapping[str, Any], steps: int, team_size: int
-) -> bool:
-    """Whether a robot's view after T rounds is short of the team: its hop ball (a model that
-    reads hops: the final record's ``hops``), else its eccentricity as the agreement measured
-    it (a fault-free agreement stops after eccentricity + 1 rounds)."""
-    if final.get("status") != "done":
-        return False
-    hops = final.get("hops")
-    if isinstance(hops, list) and hops:
-        return int(hops[-1]) < team_size
-    rounds = robot.get("rounds_completed")
-    if robot.get("agreed") is None or not isinstance(rounds, int):
-        return False
-    return rounds - steps - 1 > steps
-
-
 def _is_num(x: object) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
@@ -245,21 +230,6 @@ def warnings(
                 "robots": odd,
             }
         )
-    if estimator == "gnn":
-        short = sorted(
-            rid for rid, f in finals.items() if _wider_than(f, robots[rid], steps, team_size)
-        )
-        if short:
-            out.append(
-                {
-                    "kind": "wide",
-                    "message": f"the team is more than T = {steps} hops across for robot(s) "
-                    f"{_short(short)}: the model's messages reach only part of the team, and on "
-                    "such teams the learned estimates were 20-100 % off (docs/trust.md); "
-                    "--estimator flood is exact once every robot has heard across the team",
-                    "robots": short,
-                }
-            )
     if estimator == "flood":
         done = {rid: f for rid, f in finals.items() if f.get("status") == "done"}
         open_ = sorted(rid for rid, f in done.items() if f.get("closed") is False)

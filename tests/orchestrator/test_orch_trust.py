@@ -78,17 +78,11 @@ def test_agreed_values_that_differ_name_the_odd_robots() -> None:
     assert _warn(robots=robots) == []
 
 
-def test_a_team_wider_than_t_is_told_by_the_balls_or_by_the_agreement_rounds() -> None:
+def test_a_team_wider_than_t_is_no_warning_of_its_own() -> None:
+    """The general model handles teams wider than its T (docs/trust.md): the hop coverage
+    goes into the error bars, not into a warning that would fire on good answers."""
     finals = {"a": {"status": "done", "hops": [2, 5]}, "b": {"status": "done", "hops": [2, 6]}}
-    (w,) = _warn(finals=finals, team_size=6, steps=2)
-    assert w["kind"] == "wide" and w["robots"] == ["a"]
-    # no hops: a fault-free agreement took eccentricity + 1 rounds after the T = 8
-    robots = {
-        "a": {"agreed": 0.5, "rounds_completed": 8 + 10},
-        "b": {"agreed": 0.5, "rounds_completed": 8 + 9},
-    }
-    (w,) = _warn(robots=robots)
-    assert w["kind"] == "wide" and w["robots"] == ["a"]
+    assert _warn(finals=finals, team_size=6, steps=2) == []
 
 
 def test_flood_warnings_say_what_is_not_closed_and_that_the_team_split() -> None:
