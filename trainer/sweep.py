@@ -22,6 +22,9 @@ and the agreed one. The estimators:
   ``local-T8`` and ``general`` (weights/general.l2w alone) each at its own T;
 * ``classical``: the power iteration (agent/classical.py), ``--classical-rounds`` (default 200)
   rounds, and on the rounds axis each of ``--rounds-grid``;
+* ``flood``: the exact estimator (agent/flood.py), at most 128 rounds (it stops by itself
+  at its eccentricity + 2), and on the rounds axis capped at 1, 2, 4, ... 32 rounds (before
+  closure its estimate is the part of the team it knows);
 * ``constant``: one value for every team (the general training set's median lambda_2).
 
 Defaults of the other axes: rgg teams of ``--size`` 10 robots, no faults. A kill removes
@@ -50,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.config import FLOOD_ROUNDS
 from agent.graphs import lambda2
 from trainer.cli import add_dataclass_args, dataclass_from_args
 from trainer.sizes import SizeConfig, fresh_sets, rel_stats
@@ -150,6 +154,27 @@ def classical(rounds: int) -> Estimator:
     return run
 
 
+def flood_estimator(rounds: int) -> Estimator:
+    """The exact estimator (agent/flood.py, its batch form) capped at ``rounds`` rounds. Its
+    faults land at the middle of its own fault-free run (hop diameter + 2 rounds), as every
+    estimator's land at the middle of its rounds; it has no agreement (its estimate is
+    already the team's), so its agreed estimate is its own."""
+    from agent import flood
+    from trainer.calibrate import eccentricities
+
+    def run(adj, ids, seed, faults):
+        own = int(eccentricities(adj[None])[0].max()) + 2
+        heard = _heard(adj, ids, seed, faults, own)
+        killed = {r: own // 2 for r in faults.get("killed", ())}
+        out = flood.simulate(list(ids), adj, rounds, heard, killed)
+        local = np.array(
+            [np.nan if r not in out or out[r].estimate is None else out[r].estimate for r in ids]
+        )
+        return local, local.copy()
+
+    return run
+
+
 def auto(paper: tuple[Estimator, object], general: tuple[Estimator, object]) -> Estimator:
     """``--weights auto``: agent/weights.py `choose_auto` (the paper model only inside its
     envelope, then the narrower calibrated error bar)."""
@@ -200,6 +225,7 @@ def estimators(cfg: SweepConfig) -> dict[str, tuple[Estimator, int]]:
         "learned": (auto((paper_fn, paper_w), (general, general_w)), general_steps),
         "local-T8": (paper_fn, paper_steps),
         "classical": (classical(cfg.classical_rounds), cfg.classical_rounds),
+        "flood": (flood_estimator(FLOOD_ROUNDS), FLOOD_ROUNDS),
         "constant": (constant(value), 0),
     }
     return out
@@ -230,12 +256,14 @@ def plan_cells(cfg: SweepConfig) -> list[Cell]:
     if cfg.axis == "rounds":
         for r in cfg.values or cfg.rounds_grid:
             cells.append(Cell(float(r), "classical", int(r), cfg.size))
+        for r in (1, 2, 4, 6, 8, 12, 16, 24, 32):  # the flood is exact by the hop diameter
+            cells.append(Cell(float(r), "flood", r, cfg.size))
         for name in ("local-T2", "local-T4", "local-T8", "general"):
             cells.append(Cell(0.0, name, 0, cfg.size))  # at their own T
         return cells
     for v in values:
         size = int(v) if cfg.axis == "size" else cfg.size
-        for name in ("learned", "local-T8", "classical", "constant"):
+        for name in ("learned", "local-T8", "classical", "flood", "constant"):
             cells.append(Cell(float(v), name, 0, size))
     return cells
 
@@ -245,6 +273,8 @@ def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
     adjs, lam2 = graphs
     if cfg.axis == "rounds" and cell.estimator == "classical":
         fn, rounds = classical(cell.rounds), cell.rounds
+    elif cfg.axis == "rounds" and cell.estimator == "flood":
+        fn, rounds = flood_estimator(cell.rounds), cell.rounds
     elif cfg.axis == "rounds" and cell.estimator.startswith("local-T"):
         fn, rounds, _ = gnn(REPO / "weights" / f"{cell.estimator}.l2w")
     elif cell.estimator == "general":

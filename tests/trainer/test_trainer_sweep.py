@@ -23,12 +23,14 @@ def test_a_tiny_drop_sweep_writes_its_csv_and_figure_and_resumes(tmp_path: Path,
     path = tmp_path / "sweep-drop.csv"
     with open(path, newline="") as f:
         on_disk = list(csv.DictReader(f))
-    assert len(on_disk) == len(rows) == 2 * (2 + 2 + 2 + 1)  # learned, T8, classical, constant
+    # learned, T8, classical, flood (local and agreed each), constant (local only)
+    assert len(on_disk) == len(rows) == 2 * (2 + 2 + 2 + 2 + 1)
     assert (tmp_path / "sweep-drop.png").stat().st_size > 10_000
     clean = {r["estimator"]: float(r["median_rel"]) for r in on_disk if r["value"] == "0.0"}
     noisy = {r["estimator"]: float(r["median_rel"]) for r in on_disk if r["value"] == "0.3"}
     assert noisy["classical"] > clean["classical"]  # the drops are real
     assert clean["classical"] < 1e-3  # 40 rounds are plenty for 6 robots
+    assert clean["flood"] < 1e-9 and noisy["flood"] < 1e-9  # exact: drops cost rounds only
     mtime = path.stat().st_mtime_ns
     again = sweep(cfg)  # resumed: every cell is there, nothing is recomputed
     assert len(again) == len(rows) and path.stat().st_mtime_ns == mtime
@@ -45,6 +47,7 @@ def test_the_rounds_axis_runs_each_learned_model_at_its_own_t(tmp_path: Path) ->
         (r["estimator"], int(r["rounds"])): r["median_rel"] for r in rows if r["kind"] == "local"
     }
     assert err[("classical", 64)] < err[("classical", 4)]
+    assert err[("flood", 32)] < 1e-9 < err[("flood", 1)]  # exact once it has crossed the team
 
 
 def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(tmp_path: Path) -> None:
