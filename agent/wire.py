@@ -2,10 +2,10 @@
 
 Every message is one msgpack map (``use_bin_type``) with exactly these keys, in this order::
 
-    state     {"v": 2, "type": "state", "run": str, "from": str, "round": int,
+    state     {"v": 3, "type": "state", "run": str, "from": str, "round": int,
                "h": bin}
               or, in a run whose model reads hop profiles (agent/hops.py),
-              {"v": 2, "type": "state", "run": str, "from": str, "round": int,
+              {"v": 3, "type": "state", "run": str, "from": str, "round": int,
                "h": bin, "ids": [str, ...]}
     agree     {"v": 3, "type": "agree", "run": str, "from": str, "round": int,
                "ids": [str, ...], "values": bin, "degrees": bin, "settled": bool,
@@ -13,13 +13,14 @@ Every message is one msgpack map (``use_bin_type``) with exactly these keys, in 
     flood     {"v": 3, "type": "flood", "run": str, "from": str, "round": int,
                "records": [[str, int, [str, ...]], ...], "start": int, "end": int,
                "acks": [[str, int], ...], "final": bool}
-    progress  {"v": 2, "type": "progress", "run": str, "from": str, "round": int}
-    result    {"v": 2, "type": "result", "run": str, "from": str, "status": str,
+    progress  {"v": 3, "type": "progress", "run": str, "from": str, "round": int}
+    result    {"v": 3, "type": "result", "run": str, "from": str, "status": str,
                "rounds": int, "estimate": float | nil, "readout": "local" | "global",
                "h": bin, "agreed": float | nil, "agreed_over": int}
 
-``v`` is ``WIRE_VERSION`` (2; version 1 had no ``agree`` message and no ``agreed``,
-``agreed_over`` in ``result``); ``run`` and ``from`` are ids (keys.ID_PATTERN); ``round``
+``v`` is ``WIRE_VERSION`` (3; version 2 had no ``flood`` message and no ``degrees`` in
+``agree``, version 1 no ``agree`` message and no ``agreed``, ``agreed_over`` in ``result``);
+``run`` and ``from`` are ids (keys.ID_PATTERN); ``round``
 counts from 0 over the T model rounds (``state``, rounds 0..T-1) and then the agreement rounds
 (``agree``, rounds T, T+1, ...); ``h`` is a state vector as float64 little-endian, 8 *
 hidden_size bytes (800 bytes at hidden size 100). A state's ``ids`` (sorted, the sender's
@@ -27,7 +28,9 @@ own included, at most ``MAX_AGREE_IDS``, no id twice) is its ball: the robots it
 ``round`` hops (agent/hops.py); a robot whose model reads hop profiles drops a state without
 ``ids`` as ``malformed``, and any other robot one with ``ids``. An agree's ``ids`` and
 ``values`` (float64 little-endian, 8 bytes per id) are the robots whose readouts the sender
-knows, its own included, with those readouts (at most ``MAX_AGREE_IDS``, no id twice);
+knows, its own included, with those readouts (at most ``MAX_AGREE_IDS``, no id twice), and
+``degrees`` those robots' degrees (uint16 little-endian, 2 bytes per id, in the order of
+``ids``; 0: not known);
 ``settled`` false when the sender's previous agreement round had a late neighbour or heard
 an unsettled message (its set may still be short of what a fault held back); ``final`` true
 on the sender's last agreement message (it
@@ -35,9 +38,12 @@ waits for nothing more and sends nothing after it). ``rounds`` is how
 many rounds (model and agreement) the sender completed; ``estimate`` its local estimate, null
 for a global-readout model (the orchestrator applies the readout to the gathered ``h``);
 ``agreed`` the team estimate it agreed on (null without agreement) and ``agreed_over`` how many
-robots' readouts that mean holds. A message is at most ``MAX_MESSAGE_BYTES`` long and is put on
-the key ``key_of(message)`` (agent/keys.py): ``state`` and ``agree`` both on the sender's state
-key.
+robots' readouts that mean holds. A ``flood`` (agent/flood.py) carries link-state records
+``[origin, seq, [links...]]`` (links sorted, without the origin) of the sender's log entries
+``start`` .. ``end`` - 1 still newest of their origin, ``acks`` ``[neighbour, entries held
+without a gap]`` sorted by id, and ``final`` on the sender's last message. A message is at
+most ``MAX_MESSAGE_BYTES`` long and is put on the key ``key_of(message)`` (agent/keys.py):
+``state``, ``agree`` and ``flood`` all on the sender's state key.
 
 `encode` is the only writer and `decode` the only reader; `decode` raises `WireError` whose
 ``reason`` is one of ``REASONS``. `Inbox` is the receiving robot's side: it decodes states,
