@@ -67,6 +67,7 @@ class TrainConfig:
     out: str = ""  # weights file to export (default: runs/<name>/<name>.l2w)
     progress: bool = True  # show a progress bar
     export_only: bool = False  # export the run's checkpoint as it is (train nothing)
+    init: str = ""  # start from this weights file's message and GRU tensors (a fine-tune)
 
     @property
     def run_name(self) -> str:
@@ -251,6 +252,21 @@ def train_epoch(
     return total / count
 
 
+def _init_from(model: GatedGNN, path: str) -> None:
+    """Copy the message function and GRU of a weights file into ``model`` (a fine-tune: the
+    readout starts fresh); the shapes must match, or SystemExit names the first that does not."""
+    from agent.weights import load_weights
+
+    w = load_weights(path)
+    own = model.export_tensors()
+    with torch.no_grad():
+        for name in (n for n in own if n.startswith(("message.", "gru."))):
+            if name not in w.tensors or w.tensors[name].shape != tuple(own[name].shape):
+                raise SystemExit(f"--init {path}: tensor {name} does not match this model")
+            own[name].copy_(torch.from_numpy(w.tensors[name]).float())
+    print(f"initialised message and GRU from {path}")
+
+
 def train(cfg: TrainConfig) -> Path:
     """Run (or resume) training and export the weights; returns the weights path."""
     from trainer.export import export_model
@@ -282,6 +298,8 @@ def train(cfg: TrainConfig) -> Path:
         hs = cfg.hidden_size
         with torch.no_grad():
             model.gru.bias_hh[hs : 2 * hs] += cfg.gate_bias
+    if cfg.init:
+        _init_from(model, cfg.init)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     start, history = 0, []
     if ckpt_path.exists():

@@ -147,3 +147,19 @@ def test_export_only_writes_the_checkpoint_as_it_is(runs, tmp_path: Path) -> Non
     _assert_same_run(runs["straight"], path)
     with pytest.raises(SystemExit, match="no checkpoint"):
         train(dataclasses.replace(tiny(tmp_path, "none", 1), export_only=True))
+
+
+def test_init_starts_from_another_files_message_and_gru(runs, tmp_path: Path) -> None:
+    """--init: a fine-tune starts from the given file's message function and GRU (the readout
+    starts fresh); a file of another shape is refused."""
+    base = load_weights(runs["straight"])
+    out = train(dataclasses.replace(tiny(tmp_path, "ft", 0), init=str(runs["straight"]), seed=7))
+    w = load_weights(out)
+    for name in ("message.weight", "message.bias", "gru.weight_ih", "gru.bias_hh"):
+        np.testing.assert_array_equal(w.tensors[name], base.tensors[name])
+    assert not np.array_equal(w.tensors["readout.out.weight"], base.tensors["readout.out.weight"])
+    bigger = dataclasses.replace(
+        tiny(tmp_path, "ft2", 0), hidden_size=8, init=str(runs["straight"])
+    )
+    with pytest.raises(SystemExit, match="does not match"):
+        train(bigger)
