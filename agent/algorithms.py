@@ -249,6 +249,7 @@ class FloodAlgorithm:
             "closed": db.closed,
             "exact_round": db.exact_round,
             "component": list(db.component),
+            "links": db.links_held,
             "records": len(db.db),
             "rewinds": db.rewinds,
         }

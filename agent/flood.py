@@ -36,7 +36,14 @@ sent nothing, and every linked, unfinished neighbour was heard and acked its who
 sends one last message marked final and stops, and declares its ``done`` token (its
 neighbours then wait for it no more, and never cut it: the token tells them even when the
 final message is lost): in a fault-free run after its eccentricity + 2 rounds. It stops at
-``--rounds`` in any case.
+``--rounds`` in any case. A robot that stopped hears no more news: a link that goes while the
+team is stopping (its ends take ``EXPIRE_ROUNDS`` to cut it) may reach only part of the team,
+which then ends with other links than the rest (the report's ``split`` warning compares the
+robots' components and links). A variant that held every robot back while any link had been
+silent for 2 rounds in a row (a "settled" flag spread a hop a round) was tried on
+2026-12-17 and not kept: with 5 % of the states dropped, all 10 rgg-square teams of 25 and
+50 robots ran to the 128-round cap; as it is, the same teams stop after 9-27 rounds, exact
+(benchmarks/flood_drops.py).
 
 **The solve.** The Laplacian of the component in robot-id order, dense ``numpy.linalg
 .eigvalsh`` (benchmarks/flood_solve.py measures it against a numpy Lanczos: dense wins up
@@ -109,6 +116,7 @@ class LinkState:
         self.component: tuple[str, ...] = ()
         self.closed = False
         self.exact_round: int | None = None
+        self.links_held = 0  # confirmed links in my component
         self.rewinds = 0
         self._rewound: dict[str, tuple[int, int]] = {}  # neighbour -> (ack, round) gone back to
         self._solved: tuple[tuple[str, ...], tuple[tuple[str, str], ...]] | None = None
@@ -237,6 +245,7 @@ class LinkState:
         if not closed:
             self.exact_round = None
         self.component, self.closed = comp, closed
+        self.links_held = len(links)
 
     def quiet(self) -> bool:
         """Whether I may stop: closed, nothing learnt or sent last round, nothing left to

@@ -243,11 +243,15 @@ def warnings(
                     "robots": open_,
                 }
             )
+        # a team is its robots and its confirmed links: robots that stopped before a fault's
+        # news reached them hold the same robots with other links
         teams = {
-            tuple(f["component"]) for f in done.values() if isinstance(f.get("component"), list)
+            (tuple(f["component"]), f.get("links"))
+            for f in done.values()
+            if isinstance(f.get("component"), list)
         }
         if len(teams) > 1:
-            sizes = sorted((len(t) for t in teams), reverse=True)
+            sizes = sorted((len(t) for t, _ in teams), reverse=True)
             out.append(
                 {
                     "kind": "split",

@@ -95,6 +95,13 @@ def test_flood_warnings_say_what_is_not_closed_and_that_the_team_split() -> None
     kinds = {w["kind"]: w for w in _warn(finals=finals, robots=robots, estimator="flood")}
     assert set(kinds) == {"not-closed", "split"} and kinds["not-closed"]["robots"] == ["b"]
     assert "sizes 2, 1" in kinds["split"]["message"]
+    # the same robots with other links: some stopped before a link's loss reached them
+    same = {r: {"status": "done", "closed": True, "component": ["a", "b", "c"], "links": 3}
+            for r in "abc"}  # fmt: skip
+    assert _warn(finals=same, robots=robots, estimator="flood") == []
+    same["c"]["links"] = 2
+    (w,) = _warn(finals=same, robots=robots, estimator="flood")
+    assert w["kind"] == "split"
 
 
 def test_late_states_above_one_percent_are_a_warning() -> None:
