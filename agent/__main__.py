@@ -82,5 +82,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     return Robot(cfg, weights, log, zconf).run()
 
 
+def _exit(code: int) -> None:
+    """Flush and leave without the interpreter's finalization: a daemon thread blocked in
+    zenoh's receive (the state reader) can be torn down there mid-call, and glibc then
+    aborts the process ("FATAL: exception not rethrown", exit -6) after a clean run. The log
+    is written record by record and the session is closed by now; the zygote's children
+    leave the same way (orchestrator/zygote.py)."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())
