@@ -7,10 +7,11 @@ rounds), ``readout`` ("local" or "global"), ``agreeable`` (its team estimate is 
 per-robot readouts), ``envelope`` (what it was trained on, or None), ``start(cfg)`` (h(0)),
 ``message(run, me, t, h, final)`` (what the robot sends in round t), ``step(h, heard, absent,
 gone, t)`` (h(t+1) from what the neighbours sent, by id, the ids of the live neighbours not
-heard, and those whose liveliness token vanished), ``quiet()`` (True once the robot may stop
-early: only the flood), ``round_extra()`` and ``final_extra()`` (fields of its own for the
-round and final log records), ``round_estimate(t, h)`` (the estimate after round t, or None),
-``readout_local``,
+heard, and those whose liveliness token vanished), ``stops_early`` and ``quiet()`` (True
+once the robot may stop early: only the flood), ``round_extra()`` and ``final_extra()``
+(fields of its own for the round and final log records), ``interval_local(h, degrees)`` and
+``interval_agreed(agreed, degrees)`` (error bars, or None: agent/interval.py),
+``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
 ``to_estimate``, ``estimate_local`` and ``agree_value`` (what the robot puts into the agreement,
 whose mean is the team's readout); and, for a model whose readout reads hop profiles
 (agent/hops.py), ``ball``: the robot's `Ball` (None otherwise), whose ids go with each state.
@@ -41,24 +42,13 @@ def gnn_step(model: NumpyGNN, h: np.ndarray, heard: Mapping[str, np.ndarray]) ->
     return model.update(model.aggregate(msgs), h)
 
 
-class _StateAlgorithm:
-    """What the GNN and the power iteration share: a state vector h on the wire, no early stop."""
+class _Algorithm:
+    """The interface's defaults: no early stop, no fields of its own in the log, no interval."""
 
     ball: Ball | None = None
-
-    def interval_local(
-        self, h: np.ndarray, degrees: Mapping[str, int]
-    ) -> tuple[float, float] | None:
-        return None
-
-    def interval_agreed(
-        self, known: Mapping[str, float], degrees: Mapping[str, int]
-    ) -> tuple[float, float] | None:
-        return None
-
-    def message(self, run: str, me: str, t: int, h: np.ndarray, final: bool = False) -> Any:
-        ids = None if self.ball is None else tuple(self.ball.ids())
-        return wire.State(run, me, t, h, ids)
+    #: the robot stops by itself before its last round (the flood): then a neighbour whose
+    #: ``done`` token is up is not waited for (agent/runtime.py)
+    stops_early = False
 
     def quiet(self) -> bool:
         return False
@@ -68,6 +58,41 @@ class _StateAlgorithm:
 
     def final_extra(self) -> dict[str, Any]:
         return {}
+
+    def interval_local(
+        self, h: np.ndarray, degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
+        return None
+
+    def interval_agreed(
+        self, agreed: float, degrees: Mapping[str, int]
+    ) -> tuple[float, float] | None:
+        return None
+
+
+class _StateAlgorithm(_Algorithm):
+    """What the GNN and the power iteration share: a state vector h on the wire, and a step
+    that reads the neighbours' states and the live neighbours not heard (``state_step``)."""
+
+    def message(self, run: str, me: str, t: int, h: np.ndarray, final: bool = False) -> Any:
+        ids = None if self.ball is None else tuple(self.ball.ids())
+        return wire.State(run, me, t, h, ids)
+
+    def step(
+        self,
+        h: np.ndarray,
+        heard: Mapping[str, np.ndarray],
+        absent: Iterable[str] = (),
+        gone: Iterable[str] = (),
+        t: int = 0,
+    ) -> np.ndarray:
+        """h(t+1); ``gone`` and ``t`` are for the flood, a state algorithm needs neither."""
+        return self.state_step(h, heard, absent)
+
+    def state_step(
+        self, h: np.ndarray, heard: Mapping[str, np.ndarray], absent: Iterable[str]
+    ) -> np.ndarray:
+        raise NotImplementedError
 
 
 class Learned(_StateAlgorithm):
@@ -101,13 +126,8 @@ class Learned(_StateAlgorithm):
             float(len(cfg.neighbors)), self.random_input, size=cfg.team_size
         )
 
-    def step(
-        self,
-        h: np.ndarray,
-        heard: Mapping[str, np.ndarray],
-        absent: Iterable[str] = (),
-        gone: Iterable[str] = (),
-        t: int = 0,
+    def state_step(
+        self, h: np.ndarray, heard: Mapping[str, np.ndarray], absent: Iterable[str]
     ) -> np.ndarray:
         """A neighbour not heard contributes nothing (the zero message: how it was trained)."""
         return gnn_step(self.model, h, heard)
@@ -145,24 +165,18 @@ class Learned(_StateAlgorithm):
         agreement gathered, or None (no calibration, or no agreement)."""
         if self.interval is None or not self.team_size or not degrees:
             return None
-        wide = (
-            self.ball is not None
-            and bool(self.ball.sizes)
-            and (self.ball.sizes[-1] < self.team_size)
-        )
-        d = [degrees[r] for r in sorted(degrees)]
-        return self.interval.local(self.estimate_local(h), self.team_size, d, wide)
+        sizes = [] if self.ball is None else self.ball.sizes
+        wide = bool(sizes) and sizes[-1] < self.team_size
+        return self.interval.local(self.estimate_local(h), self.team_size, degrees.values(), wide)
 
     def interval_agreed(
-        self, known: Mapping[str, float], degrees: Mapping[str, int]
+        self, agreed: float, degrees: Mapping[str, int]
     ) -> tuple[float, float] | None:
         """The agreed estimate's interval from the degrees the agreement gathered (the same at
         every robot that holds the same ones), or None without a calibration."""
-        if self.interval is None or not self.team_size or not known:
+        if self.interval is None or not self.team_size or not degrees:
             return None
-        agreed = self.to_estimate(float(np.mean([known[r] for r in sorted(known)])))
-        d = [degrees[r] for r in sorted(degrees)]
-        return self.interval.agreed(agreed, self.team_size, d)
+        return self.interval.agreed(agreed, self.team_size, degrees.values())
 
 
 class Classical(_StateAlgorithm, PowerIteration):
@@ -174,22 +188,15 @@ class Classical(_StateAlgorithm, PowerIteration):
     def start(self, cfg: AgentConfig) -> np.ndarray:
         return self.initial_state(float(len(cfg.neighbors)), cfg.seed, cfg.id)
 
-    def step(
-        self,
-        h: np.ndarray,
-        heard: Mapping[str, np.ndarray],
-        absent: Iterable[str] = (),
-        gone: Iterable[str] = (),
-        t: int = 0,
-    ) -> np.ndarray:
-        return PowerIteration.step(self, h, heard, absent)
+    state_step = PowerIteration.step
 
 
-class FloodAlgorithm:
+class FloodAlgorithm(_Algorithm):
     """The exact estimator (agent/flood.py) as a robot's algorithm: no state vector on the
     wire, `wire.Flood` messages instead; h is its `LinkState.state` (flood.STATE_FIELDS)."""
 
     name = "flood"
+    stops_early = True
     readout = "local"
     hidden_size = flood.DIM
     agreeable = False  # every robot solves the whole topology: nothing to agree on
@@ -228,16 +235,6 @@ class FloodAlgorithm:
 
     def quiet(self) -> bool:
         return self._db().quiet()
-
-    def interval_local(
-        self, h: np.ndarray, degrees: Mapping[str, int]
-    ) -> tuple[float, float] | None:
-        return None  # exact once closed: docs/protocol.md
-
-    def interval_agreed(
-        self, known: Mapping[str, float], degrees: Mapping[str, int]
-    ) -> tuple[float, float] | None:
-        return None
 
     def round_extra(self) -> dict[str, Any]:
         db = self._db()

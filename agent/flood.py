@@ -62,6 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.graphs import laplacian_lambda2
 from agent.wire import Flood, Record, encode
 
 #: a linked neighbour not heard for this many rounds in a row is cut (a partition, a stall):
@@ -75,20 +76,6 @@ PARTIAL_SOLVE_MAX = 300
 #: the state vector a flood robot reports (``h`` of its result): these, in this order
 STATE_FIELDS = ("estimate", "component", "closed", "records")
 DIM = len(STATE_FIELDS)
-
-
-def laplacian_lambda2(ids: Sequence[str], links: Iterable[tuple[str, str]]) -> float:
-    """lambda_2 of the graph on ``ids`` (in this order) with these links; 0 for one robot."""
-    n = len(ids)
-    if n < 2:
-        return 0.0
-    index = {r: k for k, r in enumerate(ids)}
-    lap = np.zeros((n, n))
-    for u, v in links:
-        i, j = index[u], index[v]
-        lap[i, j] = lap[j, i] = -1.0
-    lap[np.diag_indices(n)] = -lap.sum(axis=1)
-    return float(max(0.0, np.linalg.eigvalsh(lap)[1]))
 
 
 class LinkState:
@@ -110,6 +97,7 @@ class LinkState:
         self.cursor = 0  # the next log entry to send
         self.sent_end = 0  # my log's length after my last message
         self.sent_any = False  # my last message carried records
+        self._before = 0  # my log's length before my last message (what acks should reach)
         self.learnt = False  # the last step accepted a record (or made mine anew)
         self.seq = -1
         self.estimate: float | None = None
@@ -211,8 +199,6 @@ class LinkState:
         self.learnt = learnt
         if learnt:
             self._update(t)
-
-    _before = 0  # my log's length before my last message (what acks should reach)
 
     def _update(self, t: int) -> None:
         """Component, closure and (when its links changed) the estimate."""

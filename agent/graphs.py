@@ -7,9 +7,13 @@
 (below ``CONNECTED_TOL``) and for fewer than two robots. ``geometric_links(pos, r)`` is the
 one random-geometric link rule (the trainer's batches and ``orchestrator random`` both use
 it): a link where the squared distance is below r squared, never a self-link.
+``laplacian_lambda2(ids, links)`` is lambda_2 of a graph given as robot ids and links (the
+flood estimator's solve, agent/flood.py, and the orchestrator's per-group truth).
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -47,3 +51,17 @@ def lambda2(adj: np.ndarray) -> float:
         return 0.0
     value = float(algebraic_connectivity(a))
     return value if value > CONNECTED_TOL else 0.0
+
+
+def laplacian_lambda2(ids: Sequence[str], links: Iterable[tuple[str, str]]) -> float:
+    """lambda_2 of the graph on ``ids`` (in this order) with these links; 0 for one robot."""
+    n = len(ids)
+    if n < 2:
+        return 0.0
+    index = {r: k for k, r in enumerate(ids)}
+    lap = np.zeros((n, n))
+    for u, v in links:
+        i, j = index[u], index[v]
+        lap[i, j] = lap[j, i] = -1.0
+    lap[np.diag_indices(n)] = -lap.sum(axis=1)
+    return float(max(0.0, np.linalg.eigvalsh(lap)[1]))

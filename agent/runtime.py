@@ -95,18 +95,18 @@ class Traffic:
         self.sizes_sent: list[int] = []
         self.msgs_in = self.bytes_in = 0
         self._mark = (0, 0, 0, 0)  # (msgs out, bytes out, msgs in, bytes in) at the last round
-        self._bytes_out = 0
+        self.bytes_out = 0
 
     def sent(self, size: int) -> None:
         self.sizes_sent.append(size)
-        self._bytes_out += size
+        self.bytes_out += size
 
     def received(self, size: int) -> None:
         self.msgs_in += 1
         self.bytes_in += size
 
     def _now(self) -> tuple[int, int, int, int]:
-        return (len(self.sizes_sent), self._bytes_out, self.msgs_in, self.bytes_in)
+        return (len(self.sizes_sent), self.bytes_out, self.msgs_in, self.bytes_in)
 
     def round(self) -> dict[str, int]:
         """What crossed the wire since the last call: the round record's ``traffic``."""
@@ -120,7 +120,7 @@ class Traffic:
         sizes = sorted(self.sizes_sent)
         return {
             "sent_msgs": len(sizes),
-            "sent_bytes": self._bytes_out,
+            "sent_bytes": self.bytes_out,
             "recv_msgs": self.msgs_in,
             "recv_bytes": self.bytes_in,
             "msg_bytes_median": float(np.median(sizes)) if sizes else None,
@@ -166,10 +166,11 @@ class Robot:
         self.events: queue.SimpleQueue[tuple[int, str, Any]] = queue.SimpleQueue()
         self.overflow = 0  # states dropped because MAX_QUEUED(_BYTES) were waiting
         self._bytes_in = 0  # bytes of states queued, ever: written by the reader thread only
-        self._bytes_out = 0  # ... and taken off the queue: written by the main thread only
         self.oversized = 0  # payloads over wire.MAX_MESSAGE_BYTES, dropped on arrival
         #: what crossed the wire on the state keys: messages and payload bytes, sent and
-        #: received (every arrival the main thread took, before the inbox's checks)
+        #: received (every arrival the main thread took off the queue, before the inbox's
+        #: checks; written by the main thread only, so ``_bytes_in - traffic.bytes_in`` is
+        #: what waits in the queue)
         self.traffic = Traffic()
         self.alive: set[str] = set()
         self.ready: set[str] = set()
@@ -179,10 +180,10 @@ class Robot:
         self.outbox: list[tuple[float, int, bytes]] = []  # heap of (due, round, state)
         self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, cfg.id)
         self.h = self.algo.start(cfg)
-        #: a neighbour whose ``done`` token is up is not waited for: only in a flood run,
-        #: whose robots stop once their last messages carry nothing (agent/flood.py); the
+        #: a neighbour whose ``done`` token is up is not waited for: only for an algorithm
+        #: that stops early, once its last messages carry nothing (agent/flood.py); the
         #: token can overtake a neighbour's last message, which would lose an agreement's
-        self._done_ends = self.algo.name == "flood"
+        self._done_ends = self.algo.stops_early
         if self._done_ends:
             self.algo.finished = self.done  # the same set: the done tokens seen
         self.random_input = self.algo.random_input
@@ -216,7 +217,7 @@ class Robot:
         if size > wire.MAX_MESSAGE_BYTES:  # never copied or queued (the inbox would drop it)
             self.oversized += 1
             return
-        queued = self._bytes_in - self._bytes_out
+        queued = self._bytes_in - self.traffic.bytes_in
         if self.events.qsize() >= MAX_QUEUED or queued + size > MAX_QUEUED_BYTES:
             self.overflow += 1  # a flood: drop (counted), do not grow
             return
@@ -363,7 +364,6 @@ class Robot:
     def _handle(self, event: tuple[int, str, Any]) -> None:
         kind, key, data = event
         if kind == _STATE:
-            self._bytes_out += len(data)
             self.traffic.received(len(data))
             self.inbox.offer(key, data)
             return
@@ -677,9 +677,9 @@ class Robot:
         if self.going:
             record.update(self.algo.final_extra())
         if self.status == "done":  # error bars (agent/interval.py): none without a calibration
-            degrees = self.known_degrees
+            degrees, mine = self.known_degrees, record["agreed"]
             local = self.algo.interval_local(self.h, degrees) if self.readout == "local" else None
-            agreed = self.algo.interval_agreed(self.known, self.known_degrees)
+            agreed = None if mine is None else self.algo.interval_agreed(mine, degrees)
             record["interval"] = None if local is None else list(local)
             record["agreed_interval"] = None if agreed is None else list(agreed)
         if not self.going:  # ended before the rounds: whose tokens it was still waiting for

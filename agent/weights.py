@@ -297,27 +297,33 @@ def agreed_halfwidth(weights: Weights, adj: np.ndarray) -> float | None:
     return (hi - lo) / 2.0
 
 
-def choose_auto(paper: Weights, general: Weights, adj: np.ndarray) -> tuple[str, str]:
+def choose_auto(
+    paper: Weights,
+    general: Weights,
+    adj: np.ndarray,
+    names: tuple[str, str] = ("the paper model", "the general model"),
+) -> tuple[str, str]:
     """What ``--weights auto`` runs a team of this adjacency with: ("paper" | "general",
     why). The paper model is a candidate only inside its training envelope
     (`outside_reasons`); then, when both files carry a calibration, the one whose error bar
     for a team of this size and degrees is narrower (the calibration is the measurement:
-    docs/trust.md), else the paper model (the most accurate on its training family)."""
+    docs/trust.md), else the paper model (the most accurate on its training family).
+    ``names``: how the reason names the two (the orchestrator gives the file names)."""
+    p_name, g_name = names
     outside = outside_reasons(adj, paper)
     if outside:
-        return "general", f"outside the paper model's envelope ({'; '.join(outside)})"
-    n = len(adj)
+        return "general", f"outside {p_name}'s envelope ({'; '.join(outside)})"
     hp, hg = agreed_halfwidth(paper, adj), agreed_halfwidth(general, adj)
-    inside = f"{n} robots inside the paper model's training envelope"
+    inside = f"{len(adj)} robots inside {p_name}'s training envelope"
     if hp is not None and hg is not None:
         bars = (
-            f"90 % error bars for a team of this size and degrees: the general model "
-            f"+/- {100 * hg:.0f} %, the paper model +/- {100 * hp:.0f} %"
+            f"90 % error bars for a team of this size and degrees: {g_name} "
+            f"+/- {100 * hg:.0f} %, {p_name} +/- {100 * hp:.0f} %"
         )
         if hg < hp:
-            return "general", f"{inside}, but the general model's bar is narrower ({bars})"
+            return "general", f"{inside}, but {g_name}'s bar is narrower ({bars})"
         return "paper", f"{inside}, and its bar is the narrower ({bars})"
-    return "paper", f"{inside}: the most accurate there (weights/README.md)"
+    return "paper", f"{inside}: the paper model, the most accurate there (weights/README.md)"
 
 
 def check_envelope(env: Any) -> dict[str, Any]:

@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 from agent import flood, wire
-from trainer.calibrate import eccentricities
 
 RUN = "rgg10-20261217-081102-5e0c1a2b"  # the length of a run id orchestrator run makes
 
@@ -68,7 +67,7 @@ def agree_bytes(known: int) -> int:
 def learned_bytes(adj: np.ndarray, steps: int, dim: int, hops: bool) -> tuple[float, float]:
     """(the median robot's bytes, its rounds in all) of a model run plus its agreement."""
     b = balls(adj)
-    ecc = eccentricities(adj[None])[0]
+    ecc = (b < len(adj)).sum(axis=1)  # the first k whose ball holds the team
     per, rounds = [], []
     for i in range(len(adj)):
         if hops:

@@ -22,6 +22,7 @@ import tracemalloc
 import numpy as np
 
 from agent import flood, formations
+from agent.graphs import laplacian_lambda2
 from agent.wire import Record
 
 
@@ -84,8 +85,8 @@ def main() -> None:
         u, v = np.nonzero(np.triu(adj))
         ids = [f"r{i}" for i in range(n)]
         links = [(ids[a], ids[b]) for a, b in zip(u, v, strict=True)]
-        dense = flood.laplacian_lambda2(ids, links)
-        t_dense = best(lambda: flood.laplacian_lambda2(ids, links), ns.repeat)  # noqa: B023
+        dense = laplacian_lambda2(ids, links)
+        t_dense = best(lambda: laplacian_lambda2(ids, links), ns.repeat)  # noqa: B023
         value, iters = lanczos_lambda2(n, u, v)
         t_lanczos = best(lambda: lanczos_lambda2(n, u, v), ns.repeat)  # noqa: B023
         tracemalloc.start()

@@ -40,29 +40,11 @@ from agent.graphs import lambda2
 from agent.interval import relative_width
 from agent.weights import choose_auto, load_weights
 from orchestrator.trust import INTERVAL_BOUND
+from trainer.calibrate import eccentricities
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO / "weights" / "local-T8.l2w"
 GENERAL = REPO / "weights" / "general.l2w"
-
-
-def hop_eccentricities(adj: np.ndarray) -> np.ndarray:
-    """Every robot's eccentricity in hops (breadth-first from each)."""
-    n = len(adj)
-    out = np.zeros(n, dtype=int)
-    for s in range(n):
-        dist = np.full(n, -1)
-        dist[s] = 0
-        frontier = np.zeros(n, dtype=bool)
-        frontier[s] = True
-        d = 0
-        while frontier.any():
-            d += 1
-            nxt = adj[frontier].any(axis=0) & (dist < 0)
-            dist[nxt] = d
-            frontier = nxt
-        out[s] = dist.max()
-    return out
 
 
 class Learned:
@@ -98,7 +80,7 @@ def one_graph(
 ) -> dict[str, float]:
     n = len(adj)
     lam = lambda2(adj.astype(np.float64))
-    ecc = hop_eccentricities(adj)
+    ecc = eccentricities(adj[None])[0]
     # --weights auto (agent/weights.py choose_auto)
     model = paper if choose_auto(paper.weights, general.weights, adj)[0] == "paper" else general
     local, agreed, local_iv, agreed_iv = model(adj, ecc)

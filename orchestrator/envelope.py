@@ -49,10 +49,8 @@ def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None, Weight
     if Path(weights) != AUTO:
         return Path(weights), None, None
     paper, general = load_weights(PAPER_WEIGHTS), load_weights(GENERAL_WEIGHTS)
-    which, why = choose_auto(paper, general, topology.adjacency())
-    names = {"the paper model": PAPER_WEIGHTS.name, "the general model": GENERAL_WEIGHTS.name}
-    for k, v in names.items():
-        why = why.replace(k, v)
+    names = (PAPER_WEIGHTS.name, GENERAL_WEIGHTS.name)
+    which, why = choose_auto(paper, general, topology.adjacency(), names)
     if which == "paper":
         return PAPER_WEIGHTS, why, paper
     return GENERAL_WEIGHTS, why, general

@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from agent.graphs import laplacian_lambda2
 from agent.interval import relative_width
 from orchestrator.faults import Fault, LinkDown, Partition
-from orchestrator.topology import Topology, _components, algebraic_connectivity
+from orchestrator.topology import Topology, _components
 
 #: an interval whose half-width, relative to its estimate, is above this is a warning
 INTERVAL_BOUND = 0.25
@@ -76,21 +77,13 @@ def groups(
     for comp in _components(ids, links):
         members = set(comp)
         sub = [lk for lk in links if lk[0] in members]
-        out.append(Group(tuple(comp), _lambda2(comp, sub)))
+        out.append(Group(tuple(comp), laplacian_lambda2(comp, sub)))
     why = []
     if gone:
         why.append(f"robot(s) {', '.join(sorted(gone))} lost")
     if cut:
         why.append(f"{len(cut)} link(s) still cut at the end")
     return out, "; ".join(why)
-
-
-def _lambda2(ids: Sequence[str], links: Sequence[tuple[str, str]]) -> float:
-    index = {r: k for k, r in enumerate(ids)}
-    adj = np.zeros((len(ids), len(ids)))
-    for a, b in links:
-        adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
-    return algebraic_connectivity(adj) if len(ids) > 1 else 0.0
 
 
 def score(robots: Mapping[str, dict[str, Any]], scored: Sequence[Group]) -> None:
