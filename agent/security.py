@@ -34,9 +34,20 @@ ORCHESTRATOR_CN = "orchestrator"
 DECLARES = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 
 
+#: an X.509 common name holds at most 64 characters (RFC 5280 ub-common-name)
+MAX_CN = 64
+
+
 def robot_cn(robot: str) -> str:
-    """The certificate common name of robot ``robot``."""
-    return f"robot-{robot}"
+    """The certificate common name of robot ``robot``: ``robot-<id>`` when that fits in
+    ``MAX_CN`` characters (ids of up to 58), else ``robot-<first 41 characters>~<16 hex of
+    the id's SHA-256>`` (64 characters; ``~`` is in no id, so it names no shorter id)."""
+    cn = f"robot-{robot}"
+    if len(cn) <= MAX_CN:
+        return cn
+    import hashlib
+
+    return f"robot-{robot[:41]}~{hashlib.sha256(robot.encode()).hexdigest()[:16]}"
 
 
 def tls_settings(ca: str, cert: str, key: str) -> list[tuple[str, object]]:

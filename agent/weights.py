@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.files import read_regular_file
 from agent.hops import READOUT_INPUTS
 from agent.hops import width as hop_width
 from agent.interval import Calibration
@@ -74,6 +75,8 @@ MAGIC = b"L2GNNWTS"
 FORMAT_VERSION = 3
 _PREFIX = struct.Struct("<8sII")
 _MAX_HEADER = 1 << 20
+#: the largest weights file read (a FIFO, a device or a bigger file is refused: agent/files.py)
+MAX_FILE_BYTES = 256 << 20
 _DIGEST = 32  # bytes of the version-2 trailer
 MAX_STEPS = 1024  # rounds of message passing a file may ask for
 MAX_SIZE = 4096  # hidden and readout sizes a file may ask for
@@ -470,7 +473,7 @@ def load_weights(path: str | Path) -> Weights:
         return WeightsError(f"{path}: {problem}")
 
     try:
-        data = path.read_bytes()
+        data = read_regular_file(path, MAX_FILE_BYTES)
     except OSError as exc:
         raise fail(f"cannot read weights file ({exc.strerror or exc})") from None
     if len(data) < _PREFIX.size:

@@ -123,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--json", action="store_true", help="print summary.json instead of the table")
 
-    val = sub.add_parser("validate", help="check topology files; exit 2 on the first bad one")
+    val = sub.add_parser("validate", help="check topology files (or shipped names), one line each; exit 2 if any is bad")
     val.add_argument("files", nargs="+", type=Path)
     val.add_argument(
         "--max-robots", type=int, default=MAX_ROBOTS,
@@ -247,16 +247,19 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     from orchestrator.formats import load_topology
 
-    for path in args.files:
+    status = 0
+    for path in args.files:  # every file, one line each: ok on stdout, the problem on stderr
         try:
             topo = load_topology(path, max_robots=args.max_robots)
         except TopologyError as exc:
-            return _error(str(exc))
+            status = _error(str(exc))
+            continue
         print(
             f"ok {path}: {topo.name}, {len(topo)} robots, {len(topo.links)} links, "
-            f"lambda_2 {topo.lambda2():.4f}"
+            f"lambda_2 {topo.lambda2():.4f}",
+            flush=True,
         )
-    return 0
+    return status
 
 
 def cmd_credentials(args: argparse.Namespace) -> int:

@@ -38,8 +38,35 @@ def warning_line(result: dict[str, Any]) -> str | None:
     )
 
 
+def shipped_weights() -> list[str]:
+    """The names of the shipped models (``weights/*.l2w`` stems), sorted."""
+    from orchestrator.options import WEIGHTS_DIR
+
+    return sorted(p.stem for p in WEIGHTS_DIR.glob("*.l2w"))
+
+
+def resolve_weights(weights: str | Path) -> Path:
+    """The file a ``--weights`` argument names: the path itself when it exists or has a
+    folder; else a bare name of a shipped model (``global-T8`` or ``global-T8.l2w``, in
+    weights/); an unknown bare name raises `WeightsError` listing the shipped ones."""
+    from agent.weights import WeightsError
+    from orchestrator.options import WEIGHTS_DIR
+
+    path = Path(weights)
+    if path.exists() or len(path.parts) != 1 or str(weights) != path.name:
+        return path
+    stem = path.name[:-4] if path.name.endswith(".l2w") else path.name
+    if stem in shipped_weights():
+        return WEIGHTS_DIR / f"{stem}.l2w"
+    raise WeightsError(
+        f"{weights}: no such weights file, and not a shipped model (shipped: auto, "
+        f"{', '.join(shipped_weights())})"
+    )
+
+
 def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None, Weights | None]:
-    """``(file, why, loaded)``: ``weights`` itself (why and loaded None), or for ``auto`` the
+    """``(file, why, loaded)``: the file ``weights`` names (`resolve_weights`; why and loaded
+    None), or for ``auto`` the
     paper's local-T8 or the general model, as agent/weights.py `choose_auto` decides (the
     paper model only inside its envelope, then the narrower calibrated error bar).
     ``loaded`` is the chosen file's weights (so a plan reads each file once)."""
@@ -47,7 +74,7 @@ def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None, Weight
     from orchestrator.options import AUTO, GENERAL_WEIGHTS, PAPER_WEIGHTS
 
     if Path(weights) != AUTO:
-        return Path(weights), None, None
+        return resolve_weights(weights), None, None
     paper, general = load_weights(PAPER_WEIGHTS), load_weights(GENERAL_WEIGHTS)
     names = (PAPER_WEIGHTS.name, GENERAL_WEIGHTS.name)
     which, why = choose_auto(paper, general, topology.adjacency(), names)

@@ -36,6 +36,7 @@ from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
+from agent.files import read_json_file
 from agent.keys import is_id
 
 EVERY = "*"
@@ -395,7 +396,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read a JSON scenario file ``{"faults": [{"kind": ..., ...}], "period_ms": ...}``."""
     src = str(path)
     try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        data = read_json_file(path, max_bytes=1 << 20)  # agent/files.py: regular, bounded
     except OSError as exc:
         raise FaultError(f"{src}: cannot read scenario file ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:

@@ -4,10 +4,11 @@
 node-link, one with ``robots`` is ours, anything else not starting with ``{`` is an edge
 list) and returns a validated `Topology` or raises a one-line `TopologyError`.
 
-Limits, checked before parsing (raise them with the keyword arguments): the file must be a
-regular file (a FIFO or a device would hang or never end) of at most ``MAX_FILE_BYTES``;
-JSON may nest at most ``MAX_DEPTH`` levels (deeper input would exhaust Python's stack); a
-team has at most ``MAX_ROBOTS`` robots. A UTF-8 byte-order mark is skipped.
+Limits (raise them with the keyword arguments): the file must be a regular file (a FIFO or a
+device would hang or never end) of at most ``MAX_FILE_BYTES``; JSON may nest at most
+``MAX_DEPTH`` levels, hold no integer over 4,300 digits and no lone surrogate (agent/files.py);
+a team has at most ``MAX_ROBOTS`` robots, counted before the team is built. A UTF-8
+byte-order mark is skipped. ``path`` may be the name of a shipped team (``rgg10``).
 """
 
 from __future__ import annotations
@@ -17,37 +18,26 @@ import math
 from pathlib import Path
 from typing import Any
 
-from orchestrator.topology import FORMAT, FORMAT_VERSION, Robot, Topology, TopologyError, robot_id
+import numpy as np
+
+from agent.files import MAX_DEPTH, parse_json, read_regular_file
+from agent.graphs import geometric_links
+from orchestrator.topology import (
+    FORMAT,
+    FORMAT_VERSION,
+    Robot,
+    Topology,
+    TopologyError,
+    resolve_topology,
+    robot_id,
+)
 
 MAX_FILE_BYTES = 64 << 20
-MAX_DEPTH = 64
 MAX_ROBOTS = 1000
-_OURS_KEYS = {"format", "version", "name", "robots", "links", "meta"}
+_OURS_KEYS = {"format", "version", "name", "robots", "links", "range", "meta"}
 _ROBOT_KEYS = {"id", "pos", "endpoint"}
 _NODE_LINK_KEYS = {"directed", "multigraph", "graph", "nodes", "links", "edges"}
 _NODE_LINK_EDGE_KEYS = {"source", "target"}
-
-
-def _depth(text: str) -> int:
-    """The deepest nesting of brackets outside strings (a cheap pre-check, no recursion)."""
-    depth = deepest = 0
-    in_str = esc = False
-    for ch in text:
-        if in_str:
-            if esc:
-                esc = False
-            elif ch == "\\":
-                esc = True
-            elif ch == '"':
-                in_str = False
-        elif ch == '"':
-            in_str = True
-        elif ch in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
-        elif ch in "]}":
-            depth -= 1
-    return deepest
 
 
 def load_topology(
@@ -57,51 +47,47 @@ def load_topology(
     max_depth: int = MAX_DEPTH,
     max_robots: int = MAX_ROBOTS,
 ) -> Topology:
-    """Read and validate a topology file in any supported format (limits: module docstring)."""
-    import stat
-
+    """Read and validate a topology file in any supported format (limits: module docstring).
+    ``path`` may name a shipped team (``rgg10``: orchestrator/topology.py resolve_topology)."""
+    path = resolve_topology(path)
     src = str(path)
     try:
-        st = Path(path).stat()
-        if not stat.S_ISREG(st.st_mode):
-            raise TopologyError(f"{src}: not a regular file (a FIFO, device or directory)")
-        if st.st_size > max_bytes:
-            raise TopologyError(
-                f"{src}: {st.st_size} bytes is over the {max_bytes}-byte limit (max_bytes)"
-            )
-        text = Path(path).read_text(encoding="utf-8-sig")
+        text = read_regular_file(path, max_bytes).decode("utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise TopologyError(f"{src}: cannot read topology file ({why})") from None
     if text.lstrip().startswith(("{", "[")):
-        if _depth(text) > max_depth:
-            raise TopologyError(f"{src}: JSON nested deeper than {max_depth} levels")
         try:
-            data = json.loads(text)
+            data = parse_json(text, max_depth)
         except json.JSONDecodeError as exc:
-            raise TopologyError(
-                f"{src}: malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}"
-            ) from None
-        topo = topology_from_json(data, src, default_name=Path(path).stem)
+            where = f" at line {exc.lineno} column {exc.colno}" if exc.pos else ""
+            raise TopologyError(f"{src}: malformed JSON{where}: {exc.msg}") from None
+        topo = topology_from_json(data, src, default_name=Path(path).stem, max_robots=max_robots)
     else:
-        topo = parse_edge_list(text, src, name=Path(path).stem)
-    if len(topo) > max_robots:
-        raise TopologyError(
-            f"{src}: {len(topo)} robots is over the limit of {max_robots} (max_robots)"
-        )
+        topo = parse_edge_list(text, src, name=Path(path).stem, max_robots=max_robots)
     return topo
 
 
-def topology_from_json(data: Any, source: str, default_name: str = "") -> Topology:
+def _check_count(count: int, source: str, max_robots: int) -> None:
+    """The robot limit, checked before a team is built (links and components cost time)."""
+    if count > max_robots:
+        raise TopologyError(
+            f"{source}: {count} robots is over the limit of {max_robots} (max_robots)"
+        )
+
+
+def topology_from_json(
+    data: Any, source: str, default_name: str = "", max_robots: int = MAX_ROBOTS
+) -> Topology:
     """A topology from parsed JSON: our format or networkx node-link."""
     if not isinstance(data, dict):
         raise TopologyError(f"{source}: expected a JSON object with 'robots' and 'links'")
     if "nodes" in data:
-        return _from_node_link(data, source, default_name)
-    return _from_ours(data, source, default_name)
+        return _from_node_link(data, source, default_name, max_robots)
+    return _from_ours(data, source, default_name, max_robots)
 
 
-def _from_ours(data: dict[str, Any], source: str, default_name: str) -> Topology:
+def _from_ours(data: dict[str, Any], source: str, default_name: str, max_robots: int) -> Topology:
     unknown = sorted(set(data) - _OURS_KEYS)
     if unknown:
         raise TopologyError(
@@ -111,8 +97,11 @@ def _from_ours(data: dict[str, Any], source: str, default_name: str) -> Topology
     if data.get("format", FORMAT) != FORMAT:
         raise TopologyError(f"{source}: format is {data['format']!r}, expected {FORMAT!r}")
     version = data.get("version", FORMAT_VERSION)
-    if version != FORMAT_VERSION:
-        raise TopologyError(f"{source}: version {version!r} is not supported (expected 1)")
+    if isinstance(version, bool) or version not in range(1, FORMAT_VERSION + 1):
+        raise TopologyError(
+            f"{source}: version {version!r} is not supported "
+            f"(this reader knows 1..{FORMAT_VERSION})"
+        )
     name = data.get("name", default_name)
     if not isinstance(name, str):
         raise TopologyError(f"{source}: 'name' must be a string")
@@ -124,14 +113,53 @@ def _from_ours(data: dict[str, Any], source: str, default_name: str) -> Topology
     robots_raw = data["robots"]
     if not isinstance(robots_raw, list):
         raise TopologyError(f"{source}: 'robots' must be a list")
-    links_raw = data.get("links")
-    if not isinstance(links_raw, list):
-        raise TopologyError(f"{source}: missing or bad 'links' (a list of [id, id] pairs)")
+    _check_count(len(robots_raw), source, max_robots)
     robots = [_robot(entry, source) for entry in robots_raw]
+    if "range" in data:
+        if version < 2:
+            raise TopologyError(f"{source}: 'range' needs version 2 (this file says {version})")
+        if "links" in data:
+            raise TopologyError(
+                f"{source}: give 'links' or 'range', not both (with 'range' the links are "
+                "the pairs of robots closer than it)"
+            )
+        links_raw = _range_links(robots, data["range"], source)
+    else:
+        links_raw = data.get("links")
+    if not isinstance(links_raw, list):
+        raise TopologyError(
+            f"{source}: missing or bad 'links' (a list of [id, id] pairs), or give 'range'"
+        )
     for k, link in enumerate(links_raw):
         if not isinstance(link, list) or len(link) != 2:
             raise TopologyError(f"{source}: link {k} is {link!r}, expected [id, id]")
     return Topology.build(robots, links_raw, name=name, source=source, meta=meta)
+
+
+def _range_links(robots: list[Robot], radius: Any, source: str) -> list[list[str]]:
+    """The links of a radio range: every pair of robots whose distance is below ``radius``
+    (agent/graphs.py geometric_links, the rule of the generators), in robot order."""
+    if (
+        isinstance(radius, bool)
+        or not isinstance(radius, (int, float))
+        or not math.isfinite(radius)
+        or radius <= 0
+    ):
+        raise TopologyError(f"{source}: 'range' must be a finite number > 0, not {radius!r}")
+    missing = [r.id for r in robots if r.pos is None]
+    if missing:
+        raise TopologyError(
+            f"{source}: with 'range' every robot needs a 'pos'; robot {missing[0]!r} has none"
+        )
+    dims = {len(r.pos or ()) for r in robots}
+    if len(dims) > 1:
+        raise TopologyError(f"{source}: with 'range' every pos must have the same dimension")
+    if not robots:
+        return []
+    adj = geometric_links(np.array([r.pos for r in robots], dtype=np.float64), float(radius))
+    ids = [r.id for r in robots]
+    rows, cols = np.nonzero(np.triu(adj, 1))
+    return [[ids[i], ids[j]] for i, j in zip(rows.tolist(), cols.tolist(), strict=True)]
 
 
 def _robot(entry: Any, source: str, what: str = "robot") -> Robot:
@@ -163,7 +191,9 @@ def _robot(entry: Any, source: str, what: str = "robot") -> Robot:
     return Robot(rid, pos, endpoint)
 
 
-def _from_node_link(data: dict[str, Any], source: str, default_name: str) -> Topology:
+def _from_node_link(
+    data: dict[str, Any], source: str, default_name: str, max_robots: int = MAX_ROBOTS
+) -> Topology:
     unknown = sorted(set(data) - _NODE_LINK_KEYS)
     if unknown:
         raise TopologyError(f"{source}: node-link file has unknown key(s) {unknown}")
@@ -177,6 +207,7 @@ def _from_node_link(data: dict[str, Any], source: str, default_name: str) -> Top
     edges = data.get("links", data.get("edges", []))
     if not isinstance(nodes, list) or not isinstance(edges, list):
         raise TopologyError(f"{source}: node-link 'nodes' and 'links' must be lists")
+    _check_count(len(nodes), source, max_robots)
     robots = [_robot(n if isinstance(n, dict) else {"id": n}, source, "node") for n in nodes]
     links = []
     for k, e in enumerate(edges):
@@ -193,7 +224,9 @@ def _from_node_link(data: dict[str, Any], source: str, default_name: str) -> Top
     )
 
 
-def parse_edge_list(text: str, source: str, name: str = "") -> Topology:
+def parse_edge_list(
+    text: str, source: str, name: str = "", max_robots: int = MAX_ROBOTS
+) -> Topology:
     """Edge list: ``a b`` per line (spaces, tabs or a comma), ``#`` comments, a lone id
     declares a robot; a trailing ``{}`` (networkx write_edgelist without data) is allowed."""
     robots: list[str] = []
@@ -221,4 +254,5 @@ def parse_edge_list(text: str, source: str, name: str = "") -> Topology:
             add(rid)
         if len(ids) == 2:
             links.append((ids[0], ids[1]))
+    _check_count(len(robots), source, max_robots)
     return Topology.build(robots, links, name=name, source=source, meta={"read_from": "edge list"})

@@ -22,7 +22,10 @@ from agent.keys import is_id  # one id rule
 
 ENDPOINT_PATTERN = re.compile(r"^[a-z0-9]+/\S+:\d{1,5}$")
 FORMAT = "gnnl2-topology"
-FORMAT_VERSION = 1
+#: version 2 adds ``range`` (links from positions); version-1 files stay valid
+FORMAT_VERSION = 2
+#: the shipped teams, named by file stem (`resolve_topology`)
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "topologies"
 
 
 class TopologyError(ValueError):
@@ -179,37 +182,67 @@ def algebraic_connectivity(adj: np.ndarray) -> float:
     return lambda2(adj)
 
 
+def shipped_topologies() -> list[str]:
+    """The names of the shipped teams (``topologies/*.json`` stems), sorted."""
+    return sorted(p.stem for p in SHIPPED_DIR.glob("*.json"))
+
+
+def resolve_topology(arg: str | Path) -> Path:
+    """The file a topology argument names: the path itself when it exists or has a folder
+    (``./x``, ``a/b.json``); else a bare name of a shipped team (``rgg10`` or
+    ``rgg10.json``); an unknown bare name raises `TopologyError` listing the shipped ones."""
+    path = Path(arg)
+    if path.exists() or len(path.parts) != 1 or str(arg) != path.name:
+        return path
+    stem = path.name[:-5] if path.name.endswith(".json") else path.name
+    shipped = SHIPPED_DIR / f"{stem}.json"
+    if stem in shipped_topologies():
+        return shipped
+    raise TopologyError(
+        f"{arg}: no such file, and not a shipped topology (shipped: "
+        f"{', '.join(shipped_topologies())})"
+    )
+
+
 def robot_id(value: object, source: str, what: str = "robot id") -> str:
     """Normalise a robot id (ints become their decimal string) or raise `TopologyError`."""
     if isinstance(value, bool) or not isinstance(value, (str, int)):
         raise TopologyError(f"{source}: {what} {value!r} must be a string or an integer")
+    if isinstance(value, int) and not -(10**64) < value < 10**64:
+        raise TopologyError(f"{source}: {what} is an integer of over 64 digits")
     rid = str(value)
     if not is_id(rid):
+        shown = repr(rid) if len(rid) <= 70 else repr(rid[:60]) + f"... ({len(rid)} characters)"
         raise TopologyError(
-            f"{source}: {what} {rid!r} is not valid (letters, digits, '_' or '-', 1-64 "
+            f"{source}: {what} {shown} is not valid (letters, digits, '_' or '-', 1-64 "
             "characters, not starting with '-')"
         )
     return rid
 
 
 def _components(ids: Sequence[str], links: Iterable[tuple[str, str]]) -> list[list[str]]:
-    near: dict[str, set[str]] = {i: set() for i in ids}
+    """Connected components in time linear in robots plus links (one search per component,
+    then one pass over ``ids`` puts each robot in its component, in robot order)."""
+    near: dict[str, list[str]] = {i: [] for i in ids}
     for a, b in links:
-        near[a].add(b)
-        near[b].add(a)
-    seen: set[str] = set()
-    comps: list[list[str]] = []
+        near[a].append(b)
+        near[b].append(a)
+    which: dict[str, int] = {}
+    count = 0
     for start in ids:
-        if start in seen:
+        if start in which:
             continue
-        stack, comp = [start], {start}
+        which[start] = count
+        stack = [start]
         while stack:
             for nxt in near[stack.pop()]:
-                if nxt not in comp:
-                    comp.add(nxt)
+                if nxt not in which:
+                    which[nxt] = count
                     stack.append(nxt)
-        seen |= comp
-        comps.append([i for i in ids if i in comp])
+        count += 1
+    comps: list[list[str]] = [[] for _ in range(count)]
+    for rid in ids:
+        comps[which[rid]].append(rid)
     comps.sort(key=len, reverse=True)
     return comps
 
