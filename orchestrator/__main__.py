@@ -6,6 +6,7 @@
     orchestrator run topologies/rgg50.json --estimator classical --rounds 1000
     orchestrator validate topologies/*.json
     orchestrator random --robots 20 --range 0.4 --seed 7 -o topologies/rgg20.json
+    orchestrator make grid 3x4 -o grid3x4.json     # line N, ring N, star N, platoon 2xK, ...
 
 Exit status of ``run``: 0 ok, 1 a robot failed, 2 bad topology / faults / weights (nothing
 spawned), 3 the team never became ready, 4 timeout, 130 interrupted (Ctrl-C or SIGTERM).
@@ -25,8 +26,9 @@ from types import FrameType
 from agent.config import ESTIMATORS
 from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
 from orchestrator.formats import MAX_ROBOTS
+from orchestrator.generate import SHAPES
 from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
-from orchestrator.topology import TopologyError
+from orchestrator.topology import Topology, TopologyError
 
 _HELP = {f.name: f.metadata["help"] for f in fields(RunOptions)}
 _FAULT_HELP = {
@@ -123,7 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--json", action="store_true", help="print summary.json instead of the table")
 
-    val = sub.add_parser("validate", help="check topology files (or shipped names), one line each; exit 2 if any is bad")
+    val = sub.add_parser(
+        "validate",
+        help="check topology files (or shipped names), one line each; exit 2 if any is bad",
+    )
     val.add_argument("files", nargs="+", type=Path)
     val.add_argument(
         "--max-robots", type=int, default=MAX_ROBOTS,
@@ -139,14 +144,36 @@ def build_parser() -> argparse.ArgumentParser:
 
     clean = sub.add_parser(
         "cleanup",
-        help="remove the network namespaces (and their links) that --netns runs whose "
-        "orchestrator is gone left behind (root)",
+        help="remove what runs whose orchestrator is gone left behind: their private keys "
+        "(under --runs-dir) and, as root, the network namespaces of --netns runs",
     )
     clean.add_argument(
-        "--all", action="store_true", help="also those of runs still going (stops them)"
+        "--runs-dir", type=Path, default=Path("runs"), help="the runs directory (default runs)"
+    )
+    clean.add_argument(
+        "--all", action="store_true", help="also the namespaces of runs still going (stops them)"
     )
 
-    rnd = sub.add_parser("random", help="write a random geometric team (connected)")
+    mk = sub.add_parser(
+        "make",
+        help="write a team of a shape, with positions: grid RxC, line N, ring N, star N, "
+        "platoon 2xK, tree N, random N",
+        description="Write a topology file (docs/topology.md) of a shape, with positions; "
+        "robots, links and lambda_2 go to stderr.",
+    )
+    mk.add_argument("shape", choices=tuple(SHAPES), help="the formation")
+    mk.add_argument("size", help="RxC for grid, 2xK for platoon, N (robots) for the others")
+    mk.add_argument("--seed", type=int, default=0, help="random seed: tree, random (default 0)")
+    mk.add_argument("--range", type=float, default=0.45, help="random: radio range (default 0.45)")
+    mk.add_argument(
+        "--side", type=float, default=1.0, help="random: side of the square (default 1)"
+    )
+    mk.add_argument("--name", help="topology name (default: the shape and size, e.g. grid3x4)")
+    mk.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
+
+    rnd = sub.add_parser(
+        "random", help="write a random geometric team (connected; as make random N)"
+    )
     rnd.add_argument("--robots", type=int, required=True, help="number of robots")
     rnd.add_argument("--range", type=float, default=0.45, help="radio range (default 0.45)")
     rnd.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -283,35 +310,62 @@ def cmd_credentials(args: argparse.Namespace) -> int:
 
 def cmd_cleanup(args: argparse.Namespace) -> int:
     from orchestrator import netns
+    from orchestrator.credentials import sweep_stale_keys
 
+    swept = sweep_stale_keys(args.runs_dir)
+    print(
+        f"removed {sum(swept.values())} private key(s) of {len(swept)} run(s) whose "
+        f"orchestrator is gone" + (f": {' '.join(swept)}" if swept else "")
+    )
     why = netns.unavailable()
     if why is not None:
-        return _error(why.replace("--netns", "cleanup"))
+        if args.all:
+            return _error(why.replace("--netns", "cleanup --all"))
+        print(f"namespaces not checked ({why.replace('--netns', 'their cleanup')})")
+        return 0
     gone = netns.sweep(everything=args.all)
     print(f"removed {len(gone)} namespace(s)" + (f": {' '.join(gone)}" if gone else ""))
     return 0
 
 
-def cmd_random(args: argparse.Namespace) -> int:
-    from orchestrator.generate import random_geometric
+def cmd_make(args: argparse.Namespace) -> int:
+    from orchestrator.generate import make
 
     try:
-        topo = random_geometric(args.robots, args.range, seed=args.seed, side=args.side)
+        topo = make(args.shape, args.size, seed=args.seed, radius=args.range, side=args.side)
     except TopologyError as exc:
         return _error(str(exc))
+    return _write_team(topo, args)
+
+
+def cmd_random(args: argparse.Namespace) -> int:
+    from orchestrator.generate import make
+
+    try:
+        topo = make("random", str(args.robots), seed=args.seed, radius=args.range, side=args.side)
+    except TopologyError as exc:
+        return _error(str(exc))
+    return _write_team(topo, args)
+
+
+def _write_team(topo: Topology, args: argparse.Namespace) -> int:
+    """Write ``topo`` to ``-o`` (or stdout) and its robots, links and lambda_2 to stderr."""
     if args.name:
         from dataclasses import replace
 
         topo = replace(topo, name=args.name)
-    if args.output is None:
-        sys.stdout.write(topo.to_json())
-    else:
-        topo.write(args.output)
-        print(
-            f"wrote {args.output}: {len(topo)} robots, {len(topo.links)} links, "
-            f"lambda_2 {topo.lambda2():.4f}",
-            file=sys.stderr,
-        )
+    try:
+        if args.output is None:
+            sys.stdout.write(topo.to_json())
+        else:
+            topo.write(args.output)
+    except OSError as exc:
+        return _error(f"{args.output}: cannot write ({exc.strerror or exc})")
+    where = f"wrote {args.output}" if args.output is not None else f"{topo.name}"
+    print(
+        f"{where}: {len(topo)} robots, {len(topo.links)} links, lambda_2 {topo.lambda2():.4f}",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -320,6 +374,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = {
         "run": cmd_run,
         "validate": cmd_validate,
+        "make": cmd_make,
         "random": cmd_random,
         "credentials": cmd_credentials,
         "cleanup": cmd_cleanup,

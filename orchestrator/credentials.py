@@ -3,6 +3,8 @@
 Made with the `cryptography` library (no hand-written crypto) when a run starts, under
 ``runs/<run-id>/credentials/``::
 
+    owner.json                     who made them: {"pid", "start_ticks", "keep"}, the
+                                   orchestrator's process and --keep-credentials (written first)
     ca.pem                         the run's CA certificate (its private key is never written:
                                    it lives in memory while the certificates are signed)
     orchestrator.pem, .key         CN "orchestrator" (the router)
@@ -17,13 +19,17 @@ the run to ``valid_s`` after it (the plan's ready and run deadlines plus a margi
 day with ``--keep-credentials``).
 `remove_keys` deletes every private key when the run ends, unless the user keeps them
 (``--keep-credentials``, for robots started by hand on other hosts:
-``orchestrator credentials RUN-DIR ROBOT`` prints the flags they need).
+``orchestrator credentials RUN-DIR ROBOT`` prints the flags they need). A run killed before
+it could (SIGKILL) leaves its keys: `sweep_stale_keys` deletes the keys of every run whose
+owner.json names an orchestrator that is gone and no ``keep``; ``orchestrator cleanup`` and
+the start of every run (orchestrator/rundir.py) call it on their runs directory.
 """
 
 from __future__ import annotations
 
 import datetime
 import ipaddress
+import json
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -56,6 +62,10 @@ class RunCredentials:
 
     def robot(self, rid: str) -> Credential:
         return Credential(self.root / "robots" / f"{rid}.pem", self.root / "robots" / f"{rid}.key")
+
+    @property
+    def owner(self) -> Path:
+        return self.root / "owner.json"
 
     def keys(self) -> list[Path]:
         """The private keys present now."""
@@ -102,17 +112,24 @@ def make(
     hosts: Mapping[str, Iterable[str]] | None = None,
     valid_s: float = 3600.0,
     router_hosts: Iterable[str] = (),
+    keep: bool = False,
 ) -> RunCredentials:
     """Create the CA, the orchestrator's and every robot's certificate and key under
     ``root``; ``hosts[rid]``: extra names robot ``rid`` is reached at (another host, its
-    --netns addresses), ``router_hosts``: the router's (its --netns hub address)."""
+    --netns addresses), ``router_hosts``: the router's (its --netns hub address); ``keep``:
+    the keys outlive this process (--keep-credentials: `sweep_stale_keys` leaves them)."""
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID
 
+    from orchestrator.procstate import proc_start_ticks
+
     creds = RunCredentials(Path(root))
     (creds.root / "robots").mkdir(parents=True, exist_ok=True)
+    pid = os.getpid()  # before any key: a run killed while they are written is swept
+    owner = {"pid": pid, "start_ticks": proc_start_ticks(pid), "keep": bool(keep)}
+    creds.owner.write_text(json.dumps(owner) + "\n")
     now = datetime.datetime.now(datetime.timezone.utc)
     start, end = now - datetime.timedelta(minutes=1), now + datetime.timedelta(seconds=valid_s)
     ca_key = ec.generate_private_key(ec.SECP256R1())
@@ -171,6 +188,34 @@ def remove_keys(creds: RunCredentials) -> int:
         except FileNotFoundError:
             pass
     return gone
+
+
+def owner_gone(creds: RunCredentials) -> bool:
+    """The run's owner.json names an orchestrator that is gone and no ``keep`` (False when
+    it is alive, kept, or unknown: no readable owner.json)."""
+    from orchestrator.procstate import is_alive
+
+    try:
+        data = json.loads(creds.owner.read_text())
+        pid, ticks, keep = int(data["pid"]), data.get("start_ticks"), bool(data.get("keep"))
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return not keep and not is_alive(pid, ticks if isinstance(ticks, int) else None)
+
+
+def sweep_stale_keys(runs_dir: str | Path) -> dict[str, int]:
+    """Delete the private keys of every run under ``runs_dir`` whose orchestrator is gone
+    (`owner_gone`); returns ``{run id: keys deleted}`` for the runs that had any."""
+    swept: dict[str, int] = {}
+    try:
+        owners = sorted(Path(runs_dir).glob("*/credentials/owner.json"))
+    except OSError:
+        return swept
+    for path in owners:
+        creds = RunCredentials(path.parent)
+        if creds.keys() and owner_gone(creds):
+            swept[path.parent.parent.name] = remove_keys(creds)
+    return swept
 
 
 def agent_flags(creds: RunCredentials, rid: str) -> list[str]:

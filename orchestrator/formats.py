@@ -123,7 +123,7 @@ def _from_ours(data: dict[str, Any], source: str, default_name: str, max_robots:
                 f"{source}: give 'links' or 'range', not both (with 'range' the links are "
                 "the pairs of robots closer than it)"
             )
-        links_raw = _range_links(robots, data["range"], source)
+        links_raw: Any = _range_links(robots, data["range"], source)
     else:
         links_raw = data.get("links")
     if not isinstance(links_raw, list):

@@ -1,4 +1,5 @@
-"""Topology generators: ring, line, grid and the random geometric team (radio range)."""
+"""Topology generators, each with positions: ring, line, grid, star, platoon, a random tree
+and the random geometric team (radio range); `make(shape, size)` is ``orchestrator make``."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import math
 
 import numpy as np
 
+from agent import formations
 from agent.graphs import geometric_links
 from orchestrator.topology import Robot, Topology, TopologyError
 
@@ -78,3 +80,110 @@ def random_geometric(
         f"<random>: no connected team of {n} robots with range {radius} in {max_tries} draws; "
         "raise --range"
     )
+
+
+def star(n: int) -> Topology:
+    """A hub (robot 0) at the centre and n - 1 leaves on the unit circle around it."""
+    if n < 2:
+        raise TopologyError(f"<star>: a team needs at least 2 robots, not {n}")
+    robots = [Robot("0", (0.0, 0.0))] + [
+        Robot(
+            str(i),
+            (
+                round(math.cos(2 * math.pi * (i - 1) / (n - 1)), 4),
+                round(math.sin(2 * math.pi * (i - 1) / (n - 1)), 4),
+            ),
+        )
+        for i in range(1, n)
+    ]
+    links = [("0", str(i)) for i in range(1, n)]
+    return Topology.build(robots, links, name=f"star{n}", meta={"generator": "star", "robots": n})
+
+
+def platoon(k: int) -> Topology:
+    """A 2 x k ladder: two rails of k robots side by side, each robot linked to the next on
+    its rail and to the one beside it (ids 0..k-1 the first rail, k..2k-1 the second)."""
+    if k < 1:
+        raise TopologyError(f"<platoon>: a platoon needs k >= 1, not {k}")
+    robots = [Robot(str(r * k + c), (float(c), float(-r))) for r in range(2) for c in range(k)]
+    links = [(str(c), str(c + 1)) for c in range(k - 1)]
+    links += [(str(k + c), str(k + c + 1)) for c in range(k - 1)]
+    links += [(str(c), str(k + c)) for c in range(k)]
+    meta = {"generator": "platoon", "rows": 2, "cols": k}
+    return Topology.build(robots, links, name=f"platoon2x{k}", meta=meta)
+
+
+def tree(n: int, seed: int = 0) -> Topology:
+    """A uniform random labelled tree of n robots (a random Pruefer sequence, agent/
+    formations.py), at random positions in the unit square (rounded to 4 decimals)."""
+    if n < 2:
+        raise TopologyError(f"<tree>: a team needs at least 2 robots, not {n}")
+    adj, pos = formations.tree(n, np.random.default_rng(seed))
+    robots = [
+        Robot(str(i), (round(float(x), 4), round(float(y), 4))) for i, (x, y) in enumerate(pos)
+    ]
+    links = [(str(i), str(j)) for i in range(n) for j in range(i + 1, n) if adj[i, j]]
+    meta = {"generator": "tree", "robots": n, "seed": seed}
+    return Topology.build(robots, links, name=f"tree{n}", meta=meta)
+
+
+#: ``orchestrator make SHAPE SIZE``: the shapes and the size each takes
+SHAPES = {
+    "grid": "RxC",
+    "line": "N",
+    "ring": "N",
+    "star": "N",
+    "platoon": "2xK (or K)",
+    "tree": "N",
+    "random": "N",
+}
+#: the largest team `make` writes (the topology reader's limit, orchestrator/formats.py)
+MAX_MAKE_ROBOTS = 1000
+
+
+def _size(shape: str, size: str) -> tuple[int, ...]:
+    """The numbers of a SIZE argument, or a one-line `TopologyError`."""
+    want = SHAPES[shape]
+    parts = size.lower().split("x")
+    if not all(p.isdigit() and len(p) <= 18 for p in parts) or len(parts) > 2:
+        raise TopologyError(f"make {shape}: size {size!r} is not {want}")
+    nums = tuple(int(p) for p in parts)
+    if shape == "grid" and len(nums) != 2:
+        raise TopologyError(f"make grid: size {size!r} is not RxC (such as 3x4)")
+    if shape == "platoon":
+        if len(nums) == 2 and nums[0] != 2:
+            raise TopologyError(f"make platoon: size {size!r} is not 2xK (a platoon has 2 rails)")
+        nums = nums[-1:]
+    elif shape != "grid" and len(nums) != 1:
+        raise TopologyError(f"make {shape}: size {size!r} is not N (a number of robots)")
+    robots = (
+        nums[0] * nums[1] if shape == "grid" else 2 * nums[0] if shape == "platoon" else nums[0]
+    )
+    least = 3 if shape == "ring" else 2
+    if robots < least:
+        raise TopologyError(
+            f"make {shape}: a {shape} needs at least {least} robots, {size} makes {robots}"
+        )
+    if robots > MAX_MAKE_ROBOTS:
+        raise TopologyError(f"make {shape}: {robots} robots is over the limit of {MAX_MAKE_ROBOTS}")
+    return nums
+
+
+def make(shape: str, size: str, seed: int = 0, radius: float = 0.45, side: float = 1.0) -> Topology:
+    """The team ``orchestrator make SHAPE SIZE`` writes (``SHAPES``); ``seed`` for tree and
+    random, ``radius`` and ``side`` for random. Raises a one-line `TopologyError`."""
+    if shape not in SHAPES:
+        raise TopologyError(f"make: unknown shape {shape!r}; one of {', '.join(SHAPES)}")
+    nums = _size(shape, size)
+    if shape == "grid":
+        return grid(nums[0], nums[1])
+    if shape == "platoon":
+        return platoon(nums[0])
+    n = nums[0]
+    if shape == "tree":
+        return tree(n, seed)
+    if shape == "random":
+        if not (math.isfinite(radius) and math.isfinite(side)):
+            raise TopologyError("<random>: range and side must be finite")
+        return random_geometric(n, radius, seed=seed, side=side)
+    return {"line": line, "ring": ring, "star": star}[shape](n)

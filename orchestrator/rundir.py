@@ -8,6 +8,9 @@ runs/<run-id>/summary.json      machine-readable summary (orchestrator/report.py
 runs/<run-id>/topology.png      the topology with each robot's estimate (if matplotlib)
 runs/<run-id>/credentials/      the run's CA certificate, certificates and keys
                                 (orchestrator/credentials.py; keys deleted when it ends)
+
+Making a run directory first deletes the private keys that runs of the same runs directory
+whose orchestrator is gone (SIGKILL) left behind (credentials.sweep_stale_keys).
 """
 
 from __future__ import annotations
@@ -36,6 +39,9 @@ class RunDir:
 
     @classmethod
     def create(cls, runs_dir: str | Path, run_id: str) -> RunDir:
+        from orchestrator.credentials import sweep_stale_keys
+
+        sweep_stale_keys(runs_dir)
         root = Path(runs_dir) / run_id
         (root / "robots").mkdir(parents=True, exist_ok=False)
         return cls(root)

@@ -173,8 +173,9 @@ class TeamRun:
             hosts = {rid: lay.hosts(rid) for rid in self.topology.ids}
             router_hosts = [lay.router_addr]
         credentials.make(
-            creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s(), router_hosts
-        )
+            creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s(), router_hosts,
+            keep=self.options.keep_credentials,
+        )  # fmt: skip
         self.credentials_s = time.monotonic() - t0
         self.progress.milestone(
             f"credentials for {len(self.topology)} robots in {self.credentials_s:.2f} s"

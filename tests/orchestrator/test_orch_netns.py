@@ -163,7 +163,9 @@ def test_the_network_injector_acts_half_a_period_before_the_round_and_composes_f
     assert events[0] == (3, "1 link(s) impaired") and (1, "undone") in events
 
 
-def test_netns_without_root_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_netns_without_root_is_one_line_and_exit_2(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from orchestrator.__main__ import main
 
     monkeypatch.setattr(os, "geteuid", lambda: 1000)
@@ -171,7 +173,11 @@ def test_netns_without_root_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPat
         "--netns needs root (it creates network namespaces and links): run as root"
     )
     assert main(["run", str(REPO / "topologies/ring10.json"), "--netns", "--dry-run"]) == 2
-    assert main(["cleanup"]) == 2
+    # cleanup still removes stale keys without root; the namespaces are said not checked
+    capsys.readouterr()
+    assert main(["cleanup", "--runs-dir", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.splitlines()[1].startswith("namespaces not checked (")
+    assert main(["cleanup", "--runs-dir", str(tmp_path), "--all"]) == 2
 
 
 # -- root: real namespaces --------------------------------------------------------------------

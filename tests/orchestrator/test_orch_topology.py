@@ -78,7 +78,7 @@ BAD = [
         "has endpoint",
     ),
     ({"links": [[0, 1]]}, "missing 'robots'"),
-    ({"robots": [0, 1], "links": [[0, 1]], "version": 2}, "version 2"),
+    ({"robots": [0, 1], "links": [[0, 1]], "version": 3}, "version 3"),
     (
         {"nodes": [{"id": 0}, {"id": 1}], "links": [{"source": 0, "target": 1, "w": 2}]},
         "unweighted",
