@@ -164,10 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     mk.add_argument("shape", choices=tuple(SHAPES), help="the formation")
     mk.add_argument("size", help="RxC for grid, 2xK for platoon, N (robots) for the others")
     mk.add_argument("--seed", type=int, default=0, help="random seed: tree, random (default 0)")
-    mk.add_argument("--range", type=float, default=0.45, help="random: radio range (default 0.45)")
-    mk.add_argument(
-        "--side", type=float, default=1.0, help="random: side of the square (default 1)"
-    )
+    mk.add_argument("--range", type=float, help="random: radio range (default 0.45)")
+    mk.add_argument("--side", type=float, help="random: side of the square (default 1)")
     mk.add_argument("--name", help="topology name (default: the shape and size, e.g. grid3x4)")
     mk.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
 
@@ -331,8 +329,13 @@ def cmd_cleanup(args: argparse.Namespace) -> int:
 def cmd_make(args: argparse.Namespace) -> int:
     from orchestrator.generate import make
 
+    given = [f"--{k}" for k in ("range", "side") if getattr(args, k) is not None]
+    if given and args.shape != "random":
+        return _error(f"{' and '.join(given)}: for make random, not make {args.shape}")
+    radius = 0.45 if args.range is None else args.range
+    side = 1.0 if args.side is None else args.side
     try:
-        topo = make(args.shape, args.size, seed=args.seed, radius=args.range, side=args.side)
+        topo = make(args.shape, args.size, seed=args.seed, radius=radius, side=side)
     except TopologyError as exc:
         return _error(str(exc))
     return _write_team(topo, args)

@@ -157,6 +157,8 @@ def test_make_random_is_orchestrator_random() -> None:
         (("star", "5000"), "over the limit of 1000"),
         (("line", "9" * 5000), "is not N"),
         (("random", "30", "--range", "0.01"), "raise --range"),
+        (("random", "30", "--range", "nan"), "must be finite"),
+        (("grid", "3x3", "--range", "2"), "--range: for make random"),
     ],
 )
 def test_make_refuses_bad_sizes_in_one_line(args: tuple[str, ...], problem: str) -> None:
