@@ -359,3 +359,18 @@ def test_a_run_killed_mid_spawn_leaves_no_key_after_cleanup(tmp_path: Path) -> N
     res = cli("cleanup", "--runs-dir", str(runs))
     assert res.returncode == 0 and "removed 11 private key(s) of 1 run(s)" in res.stdout
     assert creds.keys() == []
+
+
+def test_a_tls_run_of_64_character_ids_runs(tmp_path: Path, weights4: Path) -> None:
+    ids = ["a" * 64, "a" * 63 + "b", "c"]  # two long ids alike in their first 41 characters
+    path = tmp_path / "long.json"
+    path.write_text(json.dumps({"robots": ids, "links": [[ids[0], ids[1]], [ids[1], ids[2]]]}))
+    runs = tmp_path / "runs"
+    res = cli(
+        "run", str(path), "--weights", str(weights4), "--runs-dir", str(runs), "--run-id", "long",
+        "--ready-timeout-s", str(WAIT_S), "--no-picture", "--json",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-2000:]
+    summary = json.loads(res.stdout)
+    assert summary["security"]["tls"] is True and summary["security"]["acl"] is True
+    assert credentials.RunCredentials(runs / "long" / "credentials").keys() == []
