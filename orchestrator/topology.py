@@ -4,6 +4,7 @@
 links, an empty or disconnected team are `TopologyError`s, one line naming the file and
 the problem). `Topology.without` gives the topology that survived a fault, which may be
 disconnected. The file formats are read in orchestrator/formats.py; see docs/topology.md.
+`resolve_topology` turns a bare name (``rgg10``) into the shipped file ``topologies/rgg10.json``.
 """
 
 from __future__ import annotations
