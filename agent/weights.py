@@ -47,7 +47,8 @@ The tensors tile the payload: listed in the config's order, back to back from of
 no two share bytes and none is left over.
 
 `write_weights` is the only writer and `load_weights` the only reader. The reader
-checks magic, version, lengths, the checksums, every header field's type and range
+opens only a regular file of at most ``MAX_FILE_BYTES`` (256 MiB; a FIFO or a device such
+as /dev/zero is refused without blocking, agent/files.py), then checks magic, version, lengths, the checksums, every header field's type and range
 (`ModelConfig` validates its own: ``steps`` an int in 1..MAX_STEPS, ``readout`` a known
 name, ...), every tensor's name, shape, offset and size against the config, and
 finiteness; any failure raises `WeightsError` whose message is one line naming the file
@@ -66,6 +67,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.files import read_regular_file
 from agent.hops import READOUT_INPUTS
 from agent.hops import width as hop_width
 from agent.interval import Calibration
@@ -74,6 +76,8 @@ MAGIC = b"L2GNNWTS"
 FORMAT_VERSION = 3
 _PREFIX = struct.Struct("<8sII")
 _MAX_HEADER = 1 << 20
+#: the largest weights file read (a FIFO, a device or a bigger file is refused: agent/files.py)
+MAX_FILE_BYTES = 256 << 20
 _DIGEST = 32  # bytes of the version-2 trailer
 MAX_STEPS = 1024  # rounds of message passing a file may ask for
 MAX_SIZE = 4096  # hidden and readout sizes a file may ask for
@@ -470,7 +474,7 @@ def load_weights(path: str | Path) -> Weights:
         return WeightsError(f"{path}: {problem}")
 
     try:
-        data = path.read_bytes()
+        data = read_regular_file(path, MAX_FILE_BYTES)
     except OSError as exc:
         raise fail(f"cannot read weights file ({exc.strerror or exc})") from None
     if len(data) < _PREFIX.size:
