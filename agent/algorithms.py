@@ -27,7 +27,7 @@ import numpy as np
 from agent import flood, wire
 from agent.classical import DEFAULT_ROUNDS, PowerIteration
 from agent.config import FLOOD_ROUNDS, AgentConfig
-from agent.hops import Ball
+from agent.hops import Ball, hop_features
 from agent.inputs import random_input
 from agent.model import NumpyGNN
 from agent.weights import Weights
@@ -49,6 +49,9 @@ class _Algorithm:
     #: the robot stops by itself before its last round (the flood): then a neighbour whose
     #: ``done`` token is up is not waited for (agent/runtime.py)
     stops_early = False
+    #: its round estimates before the last model round are partial (the learned model's:
+    #: read out early, agent/rounds.py marks them ``partial``)
+    partial_estimates = False
 
     def quiet(self) -> bool:
         return False
@@ -132,18 +135,27 @@ class Learned(_StateAlgorithm):
         """A neighbour not heard contributes nothing (the zero message: how it was trained)."""
         return gnn_step(self.model, h, heard)
 
+    partial_estimates = True
+
     def round_estimate(self, t: int, h: np.ndarray) -> float | None:
-        """Only the last model round's state is read out (the learned model is trained so)."""
-        if t == self.steps - 1 and self.readout == "local":
-            return self.estimate_local(h)
-        return None
+        """The readout of h(t + 1), every round (local readout only: a global readout's
+        estimate is the agreement's). Before the last model round it is partial: the model is
+        trained to be read out after T rounds, and a hop model's profile has only t + 1 of
+        its T ball sizes, the rest padded (`hops`)."""
+        if self.readout != "local":
+            return None
+        return float(self.model.estimate_local(h, self.hops()))
 
     def hops(self) -> np.ndarray | None:
-        """My hop profile after the rounds so far (None for a model that reads none)."""
+        """My hop profile after the rounds so far (None for a model that reads none): before
+        round T the ball sizes s_{t+2}..s_T not yet known are padded with the last one known
+        (as if my ball stopped growing), so the readout gets its T + 4 values."""
         if self.ball is None:
             return None
         assert self.team_size  # start() refuses a hop model without it
-        return self.ball.features(self.team_size)
+        sizes = list(self.ball.sizes)
+        sizes += [sizes[-1] if sizes else 1] * (self.steps - len(sizes))
+        return hop_features(np.asarray(sizes), self.team_size, float(len(self.ball.last)))
 
     def readout_local(self, h: np.ndarray) -> float:
         return float(self.model.readout_local(h, self.hops()))

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from agent import flood, formations
-from agent.runtime import MAX_QUEUED_BYTES
+from agent.link import MAX_QUEUED_BYTES
 from agent.wire import MAX_MESSAGE_BYTES, encode
 
 

@@ -42,7 +42,7 @@ out = sys.argv.pop(1)
 rid = sys.argv[sys.argv.index("--id") + 1]
 events = []
 R = rt.Robot
-send, on_state, handle, exchange = R._send, R._on_state, R._handle, R._exchange
+send, on_state, handle, exchange = R._send, rt.Link.on_state, R._handle, R._exchange
 def timed_send(self, t, payload):
     events.append(("send", t, None, time.monotonic()))
     return send(self, t, payload)
@@ -57,14 +57,14 @@ def timed_on_state(self, sample):
     events.append(("reader", _round(payload), str(sample.key_expr).rsplit("/", 1)[1], now))
     return on_state(self, sample)
 def timed_handle(self, event):
-    if event[0] == rt._STATE:
+    if event[0] == rt.STATE:
         events.append(("main", _round(event[2]), event[1].rsplit("/", 1)[1], time.monotonic()))
     return handle(self, event)
 def timed_exchange(self, t, payload):
     got = exchange(self, t, payload)
     events.append(("done", t, None, time.monotonic()))
     return got
-rt.Robot._send, rt.Robot._on_state = timed_send, timed_on_state
+rt.Robot._send, rt.Link.on_state = timed_send, timed_on_state
 rt.Robot._handle, rt.Robot._exchange = timed_handle, timed_exchange
 try:
     code = main(sys.argv[1:])

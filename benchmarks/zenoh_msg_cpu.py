@@ -75,7 +75,7 @@ with zenoh.open(conf) as s:
         else:  # the sample reaches the main thread through a queue.Queue
             q = queue.Queue()
             if mode == "agent":  # agent/runtime.py: a reader thread on a bounded channel
-                from agent.runtime import STATE_CHANNEL
+                from agent.link import STATE_CHANNEL
                 sub = s.declare_subscriber("bench/msg", zenoh.handlers.FifoChannel(STATE_CHANNEL))
                 def read(channel=sub.handler):
                     while True:

@@ -1,5 +1,5 @@
 """What a flood can make a robot hold between zenoh and its main thread (issue 12, point 4):
-at most runtime.MAX_QUEUED states and runtime.MAX_QUEUED_BYTES bytes; the rest is dropped
+at most link.MAX_QUEUED states and link.MAX_QUEUED_BYTES bytes; the rest is dropped
 on arrival and counted (``overflow``), oversized payloads before they are copied."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from agent import keys, runtime, wire
+from agent import keys, link, runtime, wire
 from agent.config import parse_args
 from agent.log import JsonLog
 
@@ -42,28 +42,30 @@ def robot(tmp_path: Path) -> runtime.Robot:
 
 def test_the_queue_holds_at_most_max_queued_bytes(robot: runtime.Robot) -> None:
     size = wire.MAX_MESSAGE_BYTES  # the largest payload that is queued at all
-    fits = runtime.MAX_QUEUED_BYTES // size
-    assert 0 < fits < runtime.MAX_QUEUED  # the bytes bound is the one that acts here
+    fits = link.MAX_QUEUED_BYTES // size
+    assert 0 < fits < link.MAX_QUEUED  # the bytes bound is the one that acts here
     for _ in range(fits + 5):
-        robot._on_state(Sample(b"\x01" * size))
-    assert robot.events.qsize() == fits and robot.overflow == 5
+        robot.link.on_state(Sample(b"\x01" * size))
+    assert robot.link.events.qsize() == fits and robot.link.overflow == 5
     # the main thread takes one: room for exactly one more
-    robot._handle(robot.events.get_nowait())
-    robot._on_state(Sample(b"\x01" * size))
-    robot._on_state(Sample(b"\x01" * size))
-    assert robot.events.qsize() == fits and robot.overflow == 6
+    robot._handle(robot.link.events.get_nowait())
+    robot.link.on_state(Sample(b"\x01" * size))
+    robot.link.on_state(Sample(b"\x01" * size))
+    assert robot.link.events.qsize() == fits and robot.link.overflow == 6
 
 
 def test_the_queue_holds_at_most_max_queued_states(robot: runtime.Robot) -> None:
-    for _ in range(runtime.MAX_QUEUED + 3):
-        robot._on_state(Sample(b"\x01" * 16))
-    assert robot.events.qsize() == runtime.MAX_QUEUED and robot.overflow == 3
+    for _ in range(link.MAX_QUEUED + 3):
+        robot.link.on_state(Sample(b"\x01" * 16))
+    assert robot.link.events.qsize() == link.MAX_QUEUED and robot.link.overflow == 3
 
 
 def test_an_oversized_payload_is_dropped_before_it_is_copied(robot: runtime.Robot) -> None:
     sample = Sample(b"\x00" * (wire.MAX_MESSAGE_BYTES + 1))
-    robot._on_state(sample)
-    assert robot.oversized == 1 and robot.events.qsize() == 0 and sample.payload.copies == 0
+    robot.link.on_state(sample)
+    assert (
+        robot.link.oversized == 1 and robot.link.events.qsize() == 0 and sample.payload.copies == 0
+    )
 
 
 class Channel:
@@ -81,6 +83,6 @@ class Channel:
 def test_the_reader_survives_a_bad_sample_and_ends_with_the_channel(
     robot: runtime.Robot, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    robot._read_states(Channel(object(), Sample(b"\x01" * 8)))  # returns: the channel closed
-    assert robot.events.qsize() == 1  # the good sample after the bad one got through
+    robot.link.read_states(Channel(object(), Sample(b"\x01" * 8)))  # returns: the channel closed
+    assert robot.link.events.qsize() == 1  # the good sample after the bad one got through
     assert "state reader" in capsys.readouterr().err
