@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -153,7 +154,22 @@ def build_parser() -> argparse.ArgumentParser:
     rnd.add_argument("--side", type=float, default=1.0, help="side of the square (default 1)")
     rnd.add_argument("--name", help="topology name (default rgg<N>)")
     rnd.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
+    _add_logs_parser(sub)
     return p
+
+
+def _add_logs_parser(sub: argparse._SubParsersAction) -> None:
+    """``orchestrator logs RUN_DIR --csv [-o FILE]`` (orchestrator/logs.py)."""
+    logs = sub.add_parser(
+        "logs",
+        help="export a run's per-robot logs: one row per robot per round (docs/orchestrator.md)",
+    )
+    logs.add_argument("run_dir", type=Path, help="the run's directory (runs/<run-id>)")
+    logs.add_argument(
+        "--csv", action="store_true", required=True,
+        help="CSV: robot, round, estimate, agreed, truth, partial, estimator",
+    )  # fmt: skip
+    logs.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
 
 
 def _faults(args: argparse.Namespace) -> tuple[list[Fault], float | None]:
@@ -312,6 +328,31 @@ def cmd_random(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_logs(args: argparse.Namespace) -> int:
+    """The long-format export (orchestrator/logs.py), to stdout or ``-o FILE``."""
+    from orchestrator.logs import LogsError, write_csv
+    from orchestrator.topology import TopologyError
+
+    try:
+        if args.output is None:
+            try:
+                write_csv(args.run_dir, sys.stdout)
+                sys.stdout.flush()
+            except BrokenPipeError:  # `| head`: the reader has what it wanted
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 0
+        tmp = args.output.with_name(args.output.name + ".part")
+        with tmp.open("w", encoding="utf-8", newline="") as out:
+            n = write_csv(args.run_dir, out)
+        tmp.replace(args.output)
+    except (LogsError, TopologyError) as exc:
+        return _error(str(exc))
+    except OSError as exc:
+        return _error(f"{args.output}: {exc.strerror or exc}")
+    print(f"wrote {args.output}: {n} rows", file=sys.stderr)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     command = {
@@ -320,6 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "random": cmd_random,
         "credentials": cmd_credentials,
         "cleanup": cmd_cleanup,
+        "logs": cmd_logs,
     }[args.command]
     return command(args)
 
