@@ -19,12 +19,19 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-# until the robot has a log and a session to close (Robot.run installs its own handlers), a
-# SIGINT or SIGTERM ends the process at once and quietly: no KeyboardInterrupt traceback
-# from inside an import in robots/<id>.out that would read like a crash
-signal.signal(signal.SIGINT, lambda signum, frame: os._exit(128 + signum))
-signal.signal(signal.SIGTERM, lambda signum, frame: os._exit(128 + signum))
+if TYPE_CHECKING:
+    from agent.log import JsonLog
+
+# until the robot has a log (then `_final_on_signal`, then Robot.run's own handlers), a SIGINT
+# or SIGTERM ends the process at once and quietly: no KeyboardInterrupt traceback from inside
+# an import in robots/<id>.out that would read like a crash. (Before this line runs, during
+# the interpreter's own start-up, the orchestrator's robots have SIGINT ignored:
+# orchestrator/supervisor.py `Supervisor.spawn`.)
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+for _sig in _SIGNALS:
+    signal.signal(_sig, lambda signum, frame: os._exit(128 + signum))
 
 # one robot, one core: BLAS worker threads only cost memory and contend with the other robots
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -54,6 +61,25 @@ def warm(argv: Sequence[str]) -> None:
         pass
 
 
+def _final_on_signal(log: JsonLog) -> None:
+    """From the log's opening until Robot.run takes over: a SIGINT or SIGTERM writes the final
+    record of a robot that ended before it began (status ``terminated``) and exits 128+N."""
+
+    def end(signum: int, frame: object) -> None:
+        if not log.closed:
+            record: dict[str, object] = {"type": "final", "status": "terminated"}
+            record.update(estimate=None, rounds_completed=0, agreed=None, agreed_over=0)
+            record["exit_code"] = 128 + signum
+            try:
+                log.write(record)
+            except OSError:
+                pass
+        os._exit(128 + signum)
+
+    for sig in _SIGNALS:
+        signal.signal(sig, end)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse flags, load and check everything, then run the robot; returns the exit status."""
     from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, ConfigError, parse_args
@@ -73,7 +99,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         from agent.transport import zenoh_config
 
         zconf = zenoh_config(cfg)
-        log = JsonLog(cfg.log)
+        signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)  # held until the log is open
+        try:
+            log = JsonLog(cfg.log)
+            _final_on_signal(log)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
     except (ConfigError, WeightsError, LogError) as exc:
         print(f"gnn-agent: error: {exc}", file=sys.stderr)
         return 2

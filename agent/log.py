@@ -40,6 +40,11 @@ class JsonLog:
         while view:
             view = view[os.write(self._fd, view) :]
 
+    @property
+    def closed(self) -> bool:
+        """The file was closed (`close`)."""
+        return self._fd < 0
+
     def close(self) -> None:
         """Close the file (stdout is left open)."""
         if self._own and self._fd >= 0:

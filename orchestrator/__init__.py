@@ -1,5 +1,6 @@
 """Run a team of gnn-agent processes from a topology file, inject faults, report lambda_2."""
 
+import orchestrator._startup  # noqa: F401 - first: the CLI's Ctrl-C before the run exists
 from orchestrator.faults import Delay, Drop, Kill, Partition, Stall
 from orchestrator.formats import load_topology
 from orchestrator.summary import Summary

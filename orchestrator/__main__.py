@@ -254,9 +254,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         run.finish()
         return _error(f"--netns: {exc}")
 
-    print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
-    if plan.options.picture:
-        run.draw_picture()
+    try:  # summary.json is written: a Ctrl-C now (a second one) ends in one line
+        print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
+        if plan.options.picture:
+            run.draw_picture()
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a third must not cut this line short
+        print(f"orchestrator: interrupted: no picture; summary in {summary.path}", file=sys.stderr)
+        return 130
     return summary.exit_status
 
 

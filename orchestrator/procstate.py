@@ -59,3 +59,16 @@ def rss_bytes(pid: int) -> int | None:
     except (OSError, ValueError, IndexError):
         return None
     return pages * os.sysconf("SC_PAGE_SIZE")
+
+
+def ignores(pid: int, sig: int) -> bool:
+    """True when ``pid`` has signal ``sig`` ignored (SIG_IGN: the SigIgn mask of
+    /proc/PID/status); False when it does not, or there is no such process."""
+    try:
+        with open(f"/proc/{pid}/status", "rb") as fh:
+            for line in fh:
+                if line.startswith(b"SigIgn:"):
+                    return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    except (OSError, ValueError, IndexError):
+        return False
+    return False

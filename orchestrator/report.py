@@ -141,6 +141,8 @@ def classify(
         return "done"
     if doomed and returncode == -9:
         return "killed"
+    if interrupted:  # Ctrl-C or SIGTERM: whatever the robot was doing, spawning included
+        return "interrupted"
     if not ready:
         return "not-ready"
     if stopped_by is not None:

@@ -137,8 +137,9 @@ class TeamRun:
                 if r.id in ports:
                     pool.release(ports[r.id])
                 out = self.dir.robot_output(r.id)
-                if zygote is None:
-                    self.sup.spawn(r.id, argv, out, env=self._env())
+                if zygote is None:  # the agent's own command sets its handlers first thing
+                    quiet = self.options.agent_command == AGENT_COMMAND
+                    self.sup.spawn(r.id, argv, out, env=self._env(), quiet_start=quiet)
                     continue
                 prefix = len(self.plan.exec_prefix(r.id))
                 flags = argv[prefix + n_cmd :]

@@ -23,9 +23,19 @@ from pathlib import Path
 from typing import IO, Any
 
 from orchestrator.helper import SETPRIV as _SETPRIV
-from orchestrator.procstate import ProcState, is_alive, is_frozen, proc_start_ticks, rss_bytes
+from orchestrator.procstate import (
+    ProcState,
+    ignores,
+    is_alive,
+    is_frozen,
+    proc_start_ticks,
+    rss_bytes,
+)
 
 _LIVE: weakref.WeakSet[Supervisor] = weakref.WeakSet()
+#: runs a command with SIGINT ignored (SIG_IGN survives exec): `Supervisor.spawn`'s
+#: ``quiet_start``
+_IGNORE_INT = ("/bin/sh", "-c", 'trap "" INT; exec "$0" "$@"')
 
 
 @dataclass
@@ -141,11 +151,17 @@ class Supervisor:
         output: Path | None = None,
         env: Mapping[str, str] | None = None,
         cwd: str | Path | None = None,
+        quiet_start: bool = False,
     ) -> Child:
-        """Start ``argv`` as child ``name``; stdout and stderr go to ``output`` (or nowhere)."""
+        """Start ``argv`` as child ``name``; stdout and stderr go to ``output`` (or nowhere).
+
+        ``quiet_start``: the child starts with SIGINT ignored, for a program that sets its
+        own SIGINT handler first thing (the agent: agent/__main__.py). A Python interpreter
+        then has no KeyboardInterrupt to print while it starts, and `stop_all` sends a
+        child that still ignores SIGINT a SIGTERM instead (it dies quietly at once)."""
         if name in self.children:
             raise ValueError(f"child {name!r} already spawned")
-        cmd = list(argv)
+        cmd = [*_IGNORE_INT, *argv] if quiet_start else list(argv)
         if self.die_with_parent:
             cmd = [str(_SETPRIV), "--pdeathsig", "KILL", "--", *cmd]
         out: IO[bytes] | int = subprocess.DEVNULL
@@ -246,7 +262,8 @@ class Supervisor:
         self, int_timeout: float = 2.0, term_timeout: float = 2.0, kill_timeout: float = 5.0
     ) -> dict[str, str]:
         """SIGINT, then SIGTERM, then SIGKILL whatever still runs; returns, per child that was
-        running, the signal that ended it ("SIGINT", "SIGTERM", "SIGKILL" or "unkillable")."""
+        running, the signal that ended it ("SIGINT", "SIGTERM", "SIGKILL" or "unkillable").
+        A child that ignores SIGINT gets SIGTERM in the first step."""
         how: dict[str, str] = {}
         for sig, timeout in (
             (signal.SIGINT, int_timeout),
@@ -259,8 +276,11 @@ class Supervisor:
             for c in live:
                 if is_frozen(c.pid) and sig != signal.SIGKILL:
                     c.send(signal.SIGCONT)
-                if c.send(sig):
-                    how[c.name] = sig.name
+                this = sig
+                if sig == signal.SIGINT and ignores(c.pid, signal.SIGINT):
+                    this = signal.SIGTERM  # still starting (`spawn`'s quiet_start), or deaf
+                if c.send(this):
+                    how[c.name] = this.name
             self.wait_all(timeout, live)
         for c in self.running():
             how[c.name] = "unkillable"

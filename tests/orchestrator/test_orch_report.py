@@ -66,6 +66,8 @@ def test_the_final_record_has_the_last_word() -> None:
         ({"doomed": True, "returncode": -9}, "killed"),
         ({"returncode": -9}, "crashed"),
         ({"ready": False, "stopped_by": "SIGINT"}, "not-ready"),
+        ({"ready": False, "stopped_by": "SIGINT", "interrupted": True}, "interrupted"),
+        ({"ready": False, "interrupted": True}, "interrupted"),  # Ctrl-C before its spawn
         ({"stopped_by": "SIGINT", "interrupted": True}, "interrupted"),
         ({"stopped_by": "SIGTERM", "timed_out": True}, "timeout"),
         ({"stopped_by": "SIGINT"}, "stopped"),
