@@ -151,12 +151,13 @@ def heard_all(
 
 class RoundRecords:
     """The fields every ``round`` and ``agree`` record shares (docs/protocol.md, per-robot
-    log), from the inbox's counters: each record counts the drops since the previous one."""
+    log), from the inbox's counters: each record counts the drops since the previous one
+    (the first, those since the inbox was made: drops before round 0 count in round 0)."""
 
     def __init__(self, neighbors: frozenset[str], inbox: wire.Inbox) -> None:
         self.neighbors, self.inbox = neighbors, inbox
-        self._counted: Counter[str] = Counter(inbox.dropped)  # drops already in a record
-        self._injected_logged = len(inbox.injected)  # injected drops already in a record
+        self._counted: Counter[str] = Counter()  # drops already in a record
+        self._injected_logged = 0  # injected drops already in a record
 
     def fields(
         self,

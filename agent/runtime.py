@@ -272,7 +272,6 @@ class Robot:
         states still held."""
         cfg, model = self.cfg, self.model
         self._t_rounds = time.monotonic()
-        self.records = RoundRecords(self.neighbors, self.inbox)  # drops before 0: in round 0
         for t in range(self.steps):
             got, begin = self._exchange(t, wire.encode(model.message(t)))
             c0 = time.perf_counter()

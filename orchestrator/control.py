@@ -12,7 +12,7 @@ import json
 import queue
 import time
 from collections import Counter
-from typing import Any
+from typing import Any, NamedTuple
 
 import zenoh
 
@@ -53,6 +53,15 @@ def router_config(
     for key, value in settings:
         conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+class Snapshot(NamedTuple):
+    """What `Control.snapshot` returns: copies, by robot id."""
+
+    alive: set[str]  # robots whose alive token is up
+    ready: set[str]  # ... whose ready token is up
+    progress: dict[str, int]  # the last round each reported (--progress-every)
+    results: dict[str, wire.Result]  # the result each published
 
 
 class Control:
@@ -149,10 +158,10 @@ class Control:
             elif isinstance(data, wire.Result):
                 self.results.setdefault(data.sender, data)
 
-    def snapshot(self) -> tuple[set[str], set[str], dict[str, int], dict[str, wire.Result]]:
-        """Copies of (alive, ready, progress, results)."""
+    def snapshot(self) -> Snapshot:
+        """Copies of what the router has seen so far."""
         self._apply()
-        return set(self.alive), set(self.ready), dict(self.progress), dict(self.results)
+        return Snapshot(set(self.alive), set(self.ready), dict(self.progress), dict(self.results))
 
     def seen_ready(self) -> set[str]:
         """Robots whose ready token was ever seen."""

@@ -1,6 +1,6 @@
 """One live run of a team: spawn, wait ready, start, inject faults, gather, stop, report.
 
-    with TeamRun(topology, faults, options) as run:   # __exit__ always stops the team
+    with TeamRun(team.plan()) as run:   # orchestrator/plan.py; __exit__ always stops the team
         run.launch()          # router session, then one agent process per robot
         run.wait_ready()      # every ready token seen (or a clear not-ready report)
         run.start()           # start token: round 0 begins
@@ -232,7 +232,7 @@ class TeamRun:
         want = set(self.topology.ids)
         try:
             while True:
-                _, ready, _, _ = ctl.snapshot()
+                ready = ctl.snapshot().ready
                 if want <= ready:
                     self.t_ready = time.monotonic()
                     self.progress.milestone(
@@ -241,7 +241,6 @@ class TeamRun:
                     return True
                 dead = [c.name for c in self.sup.children.values() if not c.running]
                 if dead or time.monotonic() >= deadline:
-                    self.never_ready = want - ready
                     why = f"exited: {', '.join(dead)}" if dead else "deadline passed"
                     self.progress.milestone(f"not ready ({why}); missing {sorted(want - ready)}")
                     return False
@@ -272,7 +271,8 @@ class TeamRun:
         deadline, grace_until = self.t_start + budget, None
         try:
             while True:
-                alive, _, progress, results = ctl.snapshot()
+                snap = ctl.snapshot()
+                alive, progress, results = snap.alive, snap.progress, snap.results
                 self.injector.finished = set(results)
                 wake = self.injector.tick()
                 if self.net_injector is not None:
@@ -342,7 +342,7 @@ class TeamRun:
             results: dict[str, wire.Result] = {}
             if self.control is not None:
                 ready_seen = self.control.seen_ready()
-                results = self.control.snapshot()[3]
+                results = self.control.snapshot().results
                 self.control.close()
             if self.network is not None:  # after the robots: nothing runs in it now
                 # robots started by hand finish on their own (their result is in): a grace

@@ -170,7 +170,7 @@ def test_junk_and_forged_messages_during_a_run_leave_estimates_unchanged(
             run.start()
             batch = junk_messages(run.run_id, hidden)
             deadline = time.monotonic() + WAIT_S
-            while min(run.control.snapshot()[2].values(), default=-1) < 3:  # until the last round
+            while min(run.control.snapshot().progress.values(), default=-1) < 3:  # the last round
                 for key, payload in batch:
                     run.control.session.put(key, payload)
                     attacker.put(key, payload)
