@@ -11,7 +11,8 @@ heard, and those whose liveliness token vanished), ``stops_early`` and ``quiet()
 once the robot may stop early: only the flood), ``round_extra()`` and ``final_extra()``
 (fields of its own for the round and final log records), ``interval_local(h, degrees)`` and
 ``interval_agreed(agreed, degrees)`` (error bars, or None: agent/interval.py),
-``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
+``round_estimate(t, h)`` (the estimate after round t, or None; ``partial_estimates``: those
+before round T - 1 are partial, the learned model's), ``readout_local``,
 ``to_estimate``, ``estimate_local`` and ``agree_value`` (what the robot puts into the agreement,
 whose mean is the team's readout); and, for a model whose readout reads hop profiles
 (agent/hops.py), ``ball``: the robot's `Ball` (None otherwise), whose ids go with each state.
