@@ -296,6 +296,15 @@ class Agreement:
         return float(self._to_estimate(mean))
 
 
+def dropped_total(inbox: Counter[str], oversized: int, overflow: int) -> dict[str, int]:
+    """The final record's ``dropped``: the inbox's drops and those made on arrival
+    (``oversized``, ``overflow``: agent/link.py), by reason, zeros left out."""
+    total = Counter(inbox)
+    total["oversized"] += oversized
+    total["overflow"] += overflow
+    return {k: v for k, v in total.items() if v}
+
+
 def start_record(cfg: AgentConfig, algo: Any, agree_rounds: int) -> dict[str, Any]:
     """The log's first record (docs/protocol.md)."""
     rand = algo.random_input

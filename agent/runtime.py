@@ -43,7 +43,6 @@ import resource
 import signal
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -60,6 +59,7 @@ from agent.rounds import (
     RoundRecords,
     Tokens,
     Traffic,
+    dropped_total,
     envelope_record,
     final_fields,
     heard_all,
@@ -186,7 +186,8 @@ class Robot:
         cfg, run = self.cfg, self.cfg.run_id
         t_join = time.monotonic()
         self.link.join(session)
-        self.log.write({"type": "joined", "zid": str(session.zid()), "open_ms": self._ms(self._t0)})
+        open_ms = 1e3 * (time.monotonic() - self._t0)
+        self.log.write({"type": "joined", "zid": str(session.zid()), "open_ms": open_ms})
         if not self._wait(lambda: self.neighbors <= self.alive, t_join + cfg.ready_timeout_s):
             self.status = "not_ready"
             return EXIT_NOT_READY
@@ -203,10 +204,6 @@ class Robot:
         self.status = "done"
         self._linger()
         return EXIT_DONE
-
-    @staticmethod
-    def _ms(since: float) -> float:
-        return 1e3 * (time.monotonic() - since)
 
     def _handle(self, event: tuple[int, str, Any]) -> None:
         kind, key, data = event
@@ -313,10 +310,6 @@ class Robot:
                     self._send(t + 1, wire.encode(agree.message(self.cfg.run_id, t + 1)))
                 break
 
-    def agreed(self) -> float | None:
-        """The team estimate agreed so far, or None before (or without) an agreement."""
-        return None if self.agreement is None else self.agreement.agreed()
-
     def _linger(self) -> None:
         """Stay until every live neighbour has finished its last round (or the timeout).
 
@@ -385,20 +378,13 @@ class Robot:
         h, going = self.model.h, self.tokens.going
         return final_fields(self.algo, h, self.status, self.agreement, going)
 
-    def _dropped_total(self) -> dict[str, int]:
-        """The inbox's drops and those made on arrival (oversized, overflow), by reason."""
-        total = Counter(self.inbox.dropped)
-        total["oversized"] += self.link.oversized
-        total["overflow"] += self.link.overflow
-        return {k: v for k, v in total.items() if v}
-
     def _final(self, code: int, error: str | None) -> None:
         record: dict[str, Any] = {
             "type": "final",
             "status": self.status,
             "rounds_completed": self.rounds_completed,
             **self._fields(),
-            "dropped": self._dropped_total(),
+            "dropped": dropped_total(self.inbox.dropped, self.link.oversized, self.link.overflow),
             "exit_code": code,
             "max_rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
             "traffic": self.traffic.totals(),
