@@ -23,6 +23,8 @@ for t = 1..T (s_0 = 1)::
     ln dist    dist = sum over t = 0..T of (1 - f_t)    mean over the team of min(hops, T + 1)
 
 (``dist`` is at least (n - 1) / n; f_0 = 1 / n.) T + 4 values in this order, float64.
+A read-out before round T (the learned model's partial round estimates: agent/algorithms.py
+`Learned.hops`, docs/protocol.md) has s_1..s_{t+1} only; s_{t+2}..s_T are padded with s_{t+1}.
 `hop_features` computes them from ball sizes; `ball_sizes` is the batch form of the rounds
 (fault-free, all robots of one or many graphs at once); `Ball` is one robot's side.
 """
