@@ -54,9 +54,14 @@ def records(log: Path) -> list[dict]:
     return [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
 
 
-@pytest.mark.parametrize("spawn", ["exec", "fork"])
+@pytest.mark.parametrize(
+    ("spawn", "until"),
+    # every robot spawned, the last ones still starting their interpreters (exec) or
+    # forked (fork); or (exec) the first log open: that robot is importing zenoh
+    [("exec", "*.out"), ("fork", "*.out"), ("exec", "*.jsonl")],
+)
 def test_a_ctrl_c_while_the_robots_start_ends_every_robot_cleanly(
-    tmp_path: Path, weights4: Path, spawn: str
+    tmp_path: Path, weights4: Path, spawn: str, until: str
 ) -> None:
     topo = tmp_path / "team.json"
     random_geometric(12, 0.45, seed=25).write(topo)
@@ -67,8 +72,9 @@ def test_a_ctrl_c_while_the_robots_start_ends_every_robot_cleanly(
         "--no-progress",
     )  # fmt: skip
     robots = runs / "int" / "robots"
-    try:  # the last robot is being spawned: it and others are starting their interpreters
-        poll_for(lambda: len(list(robots.glob("*.out"))) == 12, WAIT_S, what="the spawn")
+    want = 12 if until == "*.out" else 1
+    try:
+        poll_for(lambda: len(list(robots.glob(until))) >= want, WAIT_S, what="the spawn")
         os.kill(proc.pid, signal.SIGINT)
     finally:
         out, err = finish(proc)
