@@ -242,3 +242,14 @@ def test_tokens_mark_a_neighbour_dead_once_going_and_revive_it() -> None:
     inbox.advance(2)
     assert tokens.seen(keys.alive(RUN, "b"), True) == {"type": "revived", "robot": "b", "round": 2}
     assert inbox.dead == {"c"}
+
+
+def test_the_classical_max_consensus_reaches_the_max_degree_on_every_robot() -> None:
+    """agent/classical.py: m_i = max(m_i, max over the heard of m_j): after a diameter's worth
+    of rounds every robot holds the team's largest degree (and before, the largest within t
+    hops)."""
+    adj, ids = graph(10, seed=3)
+    team = make_team(adj, ids, ["--estimator", "classical", "--rounds", "12"])
+    step_model_rounds(team)
+    m = [team[r].model.h[3] for r in ids]  # h = [x, g(t-1), g(t-2), m, e, r]
+    assert m == [float(adj.sum(axis=1).max())] * len(ids)
