@@ -82,7 +82,7 @@ def rows(run_dir: Path) -> Iterator[dict[str, Any]]:
     if not logs.is_dir():
         raise LogsError(f"{run_dir}: not a run directory (no robots/ in it)")
     ids, truths = _truths(run_dir)
-    found = {p.stem: p for p in logs.glob("*.jsonl")}
+    found = {p.stem: p for p in logs.glob("*.jsonl") if p.is_file()}  # no FIFO: never blocks
     order = [r for r in ids if r in found] + sorted(set(found) - set(ids))
     return _rows(order, found, truths)
 
