@@ -11,7 +11,8 @@ heard, and those whose liveliness token vanished), ``stops_early`` and ``quiet()
 once the robot may stop early: only the flood), ``round_extra()`` and ``final_extra()``
 (fields of its own for the round and final log records), ``interval_local(h, degrees)`` and
 ``interval_agreed(agreed, degrees)`` (error bars, or None: agent/interval.py),
-``round_estimate(t, h)`` (the estimate after round t, or None), ``readout_local``,
+``round_estimate(t, h)`` (the estimate after round t, or None; ``partial_estimates``: those
+before round T - 1 are partial, the learned model's), ``readout_local``,
 ``to_estimate``, ``estimate_local`` and ``agree_value`` (what the robot puts into the agreement,
 whose mean is the team's readout); and, for a model whose readout reads hop profiles
 (agent/hops.py), ``ball``: the robot's `Ball` (None otherwise), whose ids go with each state.
@@ -27,7 +28,7 @@ import numpy as np
 from agent import flood, wire
 from agent.classical import DEFAULT_ROUNDS, PowerIteration
 from agent.config import FLOOD_ROUNDS, AgentConfig
-from agent.hops import Ball
+from agent.hops import Ball, hop_features
 from agent.inputs import random_input
 from agent.model import NumpyGNN
 from agent.weights import Weights
@@ -49,6 +50,9 @@ class _Algorithm:
     #: the robot stops by itself before its last round (the flood): then a neighbour whose
     #: ``done`` token is up is not waited for (agent/runtime.py)
     stops_early = False
+    #: its round estimates before the last model round are partial (the learned model's:
+    #: read out early, agent/rounds.py marks them ``partial``)
+    partial_estimates = False
 
     def quiet(self) -> bool:
         return False
@@ -132,18 +136,27 @@ class Learned(_StateAlgorithm):
         """A neighbour not heard contributes nothing (the zero message: how it was trained)."""
         return gnn_step(self.model, h, heard)
 
+    partial_estimates = True
+
     def round_estimate(self, t: int, h: np.ndarray) -> float | None:
-        """Only the last model round's state is read out (the learned model is trained so)."""
-        if t == self.steps - 1 and self.readout == "local":
-            return self.estimate_local(h)
-        return None
+        """The readout of h(t + 1), every round (local readout only: a global readout's
+        estimate is the agreement's). Before the last model round it is partial: the model is
+        trained to be read out after T rounds, and a hop model's profile has only t + 1 of
+        its T ball sizes, the rest padded (`hops`)."""
+        if self.readout != "local":
+            return None
+        return float(self.model.estimate_local(h, self.hops()))
 
     def hops(self) -> np.ndarray | None:
-        """My hop profile after the rounds so far (None for a model that reads none)."""
+        """My hop profile after the rounds so far (None for a model that reads none): before
+        round T the ball sizes s_{t+2}..s_T not yet known are padded with the last one known
+        (as if my ball stopped growing), so the readout gets its T + 4 values."""
         if self.ball is None:
             return None
         assert self.team_size  # start() refuses a hop model without it
-        return self.ball.features(self.team_size)
+        sizes = list(self.ball.sizes)
+        sizes += [sizes[-1] if sizes else 1] * (self.steps - len(sizes))
+        return hop_features(np.asarray(sizes), self.team_size, float(len(self.ball.last)))
 
     def readout_local(self, h: np.ndarray) -> float:
         return float(self.model.readout_local(h, self.hops()))
