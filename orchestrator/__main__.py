@@ -8,13 +8,13 @@
     orchestrator random --robots 20 --range 0.4 --seed 7 -o topologies/rgg20.json
 
 Exit status of ``run``: 0 ok, 1 a robot failed, 2 bad topology / faults / weights (nothing
-spawned), 3 the team never became ready, 4 timeout, 130 interrupted (Ctrl-C or SIGTERM).
+spawned), 3 the team never became ready, 4 timeout, 5 degraded (robots missed states no fault
+explains: a period shorter than a round), 130 interrupted (Ctrl-C or SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 from collections.abc import Sequence
@@ -211,9 +211,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     if plan.weights_choice is not None:
         print(f"weights auto: {plan.options.weights.name} ({plan.weights_choice})",
               file=sys.stderr, flush=True)  # fmt: skip
-    warning = envelope.warning_line(plan.envelope)
-    if warning is not None:
-        print(warning, file=sys.stderr, flush=True)
+    from orchestrator.trust import period_check
+
+    for warning in (
+        envelope.warning_line(plan.envelope),
+        period_check(plan.topology, plan.options.period_ms, plan.estimator),
+    ):
+        if warning is not None:
+            print(warning if warning.startswith("warning:") else f"warning: {warning}",
+                  file=sys.stderr, flush=True)  # fmt: skip
     if args.dry_run:
         print(plan.dry_run_text())
         return 0
@@ -231,16 +237,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     from orchestrator.netns import NetnsError
 
     try:
-        summary = run.run(picture=False)
+        summary = run.run()
     except KeyboardInterrupt:
         summary = run.finish()
     except NetnsError as exc:  # the network could not be made: nothing ran, nothing is left
         run.finish()
         return _error(f"--netns: {exc}")
-
-    print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
-    if plan.options.picture:
-        run.draw_picture()
+    # --json: summary.json's own bytes (written once, after the picture)
+    text = summary.to_json_text() if args.json else format_report(summary) + "\n"
+    sys.stdout.write(text)
+    sys.stdout.flush()
     return summary.exit_status
 
 

@@ -1,4 +1,4 @@
-"""Assemble summary.json from a run's plan and the record of what happened in it.
+"""Assemble the run record (summary.json) from a run's plan and what happened in it.
 
 `build_summary(plan, record)`: the plan (orchestrator/plan.py) says what was meant, the
 `RunRecord` (returned by runner.TeamRun) what happened: processes, results, signals, times.
@@ -9,7 +9,9 @@ Nothing here reads a command line back or imports the runner.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,10 +19,10 @@ import numpy as np
 from agent import wire
 from agent.model import NumpyGNN
 from orchestrator import report, trust
+from orchestrator import summary as sm
 from orchestrator.faults import Delay, Drop, Partition, fault_to_dict
 from orchestrator.plan import Plan
 from orchestrator.rundir import RunDir
-from orchestrator.summary import Summary
 
 
 @dataclass(frozen=True)
@@ -160,10 +162,10 @@ def _agreed(
         "robots": len(vals),
         "estimate": float(np.mean(vals)) if vals else None,
         "spread": float(max(vals) - min(vals)) if vals else None,
-    }
+    }  # with the MAE and the interval: summary.Agreement
 
 
-def _traffic(robots: dict[str, Any], stats: dict[str, Any]) -> dict[str, Any]:
+def _traffic(robots: dict[str, Any], stats: dict[str, Any]) -> sm.Traffic:
     """Each robot's traffic (its final record's) and the team's: messages and payload bytes
     on the state keys, sent and received; bytes per message sent, median and largest."""
     per: dict[str, Any] = {}
@@ -172,17 +174,20 @@ def _traffic(robots: dict[str, Any], stats: dict[str, Any]) -> dict[str, Any]:
         per[rid] = t if isinstance(t, dict) else None
         robots[rid]["traffic"] = per[rid]
     have = [t for t in per.values() if t]
-    names = ("sent_msgs", "sent_bytes", "recv_msgs", "recv_bytes")
-    team = {k: sum(int(t.get(k) or 0) for t in have) for k in names}
     sent = [t["sent_bytes"] for t in have]
     medians = [t["msg_bytes_median"] for t in have if t.get("msg_bytes_median") is not None]
     maxes = [t["msg_bytes_max"] for t in have if t.get("msg_bytes_max") is not None]
-    return {
-        "team": team,
-        "sent_bytes_per_robot_median": report.median(sent),
-        "msg_bytes_median": report.median(medians),
-        "msg_bytes_max": max(maxes) if maxes else None,
-    }
+    return sm.Traffic(
+        team=sm.TeamTraffic(
+            **{
+                k: sum(int(t.get(k) or 0) for t in have)
+                for k in ("sent_msgs", "sent_bytes", "recv_msgs", "recv_bytes")
+            }
+        ),
+        sent_bytes_per_robot_median=report.median(sent),
+        msg_bytes_median=report.median(medians),
+        msg_bytes_max=max(maxes) if maxes else None,
+    )
 
 
 def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str, Any]]:
@@ -267,35 +272,89 @@ def _net_credit(
     return out
 
 
-def _security(plan: Plan, run: RunRecord) -> dict[str, Any]:
+def _security(plan: Plan, run: RunRecord) -> sm.Security:
     creds = plan.credentials
-    return {
-        "tls": plan.secure,
-        "acl": plan.secure,
-        "credentials": None if creds is None else str(creds.root),
-        "credentials_s": run.credentials_s,
-        "keys_kept": bool(plan.secure and plan.options.keep_credentials),
-        "keys_removed": run.keys_removed,
-    }
+    return sm.Security(
+        tls=plan.secure,
+        acl=plan.secure,
+        credentials=None if creds is None else str(creds.root),
+        credentials_s=run.credentials_s,
+        keys_kept=bool(plan.secure and plan.options.keep_credentials),
+        keys_removed=run.keys_removed,
+    )
 
 
-def build_summary(plan: Plan, run: RunRecord) -> Summary:
-    """The whole summary.json of a run (see orchestrator/report.py for its fields)."""
+def _interval(iv: Any) -> tuple[float, float] | None:
+    return None if iv is None else (float(iv[0]), float(iv[1]))
+
+
+def _robot_traffic(t: Mapping[str, Any] | None) -> sm.RobotTraffic | None:
+    """The final record's traffic counters (docs/protocol.md), the ones the summary keeps."""
+    if not t:
+        return None
+    return sm.RobotTraffic(
+        sent_msgs=int(t.get("sent_msgs") or 0),
+        sent_bytes=int(t.get("sent_bytes") or 0),
+        recv_msgs=int(t.get("recv_msgs") or 0),
+        recv_bytes=int(t.get("recv_bytes") or 0),
+        msg_bytes_median=t.get("msg_bytes_median"),
+        msg_bytes_max=t.get("msg_bytes_max"),
+    )
+
+
+def _robot_record(r: Mapping[str, Any]) -> sm.RobotSummary:
+    """One robot's typed record from the entry the steps above filled in."""
+    return sm.RobotSummary(
+        status=r["status"],
+        estimate=r["estimate"],
+        truth=r["truth"],
+        error=r["error"],
+        rel_error=r["rel_error"],
+        rounds_completed=r["rounds_completed"],
+        agreed=r["agreed"],
+        agreed_over=r["agreed_over"],
+        agreed_error=r["agreed_error"],
+        agreed_rel_error=r["agreed_rel_error"],
+        interval=_interval(r["interval"]),
+        agreed_interval=_interval(r["agreed_interval"]),
+        covered=r["covered"],
+        agreed_covered=r["agreed_covered"],
+        traffic=_robot_traffic(r["traffic"]),
+        closed=r.get("closed"),
+        exact_round=r.get("exact_round"),
+        missing=r["missing"],
+        late=r["late"],
+        dead_neighbors=tuple(r["dead_neighbors"]),
+        dropped=dict(r["dropped"]),
+        final_status=r["final_status"],
+        pid=r["pid"],
+        exit_code=r["exit_code"],
+        exit_signal=r["exit_signal"],
+        stopped_by=r["stopped_by"],
+        ready_s=r["ready_s"],
+        round_ms_median=r["round_ms_median"],
+        rss_mb=r["rss_mb"],
+        remote=r["remote"],
+        log=r["log"],
+        output=r["output"],
+        command=tuple(r["command"]),
+    )
+
+
+def _spread(values: list[float | None]) -> sm.Spread:
+    return sm.Spread(**trust.spread_stats(values))
+
+
+def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm.RunSummary:
+    """The whole run record (orchestrator/summary.py has its fields); ``picture``: the
+    topology picture already drawn for it, if any."""
     topo = plan.topology
     robots, stats = _robots(plan, run)
     team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)
     env = plan.envelope
-    statuses = {rid: r["status"] for rid, r in robots.items()}
-    status = report.run_status(
-        statuses,
-        plan.schedule.doomed(),
-        interrupted=run.interrupted,
-        started=run.t_start is not None,
-        timed_out=run.timed_out,
-    )
-    lost = [rid for rid, s in statuses.items() if s != "done"]
+    lost = [rid for rid, r in robots.items() if r["status"] != "done"]
     surv = topo.without(lost)
     surv_truth = surv.lambda2()
     _, surv_mae = report.errors({r: robots[r]["estimate"] for r in surv.ids}, surv_truth)
@@ -304,11 +363,11 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     abs_errs = [abs(r["error"]) for r in robots.values() if r["error"] is not None]
     mae = float(np.mean(abs_errs)) if abs_errs else None
     agreed_errs = [abs(r["agreed_error"]) for r in robots.values() if r["agreed_error"] is not None]
-    agreement["mae"] = float(np.mean(agreed_errs)) if agreed_errs else None
     finals = {rid: st.final or {} for rid, st in stats.items()}
     waited = sum(st.heard + st.missing for st in stats.values())
     late = sum(st.late for st in stats.values())
     intervals = trust.intervals(robots, finals)
+    missed = trust.missed(stats, plan.faults)
     warnings = trust.warnings(
         envelope_reasons=env["reasons"] if env["outside"] else [],
         intervals=intervals,
@@ -320,12 +379,22 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
         estimator=plan.estimator,
         steps=plan.steps,
         team_size=len(topo),
+        missed=missed,
+        period=trust.period_check(topo, plan.options.period_ms, plan.estimator),
+    )
+    status = report.run_status(
+        {rid: r["status"] for rid, r in robots.items()},
+        plan.schedule.doomed(),
+        interrupted=run.interrupted,
+        started=run.t_start is not None,
+        timed_out=run.timed_out,
+        missed=missed.states,
     )
     for rid, f in finals.items():
         if plan.estimator == "flood" and f:
             robots[rid]["closed"] = f.get("closed")
             robots[rid]["exact_round"] = f.get("exact_round")
-    agreement["interval"] = intervals["agreed"]
+    traffic = _traffic(robots, stats)
     dropped: dict[str, int] = {}
     for st in stats.values():
         for reason, n in st.dropped.items():
@@ -334,87 +403,91 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
     rss = [r["rss_mb"] for r in robots.values() if r["rss_mb"] is not None]
     t = run
     end = t.t_end or time.monotonic()
-    return Summary(
-        {
-            "format": report.SUMMARY_FORMAT,
-            "version": report.SUMMARY_VERSION,
-            "run_id": plan.run_id,
-            "status": status,
-            "exit_status": report.EXIT_STATUS[status],
-            "run_dir": str(run.run_dir.root),
-            "topology": {
-                "name": topo.name,
-                "file": topo.source,
-                "robots": len(topo),
-                "links": len(topo.links),
-            },
-            "estimator": {"name": plan.estimator, "readout": plan.readout, "steps": plan.steps},
-            "weights": None
-            if plan.weights is None
-            else {
-                "file": str(plan.options.weights),
-                "readout": plan.readout,
-                "steps": plan.steps,
-                "auto": plan.weights_choice,  # why --weights auto chose this file (or null)
-            },
-            "options": {
-                "period_ms": plan.options.period_ms,
-                "round_timeout_ms": plan.options.round_timeout_ms,
-                "lease_ms": plan.options.lease_ms,
-                "seed": plan.options.seed,
-                "agree_rounds": plan.options.agree_rounds,
-                "progress_every": plan.options.progress_every,
-                "netns": plan.options.netns,
-                "router": run.router,
-            },
-            "true_lambda2": truth,
-            "scored_against": {
-                "groups": [{"robots": list(g.robots), "lambda2": g.lambda2} for g in scored],
-                "why": why,
-            },
-            "rel_error": trust.spread_stats([r["rel_error"] for r in robots.values()]),
-            "agreed_rel_error": trust.spread_stats(
-                [r["agreed_rel_error"] for r in robots.values()]
-            ),
-            "warnings": warnings,
-            "interval": intervals,
-            "traffic": _traffic(robots, stats),
-            "surviving": {
-                "robots": list(surv.ids),
-                "lost": lost,
-                "links": len(surv.links),
-                "connected": surv.is_connected() and len(surv) >= 2,
-                "lambda2": surv_truth,
-                "mae": surv_mae,
-            },
-            "mae": mae,
-            "paper_l1": None if mae is None else mae / 2,
-            "estimated": sum(1 for r in robots.values() if r["estimate"] is not None),
-            "team_estimate": team_estimate,
-            "agreement": agreement,
-            "by_round": report.by_round(stats, truth),
-            "security": _security(plan, run),
-            "network": run.network,
-            "envelope": {
-                "outside": env["outside"],
-                "reasons": env["reasons"],
-                "trained_on": env["trained_on"],
-            },
-            "faults": _faults(plan, run, stats),
-            "dropped": dropped,
-            "timings": {
-                "spawn_s": None if t.t_spawned is None else t.t_spawned - t.t_created,
-                "ready_s": None
-                if t.t_ready is None or t.t_spawned is None
-                else t.t_ready - t.t_spawned,
-                "rounds_s": None if t.t_start is None else end - t.t_start,
-                "round_median_ms": report.median(all_round_ms),
-                "total_s": time.monotonic() - t.t_created,
-                "rss_mb_mean": sum(rss) / len(rss) if rss else None,
-                "rss_mb_max": max(rss) if rss else None,
-            },
-            "leftover_pids": run.leftover,
-            "picture": None,
-            "robots": robots,
-        }
+    rows = report.by_round(stats, truth)
+    o = plan.options
+    return sm.RunSummary(
+        format=sm.SUMMARY_FORMAT,
+        version=sm.SUMMARY_VERSION,
+        run_id=plan.run_id,
+        status=status,
+        exit_status=sm.EXIT_STATUS[status],
+        run_dir=run.run_dir.root,
+        topology=sm.TopologyInfo(
+            name=topo.name,
+            file=topo.source,
+            robots=len(topo),
+            links=len(topo.links),
+        ),
+        estimator=sm.EstimatorInfo(name=plan.estimator, readout=plan.readout, steps=plan.steps),
+        weights=None
+        if plan.weights is None
+        else sm.WeightsInfo(
+            file=str(o.weights),
+            readout=plan.readout,
+            steps=plan.steps,
+            auto=plan.weights_choice,  # why --weights auto chose this file (or null)
+        ),
+        options=sm.OptionsInfo(
+            period_ms=o.period_ms,
+            round_timeout_ms=o.round_timeout_ms,
+            lease_ms=o.lease_ms,
+            seed=o.seed,
+            agree_rounds=o.agree_rounds,
+            progress_every=o.progress_every,
+            netns=o.netns,
+            router=run.router,
+        ),
+        true_lambda2=truth,
+        scored_against=sm.Scoring(
+            groups=tuple(sm.GroupInfo(tuple(g.robots), g.lambda2) for g in scored), why=why
+        ),
+        rel_error=_spread([r["rel_error"] for r in robots.values()]),
+        agreed_rel_error=_spread([r["agreed_rel_error"] for r in robots.values()]),
+        warnings=tuple(
+            sm.RunWarning(w["kind"], w["message"], tuple(w["robots"])) for w in warnings
+        ),
+        interval=sm.Intervals(
+            agreed=_interval(intervals["agreed"]),
+            agreed_rel_halfwidth=intervals["agreed_rel_halfwidth"],
+            local_rel_halfwidth_median=intervals["local_rel_halfwidth_median"],
+            local_coverage=intervals["local_coverage"],
+        ),
+        traffic=traffic,
+        surviving=sm.Surviving(
+            robots=tuple(surv.ids),
+            lost=tuple(lost),
+            links=len(surv.links),
+            connected=surv.is_connected() and len(surv) >= 2,
+            lambda2=surv_truth,
+            mae=surv_mae,
+        ),
+        mae=mae,
+        paper_l1=None if mae is None else mae / 2,
+        estimated=sum(1 for r in robots.values() if r["estimate"] is not None),
+        team_estimate=team_estimate,
+        agreement=sm.Agreement(
+            **agreement,
+            mae=float(np.mean(agreed_errs)) if agreed_errs else None,
+            interval=_interval(intervals["agreed"]),
+        ),
+        by_round=sm.ByRound(tuple(rows["round"]), tuple(rows["mae"]), tuple(rows["robots"])),
+        security=_security(plan, run),
+        network=run.network,
+        envelope=sm.Envelope(
+            outside=env["outside"], reasons=tuple(env["reasons"]), trained_on=env["trained_on"]
+        ),
+        faults=tuple(_faults(plan, run, stats)),
+        dropped=dropped,
+        timings=sm.Timings(
+            spawn_s=None if t.t_spawned is None else t.t_spawned - t.t_created,
+            ready_s=None if t.t_ready is None or t.t_spawned is None else t.t_ready - t.t_spawned,
+            rounds_s=None if t.t_start is None else end - t.t_start,
+            round_median_ms=report.median(all_round_ms),
+            total_s=time.monotonic() - t.t_created,
+            rss_mb_mean=sum(rss) / len(rss) if rss else None,
+            rss_mb_max=max(rss) if rss else None,
+        ),
+        leftover_pids=tuple(run.leftover),
+        picture=None if picture is None else str(picture),
+        robots={rid: _robot_record(r) for rid, r in robots.items()},
     )

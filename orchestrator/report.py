@@ -1,10 +1,7 @@
-"""What a run reports: robot logs read back, each robot classified, summary.json, the table.
+"""What a run reports: robot logs read back, each robot and the run classified, the report.
 
-summary.json (``"format": "gnnl2-run-summary"``, version 2) holds the run's status and exit
-status, the topology, the weights, the true lambda_2 of the original and of the surviving
-topology, the team's mean absolute error (and the paper's L1 = MAE / 2), every fault with
-when it fired, the lost robots, timings, and per robot: status, estimate, error, rounds
-completed, messages missing and late, dropped-message counts, pid, exit status, RSS, paths.
+The run record these feed (summary.json) is orchestrator/summary.py; `format_report` is the
+human report of one (docs/orchestrator.md, "The report").
 """
 
 from __future__ import annotations
@@ -17,11 +14,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-SUMMARY_FORMAT = "gnnl2-run-summary"
-SUMMARY_VERSION = 3  # 3: scoring by group, warnings, traffic (docs/orchestrator.md)
+from orchestrator.summary import RobotStatus, RunStatus, RunSummary
 
-#: run status -> orchestrator exit status
-EXIT_STATUS = {"ok": 0, "failed": 1, "not-ready": 3, "timeout": 4, "interrupted": 130}
+#: why a robot's Inbox drops a message (agent/wire.py REASONS), for the report's legend
+DROP_REASONS = {
+    "stale": "arrived after the robot had moved past its round: too late to be used",
+    "injected": "dropped by a --drop or partition fault",
+    "dead": "from a neighbour already declared dead",
+    "duplicate": "a second copy of a state already heard",
+    "ahead": "too many rounds ahead of the robot",
+    "overflow": "the robot's receive queue was full",
+}
 
 
 def read_log(path: Path) -> list[dict[str, Any]]:
@@ -135,7 +138,7 @@ def classify(
     stopped_by: str | None,
     interrupted: bool,
     timed_out: bool,
-) -> str:
+) -> RobotStatus:
     """One word per robot: done, killed, not-ready, interrupted, timeout, stopped, crashed."""
     if finished:
         return "done"
@@ -155,8 +158,10 @@ def run_status(
     interrupted: bool,
     started: bool,
     timed_out: bool,
-) -> str:
-    """ok when every robot that no fault killed is done."""
+    missed: int = 0,
+) -> RunStatus:
+    """ok when every robot that no fault killed is done and no robot missed a state that no
+    fault explains (``missed``: trust.missed); degraded when they are done but some did."""
     if interrupted:
         return "interrupted"
     if not started:
@@ -165,7 +170,9 @@ def run_status(
         return "timeout"
     gone = set(doomed)
     ok = all(s == "done" or (rid in gone and s == "killed") for rid, s in statuses.items())
-    return "ok" if ok else "failed"
+    if not ok:
+        return "failed"
+    return "degraded" if missed else "ok"
 
 
 def errors(
@@ -182,112 +189,144 @@ def median(values: Iterable[float]) -> float | None:
     return statistics.median(vals) if vals else None
 
 
-def write_summary(path: Path, summary: Mapping[str, Any]) -> Path:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(path)
-    return path
-
-
 def _num(x: float | None, width: int, digits: int = 4, signed: bool = False) -> str:
     if x is None:
         return "-".rjust(width)
     return f"{x:+.{digits}f}".rjust(width) if signed else f"{x:.{digits}f}".rjust(width)
 
 
-def format_report(summary: Mapping[str, Any]) -> str:
-    """The human table: robot, estimate, error, rounds, missing, status; then the totals."""
-    topo, w = summary["topology"], summary["weights"]
+def format_report(summary: RunSummary, quiet: bool = False) -> str:
+    """The human report: the header, the per-robot table (robot, estimate, error, rounds,
+    missing, status; left out with ``quiet``, for big teams), then the totals, warnings and
+    faults."""
+    topo, w = summary.topology, summary.weights
     if w is not None:
-        what = f"weights {Path(w['file']).name} ({w['readout']}, T = {w['steps']})"
+        what = f"weights {Path(w.file).name} ({w.readout}, T = {w.steps})"
     else:
-        est = summary["estimator"]
-        most = "at most " if est["name"] == "flood" else ""
-        what = f"estimator {est['name']} ({most}{est['steps']} rounds)"
+        est = summary.estimator
+        most = "at most " if est.name == "flood" else ""
+        what = f"estimator {est.name} ({most}{est.steps} rounds)"
     lines = [
-        f"run {summary['run_id']}: {topo['name']} ({topo['robots']} robots, {topo['links']} "
-        f"links), {what}",
+        f"run {summary.run_id}: {topo.name} ({topo.robots} robots, {topo.links} links), {what}",
     ]
-    robots: Mapping[str, Mapping[str, Any]] = summary["robots"]
+    agree = summary.agreement
+    show_agreed = bool(agree.robots)
+    scored = summary.scored_against
+    by_group = bool(scored.why)
+    if not quiet:
+        lines += _table(summary, show_agreed=show_agreed, by_group=by_group)
+    line = f"true lambda_2 {summary.true_lambda2:.4f}"
+    if by_group:
+        groups = scored.groups
+        line += (
+            f"; scored against each robot's group ({scored.why}): {len(groups)} group(s), "
+            + ", ".join(f"{len(g.robots)} robots {g.lambda2:.4f}" for g in groups[:4])
+            + (" ..." if len(groups) > 4 else "")
+        )
+    if summary.mae is not None and summary.paper_l1 is not None:
+        line += (
+            f"; MAE {summary.mae:.4f} (paper's L1 {summary.paper_l1:.4f}) over "
+            f"{summary.estimated} robots"
+        )
+    rel = summary.rel_error
+    if rel.median is not None and rel.max is not None:
+        line += f"; relative error median {100 * rel.median:.1f} %, worst {100 * rel.max:.1f} %"
+    if summary.team_estimate is not None:
+        line += f"; team estimate (global readout) {summary.team_estimate:.4f}"
+    lines.append(line)
+    if show_agreed and agree.estimate is not None:
+        arel = summary.agreed_rel_error.median
+        iv = agree.interval
+        lines.append(
+            f"agreed team estimate {agree.estimate:.4f} on {agree.robots} robots "
+            f"(spread {agree.spread or 0.0:.2e})"
+            + ("" if agree.mae is None else f", MAE {agree.mae:.4f}")
+            + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
+            + ("" if iv is None else f"; 90 % interval [{iv[0]:.4f}, {iv[1]:.4f}]")
+        )
+    ivs = summary.interval
+    if ivs.local_rel_halfwidth_median is not None:
+        cover = ivs.local_coverage
+        lines.append(
+            f"robots' own error bars: median +/- {100 * ivs.local_rel_halfwidth_median:.0f} %"
+            + ("" if cover is None else f", holding the truth for {100 * cover:.0f} % of robots")
+        )
+    traffic = summary.traffic
+    if traffic.msg_bytes_median is not None:
+        team = traffic.team
+        lines.append(
+            f"traffic: {team.sent_msgs} messages, {team.sent_bytes} bytes sent "
+            f"(per robot median {traffic.sent_bytes_per_robot_median or 0:.0f} bytes; a "
+            f"message median {traffic.msg_bytes_median:.0f}, largest {traffic.msg_bytes_max} "
+            "bytes)"
+        )
+    lines += _security_lines(summary)
+    rows = summary.by_round
+    if len(rows.round) > 1:  # an estimate every round: show its convergence
+        pairs = list(zip(rows.round, rows.mae, strict=True))
+        shown = [p for p in pairs if p[0] & (p[0] - 1) == 0 or p is pairs[-1]]
+        lines.append("MAE by round: " + ", ".join(f"{t}: {m:.2g}" for t, m in shown))
+    for warning in summary.warnings:
+        lines.append(f"warning: {warning.message}")
+    for f in summary.faults:
+        fired = ", ".join(_fired(e) for e in f["fired"]) or "did not fire"
+        lines.append(f"fault [{f['index']}] {f['description']}: {fired}")
+    if summary.surviving.lost:
+        lines.append(f"lost: {', '.join(summary.surviving.lost)}")
+    if summary.dropped:
+        known = [f"{k}: {DROP_REASONS[k]}" for k in summary.dropped if k in DROP_REASONS]
+        lines.append(
+            "dropped messages: "
+            + ", ".join(f"{k} {v}" for k, v in summary.dropped.items())
+            + (f" ({'; '.join(known)})" if known else "")
+        )
+    t = summary.timings
+    parts = [f"ready {_s(t.ready_s)}", f"rounds {_s(t.rounds_s)}"]
+    if t.round_median_ms is not None:
+        parts.append(f"median round {t.round_median_ms:.2f} ms")
+    parts.append(f"total {_s(t.total_s)}")
+    lines.append("timings: " + ", ".join(parts))
+    lines.append(f"status: {summary.status}; run directory {summary.run_dir}")
+    return "\n".join(lines)
+
+
+def _table(summary: RunSummary, *, show_agreed: bool, by_group: bool) -> list[str]:
+    """The per-robot table: its header and one row per robot."""
+    robots = summary.robots
     width = max([5] + [len(r) for r in robots])
-    agree = summary.get("agreement") or {}
-    show_agreed = bool(agree.get("robots"))
-    scored = summary.get("scored_against") or {}
-    by_group = bool(scored.get("why"))
-    lines.append(
+    lines = [
         f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  {'rel_err':>7}  "
         + (f"{'truth':>7}  " if by_group else "")
         + (f"{'agreed':>9}  " if show_agreed else "")
         + f"{'rounds':>6}  {'missing':>7}  status"
-    )
+    ]
     for rid, r in robots.items():
-        rel = r.get("rel_error")
+        rel = r.rel_error
         lines.append(
-            f"{rid.ljust(width)}  {_num(r['estimate'], 9)}  {_num(r['error'], 9, signed=True)}"
+            f"{rid.ljust(width)}  {_num(r.estimate, 9)}  {_num(r.error, 9, signed=True)}"
             + f"  {'-' if rel is None else f'{100 * rel:.1f}%':>7}"
-            + (f"  {_num(r.get('truth'), 7)}" if by_group else "")
-            + (f"  {_num(r.get('agreed'), 9)}" if show_agreed else "")
-            + f"  {r['rounds_completed']:>6}  {r['missing']:>7}  {r['status']}"
+            + (f"  {_num(r.truth, 7)}" if by_group else "")
+            + (f"  {_num(r.agreed, 9)}" if show_agreed else "")
+            + f"  {r.rounds_completed:>6}  {r.missing:>7}  {r.status}"
         )
-    truth, surv = summary["true_lambda2"], summary["surviving"]
-    mae = summary["mae"]
-    line = f"true lambda_2 {truth:.4f}"
-    if by_group:
-        groups = scored["groups"]
-        line += (
-            f"; scored against each robot's group ({scored['why']}): {len(groups)} group(s), "
-            + ", ".join(f"{len(g['robots'])} robots {g['lambda2']:.4f}" for g in groups[:4])
-            + (" ..." if len(groups) > 4 else "")
-        )
-    if mae is not None:
-        line += (
-            f"; MAE {mae:.4f} (paper's L1 {summary['paper_l1']:.4f}) over "
-            f"{summary['estimated']} robots"
-        )
-    rel = summary.get("rel_error") or {}
-    if rel.get("median") is not None:
-        line += (
-            f"; relative error median {100 * rel['median']:.1f} %, worst {100 * rel['max']:.1f} %"
-        )
-    if summary.get("team_estimate") is not None:
-        line += f"; team estimate (global readout) {summary['team_estimate']:.4f}"
-    lines.append(line)
-    if show_agreed:
-        arel = (summary.get("agreed_rel_error") or {}).get("median")
-        iv = agree.get("interval")
-        lines.append(
-            f"agreed team estimate {agree['estimate']:.4f} on {agree['robots']} robots "
-            f"(spread {agree['spread']:.2e}), MAE {agree['mae']:.4f}"
-            + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
-            + ("" if iv is None else f"; 90 % interval [{iv[0]:.4f}, {iv[1]:.4f}]")
-        )
-    ivs = summary.get("interval") or {}
-    if ivs.get("local_rel_halfwidth_median") is not None:
-        cover = ivs.get("local_coverage")
-        lines.append(
-            f"robots' own error bars: median +/- {100 * ivs['local_rel_halfwidth_median']:.0f} %"
-            + ("" if cover is None else f", holding the truth for {100 * cover:.0f} % of robots")
-        )
-    traffic = summary.get("traffic") or {}
-    if traffic.get("msg_bytes_median") is not None:
-        team = traffic["team"]
-        lines.append(
-            f"traffic: {team['sent_msgs']} messages, {team['sent_bytes']} bytes sent "
-            f"(per robot median {traffic['sent_bytes_per_robot_median']:.0f} bytes; a message "
-            f"median {traffic['msg_bytes_median']:.0f}, largest {traffic['msg_bytes_max']} bytes)"
-        )
-    sec = summary.get("security") or {}
-    if sec.get("tls"):
-        keys = "kept" if sec.get("keys_kept") else f"{sec.get('keys_removed', 0)} deleted"
-        made = sec.get("credentials_s")
+    return lines
+
+
+def _security_lines(summary: RunSummary) -> list[str]:
+    """The security line and the --netns network lines."""
+    lines = []
+    sec = summary.security
+    if sec.tls:
+        keys = "private keys kept" if sec.keys_kept else f"{sec.keys_removed} private keys deleted"
+        made = sec.credentials_s
         lines.append(
             "security: mutual TLS, per-robot ACL (credentials "
             + (f"made in {made:.2f} s, " if made is not None else "")
-            + f"private keys {keys})"
+            + f"{keys})"
         )
-    elif "security" in summary:
+    else:
         lines.append("security: none (--insecure: plain tcp, no authentication)")
-    net = summary.get("network")
+    net = summary.network
     if net:
         kinds = [link["kind"] for link in net["links"]]
         relayed = kinds.count("tap+relay")
@@ -304,29 +343,7 @@ def format_report(summary: Mapping[str, Any]) -> str:
         )
         for err in net.get("errors") or []:
             lines.append(f"network error: {err}")
-    rows = summary.get("by_round") or {}
-    if len(rows.get("round") or []) > 1:  # an estimate every round: show its convergence
-        pairs = list(zip(rows["round"], rows["mae"], strict=True))
-        shown = [p for p in pairs if p[0] & (p[0] - 1) == 0 or p is pairs[-1]]
-        lines.append("MAE by round: " + ", ".join(f"{t}: {m:.2g}" for t, m in shown))
-    for w in summary.get("warnings") or []:
-        lines.append(f"warning: {w['message']}")
-    for f in summary["faults"]:
-        fired = ", ".join(_fired(e) for e in f["fired"]) or "did not fire"
-        lines.append(f"fault [{f['index']}] {f['description']}: {fired}")
-    if surv["lost"]:
-        lines.append(f"lost: {', '.join(surv['lost'])}")
-    dropped = summary["dropped"]
-    if dropped:
-        lines.append("dropped messages: " + ", ".join(f"{k} {v}" for k, v in dropped.items()))
-    t = summary["timings"]
-    parts = [f"ready {_s(t['ready_s'])}", f"rounds {_s(t['rounds_s'])}"]
-    if t["round_median_ms"] is not None:
-        parts.append(f"median round {t['round_median_ms']:.2f} ms")
-    parts.append(f"total {_s(t['total_s'])}")
-    lines.append("timings: " + ", ".join(parts))
-    lines.append(f"status: {summary['status']}; run directory {summary['run_dir']}")
-    return "\n".join(lines)
+    return lines
 
 
 def _s(x: float | None) -> str:

@@ -12,6 +12,7 @@ Every wait has a deadline. Ctrl-C (KeyboardInterrupt) inside a wait stops the te
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -23,7 +24,7 @@ from typing import Any
 
 from agent import wire
 from agent.security import router_acl
-from orchestrator import credentials, netns, report
+from orchestrator import credentials, netns
 from orchestrator.assemble import ProcessRecord, RunRecord, build_summary
 from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
@@ -35,7 +36,7 @@ from orchestrator.plot import draw
 from orchestrator.ports import PortPool
 from orchestrator.progress import Progress
 from orchestrator.rundir import RunDir
-from orchestrator.summary import Summary
+from orchestrator.summary import Summary, write_summary
 from orchestrator.supervisor import Supervisor, signals_deferred, signals_handled_by
 
 
@@ -75,6 +76,7 @@ class TeamRun:
         self.credentials_s: float | None = None
         self.keys_removed = 0
         self.summary: Summary | None = None
+        self.picture = plan.options.picture  # draw topology.png in `finish`
         self.rss_max: dict[str, int] = {}
         self._rss_at = 0.0
         self.t_spawned = self.t_ready = self.t_start = self.t_end = None  # type: float | None
@@ -307,15 +309,16 @@ class TeamRun:
         return self.finish()
 
     def run(self, picture: bool | None = None) -> Summary:
-        """launch, wait_ready, start, wait; the summary (also in summary.json)."""
+        """launch, wait_ready, start, wait; the summary (also in summary.json). ``picture``
+        overrides the options' (topology.png, drawn before summary.json is written)."""
+        if picture is not None:
+            self.picture = picture
         with self:
             self.launch()
             if self.wait_ready():
                 self.start()
                 self.wait()
             summary = self.finish()
-        if picture if picture is not None else self.options.picture:
-            self.draw_picture()
         return summary
 
     # -- ending -----------------------------------------------------------------------------
@@ -327,7 +330,8 @@ class TeamRun:
         return self.sup.stop_all(self.options.int_timeout_s, self.options.term_timeout_s)
 
     def finish(self) -> Summary:
-        """Stop the team, close the router, write summary.json (once); returns the summary.
+        """Stop the team, close the router, draw the picture (`picture`), write summary.json
+        (once); returns the summary.
 
         A second Ctrl-C (or SIGTERM) meanwhile is ignored: the escalation is bounded."""
         if self.summary is not None:
@@ -350,23 +354,20 @@ class TeamRun:
             if creds is not None and not self.options.keep_credentials:
                 self.keys_removed = credentials.remove_keys(creds)
             self.progress.close()
-            self.summary = build_summary(self.plan, self._record(stopped, ready_seen, results))
-            self.summary.path = report.write_summary(self.dir.summary, self.summary)
+            summary = build_summary(self.plan, self._record(stopped, ready_seen, results))
+            if self.picture:
+                summary = self._draw_picture(summary)
+            write_summary(self.dir.summary, summary)  # once, after the picture
+            self.summary = summary
         return self.summary
 
-    def draw_picture(self) -> Path | None:
-        """Write topology.png (if matplotlib imports) and record it in summary.json."""
-        s = self.summary if self.summary is not None else self.finish()
-        title = f"{self.topology.name}: true lambda_2 = {s['true_lambda2']:.3f}"
-        if s["mae"] is not None:
-            title += f", MAE = {s['mae']:.3f}"
-        estimates = {rid: r["estimate"] for rid, r in s["robots"].items()}
-        statuses = {rid: r["status"] for rid, r in s["robots"].items()}
-        path = draw(self.topology, estimates, statuses, title, self.dir.picture)
-        if path is not None:
-            s["picture"] = str(path)
-            report.write_summary(self.dir.summary, s)
-        return path
+    def _draw_picture(self, s: Summary) -> Summary:
+        """Write topology.png (if matplotlib imports); the summary that records it."""
+        title = f"{self.topology.name}: true lambda_2 = {s.true_lambda2:.3f}"
+        if s.mae is not None:
+            title += f", MAE = {s.mae:.3f}"
+        path = draw(self.topology, s.estimates, s.statuses(), title, self.dir.picture)
+        return s if path is None else dataclasses.replace(s, picture=str(path))
 
     def _record(
         self, stopped: dict[str, str], ready_seen: set[str], results: dict[str, wire.Result]

@@ -1,46 +1,577 @@
-"""The summary a run returns: the summary.json dict, with a few typed accessors for tests."""
+"""The run record: summary.json as typed records, its one writer and its one reader.
+
+    summary = load_summary("runs/<run-id>/summary.json")   # a RunSummary, checked
+    summary.status, summary.mae, summary.robot(3).estimate, summary.robot(3)["estimate"]
+
+`RunSummary` and the records in it are frozen dataclasses; their fields are the JSON keys,
+in the order they are written. `write_summary` writes one (after the picture: a run writes its
+summary once); `load_summary` reads one back and refuses a file of another format or version,
+an unknown key, a missing key or a value of the wrong type. Every record is also readable by
+key (``summary["timings"]["total_s"]``: the field's JSON value), as the JSON file is.
+`json_schema()` is the JSON Schema of the same records; schemas/summary-v4.schema.json is its
+text (`python scripts/summary_schema.py` writes it; a test keeps the two equal).
+
+The per-fault entries (``faults``: orchestrator/assemble.py ``_faults``) and the network
+record (``network``: orchestrator/netns.py) are loosely typed mappings.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import types
+import typing
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+SUMMARY_FORMAT: Literal["gnnl2-run-summary"] = "gnnl2-run-summary"
+SUMMARY_VERSION = 4
+SCHEMA_ID = f"urn:gnnl2:run-summary:v{SUMMARY_VERSION}"
+
+RunStatus = Literal["ok", "degraded", "failed", "not-ready", "timeout", "interrupted"]
+RobotStatus = Literal["done", "killed", "not-ready", "crashed", "timeout", "interrupted", "stopped"]
+
+#: run status -> orchestrator exit status (2 is bad input, before anything runs)
+EXIT_STATUS: dict[str, int] = {
+    "ok": 0,
+    "failed": 1,
+    "not-ready": 3,
+    "timeout": 4,
+    "degraded": 5,
+    "interrupted": 130,
+}
+
+Interval = tuple[float, float]  # [lo, hi]
 
 
-class Summary(dict[str, Any]):
-    """summary.json as a dict; ``summary.status``, ``summary.robot("3")["estimate"]``..."""
+class SummaryError(ValueError):
+    """A summary file that is not a valid summary of this format and version."""
 
-    path: Path | None = None
 
-    @property
-    def status(self) -> str:
-        return str(self["status"])
+class _Record:
+    """Read access by key, as in the JSON file: ``record["field"]`` is the field's JSON value."""
 
-    @property
-    def exit_status(self) -> int:
-        return int(self["exit_status"])
+    def __getitem__(self, key: str) -> Any:
+        if key not in _names(type(self)):
+            raise KeyError(key)
+        return to_json(getattr(self, key))
 
+    def get(self, key: str, default: Any = None) -> Any:
+        return self[key] if key in _names(type(self)) else default
+
+    def __contains__(self, key: object) -> bool:
+        return key in _names(type(self))
+
+    def keys(self) -> Iterator[str]:
+        return iter(_names(type(self)))
+
+
+def _names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@dataclass(frozen=True)
+class TopologyInfo(_Record):
+    """The topology as run: its name, its file (``<memory>`` when built in Python), its size."""
+
+    name: str
+    file: str
+    robots: int
+    links: int
+
+
+@dataclass(frozen=True)
+class EstimatorInfo(_Record):
+    """What estimated: ``gnn``, ``classical`` or ``flood``; the readout; T (the model rounds,
+    the flood's most rounds)."""
+
+    name: str
+    readout: str | None
+    steps: int
+
+
+@dataclass(frozen=True)
+class WeightsInfo(_Record):
+    """The weights file; ``auto``: why ``--weights auto`` chose it (null when named)."""
+
+    file: str
+    readout: str
+    steps: int
+    auto: str | None
+
+
+@dataclass(frozen=True)
+class OptionsInfo(_Record):
+    """The run options as used, defaults filled in."""
+
+    period_ms: float
+    round_timeout_ms: float | None
+    lease_ms: float | None
+    seed: int | None
+    agree_rounds: int
+    progress_every: int | None
+    netns: bool
+    router: str
+
+
+@dataclass(frozen=True)
+class GroupInfo(_Record):
+    """Robots that ended up connected to each other, and their lambda_2."""
+
+    robots: tuple[str, ...]
+    lambda2: float
+
+
+@dataclass(frozen=True)
+class Scoring(_Record):
+    """What the robots are scored against; ``why``: null when that is the whole team."""
+
+    groups: tuple[GroupInfo, ...]
+    why: str | None
+
+
+@dataclass(frozen=True)
+class Spread(_Record):
+    """Median, 90th percentile and largest over robots (null without a value)."""
+
+    median: float | None
+    p90: float | None
+    max: float | None
+
+
+@dataclass(frozen=True)
+class RunWarning(_Record):
+    """One warning (orchestrator/trust.py): its kind, its line, the robots it names."""
+
+    kind: str
+    message: str
+    robots: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Intervals(_Record):
+    """The error bars (agent/interval.py; nulls without a calibrated weights file)."""
+
+    agreed: Interval | None
+    agreed_rel_halfwidth: float | None
+    local_rel_halfwidth_median: float | None
+    local_coverage: float | None
+
+
+@dataclass(frozen=True)
+class TeamTraffic(_Record):
+    """Messages and payload bytes on the state keys, summed over robots."""
+
+    sent_msgs: int
+    sent_bytes: int
+    recv_msgs: int
+    recv_bytes: int
+
+
+@dataclass(frozen=True)
+class Traffic(_Record):
+    """The team's traffic; a robot's median sent bytes; the median of the robots' median
+    message and the largest message."""
+
+    team: TeamTraffic
+    sent_bytes_per_robot_median: float | None
+    msg_bytes_median: float | None
+    msg_bytes_max: int | None
+
+
+@dataclass(frozen=True)
+class RobotTraffic(_Record):
+    """One robot's traffic, from its final record (docs/protocol.md)."""
+
+    sent_msgs: int
+    sent_bytes: int
+    recv_msgs: int
+    recv_bytes: int
+    msg_bytes_median: float | None
+    msg_bytes_max: int | None
+
+
+@dataclass(frozen=True)
+class Surviving(_Record):
+    """The topology without the lost robots: its lambda_2 and the MAE against it."""
+
+    robots: tuple[str, ...]
+    lost: tuple[str, ...]
+    links: int
+    connected: bool
+    lambda2: float
+    mae: float | None
+
+
+@dataclass(frozen=True)
+class Agreement(_Record):
+    """The agreed team estimate: the cap on its rounds, how many robots agreed, their mean,
+    max - min over them, its MAE against each robot's truth, the interval most robots hold."""
+
+    rounds: int
+    robots: int
+    estimate: float | None
+    spread: float | None
+    mae: float | None
+    interval: Interval | None
+
+
+@dataclass(frozen=True)
+class ByRound(_Record):
+    """Per model round in which robots logged an estimate: the MAE against true_lambda2 and
+    how many robots (parallel lists)."""
+
+    round: tuple[int, ...]
+    mae: tuple[float, ...]
+    robots: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Security(_Record):
+    """TLS and ACL (false with --insecure), the credentials and what was kept of them."""
+
+    tls: bool
+    acl: bool
+    credentials: str | None
+    credentials_s: float | None
+    keys_kept: bool
+    keys_removed: int
+
+
+@dataclass(frozen=True)
+class Envelope(_Record):
+    """The weights file's training envelope and whether the team is outside it."""
+
+    outside: bool
+    reasons: tuple[str, ...]
+    trained_on: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
+class Timings(_Record):
+    """Seconds of each phase, the median round, the robots' resident memory."""
+
+    spawn_s: float | None
+    ready_s: float | None
+    rounds_s: float | None
+    round_median_ms: float | None
+    total_s: float
+    rss_mb_mean: float | None
+    rss_mb_max: float | None
+
+
+@dataclass(frozen=True)
+class RobotSummary(_Record):
+    """One robot: how it ended, its estimates and their errors, its counts, its process."""
+
+    status: RobotStatus
+    estimate: float | None
+    truth: float | None  # the lambda_2 of its group; null for a lost robot
+    error: float | None
+    rel_error: float | None
+    rounds_completed: int
+    agreed: float | None
+    agreed_over: int
+    agreed_error: float | None
+    agreed_rel_error: float | None
+    interval: Interval | None
+    agreed_interval: Interval | None
+    covered: bool | None
+    agreed_covered: bool | None
+    traffic: RobotTraffic | None
+    closed: bool | None  # flood only
+    exact_round: int | None  # flood only
+    missing: int
+    late: int
+    dead_neighbors: tuple[str, ...]
+    dropped: dict[str, int]
+    final_status: str | None
+    pid: int | None
+    exit_code: int | None
+    exit_signal: str | None
+    stopped_by: str | None
+    ready_s: float | None
+    round_ms_median: float | None
+    rss_mb: float | None
+    remote: bool
+    log: str
+    output: str
+    command: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class RunSummary(_Record):
+    """summary.json: the whole record of one run (docs/orchestrator.md lists every field)."""
+
+    format: Literal["gnnl2-run-summary"]
+    version: int
+    run_id: str
+    status: RunStatus
+    exit_status: int
+    run_dir: Path
+    topology: TopologyInfo
+    estimator: EstimatorInfo
+    weights: WeightsInfo | None
+    options: OptionsInfo
+    true_lambda2: float
+    scored_against: Scoring
+    rel_error: Spread
+    agreed_rel_error: Spread
+    warnings: tuple[RunWarning, ...]
+    interval: Intervals
+    traffic: Traffic
+    surviving: Surviving
+    mae: float | None
+    paper_l1: float | None
+    estimated: int
+    team_estimate: float | None
+    agreement: Agreement
+    by_round: ByRound
+    security: Security
+    network: dict[str, Any] | None
+    envelope: Envelope
+    faults: tuple[dict[str, Any], ...]
+    dropped: dict[str, int]
+    timings: Timings
+    leftover_pids: tuple[int, ...]
+    picture: str | None
+    robots: dict[str, RobotSummary]
+
+    # -- the Python API's accessors ----------------------------------------------------------
     @property
     def ok(self) -> bool:
         return self.status == "ok"
 
-    @property
-    def robots(self) -> dict[str, dict[str, Any]]:
-        return dict(self["robots"])
-
-    def robot(self, rid: str | int) -> dict[str, Any]:
-        return dict(self["robots"][str(rid)])
+    def robot(self, rid: str | int) -> RobotSummary:
+        return self.robots[str(rid)]
 
     @property
     def lost(self) -> list[str]:
-        return list(self["surviving"]["lost"])
+        return list(self.surviving.lost)
 
     @property
     def estimates(self) -> dict[str, float | None]:
-        return {rid: r["estimate"] for rid, r in self["robots"].items()}
+        return {rid: r.estimate for rid, r in self.robots.items()}
 
     def statuses(self) -> dict[str, str]:
-        return {rid: r["status"] for rid, r in self["robots"].items()}
+        return {rid: r.status for rid, r in self.robots.items()}
 
-    @property
-    def run_dir(self) -> Path:
-        return Path(self["run_dir"])
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (what summary.json holds)."""
+        out = to_json(self)
+        assert isinstance(out, dict)
+        return out
+
+    def to_json_text(self) -> str:
+        """summary.json's exact text."""
+        return json.dumps(self.to_dict(), indent=2) + "\n"
+
+
+#: the Python API's name for it (orchestrator.Summary)
+Summary = RunSummary
+
+
+# -- one writer, one reader -----------------------------------------------------------------
+def write_summary(path: Path, summary: RunSummary) -> Path:
+    """Write ``summary`` to ``path`` atomically (a temporary file, then a rename)."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(summary.to_json_text())
+    tmp.replace(path)
+    return path
+
+
+def load_summary(path: str | Path) -> RunSummary:
+    """Read a summary.json; SummaryError (one line naming the file) when it is not one."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SummaryError(f"{path}: not a readable summary: {exc}") from None
+    try:
+        return from_dict(data)
+    except SummaryError as exc:
+        raise SummaryError(f"{path}: {exc}") from None
+
+
+def from_dict(data: Any) -> RunSummary:
+    """The typed record of a summary's JSON form, checked field by field."""
+    if not isinstance(data, dict):
+        raise SummaryError("not a JSON object")
+    if data.get("format") != SUMMARY_FORMAT:
+        raise SummaryError(f"format {data.get('format')!r}, not {SUMMARY_FORMAT!r}")
+    if data.get("version") != SUMMARY_VERSION:
+        raise SummaryError(f"version {data.get('version')!r}; this reader reads {SUMMARY_VERSION}")
+    out = _from_json(RunSummary, data, "summary")
+    assert isinstance(out, RunSummary)
+    for i, entry in enumerate(out.faults):
+        missing = [k for k in _FAULT_ENTRY["required"] if k not in entry]
+        if missing:
+            raise SummaryError(f"summary.faults[{i}]: missing key(s) {', '.join(missing)}")
+    return out
+
+
+# -- the type walk (JSON form, reading, schema) ---------------------------------------------
+def to_json(value: Any) -> Any:
+    """The JSON value of a record, a container of records, a path or a plain value."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_json(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): to_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_json(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+_hints: dict[type, dict[str, Any]] = {}
+
+
+def _fields(cls: type) -> dict[str, Any]:
+    if cls not in _hints:
+        hints = typing.get_type_hints(cls)
+        _hints[cls] = {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+    return _hints[cls]
+
+
+def _is_union(tp: Any) -> bool:
+    return typing.get_origin(tp) in (typing.Union, types.UnionType)
+
+
+def _from_json(tp: Any, value: Any, where: str) -> Any:
+    def bad(what: str) -> SummaryError:
+        return SummaryError(f"{where}: {what}")
+
+    if tp is Any:
+        return value
+    if _is_union(tp):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _from_json(inner, value, where)
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise bad(f"{value!r} is not one of {', '.join(map(str, typing.get_args(tp)))}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise bad("not an object")
+        fields = _fields(tp)  # type: ignore[arg-type]
+        extra = sorted(set(value) - set(fields))
+        if extra:
+            raise bad(f"unknown key(s) {', '.join(extra)}")
+        missing = [k for k in fields if k not in value]
+        if missing:
+            raise bad(f"missing key(s) {', '.join(missing)}")
+        make: Any = tp
+        return make(**{k: _from_json(t, value[k], f"{where}.{k}") for k, t in fields.items()})
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise bad("not a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_from_json(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise bad(f"not {len(args)} values")
+        return tuple(
+            _from_json(a, v, f"{where}[{i}]")
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if origin is dict:
+        _, val_t = typing.get_args(tp)
+        if not isinstance(value, dict):
+            raise bad("not an object")
+        return {str(k): _from_json(val_t, v, f"{where}.{k}") for k, v in value.items()}
+    if tp is Path:
+        if not isinstance(value, str):
+            raise bad("not a string")
+        return Path(value)
+    if tp is bool:
+        ok = isinstance(value, bool)
+    elif tp is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif tp is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+    elif tp is str:
+        ok = isinstance(value, str)
+    else:
+        raise TypeError(f"{where}: no reader for {tp!r}")
+    if not ok:
+        raise bad(f"{value!r} is not a {tp.__name__}")
+    return value
+
+
+_JSON_TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", Path: "string"}
+
+#: the per-fault entries are engineer-shaped in assemble.py: these keys always, others allowed
+_FAULT_ENTRY: dict[str, Any] = {
+    "type": "object",
+    "required": ["index", "kind", "fault", "description", "plan", "fired"],
+    "properties": {
+        "index": {"type": "integer"},
+        "kind": {"type": "string"},
+        "fault": {"type": "object"},
+        "description": {"type": "string"},
+        "plan": {"type": "string"},
+        "fired": {"type": "array", "items": {"type": "object"}},
+    },
+}
+
+
+def _schema(tp: Any, where: str = "") -> dict[str, Any]:
+    if where == "faults":
+        return {"type": "array", "items": _FAULT_ENTRY}
+    if tp is Any:
+        return {}
+    if _is_union(tp):
+        (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
+        return {"anyOf": [_schema(inner, where), {"type": "null"}]}
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return {"enum": list(typing.get_args(tp))}
+    if dataclasses.is_dataclass(tp):
+        fields = _fields(tp)  # type: ignore[arg-type]
+        doc = " ".join((tp.__doc__ or "").split())
+        return {
+            "type": "object",
+            "description": doc,
+            "additionalProperties": False,
+            "required": list(fields),
+            "properties": {k: _schema(t, k) for k, t in fields.items()},
+        }
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return {"type": "array", "items": _schema(args[0])}
+        n = len(args)
+        return {
+            "type": "array",
+            "prefixItems": [_schema(a) for a in args],
+            "minItems": n,
+            "maxItems": n,
+        }
+    if origin is dict:
+        _, val_t = typing.get_args(tp)
+        return {"type": "object", "additionalProperties": _schema(val_t)}
+    return {"type": _JSON_TYPES[tp]}
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of summary.json, from the records above."""
+    body = _schema(RunSummary)
+    body["properties"]["format"] = {"const": SUMMARY_FORMAT}
+    body["properties"]["version"] = {"const": SUMMARY_VERSION}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": SCHEMA_ID,
+        "title": f"gnn-lambda2 run summary, version {SUMMARY_VERSION}",
+        **body,
+    }
+
+
+def schema_text() -> str:
+    """schemas/summary-v<N>.schema.json's exact text."""
+    return json.dumps(json_schema(), indent=2) + "\n"

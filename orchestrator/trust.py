@@ -26,7 +26,7 @@ import numpy as np
 
 from agent.graphs import laplacian_lambda2
 from agent.interval import relative_width
-from orchestrator.faults import Fault, LinkDown, Partition
+from orchestrator.faults import Drop, Fault, LinkDown, Partition
 from orchestrator.topology import Topology, _components
 
 #: an interval whose half-width, relative to its estimate, is above this is a warning
@@ -36,6 +36,51 @@ AGREE_SPREAD = 1e-9
 #: states that arrived late (not dropped by a fault, not from a dead robot) above this share
 #: of all the states a run's robots waited for are a warning
 LATE_SHARE = 0.01
+
+
+#: a clocked round (--period-ms) shorter than ROUND_MS_PER_ROBOT x robots (at least
+#: ROUND_MS_MIN) is a warning before spawning: measured on this repository's 2-core machine
+#: (docs/orchestrator.md, "How long a round takes")
+ROUND_MS_PER_ROBOT = 1.0
+ROUND_MS_MIN = 10.0
+
+
+@dataclass(frozen=True)
+class Missed:
+    """States robots waited for from a live neighbour and did not get in time (their logs'
+    ``late``) in a run whose faults cannot explain them (no fault but agent-side drops, which
+    are never late): ``states`` in all, at ``robots`` robots."""
+
+    states: int
+    robots: int
+
+
+def missed(stats: Mapping[str, Any], faults: Sequence[Fault]) -> Missed:
+    """The run's `Missed`; ``stats``: each robot's report.LogStats. A run with a kill, stall,
+    delay, partition or link fault misses none here: its late states are the faults' (the
+    ``late`` warning still counts them)."""
+    if any(not isinstance(f, Drop) for f in faults):
+        return Missed(0, 0)
+    late = [st.late for st in stats.values() if st.late]
+    return Missed(sum(late), len(late))
+
+
+def round_ms_needed(team_size: int) -> float:
+    """The shortest --period-ms a round of this team is measured to fit (ROUND_MS_PER_ROBOT)."""
+    return max(ROUND_MS_MIN, ROUND_MS_PER_ROBOT * team_size)
+
+
+def period_check(topology: Topology, period_ms: float, estimator: str = "gnn") -> str | None:
+    """The warning for a --period-ms too short for a round of this team, or None (no period,
+    or long enough)."""
+    need = round_ms_needed(len(topology))
+    if not period_ms or period_ms >= need:
+        return None
+    return (
+        f"--period-ms {period_ms:g} is shorter than a round of {len(topology)} robots takes "
+        f"here (about {need:g} ms: {ROUND_MS_PER_ROBOT:g} ms per robot, docs/orchestrator.md): "
+        f"robots will miss states; use --period-ms {need:g} or more"
+    )
 
 
 @dataclass(frozen=True)
@@ -175,10 +220,15 @@ def warnings(
     estimator: str,
     steps: int,
     team_size: int,
+    missed: Missed | None = None,
+    period: str | None = None,
 ) -> list[dict[str, Any]]:
     """The run's warnings (module docstring); ``waited``: the states the robots waited for in
-    all, ``late``: how many of them did not arrive in time; ``steps``: the model's T."""
+    all, ``late``: how many of them did not arrive in time; ``steps``: the model's T;
+    ``missed``: the states no fault explains (`missed`); ``period``: `period_check`'s line."""
     out: list[dict[str, Any]] = []
+    if period is not None:
+        out.append({"kind": "period", "message": period, "robots": []})
     if envelope_reasons:
         out.append(
             {
@@ -254,7 +304,20 @@ def warnings(
                     "robots": [],
                 }
             )
-    if waited and late / waited > LATE_SHARE:
+    if missed is not None and missed.states:
+        out.append(
+            {
+                "kind": "missed",
+                "message": f"{missed.states} of {waited} states were missed by {missed.robots} "
+                f"of {team_size} robots (a live neighbour's state not in by the end of its "
+                "round, no fault to explain it): those rounds went on with a zero message and "
+                "the estimates are off; the period (or the round timeout) is shorter than a "
+                "round takes: use a longer --period-ms"
+                + (f" (at least {round_ms_needed(team_size):g} ms)" if team_size else ""),
+                "robots": [],
+            }
+        )
+    elif waited and late / waited > LATE_SHARE:
         out.append(
             {
                 "kind": "late",

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+from summary_check import check_summaries
 
 from orchestrator.testing import orchestrator_options, team  # noqa: F401  (registers them)
 
@@ -31,3 +32,11 @@ def orchestrator_options(weights4: Path) -> dict[str, Any]:  # noqa: F811 - over
 def child_command(name: str, *args: str) -> list[str]:
     """Command line of one of the small misbehaving programs in tests/orchestrator/children."""
     return [sys.executable, str(CHILDREN / f"{name}.py"), *args]
+
+
+@pytest.fixture(autouse=True)
+def _summaries_match_the_schema(tmp_path: Path) -> Iterator[None]:
+    """After every test: each summary.json its runs wrote validates against the published
+    schema and reads back through `load_summary` to the same bytes (summary_check.py)."""
+    yield
+    check_summaries(tmp_path)

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from summary_check import check_summary
 
 from agent.keys import ID_PATTERN
 from orchestrator.report import classify, format_report, log_stats, read_log, run_status
 from orchestrator.rundir import new_run_id
+from orchestrator.summary import RunWarning, load_summary
 
 RECORDS = [
     {"type": "start", "time": 1.0},
@@ -95,50 +98,11 @@ def test_run_status() -> None:
     assert run_status({"a": "done"}, set(), **{**flags, "interrupted": True}) == "interrupted"
 
 
+SAMPLE = Path(__file__).resolve().parent / "data" / "summary-line3-kill.json"
+
+
 def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
-    summary = {
-        "run_id": "r1",
-        "run_dir": "runs/r1",
-        "status": "ok",
-        "topology": {"name": "line3", "robots": 3, "links": 2},
-        "weights": {"file": "w/local-T4.l2w", "readout": "local", "steps": 4},
-        "robots": {
-            "0": {
-                "estimate": 0.9,
-                "error": 0.9,
-                "rel_error": None,
-                "truth": 0.0,
-                "rounds_completed": 4,
-                "missing": 0,
-                "status": "done",
-            },
-            "1": {
-                "estimate": None,
-                "error": None,
-                "rel_error": None,
-                "truth": None,
-                "rounds_completed": 2,
-                "missing": 0,
-                "status": "killed",
-            },
-        },
-        "true_lambda2": 1.0,
-        "scored_against": {"groups": [{"robots": ["0"], "lambda2": 0.0}], "why": "robot(s) 1 lost"},
-        "surviving": {"lost": ["1"], "robots": ["0"], "connected": False, "lambda2": 0.0},
-        "mae": 0.1,
-        "paper_l1": 0.05,
-        "estimated": 1,
-        "team_estimate": None,
-        "faults": [
-            {
-                "index": 0,
-                "description": "kill robot 1 at round 2 (SIGKILL)",
-                "fired": [{"robot": "1", "event": "exit (agent hook)", "round": 2, "time_s": 0.01}],
-            }
-        ],
-        "dropped": {},
-        "timings": {"ready_s": 0.5, "rounds_s": 0.1, "round_median_ms": 0.8, "total_s": 0.7},
-    }
+    summary = check_summary(SAMPLE)  # a v4 summary of a 3-robot line with robot 1 killed
     text = format_report(summary)
     assert "1              -          -        -        -       2        0  killed" in text
     assert "rel_err" in text.splitlines()[1]
@@ -147,6 +111,28 @@ def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
         "scored against each robot's group (robot(s) 1 lost): 1 group(s), 1 robots 0.0000" in text
     )
     assert "robot 1 exit (agent hook) round 2 t = 0.010 s" in text and "lost: 1" in text
+
+
+def test_the_report_words_keys_and_explains_stale() -> None:
+    text = format_report(load_summary(SAMPLE))
+    assert "credentials made in 0.05 s, 11 private keys deleted)" in text
+    assert "dropped messages: stale 3 (stale: arrived after the robot had moved past its round" in (
+        text
+    )
+    kept = replace(
+        load_summary(SAMPLE), security=replace(load_summary(SAMPLE).security, keys_kept=True)
+    )
+    assert "private keys kept)" in format_report(kept)
+
+
+def test_a_quiet_report_has_no_robot_table_but_every_summary_line() -> None:
+    summary = load_summary(SAMPLE)
+    warned = replace(summary, warnings=(RunWarning("missed", "9 states were missed", ()),))
+    full, quiet = format_report(warned).splitlines(), format_report(warned, quiet=True).splitlines()
+    table = [ln for ln in full if ln.startswith(("robot ", "0  ", "1  "))]
+    assert len(table) == 3 and not set(table) & set(quiet)
+    assert quiet == [ln for ln in full if ln not in table]
+    assert "warning: 9 states were missed" in quiet and quiet[-1].startswith("status: ok")
 
 
 def test_run_ids_are_valid_and_distinct() -> None:

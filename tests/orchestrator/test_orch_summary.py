@@ -1,0 +1,155 @@
+"""The run record: the published JSON Schema, the one reader, `--json`, the degraded status."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+from conftest import REPO, WAIT_S
+from summary_check import SCHEMA_FILE, check_summary, validator
+
+from orchestrator.summary import (
+    EXIT_STATUS,
+    SCHEMA_ID,
+    SUMMARY_VERSION,
+    SummaryError,
+    json_schema,
+    load_summary,
+    schema_text,
+)
+
+SAMPLE = Path(__file__).resolve().parent / "data" / "summary-line3-kill.json"
+DOC = REPO / "docs" / "orchestrator.md"
+
+
+def cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+    )
+
+
+def test_the_published_schema_is_the_records_schema_versioned_by_name_and_id() -> None:
+    assert SCHEMA_FILE.name == f"summary-v{SUMMARY_VERSION}.schema.json"
+    assert SCHEMA_FILE.read_text() == schema_text()  # else: python scripts/summary_schema.py
+    assert json.loads(SCHEMA_FILE.read_text())["$id"] == SCHEMA_ID
+    assert SCHEMA_ID.endswith(f":v{SUMMARY_VERSION}")
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda d: d.pop("mae"),  # a missing field
+        lambda d: d.__setitem__("maee", d.pop("mae")),  # a renamed one
+        lambda d: d["robots"]["0"].__setitem__("estimat", d["robots"]["0"].pop("estimate")),
+        lambda d: d["timings"].pop("total_s"),
+        lambda d: d.__setitem__("status", "fine"),  # not a run status
+        lambda d: d["robots"]["0"].__setitem__("rounds_completed", "4"),  # a wrong type
+        lambda d: d["faults"][0].pop("fired"),  # a fault entry without what fired
+    ],
+)
+def test_the_schema_and_the_reader_refuse_a_missing_renamed_or_mistyped_field(
+    change: Any, tmp_path: Path
+) -> None:
+    data = json.loads(SAMPLE.read_text())
+    validator().validate(data)  # the sample itself is valid
+    change(data)
+    with pytest.raises(jsonschema.ValidationError):
+        validator().validate(data)
+    bad = tmp_path / "bad" / "summary.json"
+    bad.parent.mkdir()
+    bad.write_text(json.dumps(data))
+    with pytest.raises(SummaryError, match=str(bad)):
+        load_summary(bad)
+    bad.unlink()  # not a run's summary: the autouse check must not read it
+
+
+def test_the_reader_refuses_another_version(tmp_path: Path) -> None:
+    data = json.loads(SAMPLE.read_text())
+    data["version"] = 3
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(SummaryError, match="version 3; this reader reads 4"):
+        load_summary(path)
+
+
+def _names(schema: dict[str, Any]) -> set[str]:
+    """Every property name of the schema, at every depth."""
+    out: set[str] = set()
+    for key, sub in (schema.get("properties") or {}).items():
+        out.add(key)
+        out |= _names(sub)
+    for key in ("items", "additionalProperties"):
+        if isinstance(schema.get(key), dict):
+            out |= _names(schema[key])
+    for sub in schema.get("anyOf") or []:
+        out |= _names(sub)
+    return out
+
+
+def test_every_summary_field_is_in_the_docs_field_list() -> None:
+    text = DOC.read_text()
+    start = text.index('`summary.json` (`"format": "gnnl2-run-summary"`')
+    section = text[start : text.index("\n## ", start)]
+    assert f"version {SUMMARY_VERSION}" in section[:200]
+    named = set(re.findall(r"`([a-z_0-9]+)`", section))
+    missing = sorted(_names(json_schema()) - named)
+    assert not missing, f"docs/orchestrator.md's summary fields lack {missing}"
+
+
+def test_exit_statuses_are_documented() -> None:
+    text = DOC.read_text()
+    for status, code in EXIT_STATUS.items():
+        assert f"`{status}` {code}" in text
+
+
+def test_json_prints_the_final_record_the_same_bytes_as_the_file(
+    tmp_path: Path, weights4: Path
+) -> None:
+    pytest.importorskip("matplotlib")
+    runs = tmp_path / "runs"
+    out = cli(
+        "run", "topologies/ring10.json", "--weights", str(weights4), "--runs-dir", str(runs),
+        "--run-id", "j", "--agree-rounds", "0", "--insecure", "--json",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    path = runs / "j" / "summary.json"
+    assert out.stdout == path.read_text()
+    summary = check_summary(path)
+    assert summary.picture == str(runs / "j" / "topology.png") and Path(summary.picture).exists()
+
+
+def test_a_period_shorter_than_a_round_is_warned_and_ends_degraded(
+    tmp_path: Path, weights4: Path
+) -> None:
+    """A 1 ms period on 10 robots (a round takes several ms here): warned before spawning,
+    states missed, status degraded (exit 5) with a `missed` warning naming the counts."""
+    runs = tmp_path / "runs"
+    out = cli(
+        "run", "topologies/rgg10.json", "--weights", str(weights4), "--runs-dir", str(runs),
+        "--run-id", "p", "--period-ms", "1", "--agree-rounds", "20", "--insecure",
+        "--round-timeout-ms", "500",
+    )  # fmt: skip
+    assert "warning: --period-ms 1 is shorter than a round of 10 robots" in out.stderr
+    summary = check_summary(runs / "p" / "summary.json")
+    kinds = [w.kind for w in summary.warnings]
+    assert kinds[0] == "period" and "missed" in kinds, out.stdout
+    late = sum(r.late for r in summary.robots.values())
+    by = sum(1 for r in summary.robots.values() if r.late)
+    assert late > 0
+    missed = next(w for w in summary.warnings if w.kind == "missed")
+    assert missed.message.startswith(f"{late} of ") and f"missed by {by} of 10 robots" in (
+        missed.message
+    )
+    assert "use a longer --period-ms (at least 10 ms)" in missed.message
+    assert summary.status == "degraded" and out.returncode == EXIT_STATUS["degraded"] == 5
+    assert "status: degraded" in out.stdout
