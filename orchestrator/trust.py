@@ -41,7 +41,7 @@ LATE_SHARE = 0.01
 #: a clocked round (--period-ms) shorter than ROUND_MS_PER_ROBOT x robots (at least
 #: ROUND_MS_MIN) is a warning before spawning: measured on this repository's 2-core machine
 #: (docs/orchestrator.md, "How long a round takes")
-ROUND_MS_PER_ROBOT = 1.0
+ROUND_MS_PER_ROBOT = 4.0
 ROUND_MS_MIN = 10.0
 
 

@@ -131,7 +131,7 @@ def test_json_prints_the_final_record_the_same_bytes_as_the_file(
 def test_a_period_shorter_than_a_round_is_warned_and_ends_degraded(
     tmp_path: Path, weights4: Path
 ) -> None:
-    """A 1 ms period on 10 robots (a round takes several ms here): warned before spawning,
+    """A 1 ms period on 10 robots (a round takes about 8 ms here): warned before spawning,
     states missed, status degraded (exit 5) with a `missed` warning naming the counts."""
     runs = tmp_path / "runs"
     out = cli(
@@ -150,6 +150,6 @@ def test_a_period_shorter_than_a_round_is_warned_and_ends_degraded(
     assert missed.message.startswith(f"{late} of ") and f"missed by {by} of 10 robots" in (
         missed.message
     )
-    assert "use a longer --period-ms (at least 10 ms)" in missed.message
+    assert "use a longer --period-ms (at least 40 ms)" in missed.message
     assert summary.status == "degraded" and out.returncode == EXIT_STATUS["degraded"] == 5
     assert "status: degraded" in out.stdout
