@@ -2,7 +2,7 @@
 
 from orchestrator.faults import Delay, Drop, Kill, Partition, Stall
 from orchestrator.formats import load_topology
-from orchestrator.summary import Summary
+from orchestrator.summary import RunSummary, Summary, load_summary
 from orchestrator.team import Team
 from orchestrator.topology import Robot, Topology, TopologyError
 
@@ -12,10 +12,12 @@ __all__ = [
     "Kill",
     "Partition",
     "Robot",
+    "RunSummary",
     "Stall",
     "Summary",
     "Team",
     "Topology",
     "TopologyError",
+    "load_summary",
     "load_topology",
 ]

@@ -14,6 +14,7 @@ import pytest
 from conftest import REPO, WAIT_S
 from summary_check import SCHEMA_FILE, check_summary, validator
 
+from orchestrator.options import AUTO
 from orchestrator.summary import (
     EXIT_STATUS,
     SCHEMA_ID,
@@ -23,6 +24,7 @@ from orchestrator.summary import (
     load_summary,
     schema_text,
 )
+from orchestrator.testing import TeamFactory
 
 SAMPLE = Path(__file__).resolve().parent / "data" / "summary-line3-kill.json"
 DOC = REPO / "docs" / "orchestrator.md"
@@ -153,3 +155,27 @@ def test_a_period_shorter_than_a_round_is_warned_and_ends_degraded(
     assert "use a longer --period-ms (at least 40 ms)" in missed.message
     assert summary.status == "degraded" and out.returncode == EXIT_STATUS["degraded"] == 5
     assert "status: degraded" in out.stdout
+
+
+def test_flood_classical_and_fault_runs_write_valid_records(team: TeamFactory) -> None:
+    """Real summaries of the three estimators, one with every agent-side fault kind, each
+    valid against the schema and read back to the same bytes (check_summary)."""
+    flood = team("topologies/ring10.json", estimator="flood", weights=AUTO).run(picture=False)
+    classical = team("topologies/ring10.json", estimator="classical", weights=AUTO, rounds=10)
+    faults = (
+        team("topologies/rgg10.json", round_timeout_ms=500)
+        .kill(3, at_round=2)
+        .stall(5, ms=300, at_round=1)
+        .delay(7, ms=5)
+        .drop(0.2, link=(0, 2))
+        .partition([["8", "9"]], from_round=1, until_round=3)
+    )
+    runs = [flood, classical.run(picture=False), faults.run(picture=False)]
+    records = [check_summary(s.run_dir / "summary.json") for s in runs]
+    assert [r.estimator.name for r in records] == ["flood", "classical", "gnn"]
+    assert all(isinstance(r.closed, bool) for r in records[0].robots.values())
+    assert all(r.closed is None for r in records[1].robots.values())
+    assert len(records[1].by_round.round) > 1
+    assert [f["kind"] for f in records[2].faults] == ["kill", "stall", "delay", "drop", "partition"]
+    assert records[2].robot(3).status == "killed" and records[2].status == "ok"
+    assert records == runs  # what the API returned is what the file holds
