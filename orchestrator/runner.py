@@ -76,7 +76,7 @@ class TeamRun:
         self.credentials_s: float | None = None
         self.keys_removed = 0
         self.summary: Summary | None = None
-        self.picture = plan.options.picture  # draw topology.png in `finish`
+        self.picture = False  # draw topology.png in `finish` (`run` sets it from the options)
         self.rss_max: dict[str, int] = {}
         self._rss_at = 0.0
         self.t_spawned = self.t_ready = self.t_start = self.t_end = None  # type: float | None
@@ -311,8 +311,7 @@ class TeamRun:
     def run(self, picture: bool | None = None) -> Summary:
         """launch, wait_ready, start, wait; the summary (also in summary.json). ``picture``
         overrides the options' (topology.png, drawn before summary.json is written)."""
-        if picture is not None:
-            self.picture = picture
+        self.picture = self.options.picture if picture is None else picture
         with self:
             self.launch()
             if self.wait_ready():
