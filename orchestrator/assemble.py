@@ -381,6 +381,7 @@ def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm
         team_size=len(topo),
         missed=missed,
         period=trust.period_check(topo, plan.options.period_ms, plan.estimator),
+        period_ms=plan.options.period_ms,
     )
     status = report.run_status(
         {rid: r["status"] for rid, r in robots.items()},

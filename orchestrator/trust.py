@@ -222,10 +222,12 @@ def warnings(
     team_size: int,
     missed: Missed | None = None,
     period: str | None = None,
+    period_ms: float = 0.0,
 ) -> list[dict[str, Any]]:
     """The run's warnings (module docstring); ``waited``: the states the robots waited for in
     all, ``late``: how many of them did not arrive in time; ``steps``: the model's T;
-    ``missed``: the states no fault explains (`missed`); ``period``: `period_check`'s line."""
+    ``missed``: the states no fault explains (`missed`); ``period``: `period_check`'s line;
+    ``period_ms``: the run's --period-ms (0: none)."""
     out: list[dict[str, Any]] = []
     if period is not None:
         out.append({"kind": "period", "message": period, "robots": []})
@@ -305,15 +307,18 @@ def warnings(
                 }
             )
     if missed is not None and missed.states:
+        if period_ms:
+            use = max(round_ms_needed(team_size), 2 * period_ms)
+            fix = f"the period is shorter than a round takes: use a longer --period-ms ({use:g})"
+        else:
+            fix = "the round timeout is shorter than a round takes: raise --round-timeout-ms"
         out.append(
             {
                 "kind": "missed",
                 "message": f"{missed.states} of {waited} states were missed by {missed.robots} "
                 f"of {team_size} robots (a live neighbour's state not in by the end of its "
-                "round, no fault to explain it): those rounds went on with a zero message and "
-                "the estimates are off; the period (or the round timeout) is shorter than a "
-                "round takes: use a longer --period-ms"
-                + (f" (at least {round_ms_needed(team_size):g} ms)" if team_size else ""),
+                "round, no fault to explain it): those rounds went on without them and the "
+                f"estimates are off; {fix}",
                 "robots": [],
             }
         )

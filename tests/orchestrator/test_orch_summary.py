@@ -152,7 +152,7 @@ def test_a_period_shorter_than_a_round_is_warned_and_ends_degraded(
     assert missed.message.startswith(f"{late} of ") and f"missed by {by} of 10 robots" in (
         missed.message
     )
-    assert "use a longer --period-ms (at least 40 ms)" in missed.message
+    assert missed.message.endswith("use a longer --period-ms (40)")
     assert summary.status == "degraded" and out.returncode == EXIT_STATUS["degraded"] == 5
     assert "status: degraded" in out.stdout
 

@@ -9,6 +9,7 @@ import pytest
 from orchestrator import trust
 from orchestrator.faults import parse_flag
 from orchestrator.generate import grid, line
+from orchestrator.report import LogStats
 
 
 def test_a_fault_free_team_is_scored_against_itself() -> None:
@@ -178,3 +179,30 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     assert iv["local_rel_halfwidth_median"] == pytest.approx(math.sinh(3 * q), rel=1e-9)
     assert summary["agreement"]["interval"] == iv["agreed"]
     assert "interval" not in [w["kind"] for w in summary["warnings"]]  # +/- 4-8 %: narrow
+
+
+def test_missed_states_are_counted_only_where_no_fault_explains_them() -> None:
+    stats = {"a": LogStats(late=3), "b": LogStats(late=0), "c": LogStats(late=2)}
+    assert trust.missed(stats, []) == trust.Missed(5, 2)
+    assert trust.missed(stats, [parse_flag("drop", "robot=*,p=0.2")]) == trust.Missed(5, 2)
+    assert trust.missed(stats, [parse_flag("kill", "robot=a,round=2")]) == trust.Missed(0, 0)
+    assert trust.missed({"a": LogStats(late=0)}, []) == trust.Missed(0, 0)
+
+
+def test_a_missed_warning_names_the_counts_and_what_to_change() -> None:
+    clocked = _warn(missed=trust.Missed(5, 2), late=5, period_ms=30.0)
+    assert [w["kind"] for w in clocked] == ["missed"]  # not `late` as well
+    msg = clocked[0]["message"]
+    assert msg.startswith("5 of 100 states were missed by 2 of 2 robots")
+    assert msg.endswith("use a longer --period-ms (60)")
+    free = _warn(missed=trust.Missed(5, 2), late=5)[0]["message"]
+    assert free.endswith("raise --round-timeout-ms")
+
+
+def test_a_period_shorter_than_the_measured_round_is_a_warning() -> None:
+    team = grid(5, 10)  # 50 robots: 4 ms each
+    assert trust.round_ms_needed(50) == 200.0 and trust.round_ms_needed(2) == 10.0
+    line_ = trust.period_check(team, 20.0)
+    assert line_ is not None and "use --period-ms 200 or more" in line_
+    assert trust.period_check(team, 200.0) is None and trust.period_check(team, 0.0) is None
+    assert _warn(period="p")[0] == {"kind": "period", "message": "p", "robots": []}
