@@ -11,7 +11,6 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -345,9 +344,77 @@ def _spread(values: list[float | None]) -> sm.Spread:
     return sm.Spread(**trust.spread_stats(values))
 
 
-def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm.RunSummary:
-    """The whole run record (orchestrator/summary.py has its fields); ``picture``: the
-    topology picture already drawn for it, if any."""
+def _weights(plan: Plan) -> sm.WeightsInfo | None:
+    if plan.weights is None:
+        return None
+    return sm.WeightsInfo(
+        file=str(plan.options.weights),
+        readout=plan.readout,
+        steps=plan.steps,
+        auto=plan.weights_choice,  # why --weights auto chose this file (or null)
+    )
+
+
+def _options(plan: Plan, run: RunRecord) -> sm.OptionsInfo:
+    o = plan.options
+    return sm.OptionsInfo(
+        period_ms=o.period_ms,
+        round_timeout_ms=o.round_timeout_ms,
+        lease_ms=o.lease_ms,
+        seed=o.seed,
+        agree_rounds=o.agree_rounds,
+        progress_every=o.progress_every,
+        netns=o.netns,
+        router=run.router,
+    )
+
+
+def _timings(run: RunRecord, robots: dict[str, Any], stats: dict[str, Any]) -> sm.Timings:
+    t = run
+    end = t.t_end or time.monotonic()
+    rss = [r["rss_mb"] for r in robots.values() if r["rss_mb"] is not None]
+    return sm.Timings(
+        spawn_s=None if t.t_spawned is None else t.t_spawned - t.t_created,
+        ready_s=None if t.t_ready is None or t.t_spawned is None else t.t_ready - t.t_spawned,
+        rounds_s=None if t.t_start is None else end - t.t_start,
+        round_median_ms=report.median(ms for st in stats.values() for ms in st.round_ms),
+        total_s=time.monotonic() - t.t_created,
+        rss_mb_mean=sum(rss) / len(rss) if rss else None,
+        rss_mb_max=max(rss) if rss else None,
+    )
+
+
+def _warnings(
+    plan: Plan,
+    robots: dict[str, Any],
+    stats: dict[str, Any],
+    finals: dict[str, Any],
+    intervals: dict[str, Any],
+    missed: trust.Missed,
+) -> list[dict[str, Any]]:
+    """The run's warnings (orchestrator/trust.py)."""
+    env = plan.envelope
+    return trust.warnings(
+        envelope_reasons=env["reasons"] if env["outside"] else [],
+        intervals=intervals,
+        robots=robots,
+        finals=finals,
+        waited=sum(st.heard + st.missing for st in stats.values()),
+        late=sum(st.late for st in stats.values()),
+        faults=plan.faults,
+        estimator=plan.estimator,
+        steps=plan.steps,
+        team_size=len(plan.topology),
+        missed=missed,
+        period=trust.period_check(plan.topology, plan.options.period_ms, plan.estimator),
+        period_ms=plan.options.period_ms,
+    )
+
+
+def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
+    """The whole run record (orchestrator/summary.py has its fields; ``picture`` null: the
+    runner draws it from this record and records it). (Long for a reason: the scoring steps
+    fill the robots' entries in order, then one keyword per summary field, in file order.)"""
     topo = plan.topology
     robots, stats = _robots(plan, run)
     team_estimate = _estimates(plan, run, robots, stats)
@@ -364,25 +431,9 @@ def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm
     mae = float(np.mean(abs_errs)) if abs_errs else None
     agreed_errs = [abs(r["agreed_error"]) for r in robots.values() if r["agreed_error"] is not None]
     finals = {rid: st.final or {} for rid, st in stats.items()}
-    waited = sum(st.heard + st.missing for st in stats.values())
-    late = sum(st.late for st in stats.values())
     intervals = trust.intervals(robots, finals)
     missed = trust.missed(stats, plan.faults)
-    warnings = trust.warnings(
-        envelope_reasons=env["reasons"] if env["outside"] else [],
-        intervals=intervals,
-        robots=robots,
-        finals=finals,
-        waited=waited,
-        late=late,
-        faults=plan.faults,
-        estimator=plan.estimator,
-        steps=plan.steps,
-        team_size=len(topo),
-        missed=missed,
-        period=trust.period_check(topo, plan.options.period_ms, plan.estimator),
-        period_ms=plan.options.period_ms,
-    )
+    warnings = _warnings(plan, robots, stats, finals, intervals, missed)
     status = report.run_status(
         {rid: r["status"] for rid, r in robots.items()},
         plan.schedule.doomed(),
@@ -400,12 +451,7 @@ def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm
     for st in stats.values():
         for reason, n in st.dropped.items():
             dropped[reason] = dropped.get(reason, 0) + n
-    all_round_ms = [ms for st in stats.values() for ms in st.round_ms]
-    rss = [r["rss_mb"] for r in robots.values() if r["rss_mb"] is not None]
-    t = run
-    end = t.t_end or time.monotonic()
     rows = report.by_round(stats, truth)
-    o = plan.options
     return sm.RunSummary(
         format=sm.SUMMARY_FORMAT,
         version=sm.SUMMARY_VERSION,
@@ -413,31 +459,10 @@ def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm
         status=status,
         exit_status=sm.EXIT_STATUS[status],
         run_dir=run.run_dir.root,
-        topology=sm.TopologyInfo(
-            name=topo.name,
-            file=topo.source,
-            robots=len(topo),
-            links=len(topo.links),
-        ),
+        topology=sm.TopologyInfo(topo.name, topo.source, len(topo), len(topo.links)),
         estimator=sm.EstimatorInfo(name=plan.estimator, readout=plan.readout, steps=plan.steps),
-        weights=None
-        if plan.weights is None
-        else sm.WeightsInfo(
-            file=str(o.weights),
-            readout=plan.readout,
-            steps=plan.steps,
-            auto=plan.weights_choice,  # why --weights auto chose this file (or null)
-        ),
-        options=sm.OptionsInfo(
-            period_ms=o.period_ms,
-            round_timeout_ms=o.round_timeout_ms,
-            lease_ms=o.lease_ms,
-            seed=o.seed,
-            agree_rounds=o.agree_rounds,
-            progress_every=o.progress_every,
-            netns=o.netns,
-            router=run.router,
-        ),
+        weights=_weights(plan),
+        options=_options(plan, run),
         true_lambda2=truth,
         scored_against=sm.Scoring(
             groups=tuple(sm.GroupInfo(tuple(g.robots), g.lambda2) for g in scored), why=why
@@ -479,16 +504,8 @@ def build_summary(plan: Plan, run: RunRecord, picture: Path | None = None) -> sm
         ),
         faults=tuple(_faults(plan, run, stats)),
         dropped=dropped,
-        timings=sm.Timings(
-            spawn_s=None if t.t_spawned is None else t.t_spawned - t.t_created,
-            ready_s=None if t.t_ready is None or t.t_spawned is None else t.t_ready - t.t_spawned,
-            rounds_s=None if t.t_start is None else end - t.t_start,
-            round_median_ms=report.median(all_round_ms),
-            total_s=time.monotonic() - t.t_created,
-            rss_mb_mean=sum(rss) / len(rss) if rss else None,
-            rss_mb_max=max(rss) if rss else None,
-        ),
+        timings=_timings(run, robots, stats),
         leftover_pids=tuple(run.leftover),
-        picture=None if picture is None else str(picture),
+        picture=None,
         robots={rid: _robot_record(r) for rid, r in robots.items()},
     )
