@@ -215,51 +215,7 @@ def format_report(summary: RunSummary, quiet: bool = False) -> str:
     by_group = bool(scored.why)
     if not quiet:
         lines += _table(summary, show_agreed=show_agreed, by_group=by_group)
-    line = f"true lambda_2 {summary.true_lambda2:.4f}"
-    if by_group:
-        groups = scored.groups
-        line += (
-            f"; scored against each robot's group ({scored.why}): {len(groups)} group(s), "
-            + ", ".join(f"{len(g.robots)} robots {g.lambda2:.4f}" for g in groups[:4])
-            + (" ..." if len(groups) > 4 else "")
-        )
-    if summary.mae is not None and summary.paper_l1 is not None:
-        line += (
-            f"; MAE {summary.mae:.4f} (paper's L1 {summary.paper_l1:.4f}) over "
-            f"{summary.estimated} robots"
-        )
-    rel = summary.rel_error
-    if rel.median is not None and rel.max is not None:
-        line += f"; relative error median {100 * rel.median:.1f} %, worst {100 * rel.max:.1f} %"
-    if summary.team_estimate is not None:
-        line += f"; team estimate (global readout) {summary.team_estimate:.4f}"
-    lines.append(line)
-    if show_agreed and agree.estimate is not None:
-        arel = summary.agreed_rel_error.median
-        iv = agree.interval
-        lines.append(
-            f"agreed team estimate {agree.estimate:.4f} on {agree.robots} robots "
-            f"(spread {agree.spread or 0.0:.2e})"
-            + ("" if agree.mae is None else f", MAE {agree.mae:.4f}")
-            + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
-            + ("" if iv is None else f"; 90 % interval [{iv[0]:.4f}, {iv[1]:.4f}]")
-        )
-    ivs = summary.interval
-    if ivs.local_rel_halfwidth_median is not None:
-        cover = ivs.local_coverage
-        lines.append(
-            f"robots' own error bars: median +/- {100 * ivs.local_rel_halfwidth_median:.0f} %"
-            + ("" if cover is None else f", holding the truth for {100 * cover:.0f} % of robots")
-        )
-    traffic = summary.traffic
-    if traffic.msg_bytes_median is not None:
-        team = traffic.team
-        lines.append(
-            f"traffic: {team.sent_msgs} messages, {team.sent_bytes} bytes sent "
-            f"(per robot median {traffic.sent_bytes_per_robot_median or 0:.0f} bytes; a "
-            f"message median {traffic.msg_bytes_median:.0f}, largest {traffic.msg_bytes_max} "
-            "bytes)"
-        )
+    lines += _score_lines(summary, show_agreed=show_agreed, by_group=by_group)
     lines += _security_lines(summary)
     rows = summary.by_round
     if len(rows.round) > 1:  # an estimate every round: show its convergence
@@ -288,6 +244,57 @@ def format_report(summary: RunSummary, quiet: bool = False) -> str:
     lines.append("timings: " + ", ".join(parts))
     lines.append(f"status: {summary.status}; run directory {summary.run_dir}")
     return "\n".join(lines)
+
+
+def _score_lines(summary: RunSummary, *, show_agreed: bool, by_group: bool) -> list[str]:
+    """The truth and the errors, the agreed estimate, the error bars, the traffic."""
+    scored, agree = summary.scored_against, summary.agreement
+    line = f"true lambda_2 {summary.true_lambda2:.4f}"
+    if by_group:
+        groups = scored.groups
+        line += (
+            f"; scored against each robot's group ({scored.why}): {len(groups)} group(s), "
+            + ", ".join(f"{len(g.robots)} robots {g.lambda2:.4f}" for g in groups[:4])
+            + (" ..." if len(groups) > 4 else "")
+        )
+    if summary.mae is not None and summary.paper_l1 is not None:
+        line += (
+            f"; MAE {summary.mae:.4f} (paper's L1 {summary.paper_l1:.4f}) over "
+            f"{summary.estimated} robots"
+        )
+    rel = summary.rel_error
+    if rel.median is not None and rel.max is not None:
+        line += f"; relative error median {100 * rel.median:.1f} %, worst {100 * rel.max:.1f} %"
+    if summary.team_estimate is not None:
+        line += f"; team estimate (global readout) {summary.team_estimate:.4f}"
+    lines = [line]
+    if show_agreed and agree.estimate is not None:
+        arel = summary.agreed_rel_error.median
+        iv = agree.interval
+        lines.append(
+            f"agreed team estimate {agree.estimate:.4f} on {agree.robots} robots "
+            f"(spread {agree.spread or 0.0:.2e})"
+            + ("" if agree.mae is None else f", MAE {agree.mae:.4f}")
+            + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
+            + ("" if iv is None else f"; 90 % interval [{iv[0]:.4f}, {iv[1]:.4f}]")
+        )
+    ivs = summary.interval
+    if ivs.local_rel_halfwidth_median is not None:
+        cover = ivs.local_coverage
+        lines.append(
+            f"robots' own error bars: median +/- {100 * ivs.local_rel_halfwidth_median:.0f} %"
+            + ("" if cover is None else f", holding the truth for {100 * cover:.0f} % of robots")
+        )
+    traffic = summary.traffic
+    if traffic.msg_bytes_median is not None:
+        team = traffic.team
+        lines.append(
+            f"traffic: {team.sent_msgs} messages, {team.sent_bytes} bytes sent "
+            f"(per robot median {traffic.sent_bytes_per_robot_median or 0:.0f} bytes; a "
+            f"message median {traffic.msg_bytes_median:.0f}, largest {traffic.msg_bytes_max} "
+            "bytes)"
+        )
+    return lines
 
 
 def _table(summary: RunSummary, *, show_agreed: bool, by_group: bool) -> list[str]:
