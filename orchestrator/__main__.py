@@ -9,7 +9,8 @@
     orchestrator make grid 3x4 -o grid3x4.json     # line N, ring N, star N, platoon 2xK, ...
 
 Exit status of ``run``: 0 ok, 1 a robot failed, 2 bad topology / faults / weights (nothing
-spawned), 3 the team never became ready, 4 timeout, 130 interrupted (Ctrl-C or SIGTERM).
+spawned), 3 the team never became ready, 4 timeout, 5 degraded (robots missed states no fault
+explains: a period shorter than a round), 130 interrupted (Ctrl-C or SIGTERM).
 """
 
 from __future__ import annotations
@@ -213,6 +214,13 @@ def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    """The first Ctrl-C stops the run; the ones after it are ignored, so the bounded ending
+    (stop the team, draw the picture, write summary.json) is never cut short."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from agent.weights import WeightsError
     from orchestrator.team import Team
@@ -252,9 +260,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     if plan.weights_choice is not None:
         print(f"weights auto: {plan.options.weights.name} ({plan.weights_choice})",
               file=sys.stderr, flush=True)  # fmt: skip
-    warning = envelope.warning_line(plan.envelope)
-    if warning is not None:
-        print(warning, file=sys.stderr, flush=True)
+    from orchestrator.trust import period_check
+
+    for warning in (
+        envelope.warning_line(plan.envelope),
+        period_check(plan.topology, plan.options.period_ms, plan.estimator),
+    ):
+        if warning is not None:
+            print(warning if warning.startswith("warning:") else f"warning: {warning}",
+                  file=sys.stderr, flush=True)  # fmt: skip
     if args.dry_run:
         print(plan.dry_run_text())
         return 0
@@ -268,11 +282,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
     # ignored (a shell script's background job: `orchestrator run ... &`)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGINT, _interrupt)
     from orchestrator.netns import NetnsError
 
     try:
-        summary = run.run(picture=False)
+        summary = run.run()
     except KeyboardInterrupt:
         summary = run.finish()
     except NetnsError as exc:  # the network could not be made: nothing ran, nothing is left
@@ -280,12 +294,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _error(f"--netns: {exc}")
 
     try:  # summary.json is written: a Ctrl-C now (a second one) ends in one line
-        print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
-        if plan.options.picture:
-            run.draw_picture()
+        # --json: summary.json's own bytes (written once, after the picture)
+        text = summary.to_json_text() if args.json else format_report(summary) + "\n"
+        sys.stdout.write(text)
+        sys.stdout.flush()
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a third must not cut this line short
-        print(f"orchestrator: interrupted: no picture; summary in {summary.path}", file=sys.stderr)
+        print(f"orchestrator: interrupted; summary in {summary.path}", file=sys.stderr)
         return 130
     return summary.exit_status
 

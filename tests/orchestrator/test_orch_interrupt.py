@@ -113,34 +113,27 @@ def test_a_ctrl_c_before_the_run_exists_is_one_line(tmp_path: Path) -> None:
     assert not any(runs.glob("*/summary.json"))
 
 
-def test_a_second_ctrl_c_while_the_picture_is_drawn_is_one_line(
-    tmp_path: Path, weights4: Path
-) -> None:
-    """The first Ctrl-C stops the run (summary.json written); the second lands while the
-    table is printed or the picture drawn (topology.png not yet there). A try whose second
-    signal came too late (the picture already drawn) is run again."""
-    caught = False
-    for attempt in range(3):
-        runs = tmp_path / f"runs{attempt}"
-        run_dir = runs / "pic"
-        proc = cli(
-            "run", "topologies/ring10.json", "--weights", str(weights4), "--runs-dir",
-            str(runs), "--run-id", "pic", "--period-ms", "10000", "--insecure", "--no-progress",
-        )  # fmt: skip
-        try:
-            logs = run_dir / "robots"
-            poll_for(lambda d=logs: going(d), WAIT_S, what="round 0")
-            os.kill(proc.pid, signal.SIGINT)
-            poll_for(lambda d=run_dir: (d / "summary.json").exists(), WAIT_S, what="summary.json")
-            late = (run_dir / "topology.png").exists()
-            if not late:
-                os.kill(proc.pid, signal.SIGINT)
-        finally:
-            out, err = finish(proc)
-        assert "Traceback" not in err and proc.returncode == 130, err
-        assert json.loads((run_dir / "summary.json").read_text())["status"] == "interrupted"
-        if "orchestrator: interrupted: no picture" in err:
-            assert err.splitlines()[-1].startswith("orchestrator: interrupted: no picture;")
-            caught = True
-            break
-    assert caught, "no second signal landed while the picture was drawn"
+def test_a_second_ctrl_c_while_the_run_ends_loses_nothing(tmp_path: Path, weights4: Path) -> None:
+    """The first Ctrl-C stops the run; a second one, sent while the orchestrator stops the
+    team, draws the picture and writes summary.json (signals are ignored there: the ending is
+    bounded), cuts none of it: no traceback, the picture and the summary both written, the
+    report printed, exit 130."""
+    runs = tmp_path / "runs"
+    run_dir = runs / "pic"
+    proc = cli(
+        "run", "topologies/ring10.json", "--weights", str(weights4), "--runs-dir",
+        str(runs), "--run-id", "pic", "--period-ms", "10000", "--insecure", "--no-progress",
+    )  # fmt: skip
+    try:
+        logs = run_dir / "robots"
+        poll_for(lambda d=logs: going(d), WAIT_S, what="round 0")
+        os.kill(proc.pid, signal.SIGINT)
+        os.kill(proc.pid, signal.SIGINT)  # before summary.json: the ending is under way
+        second_early = not (run_dir / "summary.json").exists()
+    finally:
+        out, err = finish(proc)
+    assert second_early
+    assert "Traceback" not in err and proc.returncode == 130, err
+    assert json.loads((run_dir / "summary.json").read_text())["status"] == "interrupted"
+    assert (run_dir / "topology.png").exists()
+    assert "status: interrupted" in out
