@@ -100,7 +100,7 @@ def test_run_status() -> None:
     assert run_status({"a": "done"}, set(), **{**flags, "interrupted": True}) == "interrupted"
 
 
-SAMPLE = Path(__file__).resolve().parent / "data" / "summary-line3-kill.json"
+SAMPLE = Path(__file__).resolve().parent / "fixtures" / "summary-line3-kill.json"
 
 
 def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:

@@ -26,7 +26,7 @@ from orchestrator.summary import (
 )
 from orchestrator.testing import TeamFactory
 
-SAMPLE = Path(__file__).resolve().parent / "data" / "summary-line3-kill.json"
+SAMPLE = Path(__file__).resolve().parent / "fixtures" / "summary-line3-kill.json"
 DOC = REPO / "docs" / "orchestrator.md"
 
 
