@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import fields
 from pathlib import Path
 
 import pytest
@@ -121,16 +122,35 @@ def test_bad_flags(args: list[str], message: str) -> None:
         parse_args(args)
 
 
+def _help_options(text: str) -> set[str]:
+    """The option strings of argparse's option list (``  -l ENDPOINT, --listen ENDPOINT``
+    rows, two spaces in), whole: not the flags the help text mentions in prose."""
+    found: set[str] = set()
+    for line in text.splitlines():
+        if not line.startswith("  -"):
+            continue
+        for item in line.strip().split("  ")[0].split(", "):
+            found.add(item.split()[0])
+    return found
+
+
 def test_help_lists_every_flag() -> None:
+    """Every field of AgentConfig is an option of ``--help``, by its whole option string
+    (a substring test would take --run-id for --id)."""
     out = _agent("--help")
     assert out.returncode == 0
-    for flag in (
-        "--id", "--neighbors", "--weights", "--run-id", "--log", "--mode", "--listen",
-        "--connect", "--config", "--no-multicast-scouting", "--round-timeout-ms",
-        "--period-ms", "--ready-timeout-s", "--autostart", "--exit-at-round",
-        "--stop-at-round", "--delay-ms", "--drop", "--robot-config", "--seed",
-    ):  # fmt: skip
-        assert flag in out.stdout, flag
+    listed = _help_options(out.stdout)
+    want = {"--robot-config", "-h", "--help"}
+    for f in fields(AgentConfig):
+        flag = "--" + f.name.replace("_", "-")
+        want.add(flag)
+        if f.metadata["kind"].boolean:
+            want.add("--no-" + flag[2:])
+        if f.metadata["short"]:
+            want.add(f.metadata["short"])
+    assert len(want) > 35  # every option of the config, not a handful
+    assert sorted(want - listed) == [], "options missing from --help"
+    assert sorted(listed - want) == [], "options in --help that AgentConfig does not declare"
 
 
 def _bad_weights(tmp_path: Path, good: Path) -> dict[str, tuple[Path, str]]:

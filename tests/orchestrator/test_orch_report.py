@@ -151,4 +151,4 @@ def test_format_report_shows_lost_robots_and_the_surviving_truth() -> None:
 
 def test_run_ids_are_valid_and_distinct() -> None:
     ids = {new_run_id("a name with spaces/and slashes" * 3) for _ in range(20)}
-    assert len(ids) == 20 and all(ID_PATTERN.match(i) for i in ids)
+    assert len(ids) == 20 and all(ID_PATTERN.fullmatch(i) for i in ids)
