@@ -243,12 +243,30 @@ def test_files_that_are_not_plain_or_too_deep_or_too_big_are_refused(tmp_path: P
     assert cli("validate", str(big), "--max-robots", "2000").returncode == 0
 
 
-def test_a_team_that_would_not_fit_in_memory_is_refused_before_spawning() -> None:
-    from orchestrator.plan import available_mb, check_memory
+@pytest.mark.parametrize("spawn", ["fork", "exec"])
+def test_a_team_that_would_not_fit_in_memory_is_refused_before_spawning(
+    tmp_path: Path, weights4: Path, monkeypatch: pytest.MonkeyPatch, spawn: str
+) -> None:
+    """Memory for one robot, a team of three: the run is refused with a one-line error, and
+    no robot process (nor the zygote) was ever started, nor the run directory written."""
+    from orchestrator import plan, supervisor
+    from orchestrator.generate import ring
+    from orchestrator.team import Team
 
-    free = available_mb()
-    assert free is not None and free > 0
-    check_memory(10)  # a small team fits
+    started: list[str] = []
+
+    def spy(what: str):  # records the call and starts nothing
+        return lambda *a, **k: started.append(what)
+
+    for name in ("spawn", "spawn_forked", "start_zygote"):
+        monkeypatch.setattr(supervisor.Supervisor, name, spy(name))
+    monkeypatch.setattr(subprocess, "Popen", spy("Popen"))
+    monkeypatch.setattr(plan, "available_mb", lambda: plan.AGENT_PSS_MB)  # one robot's worth
+    runs = tmp_path / "runs"
+    team = Team(ring(3), weights=weights4, runs_dir=runs, spawn=spawn, picture=False)
     with pytest.raises(ValueError, match="MB are available") as info:
-        check_memory(int(free / 34.0) + 100)
-    assert "\n" not in str(info.value)
+        team.start()
+    assert "\n" not in str(info.value) and "3 local robots" in str(info.value)
+    assert started == [] and not runs.exists()
+    monkeypatch.setattr(plan, "available_mb", lambda: 3 * plan.AGENT_PSS_MB)  # the control
+    assert team.plan().topology is not None  # three robots' worth: the same team is planned
