@@ -202,8 +202,8 @@ class AgentConfig:
     )  # fmt: skip
     parent_pid: int | None = opt(
         None,
-        "exit (status terminated) within 0.5 s once this process is no longer my parent: "
-        "the orchestrator that spawned me died",
+        "check every 0.25 s that PID is still my parent; once it is not (the orchestrator "
+        "that spawned me died), SIGTERM myself: the run ends with status terminated",
         INT, group="rounds", metavar="PID",
     )  # fmt: skip
     exit_at_round: int | None = opt(

@@ -57,21 +57,26 @@ def test_client_mode_through_a_router(team: Team, router: Router, make_weights) 
 
 def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weights) -> None:
     """--parent-pid: the orchestrator died (here: a parent that exits at once); the robot,
-    waiting for a neighbour that never comes, ends within about a second, status
-    terminated, instead of waiting out its ready timeout."""
+    waiting for a neighbour that never comes, SIGTERMs itself (status terminated) instead of
+    waiting out its ready timeout, an hour: ending within the poll's deadline is the proof
+    (no timing assertion: the help promises a check every 0.25 s, not a deadline)."""
     import subprocess
     import sys
-    import time
 
     log = tmp_path / "a.jsonl"
     script = (
         "import os, subprocess, sys\n"
         "p = subprocess.Popen([sys.executable, '-m', 'agent', '--id', 'a', '--neighbors', 'b',"
         f" '--weights', {str(make_weights(2))!r}, '--run-id', 'orphan', '--log', {str(log)!r},"
-        " '--ready-timeout-s', '60', '-l', 'tcp/127.0.0.1:0', '--parent-pid', str(os.getpid())])\n"
+        " '--ready-timeout-s', '3600', '-l', 'tcp/127.0.0.1:0',"
+        " '--parent-pid', str(os.getpid())], stdout=subprocess.DEVNULL,"
+        " stderr=subprocess.DEVNULL)\n"
         "print(p.pid, flush=True)\n"
     )
-    parent = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    # the agent holds no pipe of the parent's: run returns as the parent exits
+    parent = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
     pid = int(parent.stdout.split()[0])
 
     def ended() -> bool:  # gone, or a zombie nobody has reaped yet
@@ -80,13 +85,10 @@ def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weight
         except OSError:
             return True
 
-    t0 = time.monotonic()
     try:
-        poll_for(ended, 30.0, what="the orphaned agent to end")
-        gone = time.monotonic() - t0
+        poll_for(ended, 120.0, what="the orphaned agent to end (its ready timeout is 1 h)")
         final = [json.loads(x) for x in log.read_text().splitlines()][-1]
         assert final["type"] == "final" and final["status"] == "terminated", final
-        assert gone < 15.0  # about 1 s here; generous for a loaded machine (ready timeout: 60)
     finally:
         try:
             os.kill(pid, signal.SIGKILL)
@@ -94,17 +96,20 @@ def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weight
             pass
 
 
-def test_no_process_of_a_run_uses_zenohs_shared_memory_transport() -> None:
+def test_no_process_of_a_run_uses_zenohs_shared_memory_transport(tmp_path: Path) -> None:
     """Its handshake counters ran out at the router after about 350 robots, which then
-    refused every later robot (docs/scale.md); zenoh's default is on."""
-    import zenoh
-
+    refused every later robot (docs/scale.md): our robots and router turn it off, also over
+    a user's zenoh config file (-c) that turns it on."""
     from agent.config import AgentConfig
     from agent.transport import zenoh_config
     from orchestrator.control import router_config
 
-    assert zenoh.Config().get_json("transport/shared_memory/enabled") == "true"
+    zconf = tmp_path / "shm.json5"
+    zconf.write_text("{ transport: { shared_memory: { enabled: true } } }\n")
     robot = zenoh_config(AgentConfig(id="a", neighbors=("b",), weights="w", run_id="r"))
+    from_file = zenoh_config(
+        AgentConfig(id="a", neighbors=("b",), weights="w", run_id="r", config=str(zconf))
+    )
     router = router_config("tcp/127.0.0.1:7447")
-    for conf in (robot, router):
+    for conf in (robot, from_file, router):
         assert conf.get_json("transport/shared_memory/enabled") == "false"
