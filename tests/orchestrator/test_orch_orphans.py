@@ -1,25 +1,28 @@
-"""No agent outlives its orchestrator: SIGKILL or SIGINT it at random moments of a run.
+"""No agent outlives its orchestrator: SIGKILL or SIGINT it while it spawns and while it runs.
 
-Small teams, the signal aimed at the spawn window (the orchestrator is still starting
-agents); agents are found by PID through the GNNL2_ORCHESTRATOR mark in their environment
-(never by name), on both spawn paths.
+The signal goes at a condition, not at a guessed moment: "spawning" is the first process the
+orchestrator starts (the zygote on the fork path, the first agent on the exec path) while
+the rest of an 8-robot team is still to come; "running" is every robot's log holding its
+start record. Agents are found by PID through the GNNL2_ORCHESTRATOR mark in their
+environment (never by name), on both spawn paths.
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import os
-import random
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO
+from conftest import REPO, WAIT_S
 
 from orchestrator.testing import poll_for
+
+ROBOTS = 8
 
 
 def agents_of(orchestrator: int) -> list[int]:
@@ -44,37 +47,51 @@ def no_agents_of(orchestrator: int) -> bool:
     return not agents_of(orchestrator)
 
 
+def all_started(robots: Path) -> bool:
+    """Every robot's log holds its start record (each agent is up, at its ready barrier)."""
+    for i in range(ROBOTS):
+        try:
+            first = (robots / f"{i}.jsonl").read_text().split("\n", 1)[0]
+            if json.loads(first).get("type") != "start":
+                return False
+        except (OSError, ValueError):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("moment", ["spawning", "running"])
 @pytest.mark.parametrize(
     ("sig", "spawn"),
     [(signal.SIGKILL, "fork"), (signal.SIGINT, "fork"), (signal.SIGKILL, "exec")],
     ids=["SIGKILL", "SIGINT", "SIGKILL-exec"],
 )
-def test_no_agent_is_left_3_s_after_the_orchestrator_is_signalled(
-    tmp_path: Path, weights4: Path, sig: signal.Signals, spawn: str
+def test_no_agent_outlives_the_orchestrator(
+    tmp_path: Path, weights4: Path, sig: signal.Signals, spawn: str, moment: str
 ) -> None:
-    topo = tmp_path / "line3.txt"
-    topo.write_text("0 1\n1 2\n")
-    rng = random.Random(int(sig))
-    left: list[tuple[int, list[int]]] = []
-    for i in range(20):
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "orchestrator", "run", str(topo), "--weights", str(weights4),
-             "--runs-dir", str(tmp_path / "runs"), "--run-id", f"o{i}", "--no-picture",
-             "--agree-rounds", "0", "--spawn", spawn],
-            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-        try:
-            time.sleep(rng.uniform(0.3, 1.2))  # deliberate: a random moment, aimed at spawning
-            os.kill(proc.pid, sig)
-            proc.wait(60)
-            try:
-                poll_for(functools.partial(no_agents_of, proc.pid), 3.0, 0.05, "agents to end")
-            except AssertionError:
-                left.append((i, agents_of(proc.pid)))
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            for pid in agents_of(proc.pid):
-                os.kill(pid, signal.SIGKILL)
-    assert left == [], f"agents alive 3 s after the orchestrator got {sig.name}: {left}"
+    topo = tmp_path / "line.txt"
+    topo.write_text("".join(f"{i} {i + 1}\n" for i in range(ROBOTS - 1)))
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "run", str(topo), "--weights", str(weights4),
+         "--runs-dir", str(runs), "--run-id", "o1", "--no-picture", "--agree-rounds", "0",
+         "--spawn", spawn, "--period-ms", "60000", "--ready-timeout-s", "600"],
+        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        if moment == "spawning":  # the orchestrator's first child: the team is on its way
+            poll_for(functools.partial(agents_of, proc.pid), WAIT_S, 0.002, "a first agent")
+        else:
+            poll_for(functools.partial(all_started, runs / "o1" / "robots"), WAIT_S, 0.02)
+        # the run is still on: 60 s rounds and a 10 min ready timeout, so within the waits
+        # below no robot ends by itself, only by the no-orphan rule
+        assert proc.poll() is None
+        os.kill(proc.pid, sig)
+        proc.wait(WAIT_S)
+        # generous: what is checked is that they end, not how fast
+        poll_for(functools.partial(no_agents_of, proc.pid), WAIT_S, 0.05, "agents to end")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in agents_of(proc.pid):
+            os.kill(pid, signal.SIGKILL)
