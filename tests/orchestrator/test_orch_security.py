@@ -23,7 +23,7 @@ from agent.simulate import Heard, gnn_readouts
 from agent.weights import load_weights
 from orchestrator import credentials, report
 from orchestrator.generate import ring
-from orchestrator.testing import TeamFactory
+from orchestrator.testing import TeamFactory, poll_for
 
 
 def test_credentials_name_their_holder_and_keep_private_keys_private(tmp_path: Path) -> None:
@@ -115,11 +115,30 @@ class Attack:
             time.sleep(0.01)  # pace the flood; the loop ends on the stop event
 
 
-def _attacked_run(team: TeamFactory, weights: Path, insecure: bool, foreign: Path | None):
+def _went(run, ids) -> list[str]:
+    """The robots whose log holds a ``go`` record (their rounds started)."""
+    return [
+        rid
+        for rid in ids
+        if any('"type":"go"' in ln for ln in run.dir.robot_log(rid).read_text().splitlines())
+    ]
+
+
+def _attacked_run(
+    team: TeamFactory,
+    weights: Path,
+    insecure: bool,
+    foreign: Path | None,
+    window: float | None = None,
+):
     """A ring(6) team attacked, once ready, by: a client of the router holding robot 5's real
     credentials (stolen), a peer on robot 2's radio link with them, and (secure runs) a peer
     with a certificate of another CA; in secure runs robot 4 is killed at round 1 (and the
-    attackers keep its tokens alive). Returns the summary and the attackers."""
+    attackers keep its tokens alive). Insecure runs are the control: the forged start token
+    starts every robot, which is waited for; a secure run then watches its robots for
+    ``window`` s (the time the control's forged token took) before the orchestrator starts
+    them. Returns the summary, the attackers, the robots that went early and the time the
+    forged token took to start them all (None when it did not)."""
     topo = ring(6)
     hidden, steps = (lambda c: (c.hidden_size, c.steps))(load_weights(weights).config)
     t = team(topo, picture=False, insecure=insecure).period(300)
@@ -146,17 +165,20 @@ def _attacked_run(team: TeamFactory, weights: Path, insecure: bool, foreign: Pat
                     (str(foreign / "ca.pem"), str(other.cert), str(other.key)),
                 )
             )
+        t0 = time.monotonic()
         attacks = [Attack(s, run.run_id, hidden, steps) for s in sessions]
         for a in attacks:
             a.thread.start()
-        # deliberate: nothing to wait for (the check is that nothing happens); a forged start
-        # token, had it worked, would have started the rounds within this second
-        time.sleep(1.0)
-        early = [
-            rid
-            for rid in topo.ids
-            if any('"type":"go"' in ln for ln in run.dir.robot_log(rid).read_text().splitlines())
-        ]
+        took = None
+        if insecure:  # the positive control: the forged start token reaches every robot
+            poll_for(lambda: len(_went(run, topo.ids)) == len(topo), WAIT_S, 0.01, "all to go")
+            took = time.monotonic() - t0
+        else:  # the same path, watched as long as it took the control, three times over
+            assert window is not None
+            deadline = t0 + 3 * window
+            while time.monotonic() < deadline and not _went(run, topo.ids):
+                time.sleep(0.01)
+        early = _went(run, topo.ids)
         run.start()
         summary = run.wait()
         for a in attacks:
@@ -164,13 +186,18 @@ def _attacked_run(team: TeamFactory, weights: Path, insecure: bool, foreign: Pat
             a.thread.join(timeout=5)
         for s in sessions:
             s.close()
-    return topo, summary, attacks, early
+    return topo, summary, attacks, early, took
 
 
 def test_a_secure_team_shrugs_off_forged_states_tokens_and_eavesdroppers(
     team: TeamFactory, weights4: Path, tmp_path: Path
 ) -> None:
-    topo, summary, attacks, early = _attacked_run(team, weights4, False, tmp_path / "other-ca")
+    # the control first: how long the forged start token takes where it works
+    window = _attacked_run(team, weights4, True, None)[4]
+    assert window is not None
+    topo, summary, attacks, early, _ = _attacked_run(
+        team, weights4, False, tmp_path / "other-ca", window
+    )
     assert summary.ok and early == []  # the forged start token started no one
     # the forged alive and ready tokens of robot 4 hid nothing: it is dead, and its
     # neighbours counted it dead (not late: they did not wait for a ghost)
@@ -202,7 +229,8 @@ def test_a_secure_team_shrugs_off_forged_states_tokens_and_eavesdroppers(
 def test_the_same_attack_succeeds_with_insecure(team: TeamFactory, weights4: Path) -> None:
     """The control: without TLS and the ACL the attack is real (it reads every state, and its
     forged states of robot 3 change what 3's neighbours compute)."""
-    topo, summary, attacks, _ = _attacked_run(team, weights4, True, None)
+    topo, summary, attacks, early, took = _attacked_run(team, weights4, True, None)
+    assert early == list(topo.ids) and took is not None  # the forged start token worked
     want = NumpyGNN(load_weights(weights4)).run_graph(topo.adjacency())
     errors = [abs(summary.robots[rid]["estimate"] - want[k]) for k, rid in enumerate(topo.ids)]
     assert attacks[0].read == set(topo.ids)  # through the router: every robot's states
