@@ -14,7 +14,7 @@ models are the reproducible ones:
   its neighbours, while the stalled robot, once resumed, still gets their buffered states).
   A real stall is timed in ms, so how many rounds it costs depends on the machine: only drops
   and kills are bit-reproducible, and only they are checked against real runs
-  (tests/agent/test_classical.py, `python -m trainer sweep --check-real`).
+  (tests/agent/test_classical.py, `benchmarks/sweep_real.py`).
 
 A model whose readout reads hop profiles (agent/hops.py) gets them from the same masks: a robot
 keeps the last ball it heard from each neighbour (`ball_sizes`), as agent/hops.py `Ball` does.

@@ -5,13 +5,13 @@
     python -m trainer sweep --axis drop                # against the drop probability
     python -m trainer sweep --axis kill                # against the fraction of robots killed
     python -m trainer sweep --axis stall               # against rounds a stalled robot misses
-    python -m trainer sweep --axis drop --check-real 3 # and 3 real teams equal the batch form
 
 Each cell (one axis value, one estimator) runs every estimator on ``--count`` fresh graphs
 (trainer/sizes.py `fresh_sets`: the general model's distribution, seeds no training set uses)
 in the batch form of a run with the cell's faults (agent/simulate.py: the agents' own step
 functions in numpy; drop coins and random inputs from the run seed, so a real team with the
-same seed gives the same numbers, which ``--check-real`` shows on a sample). Errors are
+same seed gives the same numbers, which ``python benchmarks/sweep_real.py`` shows on a
+sample: trainer imports no orchestrator). Errors are
 relative, |estimate - lambda_2| / lambda_2 over robots and graphs (median, 90th percentile)
 and the MAE, as in the size tables (`trainer.sizes.rel_stats`), each for the local estimate
 and the agreed one. The estimators:
@@ -93,7 +93,6 @@ class SweepConfig:
     constant: float = 0.0  # the constant predictor (0: the general training set's median)
     cache_dir: str = "data/cache"  # graph cache (for the constant's training set)
     out: str = "runs/sweep"  # where sweep-<axis>.csv and .png go
-    check_real: int = 0  # also run this many real teams per fault value and compare
     progress: bool = True  # one line per cell on stderr
 
 
@@ -218,8 +217,8 @@ def kill_set(adj: np.ndarray, ids: tuple[str, ...], count: int, seed: int) -> tu
 
 def estimators(cfg: SweepConfig) -> dict[str, tuple[Estimator, int]]:
     """The cells' estimators with their rounds."""
-    general, general_steps, general_w = gnn(_path(cfg.weights))
-    paper_fn, paper_steps, paper_w = gnn(_path(cfg.paper))
+    general, general_steps, general_w = gnn(repo_path(cfg.weights))
+    paper_fn, paper_steps, paper_w = gnn(repo_path(cfg.paper))
     value = cfg.constant or training_constant(cfg)
     out = {
         "learned": (auto((paper_fn, paper_w), (general, general_w)), general_steps),
@@ -231,7 +230,7 @@ def estimators(cfg: SweepConfig) -> dict[str, tuple[Estimator, int]]:
     return out
 
 
-def _path(text: str) -> Path:
+def repo_path(text: str) -> Path:
     path = Path(text)
     return path if path.is_absolute() or path.exists() else REPO / path
 
@@ -239,7 +238,7 @@ def _path(text: str) -> Path:
 def training_constant(cfg: SweepConfig) -> float:
     from trainer.sizes import training_median
 
-    return training_median(_path(cfg.weights), cfg.cache_dir)
+    return training_median(repo_path(cfg.weights), cfg.cache_dir)
 
 
 @dataclass(frozen=True)
@@ -278,7 +277,7 @@ def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
     elif cfg.axis == "rounds" and cell.estimator.startswith("local-T"):
         fn, rounds, _ = gnn(REPO / "weights" / f"{cell.estimator}.l2w")
     elif cell.estimator == "general":
-        fn, rounds, _ = gnn(_path(cfg.weights))
+        fn, rounds, _ = gnn(repo_path(cfg.weights))
     else:
         if "estimators" not in cache:
             cache["estimators"] = estimators(cfg)
@@ -289,7 +288,7 @@ def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
     for g in range(adjs.shape[0]):
         adj = adjs[g]
         seed = cfg.run_seed + g
-        faults, truth = _faults(cfg, cell, adj, ids, seed, float(lam2[g]))
+        faults, truth = cell_faults(cfg, cell, adj, ids, seed, float(lam2[g]))
         local, agreed = fn(adj, ids, seed, faults)
         keep = ~np.isnan(local)
         local_err.append(local[keep])
@@ -312,7 +311,7 @@ def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
     return rows
 
 
-def _faults(cfg, cell, adj, ids, seed, lam2) -> tuple[dict, float]:
+def cell_faults(cfg, cell, adj, ids, seed, lam2) -> tuple[dict, float]:
     """The cell's faults for graph g and the truth its errors are against."""
     v = cell.value
     if cfg.axis == "drop":
@@ -332,7 +331,7 @@ def _faults(cfg, cell, adj, ids, seed, lam2) -> tuple[dict, float]:
     return {}, lam2
 
 
-def _graphs(cfg: SweepConfig, size: int, sets_cache: dict):
+def fresh_graphs(cfg: SweepConfig, size: int, sets_cache: dict):
     if size not in sets_cache:
         spec = SizeConfig(
             sizes=(size,), family=(cfg.family,), count_per_size=cfg.count, seed=cfg.seed
@@ -342,13 +341,17 @@ def _graphs(cfg: SweepConfig, size: int, sets_cache: dict):
     return sets_cache[size]
 
 
+def _options(cfg: SweepConfig) -> dict:
+    """The options a sweep's rows depend on (kept beside its CSV, checked on resume)."""
+    return {k: v for k, v in asdict(cfg).items() if k not in ("progress", "out")}
+
+
 def _done(path: Path, meta_path: Path, cfg: SweepConfig) -> list[dict]:
     """Rows already in the CSV (a resumed sweep), if it was made with these options."""
     if not path.exists():
         return []
     meta = json.loads(meta_path.read_text()) if meta_path.exists() else None
-    want = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "check_real", "out")}
-    if meta != json.loads(json.dumps(want)):
+    if meta != json.loads(json.dumps(_options(cfg))):
         raise ValueError(
             f"{path} was made with other options ({meta_path}): pick another --out or delete it"
         )
@@ -365,8 +368,7 @@ def sweep(cfg: SweepConfig) -> list[dict]:
     csv_path, meta_path = out / f"sweep-{cfg.axis}.csv", out / f"sweep-{cfg.axis}.json"
     rows = _done(csv_path, meta_path, cfg)
     done = {(float(r["value"]), r["estimator"]) for r in rows}
-    want = {k: v for k, v in asdict(cfg).items() if k not in ("progress", "check_real", "out")}
-    meta_path.write_text(json.dumps(want, indent=1))
+    meta_path.write_text(json.dumps(_options(cfg), indent=1))
     new = not csv_path.exists()
     cells = plan_cells(cfg)
     sets_cache: dict = {}
@@ -379,7 +381,7 @@ def sweep(cfg: SweepConfig) -> list[dict]:
             if (cell.value, cell.estimator) in done:
                 continue
             t0 = time.monotonic()
-            cell_rows = run_cell(cfg, cell, _graphs(cfg, cell.size, sets_cache), cache)
+            cell_rows = run_cell(cfg, cell, fresh_graphs(cfg, cell.size, sets_cache), cache)
             for r in cell_rows:
                 writer.writerow(r)
             f.flush()
@@ -465,73 +467,7 @@ def _cmd(ns: argparse.Namespace) -> int:
     cfg = dataclass_from_args(SweepConfig, ns)
     rows = sweep(cfg)
     print(format_rows(rows))
-    if cfg.check_real:
-        worst, compared = check_real(cfg)
-        print(f"real teams against the batch form: {compared} estimates, largest difference "
-              f"{worst:.2e}")  # fmt: skip
-        return 0 if worst <= 1e-9 else 1
     return 0
-
-
-def check_real(cfg: SweepConfig, runs_dir: str | Path | None = None) -> tuple[float, int]:
-    """Run ``check_real`` graphs of the sweep per axis value as real teams (one process per
-    robot, orchestrator.team.Team) with the cell's faults, for the classical estimator and
-    the learned default; returns the largest |real - batch| local estimate and how many
-    estimates were compared. Drops and kills only: a stall is timed in ms, not in rounds."""
-    import tempfile
-
-    from agent.weights import load_weights, range_reasons
-    from orchestrator.faults import parse_flag
-    from orchestrator.team import Team
-    from orchestrator.topology import Topology
-
-    if cfg.axis not in ("drop", "kill", "size", "rounds"):
-        raise ValueError(f"--check-real compares drops and kills, not {cfg.axis}")
-    values = cfg.values or (GRIDS.get(cfg.axis) or (cfg.classical_rounds,))
-    worst, compared = 0.0, 0
-    tmp = Path(runs_dir or tempfile.mkdtemp(prefix="sweep-check-"))
-    cells = estimators(cfg)
-    paper, general = load_weights(_path(cfg.paper)), load_weights(_path(cfg.weights))
-    for v in values:
-        size = int(v) if cfg.axis == "size" else cfg.size
-        adjs, lam2 = _graphs(cfg, size, {})
-        ids = tuple(str(i) for i in range(size))
-        for g in range(min(cfg.check_real, adjs.shape[0])):
-            adj, seed = adjs[g], cfg.run_seed + g
-            links = [(ids[i], ids[j]) for i in range(size) for j in range(i + 1, size) if adj[i, j]]
-            topo = Topology.build(ids, links, name=f"sweep{size}")
-            for name in ("classical", "learned"):
-                cell = Cell(float(v), name, 0, size)
-                fn, rounds = cells[name]
-                if name == "learned":  # --weights auto's choice, as `auto` makes it
-                    inside = not range_reasons(adj, paper.envelope)
-                    rounds = (paper if inside else general).config.steps
-                faults, _ = _faults(cfg, cell, adj, ids, seed, float(lam2[g]))
-                want, _ = fn(adj, ids, seed, faults)
-                opts = {"estimator": "classical", "rounds": rounds} if name == "classical" else {}
-                team = Team(topo).configure(
-                    seed=seed, runs_dir=tmp, picture=False, agree_rounds=0, **opts
-                )
-                if faults.get("drop"):
-                    team.add(parse_flag("drop", f"robot=*,p={faults['drop']}"))
-                for r in faults.get("killed", ()):
-                    team.add(parse_flag("kill", f"robot={r},round={rounds // 2}"))
-                summary = team.run()
-                for k, rid in enumerate(ids):
-                    got = summary.robots[rid]["estimate"]
-                    if np.isnan(want[k]):
-                        assert got is None, (rid, got)
-                        continue
-                    worst = max(worst, abs(float(got) - float(want[k])))
-                    compared += 1
-                if cfg.progress:
-                    print(
-                        f"real team: {cfg.axis} {v:g}, graph {g}, {name}: largest difference "
-                        f"{worst:.2e} so far",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-    return worst, compared
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

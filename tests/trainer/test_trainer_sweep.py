@@ -1,14 +1,18 @@
 """`python -m trainer sweep` (issue 13): a tiny grid gives its CSV and figure, resumes, and its
-batch numbers equal real teams' (drops and a kill, real processes)."""
+batch numbers equal real teams' (benchmarks/sweep_real.py: drops and a kill, real processes)."""
 
 from __future__ import annotations
 
 import csv
+import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
 
-from trainer.sweep import SweepConfig, check_real, sweep
+from trainer.sweep import SweepConfig, sweep
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _cfg(tmp_path: Path, **kw) -> SweepConfig:
@@ -50,8 +54,15 @@ def test_the_rounds_axis_runs_each_learned_model_at_its_own_t(tmp_path: Path) ->
     assert err[("flood", 32)] < 1e-9 < err[("flood", 1)]  # exact once it has crossed the team
 
 
-def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(tmp_path: Path) -> None:
+def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    spec = importlib.util.spec_from_file_location("sweep_real", ROOT / "benchmarks/sweep_real.py")
+    assert spec and spec.loader
+    bench = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "sweep_real", bench)
+    spec.loader.exec_module(bench)
     for axis, value in (("drop", 0.2), ("kill", 0.2)):
-        cfg = _cfg(tmp_path / axis, axis=axis, values=(value,), classical_rounds=30, check_real=1)
-        worst, compared = check_real(cfg, runs_dir=tmp_path / "runs")
+        cfg = _cfg(tmp_path / axis, axis=axis, values=(value,), classical_rounds=30)
+        worst, compared = bench.check_real(cfg, 1, runs_dir=tmp_path / "runs")
         assert compared >= 10 and worst <= 1e-9, (axis, compared, worst)
