@@ -69,6 +69,7 @@ import numpy as np
 from agent.hops import READOUT_INPUTS
 from agent.hops import width as hop_width
 from agent.interval import Calibration
+from agent.values import is_int
 
 MAGIC = b"L2GNNWTS"
 FORMAT_VERSION = 3
@@ -501,7 +502,7 @@ def load_weights(path: str | Path) -> Weights:
     if missing:
         raise fail(f"header lacks {sorted(missing)}")
     payload = data[_PREFIX.size + hlen :]
-    if not _is_int(header["payload_nbytes"]) or not isinstance(header["payload_sha256"], str):
+    if not is_int(header["payload_nbytes"]) or not isinstance(header["payload_sha256"], str):
         raise fail("corrupt header (payload_nbytes must be an int, payload_sha256 a string)")
     if len(payload) != header["payload_nbytes"]:
         raise fail(
@@ -540,13 +541,13 @@ def load_weights(path: str | Path) -> Weights:
         if name in tensors:
             raise fail(f"tensor {name} is listed twice")
         raw_shape = entry.get("shape")
-        if not isinstance(raw_shape, list) or not all(_is_int(x) for x in raw_shape):
+        if not isinstance(raw_shape, list) or not all(is_int(x) for x in raw_shape):
             raise fail(f"tensor {name} has a malformed shape {raw_shape!r}")
         shape = tuple(raw_shape)
         if shape != shapes[name]:
             raise fail(f"tensor {name} has shape {shape}, config needs {shapes[name]}")
         off, nbytes = entry.get("offset"), entry.get("nbytes")
-        if not isinstance(off, int) or not isinstance(nbytes, int) or not _is_int(off + nbytes):
+        if not isinstance(off, int) or not isinstance(nbytes, int) or not is_int(off + nbytes):
             raise fail(f"tensor {name} has a non-integer offset or size")
         if nbytes != 4 * int(np.prod(shape)) or off < 0 or off + nbytes > len(payload):
             raise fail(f"tensor {name} has a bad offset/size")
@@ -566,7 +567,3 @@ def load_weights(path: str | Path) -> Weights:
     if end != len(payload):
         raise fail("tensors do not tile the payload (bytes left over)")
     return Weights(config, tensors, prov, version, envelope, interval)
-
-
-def _is_int(x: object) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)

@@ -68,6 +68,7 @@ import msgpack
 import numpy as np
 
 from agent import keys
+from agent.values import is_int
 
 WIRE_VERSION = 3
 MAX_MESSAGE_BYTES = 1 << 16
@@ -297,7 +298,7 @@ def _record_in(raw: object) -> Record:
     origin, seq, ids = raw
     if not isinstance(origin, str) or not keys.is_id(origin):
         raise WireError("malformed", f"bad record origin {origin!r}")
-    if not _is_int(seq) or seq < 0:
+    if not is_int(seq) or seq < 0:
         raise WireError("malformed", "a record's seq must be an int >= 0")
     if not isinstance(ids, list) or not keys.all_ids(ids):
         raise WireError("malformed", "a record's links must be a list of robot ids")
@@ -309,7 +310,7 @@ def _record_in(raw: object) -> Record:
 
 def _flood(run: str, sender: str, body: dict[str, Any]) -> Flood:
     round_, start, end = body["round"], body["start"], body["end"]
-    if not all(_is_int(x) and x >= 0 for x in (round_, start, end)) or start > end:
+    if not all(is_int(x) and x >= 0 for x in (round_, start, end)) or start > end:
         raise WireError("malformed", "round, start and end must be ints >= 0, start <= end")
     if not isinstance(body["records"], list) or not isinstance(body["acks"], list):
         raise WireError("malformed", "records and acks must be lists")
@@ -319,7 +320,7 @@ def _flood(run: str, sender: str, body: dict[str, Any]) -> Flood:
         if not (isinstance(pair, list) and len(pair) == 2):
             raise WireError("malformed", "an ack must be [id, int]")
         n, k = pair
-        if not isinstance(n, str) or not keys.is_id(n) or n in acks or not _is_int(k) or k < 0:
+        if not isinstance(n, str) or not keys.is_id(n) or n in acks or not is_int(k) or k < 0:
             raise WireError("malformed", "an ack must be [id, int >= 0], no id twice")
         acks[n] = k
     if not isinstance(body["final"], bool):
@@ -336,10 +337,6 @@ def _ids_in(raw: object, sender: str) -> list[str]:
     if sender not in raw:
         raise WireError("malformed", "ids lacks the sender")
     return raw
-
-
-def _is_int(x: object) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
 
 
 def _vector(raw: object, hidden_size: int | None) -> np.ndarray:
@@ -396,7 +393,7 @@ def decode(
     if key is not None and keys.parse(run, key) != (key_kind, sender):
         raise WireError("forged", f"sender {sender!r} does not match key {key!r}")
     if kind == "progress":
-        if not _is_int(body["round"]) or body["round"] < 0:
+        if not is_int(body["round"]) or body["round"] < 0:
             raise WireError("malformed", "round must be an int >= 0")
         return Progress(run, sender, body["round"])
     if kind == "agree":
@@ -405,12 +402,12 @@ def decode(
         return _flood(run, sender, body)
     h = _vector(body["h"], hidden_size)
     if kind == "state":
-        if not _is_int(body["round"]) or body["round"] < 0:
+        if not is_int(body["round"]) or body["round"] < 0:
             raise WireError("malformed", "round must be an int >= 0")
         ids = tuple(_ids_in(body["ids"], sender)) if "ids" in body else None
         return State(run, sender, body["round"], h, ids)
     est, rounds = body["estimate"], body["rounds"]
-    if not isinstance(body["status"], str) or not _is_int(rounds) or rounds < 0:
+    if not isinstance(body["status"], str) or not is_int(rounds) or rounds < 0:
         raise WireError("malformed", "status must be a string and rounds an int >= 0")
     if body["readout"] not in READOUTS:
         raise WireError("malformed", f"readout {body['readout']!r} not in {READOUTS}")
@@ -424,7 +421,7 @@ def decode(
         raise WireError("malformed", "agreed must be a number or nil")
     if agreed is not None and not np.isfinite(agreed):
         raise WireError("nonfinite", "agreed is NaN or inf")
-    if not _is_int(over) or over < 0:
+    if not is_int(over) or over < 0:
         raise WireError("malformed", "agreed_over must be an int >= 0")
     agreed_value = None if agreed is None else float(agreed)
     return Result(
@@ -433,7 +430,7 @@ def decode(
 
 
 def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
-    if not _is_int(body["round"]) or body["round"] < 0:
+    if not is_int(body["round"]) or body["round"] < 0:
         raise WireError("malformed", "round must be an int >= 0")
     ids = _ids_in(body["ids"], sender)
     values = _vector(body["values"], len(ids))

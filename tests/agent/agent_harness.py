@@ -7,6 +7,7 @@ end every process they started, by PID, even when the test fails.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -15,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,9 +37,8 @@ TEN_EDGES = [
 ]  # fmt: skip
 
 
-def poll_for(cond: Callable[[], Any], timeout: float = WAIT_S, what: str = "condition") -> Any:
-    """Wait until ``cond()`` is truthy (checked every 20 ms) and return it; fail on timeout."""
-    return testing.poll_for(cond, timeout, 0.02, what)
+#: orchestrator.testing.poll_for with the agent tests' generous deadline
+poll_for = functools.partial(testing.poll_for, timeout=WAIT_S)
 
 
 def free_ports(n: int) -> list[int]:
@@ -115,8 +115,9 @@ class Robot:
 
 
 @dataclass
-class Team:
-    """Spawns agents for a topology; every process is SIGKILLed by PID at teardown."""
+class AgentHarness:
+    """Hand-started agents (no orchestrator) for a topology; every process is SIGKILLed by
+    PID at teardown."""
 
     root: Path
     run_id: str

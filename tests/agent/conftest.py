@@ -6,13 +6,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from agent_harness import Router, Team, free_ports
+from agent_harness import AgentHarness, Router, free_ports
 
 
 @pytest.fixture
-def team(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Team]:
+def team(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[AgentHarness]:
     run_id = "t" + "".join(c if c.isalnum() else "-" for c in request.node.name)[:40]
-    t = Team(tmp_path, run_id)
+    t = AgentHarness(tmp_path, run_id)
     try:
         yield t
     finally:
@@ -20,7 +20,7 @@ def team(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Team]:
 
 
 @pytest.fixture
-def router(team: Team) -> Iterator[Router]:
+def router(team: AgentHarness) -> Iterator[Router]:
     r = Router(team.run_id, free_ports(1)[0])
     try:
         yield r

@@ -10,7 +10,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import pytest
-from agent_harness import Router, Team, poll_for, torch_estimates
+from agent_harness import AgentHarness, Router, poll_for, torch_estimates
 
 from agent import keys, wire
 from agent.model import NumpyGNN
@@ -34,7 +34,9 @@ def _proc_state(pid: int) -> str:
         return "?"
 
 
-def test_exit_at_round_dies_and_neighbours_drop_it_at_once(team: Team, make_weights) -> None:
+def test_exit_at_round_dies_and_neighbours_drop_it_at_once(
+    team: AgentHarness, make_weights
+) -> None:
     common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK, *NO_AGREE]
     team.spawn_graph(3, LINE, make_weights(6), common, extra={1: ["--exit-at-round", "2"]})
     codes = team.wait_all()
@@ -57,7 +59,7 @@ def test_exit_at_round_dies_and_neighbours_drop_it_at_once(team: Team, make_weig
         assert robot.final()["status"] == "done" and robot.final()["rounds_completed"] == 6
 
 
-def test_stop_at_round_stalls_until_sigcont_and_is_late(team: Team, make_weights) -> None:
+def test_stop_at_round_stalls_until_sigcont_and_is_late(team: AgentHarness, make_weights) -> None:
     # a lease of 3 s keeps the stalled robot alive (late, not dead) past the 300 ms deadline
     common = ["--autostart", "--round-timeout-ms", "300", "--lease-ms", "3000", *SLOW_OK]
     common += NO_AGREE
@@ -99,7 +101,9 @@ def _readout(robot, model: NumpyGNN) -> float:
     return float(last["estimate"])
 
 
-def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(team: Team, make_weights):
+def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(
+    team: AgentHarness, make_weights
+):
     """r3 dies at the start of the first agreement round (T = 2): its readout never leaves
     it, so the survivors agree, exactly, on the mean of their own three readouts."""
     weights = make_weights(2, seed=4)
@@ -119,7 +123,7 @@ def test_a_robot_killed_in_the_agreement_leaves_the_others_agreeing(team: Team, 
     assert any(r["dead"] == ["r3"] for r in team.robots["r2"].records() if r["type"] == "agree")
 
 
-def test_a_robot_killed_after_flooding_its_readout_still_counts(team: Team, make_weights):
+def test_a_robot_killed_after_flooding_its_readout_still_counts(team: AgentHarness, make_weights):
     """r3 dies at the second agreement round, after putting its readout in the first: where
     r2 heard it (almost always), the survivors agree on the mean of all four; where the put
     was lost in the SIGKILL (as any crash may lose its last put), on the other three."""
@@ -141,7 +145,7 @@ def test_a_robot_killed_after_flooding_its_readout_still_counts(team: Team, make
 
 
 def test_a_late_robot_in_the_agreement_delays_it_without_splitting_it(
-    team: Team, make_weights
+    team: AgentHarness, make_weights
 ) -> None:
     """r1 stalls 1.5 s in the first agreement round (deadline 300 ms, lease 3 s: late, not
     dead). Its neighbours keep going (a round with a late neighbour is never the quiet one
@@ -170,7 +174,9 @@ def test_a_late_robot_in_the_agreement_delays_it_without_splitting_it(
     assert over == 4 and abs(agreed - want) <= 1e-5
 
 
-def test_a_frozen_neighbour_does_not_hold_the_exit(team: Team, router: Router, make_weights):
+def test_a_frozen_neighbour_does_not_hold_the_exit(
+    team: AgentHarness, router: Router, make_weights
+):
     """r0 dials r1; r1 freezes; zenoh's re-dial to it would hold r0's session close forever."""
     ring = [(0, 1), (1, 2), (2, 3), (0, 3)]
     common = ["--round-timeout-ms", "300", *SLOW_OK]
@@ -200,7 +206,9 @@ def test_a_frozen_neighbour_does_not_hold_the_exit(team: Team, router: Router, m
     assert frozen.wait_exit() == 0 and frozen.final()["status"] == "done"
 
 
-def test_delayed_states_slow_the_rounds_but_not_the_result(team: Team, make_weights) -> None:
+def test_delayed_states_slow_the_rounds_but_not_the_result(
+    team: AgentHarness, make_weights
+) -> None:
     weights = make_weights(4, seed=5)
     common = ["--autostart", "--round-timeout-ms", "60000", *SLOW_OK]
     team.spawn_graph(3, LINE, weights, common, extra={1: ["--delay-ms", "250"]})
@@ -216,7 +224,7 @@ def test_delayed_states_slow_the_rounds_but_not_the_result(team: Team, make_weig
     assert recs[-1]["time"] - go["time"] >= 2 * 0.25 - 0.05
 
 
-def test_drop_hook_discards_states_in_its_rounds(team: Team, make_weights) -> None:
+def test_drop_hook_discards_states_in_its_rounds(team: AgentHarness, make_weights) -> None:
     """--drop SENDER:P:FROM:UNTIL, half-open: rounds 1 and 2. A dropped state is missing but
     not late: it arrived, so the robot does not wait the round out for it."""
     common = ["--autostart", "--round-timeout-ms", "300", *SLOW_OK]
@@ -234,7 +242,9 @@ def test_drop_hook_discards_states_in_its_rounds(team: Team, make_weights) -> No
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_signal_while_waiting_for_start_leaves_complete_log(team: Team, make_weights, sig, code):
+def test_signal_while_waiting_for_start_leaves_complete_log(
+    team: AgentHarness, make_weights, sig, code
+):
     team.spawn_graph(2, PAIR, make_weights(2), SLOW_OK)  # no --autostart: waits for start
     robot = team.robots["r0"]
     poll_for(lambda: robot.has("ready"), what="r0 ready")
@@ -245,7 +255,7 @@ def test_signal_while_waiting_for_start_leaves_complete_log(team: Team, make_wei
     assert [r["type"] for r in robot.records()] == ["start", "joined", "ready", "final"]
 
 
-def test_sigterm_mid_run_and_sigkill_mid_run(team: Team, make_weights) -> None:
+def test_sigterm_mid_run_and_sigkill_mid_run(team: AgentHarness, make_weights) -> None:
     common = ["--autostart", "--period-ms", "400", *SLOW_OK]
     team.spawn_graph(3, LINE, make_weights(8), common)
     r0, r2 = team.robots["r0"], team.robots["r2"]
@@ -263,7 +273,7 @@ def test_sigterm_mid_run_and_sigkill_mid_run(team: Team, make_weights) -> None:
     assert _rounds(survivor.records())[-1]["dead"] == ["r0", "r2"]
 
 
-def test_fixed_period_paces_rounds(team: Team, make_weights) -> None:
+def test_fixed_period_paces_rounds(team: AgentHarness, make_weights) -> None:
     team.spawn_graph(2, PAIR, make_weights(4), ["--autostart", "--period-ms", "300", *SLOW_OK])
     assert team.wait_all() == {"r0": 0, "r1": 0}
     recs = team.robots["r0"].records()
@@ -272,7 +282,9 @@ def test_fixed_period_paces_rounds(team: Team, make_weights) -> None:
         assert r["time"] - go["time"] >= 0.3 * r["round"] - 0.005
 
 
-def test_junk_and_forged_messages_are_dropped_and_counted(team: Team, router: Router, make_weights):
+def test_junk_and_forged_messages_are_dropped_and_counted(
+    team: AgentHarness, router: Router, make_weights
+):
     weights = make_weights(4, seed=9)
     common = ["--period-ms", "700", "--round-timeout-ms", "60000", *SLOW_OK]
     team.spawn_graph(2, PAIR, weights, common, router=router.endpoint)
@@ -318,7 +330,7 @@ def test_junk_and_forged_messages_are_dropped_and_counted(team: Team, router: Ro
 
 
 def test_router_does_not_relay_between_unlinked_neighbours(
-    team: Team, router: Router, make_weights
+    team: AgentHarness, router: Router, make_weights
 ):
     """Two neighbours that only dial the router never see each other: nothing goes through it."""
     weights = str(make_weights(2))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agent_harness import TEN_EDGES, WAIT_S, Router, Team, poll_for, torch_estimates
+from agent_harness import TEN_EDGES, WAIT_S, AgentHarness, Router, poll_for, torch_estimates
 
 from agent.model import NumpyGNN
 from agent.weights import load_weights
@@ -54,7 +54,7 @@ def _ball(i: int, k: int) -> int:
     return int((_distances()[i] <= k).sum())
 
 
-def _run_team(team: Team, router: Router, weights) -> None:
+def _run_team(team: AgentHarness, router: Router, weights) -> None:
     team.spawn_graph(N, TEN_EDGES, weights, COMMON, router=router.endpoint)
     ids = [f"r{i}" for i in range(N)]
     poll_for(lambda: router.all_ready(ids), what="every robot's ready token")
@@ -66,7 +66,9 @@ def _run_team(team: Team, router: Router, weights) -> None:
 
 
 @pytest.mark.parametrize("steps", [2, 4, 8])
-def test_local_readout_equals_batched_model(team: Team, router: Router, make_weights, steps):
+def test_local_readout_equals_batched_model(
+    team: AgentHarness, router: Router, make_weights, steps
+):
     weights = make_weights(steps, "local", seed=steps)
     _run_team(team, router, weights)
     expected = torch_estimates(weights, N, TEN_EDGES)
@@ -94,7 +96,7 @@ def test_local_readout_equals_batched_model(team: Team, router: Router, make_wei
 
 @pytest.mark.parametrize("pool", ["mean", "readout_mean"])
 def test_global_readout_applied_to_gathered_states(
-    team: Team, router: Router, make_weights, pool: str
+    team: AgentHarness, router: Router, make_weights, pool: str
 ):
     weights = make_weights(4, "global", seed=11, pool=pool)
     _run_team(team, router, weights)

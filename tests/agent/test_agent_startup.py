@@ -8,13 +8,13 @@ import signal
 from pathlib import Path
 
 import pytest
-from agent_harness import Router, Team, endpoint, free_ports, poll_for, torch_estimates
+from agent_harness import AgentHarness, Router, endpoint, free_ports, poll_for, torch_estimates
 
 pytestmark = pytest.mark.slow
 PAIR = [(0, 1)]
 
 
-def test_robot_config_file_and_zenoh_config_file(team: Team, make_weights) -> None:
+def test_robot_config_file_and_zenoh_config_file(team: AgentHarness, make_weights) -> None:
     weights = make_weights(4, seed=21)
     p0, p1 = free_ports(2)
     zconf = team.root / "zenoh.json5"
@@ -44,7 +44,7 @@ def test_robot_config_file_and_zenoh_config_file(team: Team, make_weights) -> No
         assert abs(team.robots[f"r{i}"].final()["estimate"] - expected[i]) <= 1e-5
 
 
-def test_client_mode_through_a_router(team: Team, router: Router, make_weights) -> None:
+def test_client_mode_through_a_router(team: AgentHarness, router: Router, make_weights) -> None:
     weights = make_weights(2, seed=22)
     for rid, other in (("r0", "r1"), ("r1", "r0")):
         args = ["--neighbors", other, "--weights", str(weights), "--mode", "client"]
@@ -86,7 +86,7 @@ def test_an_agent_whose_parent_dies_exits_on_its_own(tmp_path: Path, make_weight
             return True
 
     try:
-        poll_for(ended, 120.0, what="the orphaned agent to end (its ready timeout is 1 h)")
+        poll_for(ended, timeout=120.0, what="the orphaned agent to end (its ready timeout is 1 h)")
         final = [json.loads(x) for x in log.read_text().splitlines()][-1]
         assert final["type"] == "final" and final["status"] == "terminated", final
     finally:
