@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from agent.weights import ModelConfig
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args
 from trainer.data import load_or_generate
 from trainer.model import GatedGNN, l2_loss
 from trainer.train import TorchGraphs, TrainConfig
@@ -50,20 +50,20 @@ VARIANTS = ("fused", "fused-bf16gemm", "reference", "compile", "pyg", "pyg-spmm"
 class BenchConfig:
     """Options of the benchmark (each is a --flag)."""
 
-    epoch_fraction: float = 1.0  # time this fraction of the epoch's batches, extrapolate
-    variants: tuple[str, ...] = ("fused", "reference", "pyg")  # implementations to time
-    batch_sizes: tuple[int, ...] = (128,)  # graphs per step (128 is the trainer default)
-    bf16: bool = False  # also time each variant under bfloat16 autocast
-    repeats: int = 1  # time each variant this often, round robin; report the fastest
-    warmup: int = 3  # untimed batches before each timing
-    steps: int = 8  # T
-    hidden_size: int = 100  # GRU state size
-    readout: str = "local"  # local or global
-    threads: int = 0  # torch threads (0 = torch default)
-    train_count: int = 100_000  # size of the default training set
-    cache_dir: str = "data/cache"  # dataset cache (read; generated if missing)
-    gemm_size: int = 2048  # side of the square GEMM that measures the machine rate
-    profile: bool = False  # also profile the first variant, fp32: where the step's time goes
+    epoch_fraction: float = arg(1.0, "time this fraction of the epoch's batches, extrapolate")
+    variants: tuple[str, ...] = arg(("fused", "reference", "pyg"), "implementations to time")
+    batch_sizes: tuple[int, ...] = arg((128,), "graphs per step (128 is the trainer default)")
+    bf16: bool = arg(False, "also time each variant under bfloat16 autocast")
+    repeats: int = arg(1, "time each variant this often, round robin; report the fastest")
+    warmup: int = arg(3, "untimed batches before each timing")
+    steps: int = arg(8, "T")
+    hidden_size: int = arg(100, "GRU state size")
+    readout: str = arg("local", "local or global")
+    threads: int = arg(0, "torch threads (0 = torch default)")
+    train_count: int = arg(100_000, "size of the default training set")
+    cache_dir: str = arg("data/cache", "dataset cache (read; generated if missing)")
+    gemm_size: int = arg(2048, "side of the square GEMM that measures the machine rate")
+    profile: bool = arg(False, "also profile the first variant, fp32: where the step's time goes")
 
 
 def gemm_rate(size: int, dtype: torch.dtype, reps: int = 5) -> float:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args
 
 #: a bucket with fewer samples than this takes its size bin's quantiles
 MIN_BUCKET = 40
@@ -42,14 +42,14 @@ SEED = 3_000_017  # no training or validation set uses it
 class CalibrateConfig:
     """Options of `python -m trainer calibrate` (each is a --flag)."""
 
-    out: str = ""  # the weights file to write (required; may be the input)
-    family: str = "mixf"  # calibration family (trainer/data.py)
-    sizes: tuple[int, ...] = (4, 100)  # LO HI team sizes, every size between drawn uniformly
-    count: int = 4000  # calibration graphs
-    level: float = 0.9  # the interval is meant to hold lambda_2 this often
-    seed: int = SEED
-    inside_envelope: bool = False  # keep only graphs inside the model's training envelope
-    cache_dir: str = "data/cache"
+    out: str = arg("", "the weights file to write (required; may be the input)")
+    family: str = arg("mixf", "calibration family (trainer/data.py)")
+    sizes: tuple[int, ...] = arg((4, 100), "LO HI team sizes, every size between drawn uniformly")
+    count: int = arg(4000, "calibration graphs")
+    level: float = arg(0.9, "the interval is meant to hold lambda_2 this often")
+    seed: int = arg(SEED, "seed of the calibration graphs")
+    inside_envelope: bool = arg(False, "keep only graphs inside the model's training envelope")
+    cache_dir: str = arg("data/cache", "dataset cache")
 
 
 def eccentricities(adj: np.ndarray) -> np.ndarray:

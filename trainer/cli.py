@@ -10,28 +10,23 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 
 
-def _field_help(cls: type, name: str) -> str:
-    """The trailing ``# comment`` on the field's line in the class source, if any."""
-    import inspect
-
-    try:
-        src = inspect.getsource(cls)
-    except (OSError, TypeError):
-        return ""
-    for line in src.splitlines():
-        stripped = line.strip()
-        if stripped.startswith(f"{name}:") and "#" in stripped:
-            return stripped.split("#", 1)[1].strip()
-    return ""
+def arg(default: Any, help: str) -> Any:
+    """One option of a subcommand's config dataclass, declared once: its default and its
+    one-line help (the field's metadata, read by `add_dataclass_args`)."""
+    return dataclasses.field(default=default, metadata={"help": help})
 
 
 def add_dataclass_args(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One --flag per field of ``cls``, each declared with `arg` (a field without help is
+    an error: every flag has its help line)."""
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
         typ = hints[f.name]
         default = f.default
-        help_ = f"{_field_help(cls, f.name)} (default: {default!r})"
+        if not f.metadata.get("help"):
+            raise TypeError(f"{cls.__name__}.{f.name}: declare it with trainer.cli.arg (no help)")
+        help_ = f"{f.metadata['help']} (default: {default!r})"
         if typ is bool:
             parser.add_argument(
                 flag, action=argparse.BooleanOptionalAction, default=default, help=help_

@@ -52,6 +52,7 @@ from agent.graphs import (  # noqa: F401
     geometric_links,
     laplacian,
 )
+from trainer.cli import arg
 
 FAMILIES = ("rgg", "er", "ws", "mix", "mixf", *formations.FAMILIES)
 MIX = {"rgg": 0.5, "er": 0.25, "ws": 0.25}
@@ -76,16 +77,16 @@ _CHUNK_ENTRIES = 8_000_000  # adjacency entries per eigvalsh chunk (64 MB of flo
 class GraphSpec:
     """How a set of graphs is drawn; every field is recorded in datasets and weights."""
 
-    family: str = "rgg"  # rgg, er, ws or mix
-    sizes: tuple[int, ...] = (9, 10, 11)  # robots per graph, drawn uniformly
-    count: int = 100_000  # graphs
-    seed: int = 0  # random seed
-    radius: float = 0.45  # rgg: radio range in the unit square (when degree is empty)
-    p: float = 0.3  # er: link probability (when degree is empty)
-    degree: tuple[float, ...] = ()  # mean degree LO HI per graph (LO 0: 1.2 ln n + 1)
-    aspect: float = 1.0  # rgg: largest arena width/height (area 1)
-    rewire: float = 0.3  # ws: largest rewiring probability
-    size_weight: str = "uniform"  # sizes drawn uniformly, or "inverse": P(n) ~ 1/n
+    family: str = arg("rgg", "rgg, er, ws or mix")
+    sizes: tuple[int, ...] = arg((9, 10, 11), "robots per graph, drawn uniformly")
+    count: int = arg(100_000, "graphs")
+    seed: int = arg(0, "random seed")
+    radius: float = arg(0.45, "rgg: radio range in the unit square (when degree is empty)")
+    p: float = arg(0.3, "er: link probability (when degree is empty)")
+    degree: tuple[float, ...] = arg((), "mean degree LO HI per graph (LO 0: 1.2 ln n + 1)")
+    aspect: float = arg(1.0, "rgg: largest arena width/height (area 1)")
+    rewire: float = arg(0.3, "ws: largest rewiring probability")
+    size_weight: str = arg("uniform", 'sizes drawn uniformly, or "inverse": P(n) ~ 1/n')
 
     def __post_init__(self) -> None:
         # one spelling per value, so the cache key does not depend on 14 vs 14.0

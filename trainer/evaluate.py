@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args, print_table
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args, print_table
 from trainer.data import GraphSet, GraphSpec, generate
 
 CONSTANT_LAMBDA2 = 0.7522893763406557
@@ -34,14 +34,14 @@ TRAINING_SIZES = (9, 10, 11)
 class EvalConfig:
     """Options of `python -m trainer evaluate` (each is a --flag)."""
 
-    sizes: tuple[int, ...] = (4, 20)  # LO [HI]: every graph size from LO to HI, inclusive
-    family: tuple[str, ...] = ("rgg",)  # graph families: rgg, er
-    count_per_size: int = 1000  # graphs per family and size
-    seed: int = 12345  # base seed of the fresh graphs
-    radius: float = 0.45  # rgg radio range in the unit square
-    p: float = 0.3  # er link probability
-    batch_size: int = 1000  # graphs per forward pass
-    csv: str = ""  # also write the rows to this CSV file
+    sizes: tuple[int, ...] = arg((4, 20), "LO [HI]: every graph size from LO to HI, inclusive")
+    family: tuple[str, ...] = arg(("rgg",), "graph families: rgg, er")
+    count_per_size: int = arg(1000, "graphs per family and size")
+    seed: int = arg(12345, "base seed of the fresh graphs")
+    radius: float = arg(0.45, "rgg radio range in the unit square")
+    p: float = arg(0.3, "er link probability")
+    batch_size: int = arg(1000, "graphs per forward pass")
+    csv: str = arg("", "also write the rows to this CSV file")
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args
 from trainer.data import GraphSpec, algebraic_connectivity, generate
 from trainer.evaluate import CONSTANT, TRAINING_SIZES, EvalConfig, evaluate_files, write_csv
 
@@ -36,14 +36,14 @@ MODELS = [f"{r}-T{t}" for r in ("local", "global") for t in (2, 4, 8)]
 class FigureConfig:
     """Options of `python -m trainer figures` (each is a --flag)."""
 
-    weights_dir: str = "weights"  # where <readout>-T<steps>.l2w live
-    runs_dir: str = "runs"  # fallback epoch histories: runs/<name>/metrics.csv
-    out: str = "docs/figures"  # output directory for the PNG files
-    sizes: tuple[int, ...] = (4, 20)  # LO HI of the L1-against-size figure
-    count_per_size: int = 1000  # graphs per size in the L1-against-size figure
-    seed: int = 12345  # base seed of those graphs (as `evaluate`)
-    team_seed: int = 8  # seed of the 8-robot example team
-    dpi: int = 150  # PNG resolution
+    weights_dir: str = arg("weights", "where <readout>-T<steps>.l2w live")
+    runs_dir: str = arg("runs", "fallback epoch histories: runs/<name>/metrics.csv")
+    out: str = arg("docs/figures", "output directory for the PNG files")
+    sizes: tuple[int, ...] = arg((4, 20), "LO HI of the L1-against-size figure")
+    count_per_size: int = arg(1000, "graphs per size in the L1-against-size figure")
+    seed: int = arg(12345, "base seed of those graphs (as `evaluate`)")
+    team_seed: int = arg(8, "seed of the 8-robot example team")
+    dpi: int = arg(150, "PNG resolution")
 
 
 def warn(msg: str) -> None:

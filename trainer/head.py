@@ -34,23 +34,23 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args
 
 
 @dataclass
 class HeadConfig:
     """Options of `python -m trainer head` (each is a --flag)."""
 
-    out: str = ""  # the weights file to write (required)
-    train_count: int = 30_000  # training graphs drawn from the base's distribution
-    epochs: int = 40  # passes over the training teams (each readout)
-    batch: int = 1024  # robots per step (whole teams)
-    lr: float = 1e-3  # Adam, decayed linearly to 0
-    hidden: int = 200  # the new readouts' hidden size
-    seed: int = 0  # initialisation and shuffling
-    threads: int = 0  # torch threads (0: torch's default)
-    cache_dir: str = "data/cache"  # dataset cache
-    family: str = ""  # training and validation family ("": the base's; mixf adds formations)
+    out: str = arg("", "the weights file to write (required)")
+    train_count: int = arg(30_000, "training graphs drawn from the base's distribution")
+    epochs: int = arg(40, "passes over the training teams (each readout)")
+    batch: int = arg(1024, "robots per step (whole teams)")
+    lr: float = arg(1e-3, "Adam, decayed linearly to 0")
+    hidden: int = arg(200, "the new readouts' hidden size")
+    seed: int = arg(0, "initialisation and shuffling")
+    threads: int = arg(0, "torch threads (0: torch's default)")
+    cache_dir: str = arg("data/cache", "dataset cache")
+    family: str = arg("", 'training and validation family ("": the base\'s; mixf adds formations)')
 
 
 def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, late import

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args, print_table
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args, print_table
 from trainer.data import FAMILY_CODE, GraphSet, GraphSpec, generate
 
 SIZES = (4, 6, 8, 10, 15, 20, 30, 50, 75, 100)
@@ -39,14 +39,14 @@ Estimate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 class SizeConfig:
     """Options of `python -m trainer sizes` (each is a --flag)."""
 
-    sizes: tuple[int, ...] = SIZES  # team sizes to draw
-    family: tuple[str, ...] = ("rgg", "er", "ws")  # graph families
-    count_per_size: int = 100  # graphs per family and size
-    seed: int = 424242  # base seed of the fresh graphs
-    degree: tuple[float, ...] = (0.0, 14.0)  # mean degree LO HI (LO 0: 1.2 ln n + 1)
-    aspect: float = 4.0  # rgg: largest arena width/height
-    constant: float = 0.0  # the constant predictor's value (0: median of the graphs drawn)
-    csv: str = ""  # also write the rows to this CSV file
+    sizes: tuple[int, ...] = arg(SIZES, "team sizes to draw")
+    family: tuple[str, ...] = arg(("rgg", "er", "ws"), "graph families")
+    count_per_size: int = arg(100, "graphs per family and size")
+    seed: int = arg(424242, "base seed of the fresh graphs")
+    degree: tuple[float, ...] = arg((0.0, 14.0), "mean degree LO HI (LO 0: 1.2 ln n + 1)")
+    aspect: float = arg(4.0, "rgg: largest arena width/height")
+    constant: float = arg(0.0, "the constant predictor's value (0: median of the graphs drawn)")
+    csv: str = arg("", "also write the rows to this CSV file")
 
 
 @dataclass(frozen=True)

@@ -55,7 +55,7 @@ import numpy as np
 
 from agent.config import FLOOD_ROUNDS
 from agent.graphs import lambda2
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args
 from trainer.sizes import SizeConfig, fresh_sets, rel_stats
 
 REPO = Path(__file__).resolve().parents[1]
@@ -78,22 +78,22 @@ FIELDS = (
 class SweepConfig:
     """Options of `python -m trainer sweep` (each is a --flag)."""
 
-    axis: str = "rounds"  # rounds, size, drop, kill or stall
-    values: tuple[float, ...] = ()  # the axis values (default: the axis's grid)
-    count: int = 50  # fresh graphs per cell
-    family: str = "rgg"  # graph family of the teams
-    size: int = 10  # team size on every axis but size
-    seed: int = 515151  # base seed of the fresh graphs
-    run_seed: int = 0  # seed of graph g's run: run_seed + g (drop coins, random inputs)
-    classical_rounds: int = 200  # the classical estimator's rounds (not on the rounds axis)
-    rounds_grid: tuple[int, ...] = ROUNDS_GRID  # the classical rounds on the rounds axis
-    stall_fraction: float = 0.2  # robots that stall, on the stall axis
-    weights: str = "weights/general.l2w"  # the general model
-    paper: str = "weights/local-T8.l2w"  # the paper's local-T8
-    constant: float = 0.0  # the constant predictor (0: the general training set's median)
-    cache_dir: str = "data/cache"  # graph cache (for the constant's training set)
-    out: str = "runs/sweep"  # where sweep-<axis>.csv and .png go
-    progress: bool = True  # one line per cell on stderr
+    axis: str = arg("rounds", "rounds, size, drop, kill or stall")
+    values: tuple[float, ...] = arg((), "the axis values (default: the axis's grid)")
+    count: int = arg(50, "fresh graphs per cell")
+    family: str = arg("rgg", "graph family of the teams")
+    size: int = arg(10, "team size on every axis but size")
+    seed: int = arg(515151, "base seed of the fresh graphs")
+    run_seed: int = arg(0, "seed of graph g's run: run_seed + g (drop coins, random inputs)")
+    classical_rounds: int = arg(200, "the classical estimator's rounds (not on the rounds axis)")
+    rounds_grid: tuple[int, ...] = arg(ROUNDS_GRID, "the classical rounds on the rounds axis")
+    stall_fraction: float = arg(0.2, "robots that stall, on the stall axis")
+    weights: str = arg("weights/general.l2w", "the general model")
+    paper: str = arg("weights/local-T8.l2w", "the paper's local-T8")
+    constant: float = arg(0.0, "the constant predictor (0: the general training set's median)")
+    cache_dir: str = arg("data/cache", "graph cache (for the constant's training set)")
+    out: str = arg("runs/sweep", "where sweep-<axis>.csv and .png go")
+    progress: bool = arg(True, "one line per cell on stderr")
 
 
 #: one estimator on one graph: (adjacency, ids, run seed, faults) -> (local [n], agreed [n]),

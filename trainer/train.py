@@ -23,6 +23,7 @@ import torch
 from tqdm import tqdm
 
 from agent.weights import ModelConfig
+from trainer.cli import arg
 from trainer.data import GraphSet, GraphSpec, load_or_generate
 from trainer.model import GatedGNN, errors
 
@@ -31,43 +32,47 @@ from trainer.model import GatedGNN, errors
 class TrainConfig:
     """Every option of a training run (each is a --flag of `python -m trainer train`)."""
 
-    readout: str = "local"  # local (one estimate per robot) or global (one per graph)
-    global_pool: str = "mean"  # global readout: mean (MLP of mean state) or readout_mean
-    steps: int = 8  # T, rounds of message passing
-    hidden_size: int = 100  # GRU state size
-    epochs: int = 100  # passes over the training set
-    lr: float = 1e-3  # Adam learning rate
-    decay_epochs: int = -1  # decay lr linearly to 0 over the last N epochs (-1: all; 0: constant)
-    batch_size: int = 128  # graphs per step
-    clip: float = 1.0  # gradient-norm clip (0 disables)
-    seed: int = 0  # model init and batch order
-    features: tuple[str, ...] = ("one", "degree")  # h(0) inputs: one degree log_degree random
-    aggregation: str = "sum"  # neighbour messages combined by their sum or mean
-    output: str = "linear"  # readout is lambda_2 (linear, the paper's L2 loss) or its log
-    family: str = "rgg"  # graph family: rgg, er, ws or mix (trainer/data.py)
-    sizes: tuple[int, ...] = (9, 10, 11)  # robots per graph (see --size-range)
-    size_range: tuple[int, ...] = ()  # LO HI: every size from LO to HI (replaces --sizes)
-    radius: float = 0.45  # rgg radio range in the unit square (without --degree)
-    p: float = 0.3  # er link probability (without --degree)
-    degree: tuple[float, ...] = ()  # LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)
-    aspect: float = 1.0  # rgg: largest arena width/height
-    rewire: float = 0.3  # ws: largest rewiring probability
-    size_weight: str = "uniform"  # training sizes uniform, or inverse (P(n) ~ 1/n)
-    batch_nodes: int = 0  # if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)
-    graph_weighted: bool = False  # every graph weighs the same in the loss, whatever its size
-    gate_bias: float = 0.0  # added to the GRU update-gate bias at init (> 0: h(0) persists)
-    train_count: int = 100_000  # training graphs
-    val_count: int = 10_000  # validation graphs
-    threads: int = 0  # torch threads (0 = torch default)
-    bf16: bool = False  # bfloat16 autocast for forward/backward
-    bf16_gemm: bool = False  # bfloat16 GEMM operands inside the fused path (float32 state)
-    name: str = ""  # run name (default: <readout>-T<steps>)
-    runs_dir: str = "runs"  # where runs/<name>/ lives
-    cache_dir: str = "data/cache"  # dataset cache
-    out: str = ""  # weights file to export (default: runs/<name>/<name>.l2w)
-    progress: bool = True  # show a progress bar
-    export_only: bool = False  # export the run's checkpoint as it is (train nothing)
-    init: str = ""  # start from this weights file's message and GRU tensors (a fine-tune)
+    readout: str = arg("local", "local (one estimate per robot) or global (one per graph)")
+    global_pool: str = arg("mean", "global readout: mean (MLP of mean state) or readout_mean")
+    steps: int = arg(8, "T, rounds of message passing")
+    hidden_size: int = arg(100, "GRU state size")
+    epochs: int = arg(100, "passes over the training set")
+    lr: float = arg(1e-3, "Adam learning rate")
+    decay_epochs: int = arg(
+        -1, "decay lr linearly to 0 over the last N epochs (-1: all; 0: constant)"
+    )
+    batch_size: int = arg(128, "graphs per step")
+    clip: float = arg(1.0, "gradient-norm clip (0 disables)")
+    seed: int = arg(0, "model init and batch order")
+    features: tuple[str, ...] = arg(("one", "degree"), "h(0) inputs: one degree log_degree random")
+    aggregation: str = arg("sum", "neighbour messages combined by their sum or mean")
+    output: str = arg("linear", "readout is lambda_2 (linear, the paper's L2 loss) or its log")
+    family: str = arg("rgg", "graph family: rgg, er, ws or mix (trainer/data.py)")
+    sizes: tuple[int, ...] = arg((9, 10, 11), "robots per graph (see --size-range)")
+    size_range: tuple[int, ...] = arg((), "LO HI: every size from LO to HI (replaces --sizes)")
+    radius: float = arg(0.45, "rgg radio range in the unit square (without --degree)")
+    p: float = arg(0.3, "er link probability (without --degree)")
+    degree: tuple[float, ...] = arg((), "LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)")
+    aspect: float = arg(1.0, "rgg: largest arena width/height")
+    rewire: float = arg(0.3, "ws: largest rewiring probability")
+    size_weight: str = arg("uniform", "training sizes uniform, or inverse (P(n) ~ 1/n)")
+    batch_nodes: int = arg(
+        0, "if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)"
+    )
+    graph_weighted: bool = arg(False, "every graph weighs the same in the loss, whatever its size")
+    gate_bias: float = arg(0.0, "added to the GRU update-gate bias at init (> 0: h(0) persists)")
+    train_count: int = arg(100_000, "training graphs")
+    val_count: int = arg(10_000, "validation graphs")
+    threads: int = arg(0, "torch threads (0 = torch default)")
+    bf16: bool = arg(False, "bfloat16 autocast for forward/backward")
+    bf16_gemm: bool = arg(False, "bfloat16 GEMM operands inside the fused path (float32 state)")
+    name: str = arg("", "run name (default: <readout>-T<steps>)")
+    runs_dir: str = arg("runs", "where runs/<name>/ lives")
+    cache_dir: str = arg("data/cache", "dataset cache")
+    out: str = arg("", "weights file to export (default: runs/<name>/<name>.l2w)")
+    progress: bool = arg(True, "show a progress bar")
+    export_only: bool = arg(False, "export the run's checkpoint as it is (train nothing)")
+    init: str = arg("", "start from this weights file's message and GRU tensors (a fine-tune)")
 
     @property
     def run_name(self) -> str:

@@ -47,6 +47,50 @@ def test_subcommand_help(cmd: str, flags: list[str], capsys) -> None:
         assert flag in out
 
 
+def _configs() -> list[type]:
+    from trainer.calibrate import CalibrateConfig
+    from trainer.data import GraphSpec
+    from trainer.figures import FigureConfig
+    from trainer.head import HeadConfig
+    from trainer.sizes import SizeConfig
+    from trainer.sweep import SweepConfig
+
+    return [TrainConfig, EvalConfig, SizeConfig, SweepConfig, HeadConfig, CalibrateConfig,
+            FigureConfig, GraphSpec]  # fmt: skip
+
+
+@pytest.mark.parametrize("cls", _configs(), ids=lambda c: c.__name__)
+def test_every_flag_has_its_declared_help(cls: type) -> None:
+    """The help of each flag is the field's declaration (trainer.cli.arg metadata), with its
+    default: no field goes without one."""
+    import argparse
+    import dataclasses
+
+    from trainer.cli import add_dataclass_args
+
+    parser = argparse.ArgumentParser()
+    add_dataclass_args(parser, cls)
+    helps = {a.dest: a.help for a in parser._actions}
+    for f in dataclasses.fields(cls):
+        assert f.metadata["help"], f.name
+        assert helps[f.name] == f"{f.metadata['help']} (default: {f.default!r})"
+
+
+def test_a_field_without_help_is_refused() -> None:
+    import argparse
+    import dataclasses
+
+    from trainer.cli import add_dataclass_args, arg
+
+    @dataclasses.dataclass
+    class Config:
+        fine: int = arg(1, "declared")
+        bare: int = 2  # a comment is not a declaration
+
+    with pytest.raises(TypeError, match="Config.bare"):
+        add_dataclass_args(argparse.ArgumentParser(), Config)
+
+
 def test_constant_is_the_mean_of_the_default_validation_labels() -> None:
     labels = generate(TrainConfig().val_spec()).all_labels()
     assert CONSTANT_LAMBDA2 == pytest.approx(float(labels.mean()), abs=1e-12)
