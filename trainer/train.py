@@ -272,28 +272,21 @@ def _init_from(model: GatedGNN, path: str) -> None:
     print(f"initialised message and GRU from {path}")
 
 
-def train(cfg: TrainConfig) -> Path:
-    """Run (or resume) training and export the weights; returns the weights path."""
-    from trainer.export import export_model
-
-    if cfg.decay_epochs < -1:
-        raise SystemExit(
-            f"--decay-epochs {cfg.decay_epochs}: use -1 (all epochs), 0 (none) or N > 0"
-        )
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    run_dir = Path(cfg.runs_dir) / cfg.run_name
-    run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_path, csv_path = run_dir / "checkpoint.pt", run_dir / "metrics.csv"
-
+def load_data(cfg: TrainConfig) -> tuple[TorchGraphs, TorchGraphs, dict]:
+    """The training and validation sets (generated once, then cached) and the training
+    set's envelope (what the exported file records it was trained on)."""
     t0 = time.time()
     train_graphs = load_or_generate(cfg.train_spec(), cfg.cache_dir)
     envelope = train_graphs.envelope()
     train_set = TorchGraphs(train_graphs)
-    del train_graphs
+    del train_graphs  # the numpy copy: only the torch one is kept
     val_set = TorchGraphs(load_or_generate(cfg.val_spec(), cfg.cache_dir))
     print(f"data: {len(train_set)} train, {len(val_set)} val graphs ({time.time() - t0:.1f}s)")
+    return train_set, val_set, envelope
 
+
+def init_model(cfg: TrainConfig) -> tuple[GatedGNN, torch.optim.Optimizer]:
+    """The model at its seeded init (the gate bias, ``--init``'s tensors) and its Adam."""
     torch.manual_seed(cfg.seed)
     model = GatedGNN(cfg.model_config())
     model.bf16_gemm = cfg.bf16_gemm
@@ -305,19 +298,70 @@ def train(cfg: TrainConfig) -> Path:
             model.gru.bias_hh[hs : 2 * hs] += cfg.gate_bias
     if cfg.init:
         _init_from(model, cfg.init)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start, history = 0, []
+    return model, torch.optim.Adam(model.parameters(), lr=cfg.lr)
+
+
+def resume(
+    cfg: TrainConfig, ckpt_path: Path, model: GatedGNN, opt: torch.optim.Optimizer
+) -> tuple[int, list[dict]]:
+    """Load the run's checkpoint, if any, into ``model`` and ``opt``; returns the epochs
+    done and their history rows (0 and none for a fresh run)."""
     if ckpt_path.exists():
         ck = torch.load(ckpt_path, weights_only=False)
         if not _same_run(ck["config"], cfg):
             raise SystemExit(f"{ckpt_path}: checkpoint is from a different configuration")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])
-        start, history = ck["epoch"], ck["history"]
-        print(f"resuming {cfg.run_name} after epoch {start}")
-    elif cfg.export_only:
+        print(f"resuming {cfg.run_name} after epoch {ck['epoch']}")
+        return ck["epoch"], ck["history"]
+    if cfg.export_only:
         raise SystemExit(f"{ckpt_path}: no checkpoint to export")
+    return 0, []
 
+
+def write_metrics(csv_path: Path, history: list[dict]) -> None:
+    """metrics.csv: one row per epoch so far (rewritten whole after each epoch)."""
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(history[-1]))
+        w.writeheader()
+        w.writerows(history)
+
+
+def save_checkpoint(
+    ckpt_path: Path,
+    cfg: TrainConfig,
+    model: GatedGNN,
+    opt: torch.optim.Optimizer,
+    epoch: int,
+    history: list[dict],
+) -> None:
+    """checkpoint.pt (config, model, optimiser, epochs done, history), replaced atomically."""
+    tmp = ckpt_path.with_suffix(".tmp")
+    torch.save(
+        {
+            "config": asdict(cfg),
+            "model": model.state_dict(),
+            "optim": opt.state_dict(),
+            "epoch": epoch,
+            "history": history,
+        },
+        tmp,
+    )
+    tmp.replace(ckpt_path)
+
+
+def fit(
+    cfg: TrainConfig,
+    model: GatedGNN,
+    opt: torch.optim.Optimizer,
+    data: tuple[TorchGraphs, TorchGraphs],
+    start: int,
+    history: list[dict],
+    run_dir: Path,
+) -> None:
+    """Epochs ``start`` .. ``cfg.epochs`` (none with ``--export-only``): train, validate,
+    print a line, and after each one rewrite metrics.csv and the checkpoint."""
+    train_set, val_set = data
     for epoch in range(start, start if cfg.export_only else cfg.epochs):
         t = time.time()
         loss = train_epoch(model, opt, train_set, cfg, epoch, f"{cfg.run_name} ep {epoch + 1}")
@@ -336,22 +380,16 @@ def train(cfg: TrainConfig) -> Path:
             f"val L1 {l1:.4f} MAE {mae:.4f} median rel {rel:.3f} ({row['seconds']:.1f}s)",
             flush=True,
         )
-        with open(csv_path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
-            w.writeheader()
-            w.writerows(history)
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save(
-            {
-                "config": asdict(cfg),
-                "model": model.state_dict(),
-                "optim": opt.state_dict(),
-                "epoch": epoch + 1,
-                "history": history,
-            },
-            tmp,
-        )
-        tmp.replace(ckpt_path)
+        write_metrics(run_dir / "metrics.csv", history)
+        save_checkpoint(run_dir / "checkpoint.pt", cfg, model, opt, epoch + 1, history)
+
+
+def export(
+    cfg: TrainConfig, run_dir: Path, model: GatedGNN, history: list[dict], envelope: dict
+) -> Path:
+    """Write the weights file (``--out``, default runs/<name>/<name>.l2w) with its
+    provenance: the data specs, the options, the history and the torch version."""
+    from trainer.export import export_model
 
     out = Path(cfg.out) if cfg.out else run_dir / f"{cfg.run_name}.l2w"
     provenance = {
@@ -367,3 +405,20 @@ def train(cfg: TrainConfig) -> Path:
     export_model(model, out, provenance, envelope)
     print(f"exported {out}")
     return out
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Run (or resume) training and export the weights; returns the weights path."""
+    if cfg.decay_epochs < -1:
+        raise SystemExit(
+            f"--decay-epochs {cfg.decay_epochs}: use -1 (all epochs), 0 (none) or N > 0"
+        )
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    run_dir = Path(cfg.runs_dir) / cfg.run_name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    train_set, val_set, envelope = load_data(cfg)
+    model, opt = init_model(cfg)
+    start, history = resume(cfg, run_dir / "checkpoint.pt", model, opt)
+    fit(cfg, model, opt, (train_set, val_set), start, history, run_dir)
+    return export(cfg, run_dir, model, history, envelope)
