@@ -39,7 +39,7 @@ import torch
 
 from agent.weights import ModelConfig
 from trainer.cli import add_dataclass_args, arg, dataclass_from_args
-from trainer.data import load_or_generate
+from trainer.data import CACHE_HELP, load_or_generate
 from trainer.model import GatedGNN, l2_loss
 from trainer.train import TorchGraphs, TrainConfig
 
@@ -61,7 +61,7 @@ class BenchConfig:
     readout: str = arg("local", "local or global")
     threads: int = arg(0, "torch threads (0 = torch default)")
     train_count: int = arg(100_000, "size of the default training set")
-    cache_dir: str = arg("data/cache", "dataset cache (read; generated if missing)")
+    cache_dir: str = arg("", CACHE_HELP)
     gemm_size: int = arg(2048, "side of the square GEMM that measures the machine rate")
     profile: bool = arg(False, "also profile the first variant, fp32: where the step's time goes")
 

@@ -99,7 +99,9 @@ def main() -> None:
     p.add_argument("--weights", type=Path, default=REPO / "weights" / "general.l2w")
     p.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     p.add_argument("--count", type=int, default=100, help="graphs per family and size")
-    p.add_argument("--cache-dir", default="data/cache")
+    p.add_argument(
+        "--cache-dir", default="", help="dataset cache ('': data/cache/ in the checkout)"
+    )
     p.add_argument("--real", action="store_true", help="also time real teams of 10, 50, 100")
     p.add_argument("--auto", action="store_true", help="score --weights auto (the default)")
     ns = p.parse_args()

@@ -129,7 +129,9 @@ def main() -> None:
         "--families", nargs="+", default=["rgg", "er", "ws"],
         help="graph families (trainer/data.py; the formations too, held-out ones included)",
     )  # fmt: skip
-    p.add_argument("--cache-dir", default="data/cache")
+    p.add_argument(
+        "--cache-dir", default="", help="dataset cache ('': data/cache/ in the checkout)"
+    )
     p.add_argument("--csv", default="", help="also write the rows here")
     p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "rel_vs_size.png")
     ns = p.parse_args()

@@ -26,7 +26,9 @@ NAMES = [f"{r}-T{t}" for t in (2, 4, 8) for r in ("local", "global")]
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights-dir", default="weights")
-    p.add_argument("--cache-dir", default="data/cache")
+    p.add_argument(
+        "--cache-dir", default="", help="dataset cache ('': data/cache/ in the checkout)"
+    )
     ns = p.parse_args()
     rows, spec_seen = [], None
     for name in NAMES:

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.data import CACHE_HELP
 
 
 def _cmd_data(ns: argparse.Namespace) -> int:
@@ -49,7 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     p = sub.add_parser("data", help="generate (or reuse) a cached graph set and print stats")
     add_dataclass_args(p, GraphSpec)
-    p.add_argument("--cache-dir", default="data/cache", help="dataset cache directory")
+    p.add_argument("--cache-dir", default="", help=CACHE_HELP)
     p.set_defaults(fn=_cmd_data)
 
     p = sub.add_parser("train", help="train one model and export its weights")

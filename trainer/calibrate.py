@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from trainer.cli import add_dataclass_args, arg, dataclass_from_args
+from trainer.data import CACHE_HELP
 
 #: a bucket with fewer samples than this takes its size bin's quantiles
 MIN_BUCKET = 40
@@ -49,7 +50,7 @@ class CalibrateConfig:
     level: float = arg(0.9, "the interval is meant to hold lambda_2 this often")
     seed: int = arg(SEED, "seed of the calibration graphs")
     inside_envelope: bool = arg(False, "keep only graphs inside the model's training envelope")
-    cache_dir: str = arg("data/cache", "dataset cache")
+    cache_dir: str = arg("", CACHE_HELP)
 
 
 def eccentricities(adj: np.ndarray) -> np.ndarray:

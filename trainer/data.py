@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -304,9 +305,26 @@ def generate(spec: GraphSpec, chunk: int = 20_000) -> GraphSet:
     return out
 
 
-def load_or_generate(spec: GraphSpec, cache_dir: str | Path = "data/cache") -> GraphSet:
-    """Return the set for ``spec``, from the on-disk cache keyed by its parameters."""
-    path = Path(cache_dir) / f"graphs-{spec.family}-{spec.count}-{spec.key()}.npz"
+#: the one place datasets are cached: data/cache/ in the checkout, whatever folder a command
+#: runs from (``--cache-dir DIR`` names another); nothing else in the trainer writes a cache
+CACHE_DIR = Path(__file__).resolve().parents[1] / "data" / "cache"
+CACHE_HELP = "dataset cache ('': data/cache/ in the checkout)"
+
+
+def cache_dir(given: str | Path = "") -> Path:
+    """The dataset cache folder: ``given`` (a --cache-dir) if set, else `CACHE_DIR`."""
+    return Path(given) if str(given) else CACHE_DIR
+
+
+def cache_file(spec: GraphSpec, given: str | Path = "") -> Path:
+    """Where the set for ``spec`` is cached (keyed by its parameters)."""
+    return cache_dir(given) / f"graphs-{spec.family}-{spec.count}-{spec.key()}.npz"
+
+
+def load_or_generate(spec: GraphSpec, cache: str | Path = "") -> GraphSet:
+    """Return the set for ``spec``, from the cache (`cache_dir`) or generated and cached
+    there (its size printed on stderr)."""
+    path = cache_file(spec, cache)
     if path.exists():
         with np.load(path) as z:
             gs = GraphSet(spec)
@@ -323,4 +341,6 @@ def load_or_generate(spec: GraphSpec, cache_dir: str | Path = "data/cache") -> G
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez(tmp, **arrays)  # type: ignore[arg-type]  # numpy stubs read **kw as allow_pickle
     tmp.replace(path)
+    print(f"cached {spec.count} graphs in {path} ({path.stat().st_size / 1e6:.1f} MB)",
+          file=sys.stderr)  # fmt: skip
     return gs

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from trainer.cli import add_dataclass_args, arg, dataclass_from_args
+from trainer.data import CACHE_HELP
 
 
 @dataclass
@@ -49,7 +50,7 @@ class HeadConfig:
     hidden: int = arg(200, "the new readouts' hidden size")
     seed: int = arg(0, "initialisation and shuffling")
     threads: int = arg(0, "torch threads (0: torch's default)")
-    cache_dir: str = arg("data/cache", "dataset cache")
+    cache_dir: str = arg("", CACHE_HELP)
     family: str = arg("", 'training and validation family ("": the base\'s; mixf adds formations)')
 
 

@@ -128,14 +128,33 @@ def auto_estimator(
     return run
 
 
-def training_median(path: str | Path, cache_dir: str) -> float:
+#: the median lambda_2 of a training set, by its key (`GraphSpec.key`): the constant
+#: predictor's value, stored so that no command regenerates a training set to get it (the
+#: general model's, 100,000 graphs of 4-100 robots, is 373 MB cached; its median is the
+#: one weights/README.md quotes, of the whole set)
+TRAINING_MEDIANS = {"142befdada2c458f": 1.2838}  # weights/general.l2w's train_data
+#: graphs drawn (in memory, never cached) for the median of a training set not listed above
+MEDIAN_SAMPLE = 2_000
+
+
+def training_median(path: str | Path, cache: str | Path = "") -> float:
     """The median lambda_2 of the training set recorded in a weights file's provenance (the
-    constant predictor of the size tables and the sweeps)."""
+    constant predictor of the size tables and the sweeps): `TRAINING_MEDIANS`, else the
+    cached set if it is in the cache already, else the median of `MEDIAN_SAMPLE` graphs
+    drawn from the set's distribution with its seed (in memory: nothing is written)."""
+    from dataclasses import replace
+
     from agent.weights import load_weights
-    from trainer.data import load_or_generate
+    from trainer.data import cache_file, generate, load_or_generate
 
     spec = GraphSpec.from_record(load_weights(path).provenance["train_data"])
-    return float(np.median(load_or_generate(spec, cache_dir).all_labels()))
+    if spec.key() in TRAINING_MEDIANS:
+        return TRAINING_MEDIANS[spec.key()]
+    if cache_file(spec, cache).exists():
+        gs = load_or_generate(spec, cache)
+    else:
+        gs = generate(replace(spec, count=min(spec.count, MEDIAN_SAMPLE)))
+    return float(np.median(gs.all_labels()))
 
 
 def constant_estimator(value: float) -> Estimate:

@@ -25,7 +25,8 @@ and the agreed one. The estimators:
 * ``flood``: the exact estimator (agent/flood.py), at most 128 rounds (it stops by itself
   at its eccentricity + 2), and on the rounds axis capped at 1, 2, 4, ... 32 rounds (before
   closure its estimate is the part of the team it knows);
-* ``constant``: one value for every team (the general training set's median lambda_2).
+* ``constant``: one value for every team (the general training set's median lambda_2,
+  stored: trainer/sizes.py `TRAINING_MEDIANS`; no training set is drawn or cached for it).
 
 Defaults of the other axes: rgg teams of ``--size`` 10 robots, no faults. A kill removes
 ``round(fraction * n)`` robots (never a set that disconnects the rest: drawn again from the
@@ -91,7 +92,6 @@ class SweepConfig:
     weights: str = arg("weights/general.l2w", "the general model")
     paper: str = arg("weights/local-T8.l2w", "the paper's local-T8")
     constant: float = arg(0.0, "the constant predictor (0: the general training set's median)")
-    cache_dir: str = arg("data/cache", "graph cache (for the constant's training set)")
     out: str = arg("runs/sweep", "where sweep-<axis>.csv and .png go")
     progress: bool = arg(True, "one line per cell on stderr")
 
@@ -238,7 +238,7 @@ def repo_path(text: str) -> Path:
 def training_constant(cfg: SweepConfig) -> float:
     from trainer.sizes import training_median
 
-    return training_median(repo_path(cfg.weights), cfg.cache_dir)
+    return training_median(repo_path(cfg.weights))
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from agent.weights import ModelConfig
 from trainer.cli import arg
-from trainer.data import GraphSet, GraphSpec, load_or_generate
+from trainer.data import CACHE_HELP, GraphSet, GraphSpec, load_or_generate
 from trainer.model import GatedGNN, errors
 
 
@@ -68,7 +68,7 @@ class TrainConfig:
     bf16_gemm: bool = arg(False, "bfloat16 GEMM operands inside the fused path (float32 state)")
     name: str = arg("", "run name (default: <readout>-T<steps>)")
     runs_dir: str = arg("runs", "where runs/<name>/ lives")
-    cache_dir: str = arg("data/cache", "dataset cache")
+    cache_dir: str = arg("", CACHE_HELP)
     out: str = arg("", "weights file to export (default: runs/<name>/<name>.l2w)")
     progress: bool = arg(True, "show a progress bar")
     export_only: bool = arg(False, "export the run's checkpoint as it is (train nothing)")
@@ -203,12 +203,13 @@ def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
 
 
 def _same_run(saved: dict, cfg: TrainConfig) -> bool:
-    """A checkpoint resumes a run whose options match, except the epoch budget and schedule
-    (and where it exports: ``--export-only --out F`` writes the checkpoint's model to F)."""
+    """A checkpoint resumes a run whose options match, except the epoch budget and schedule,
+    where it exports (``--export-only --out F`` writes the checkpoint's model to F) and where
+    the data is cached (the data specs are compared)."""
     now = asdict(cfg)
     defaults = asdict(TrainConfig())
     keys = (set(saved) | set(now)) - {
-        "epochs", "decay_epochs", "progress", "threads", "out", "export_only"
+        "epochs", "decay_epochs", "progress", "threads", "out", "export_only", "cache_dir"
     }  # fmt: skip
     return all(saved.get(k, defaults.get(k)) == now.get(k) for k in keys)
 

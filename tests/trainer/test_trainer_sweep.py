@@ -54,6 +54,48 @@ def test_the_rounds_axis_runs_each_learned_model_at_its_own_t(tmp_path: Path) ->
     assert err[("flood", 32)] < 1e-9 < err[("flood", 1)]  # exact once it has crossed the team
 
 
+def test_the_constant_comes_without_a_training_set_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> None:
+    """The general model's constant is stored (no 100,000-graph set is drawn or cached); a
+    training set not listed is sampled in memory; what is cached goes to the one cache
+    folder, its size printed."""
+    import dataclasses
+
+    import numpy as np
+    import torch
+
+    from agent.weights import ModelConfig
+    from trainer import data, sizes
+    from trainer.export import export_model
+    from trainer.model import GatedGNN
+    from trainer.sweep import training_constant
+
+    monkeypatch.setattr(data, "CACHE_DIR", tmp_path / "cache")
+    drawn: list[int] = []
+    real_generate = data.generate
+    monkeypatch.setattr(data, "generate", lambda spec, *a: drawn.append(spec.count) or
+                        real_generate(spec, *a))  # fmt: skip
+    assert training_constant(SweepConfig()) == sizes.TRAINING_MEDIANS["142befdada2c458f"]
+    assert drawn == [] and not (tmp_path / "cache").exists()
+    # a training set of its own (5,000 graphs of 4-5 robots): a 2,000-graph sample
+    spec = data.GraphSpec(sizes=(4, 5), count=5_000, seed=3)
+    cfg = ModelConfig(hidden_size=8, readout_hidden=8, steps=2, readout="local")
+    torch.manual_seed(0)
+    w = tmp_path / "own.l2w"
+    export_model(GatedGNN(cfg), w, {"train_data": dataclasses.asdict(spec)})
+    median = sizes.training_median(w)
+    assert drawn == [sizes.MEDIAN_SAMPLE] and not (tmp_path / "cache").exists()
+    sample = real_generate(dataclasses.replace(spec, count=sizes.MEDIAN_SAMPLE))
+    assert median == float(np.median(sample.all_labels()))
+    # cached (by `trainer data` or a training run): in CACHE_DIR, with its size on stderr
+    small = dataclasses.replace(spec, count=50)
+    data.load_or_generate(small)
+    path = data.cache_file(small)
+    assert path.parent == tmp_path / "cache" and path.exists()
+    assert f"({path.stat().st_size / 1e6:.1f} MB)" in capsys.readouterr().err
+
+
 def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
