@@ -31,6 +31,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -77,6 +78,14 @@ def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, 
     return torch.cat(xs).float(), torch.cat(ys).float(), torch.cat(gs_)
 
 
+def _team_mean(r: Any, gi: Any, count: int) -> Any:
+    """The mean of the robots' values ``r`` per team (``gi``: each robot's team index)."""
+    import torch
+
+    sums = torch.zeros(count, dtype=r.dtype).index_add_(0, gi, r)
+    return sums / torch.bincount(gi, minlength=count).to(r.dtype)
+
+
 def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN202
     """One readout MLP on standardised inputs: per robot (the local readout: squared error of
     each robot's ln lambda_2) or per team (the team readout: squared error of the mean over
@@ -103,10 +112,6 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
     def net(z: torch.Tensor) -> torch.Tensor:
         return out(torch.relu(hidden((z - mu) / sd))).squeeze(-1)
 
-    def team_mean(r: torch.Tensor, gi: torch.Tensor, count: int) -> torch.Tensor:
-        sums = torch.zeros(count, dtype=r.dtype).index_add_(0, gi, r)
-        return sums / torch.bincount(gi, minlength=count).to(r.dtype)
-
     history = []
     name = "team" if team else "local"
     for epoch in range(cfg.epochs):
@@ -119,7 +124,7 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
             r = net(x[idx])
             if team:
                 gi = torch.repeat_interleave(torch.arange(len(pick)), size[pick])
-                loss = ((team_mean(r, gi, len(pick)) - target[pick]) ** 2).mean()
+                loss = ((_team_mean(r, gi, len(pick)) - target[pick]) ** 2).mean()
             else:
                 loss = ((r - y[idx]) ** 2).mean()
             opt.zero_grad()
@@ -128,11 +133,9 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
             sched.step()
             total, batches = total + float(loss.detach()), batches + 1
         with torch.no_grad():
-            rv = net(xv)
+            rv, tv = net(xv), yv
             if team:
-                rv, tv = team_mean(rv, gv, len(val_target)), val_target
-            else:
-                tv = yv
+                rv, tv = _team_mean(rv, gv, len(val_target)), val_target
             rel = float(((rv - tv).exp() - 1.0).abs().median())
         history.append({"epoch": epoch + 1, "train_loss": total / max(batches, 1),
                         "val_median_rel": rel, "seconds": time.time() - t})  # fmt: skip
