@@ -30,7 +30,8 @@ from trainer.model import GatedGNN, errors
 
 @dataclass
 class TrainConfig:
-    """Every option of a training run (each is a --flag of `python -m trainer train`)."""
+    """Every option of a training run (each is a --flag of `python -m trainer train`); the
+    data options default to `GraphSpec`'s."""
 
     readout: str = arg("local", "local (one estimate per robot) or global (one per graph)")
     global_pool: str = arg("mean", "global readout: mean (MLP of mean state) or readout_mean")
@@ -47,15 +48,17 @@ class TrainConfig:
     features: tuple[str, ...] = arg(("one", "degree"), "h(0) inputs: one degree log_degree random")
     aggregation: str = arg("sum", "neighbour messages combined by their sum or mean")
     output: str = arg("linear", "readout is lambda_2 (linear, the paper's L2 loss) or its log")
-    family: str = arg("rgg", "graph family: rgg, er, ws or mix (trainer/data.py)")
-    sizes: tuple[int, ...] = arg((9, 10, 11), "robots per graph (see --size-range)")
+    family: str = arg(GraphSpec.family, "graph family: rgg, er, ws or mix (trainer/data.py)")
+    sizes: tuple[int, ...] = arg(GraphSpec.sizes, "robots per graph (see --size-range)")
     size_range: tuple[int, ...] = arg((), "LO HI: every size from LO to HI (replaces --sizes)")
-    radius: float = arg(0.45, "rgg radio range in the unit square (without --degree)")
-    p: float = arg(0.3, "er link probability (without --degree)")
-    degree: tuple[float, ...] = arg((), "LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)")
-    aspect: float = arg(1.0, "rgg: largest arena width/height")
-    rewire: float = arg(0.3, "ws: largest rewiring probability")
-    size_weight: str = arg("uniform", "training sizes uniform, or inverse (P(n) ~ 1/n)")
+    radius: float = arg(GraphSpec.radius, "rgg radio range in the unit square (without --degree)")
+    p: float = arg(GraphSpec.p, "er link probability (without --degree)")
+    degree: tuple[float, ...] = arg(
+        GraphSpec.degree, "LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)"
+    )
+    aspect: float = arg(GraphSpec.aspect, "rgg: largest arena width/height")
+    rewire: float = arg(GraphSpec.rewire, "ws: largest rewiring probability")
+    size_weight: str = arg(GraphSpec.size_weight, "training sizes uniform, or inverse (P(n) ~ 1/n)")
     batch_nodes: int = arg(
         0, "if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)"
     )
