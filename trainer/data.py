@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -52,6 +53,7 @@ from agent.graphs import (  # noqa: F401
     geometric_links,
     laplacian,
 )
+from trainer.cli import arg
 
 FAMILIES = ("rgg", "er", "ws", "mix", "mixf", *formations.FAMILIES)
 MIX = {"rgg": 0.5, "er": 0.25, "ws": 0.25}
@@ -76,16 +78,16 @@ _CHUNK_ENTRIES = 8_000_000  # adjacency entries per eigvalsh chunk (64 MB of flo
 class GraphSpec:
     """How a set of graphs is drawn; every field is recorded in datasets and weights."""
 
-    family: str = "rgg"  # rgg, er, ws or mix
-    sizes: tuple[int, ...] = (9, 10, 11)  # robots per graph, drawn uniformly
-    count: int = 100_000  # graphs
-    seed: int = 0  # random seed
-    radius: float = 0.45  # rgg: radio range in the unit square (when degree is empty)
-    p: float = 0.3  # er: link probability (when degree is empty)
-    degree: tuple[float, ...] = ()  # mean degree LO HI per graph (LO 0: 1.2 ln n + 1)
-    aspect: float = 1.0  # rgg: largest arena width/height (area 1)
-    rewire: float = 0.3  # ws: largest rewiring probability
-    size_weight: str = "uniform"  # sizes drawn uniformly, or "inverse": P(n) ~ 1/n
+    family: str = arg("rgg", "rgg, er, ws or mix")
+    sizes: tuple[int, ...] = arg((9, 10, 11), "robots per graph, drawn uniformly")
+    count: int = arg(100_000, "graphs")
+    seed: int = arg(0, "random seed")
+    radius: float = arg(0.45, "rgg: radio range in the unit square (when degree is empty)")
+    p: float = arg(0.3, "er: link probability (when degree is empty)")
+    degree: tuple[float, ...] = arg((), "mean degree LO HI per graph (LO 0: 1.2 ln n + 1)")
+    aspect: float = arg(1.0, "rgg: largest arena width/height (area 1)")
+    rewire: float = arg(0.3, "ws: largest rewiring probability")
+    size_weight: str = arg("uniform", 'sizes drawn uniformly, or "inverse": P(n) ~ 1/n')
 
     def __post_init__(self) -> None:
         # one spelling per value, so the cache key does not depend on 14 vs 14.0
@@ -303,9 +305,26 @@ def generate(spec: GraphSpec, chunk: int = 20_000) -> GraphSet:
     return out
 
 
-def load_or_generate(spec: GraphSpec, cache_dir: str | Path = "data/cache") -> GraphSet:
-    """Return the set for ``spec``, from the on-disk cache keyed by its parameters."""
-    path = Path(cache_dir) / f"graphs-{spec.family}-{spec.count}-{spec.key()}.npz"
+#: the one place datasets are cached: data/cache/ in the checkout, whatever folder a command
+#: runs from (``--cache-dir DIR`` names another); nothing else in the trainer writes a cache
+CACHE_DIR = Path(__file__).resolve().parents[1] / "data" / "cache"
+CACHE_HELP = "dataset cache ('': data/cache/ in the checkout)"
+
+
+def cache_dir(given: str | Path = "") -> Path:
+    """The dataset cache folder: ``given`` (a --cache-dir) if set, else `CACHE_DIR`."""
+    return Path(given) if str(given) else CACHE_DIR
+
+
+def cache_file(spec: GraphSpec, given: str | Path = "") -> Path:
+    """Where the set for ``spec`` is cached (keyed by its parameters)."""
+    return cache_dir(given) / f"graphs-{spec.family}-{spec.count}-{spec.key()}.npz"
+
+
+def load_or_generate(spec: GraphSpec, cache: str | Path = "") -> GraphSet:
+    """Return the set for ``spec``, from the cache (`cache_dir`) or generated and cached
+    there (its size printed on stderr)."""
+    path = cache_file(spec, cache)
     if path.exists():
         with np.load(path) as z:
             gs = GraphSet(spec)
@@ -322,4 +341,6 @@ def load_or_generate(spec: GraphSpec, cache_dir: str | Path = "data/cache") -> G
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez(tmp, **arrays)  # type: ignore[arg-type]  # numpy stubs read **kw as allow_pickle
     tmp.replace(path)
+    print(f"cached {spec.count} graphs in {path} ({path.stat().st_size / 1e6:.1f} MB)",
+          file=sys.stderr)  # fmt: skip
     return gs

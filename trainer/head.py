@@ -31,26 +31,28 @@ import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args
+from trainer.data import CACHE_HELP
 
 
 @dataclass
 class HeadConfig:
     """Options of `python -m trainer head` (each is a --flag)."""
 
-    out: str = ""  # the weights file to write (required)
-    train_count: int = 30_000  # training graphs drawn from the base's distribution
-    epochs: int = 40  # passes over the training teams (each readout)
-    batch: int = 1024  # robots per step (whole teams)
-    lr: float = 1e-3  # Adam, decayed linearly to 0
-    hidden: int = 200  # the new readouts' hidden size
-    seed: int = 0  # initialisation and shuffling
-    threads: int = 0  # torch threads (0: torch's default)
-    cache_dir: str = "data/cache"  # dataset cache
-    family: str = ""  # training and validation family ("": the base's; mixf adds formations)
+    out: str = arg("", "the weights file to write (required)")
+    train_count: int = arg(30_000, "training graphs drawn from the base's distribution")
+    epochs: int = arg(40, "passes over the training teams (each readout)")
+    batch: int = arg(1024, "robots per step (whole teams)")
+    lr: float = arg(1e-3, "Adam, decayed linearly to 0")
+    hidden: int = arg(200, "the new readouts' hidden size")
+    seed: int = arg(0, "initialisation and shuffling")
+    threads: int = arg(0, "torch threads (0: torch's default)")
+    cache_dir: str = arg("", CACHE_HELP)
+    family: str = arg("", 'training and validation family ("": the base\'s; mixf adds formations)')
 
 
 def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, late import
@@ -74,6 +76,14 @@ def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, 
                 gs_.append(torch.repeat_interleave(torch.arange(g0, g0 + len(a)), n))
                 g0 += len(a)
     return torch.cat(xs).float(), torch.cat(ys).float(), torch.cat(gs_)
+
+
+def _team_mean(r: Any, gi: Any, count: int) -> Any:
+    """The mean of the robots' values ``r`` per team (``gi``: each robot's team index)."""
+    import torch
+
+    sums = torch.zeros(count, dtype=r.dtype).index_add_(0, gi, r)
+    return sums / torch.bincount(gi, minlength=count).to(r.dtype)
 
 
 def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN202
@@ -102,10 +112,6 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
     def net(z: torch.Tensor) -> torch.Tensor:
         return out(torch.relu(hidden((z - mu) / sd))).squeeze(-1)
 
-    def team_mean(r: torch.Tensor, gi: torch.Tensor, count: int) -> torch.Tensor:
-        sums = torch.zeros(count, dtype=r.dtype).index_add_(0, gi, r)
-        return sums / torch.bincount(gi, minlength=count).to(r.dtype)
-
     history = []
     name = "team" if team else "local"
     for epoch in range(cfg.epochs):
@@ -118,7 +124,7 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
             r = net(x[idx])
             if team:
                 gi = torch.repeat_interleave(torch.arange(len(pick)), size[pick])
-                loss = ((team_mean(r, gi, len(pick)) - target[pick]) ** 2).mean()
+                loss = ((_team_mean(r, gi, len(pick)) - target[pick]) ** 2).mean()
             else:
                 loss = ((r - y[idx]) ** 2).mean()
             opt.zero_grad()
@@ -127,11 +133,9 @@ def _fit(x, y, g, xv, yv, gv, cfg: HeadConfig, team: bool):  # noqa: ANN001, ANN
             sched.step()
             total, batches = total + float(loss.detach()), batches + 1
         with torch.no_grad():
-            rv = net(xv)
+            rv, tv = net(xv), yv
             if team:
-                rv, tv = team_mean(rv, gv, len(val_target)), val_target
-            else:
-                tv = yv
+                rv, tv = _team_mean(rv, gv, len(val_target)), val_target
             rel = float(((rv - tv).exp() - 1.0).abs().median())
         history.append({"epoch": epoch + 1, "train_loss": total / max(batches, 1),
                         "val_median_rel": rel, "seconds": time.time() - t})  # fmt: skip

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.cli import add_dataclass_args, dataclass_from_args, print_table
+from trainer.cli import add_dataclass_args, arg, dataclass_from_args, print_table
 from trainer.data import FAMILY_CODE, GraphSet, GraphSpec, generate
 
 SIZES = (4, 6, 8, 10, 15, 20, 30, 50, 75, 100)
@@ -39,14 +39,14 @@ Estimate = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 class SizeConfig:
     """Options of `python -m trainer sizes` (each is a --flag)."""
 
-    sizes: tuple[int, ...] = SIZES  # team sizes to draw
-    family: tuple[str, ...] = ("rgg", "er", "ws")  # graph families
-    count_per_size: int = 100  # graphs per family and size
-    seed: int = 424242  # base seed of the fresh graphs
-    degree: tuple[float, ...] = (0.0, 14.0)  # mean degree LO HI (LO 0: 1.2 ln n + 1)
-    aspect: float = 4.0  # rgg: largest arena width/height
-    constant: float = 0.0  # the constant predictor's value (0: median of the graphs drawn)
-    csv: str = ""  # also write the rows to this CSV file
+    sizes: tuple[int, ...] = arg(SIZES, "team sizes to draw")
+    family: tuple[str, ...] = arg(("rgg", "er", "ws"), "graph families")
+    count_per_size: int = arg(100, "graphs per family and size")
+    seed: int = arg(424242, "base seed of the fresh graphs")
+    degree: tuple[float, ...] = arg((0.0, 14.0), "mean degree LO HI (LO 0: 1.2 ln n + 1)")
+    aspect: float = arg(4.0, "rgg: largest arena width/height")
+    constant: float = arg(0.0, "the constant predictor's value (0: median of the graphs drawn)")
+    csv: str = arg("", "also write the rows to this CSV file")
 
 
 @dataclass(frozen=True)
@@ -128,14 +128,33 @@ def auto_estimator(
     return run
 
 
-def training_median(path: str | Path, cache_dir: str) -> float:
+#: the median lambda_2 of a training set, by its key (`GraphSpec.key`): the constant
+#: predictor's value, stored so that no command regenerates a training set to get it (the
+#: general model's, 100,000 graphs of 4-100 robots, is 373 MB cached; its median is the
+#: one weights/README.md quotes, of the whole set)
+TRAINING_MEDIANS = {"142befdada2c458f": 1.2838}  # weights/general.l2w's train_data
+#: graphs drawn (in memory, never cached) for the median of a training set not listed above
+MEDIAN_SAMPLE = 2_000
+
+
+def training_median(path: str | Path, cache: str | Path = "") -> float:
     """The median lambda_2 of the training set recorded in a weights file's provenance (the
-    constant predictor of the size tables and the sweeps)."""
+    constant predictor of the size tables and the sweeps): `TRAINING_MEDIANS`, else the
+    cached set if it is in the cache already, else the median of `MEDIAN_SAMPLE` graphs
+    drawn from the set's distribution with its seed (in memory: nothing is written)."""
+    from dataclasses import replace
+
     from agent.weights import load_weights
-    from trainer.data import load_or_generate
+    from trainer.data import cache_file, generate, load_or_generate
 
     spec = GraphSpec.from_record(load_weights(path).provenance["train_data"])
-    return float(np.median(load_or_generate(spec, cache_dir).all_labels()))
+    if spec.key() in TRAINING_MEDIANS:
+        return TRAINING_MEDIANS[spec.key()]
+    if cache_file(spec, cache).exists():
+        gs = load_or_generate(spec, cache)
+    else:
+        gs = generate(replace(spec, count=min(spec.count, MEDIAN_SAMPLE)))
+    return float(np.median(gs.all_labels()))
 
 
 def constant_estimator(value: float) -> Estimate:

@@ -23,51 +23,59 @@ import torch
 from tqdm import tqdm
 
 from agent.weights import ModelConfig
-from trainer.data import GraphSet, GraphSpec, load_or_generate
+from trainer.cli import arg
+from trainer.data import CACHE_HELP, GraphSet, GraphSpec, load_or_generate
 from trainer.model import GatedGNN, errors
 
 
 @dataclass
 class TrainConfig:
-    """Every option of a training run (each is a --flag of `python -m trainer train`)."""
+    """Every option of a training run (each is a --flag of `python -m trainer train`); the
+    data options default to `GraphSpec`'s."""
 
-    readout: str = "local"  # local (one estimate per robot) or global (one per graph)
-    global_pool: str = "mean"  # global readout: mean (MLP of mean state) or readout_mean
-    steps: int = 8  # T, rounds of message passing
-    hidden_size: int = 100  # GRU state size
-    epochs: int = 100  # passes over the training set
-    lr: float = 1e-3  # Adam learning rate
-    decay_epochs: int = -1  # decay lr linearly to 0 over the last N epochs (-1: all; 0: constant)
-    batch_size: int = 128  # graphs per step
-    clip: float = 1.0  # gradient-norm clip (0 disables)
-    seed: int = 0  # model init and batch order
-    features: tuple[str, ...] = ("one", "degree")  # h(0) inputs: one degree log_degree random
-    aggregation: str = "sum"  # neighbour messages combined by their sum or mean
-    output: str = "linear"  # readout is lambda_2 (linear, the paper's L2 loss) or its log
-    family: str = "rgg"  # graph family: rgg, er, ws or mix (trainer/data.py)
-    sizes: tuple[int, ...] = (9, 10, 11)  # robots per graph (see --size-range)
-    size_range: tuple[int, ...] = ()  # LO HI: every size from LO to HI (replaces --sizes)
-    radius: float = 0.45  # rgg radio range in the unit square (without --degree)
-    p: float = 0.3  # er link probability (without --degree)
-    degree: tuple[float, ...] = ()  # LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)
-    aspect: float = 1.0  # rgg: largest arena width/height
-    rewire: float = 0.3  # ws: largest rewiring probability
-    size_weight: str = "uniform"  # training sizes uniform, or inverse (P(n) ~ 1/n)
-    batch_nodes: int = 0  # if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)
-    graph_weighted: bool = False  # every graph weighs the same in the loss, whatever its size
-    gate_bias: float = 0.0  # added to the GRU update-gate bias at init (> 0: h(0) persists)
-    train_count: int = 100_000  # training graphs
-    val_count: int = 10_000  # validation graphs
-    threads: int = 0  # torch threads (0 = torch default)
-    bf16: bool = False  # bfloat16 autocast for forward/backward
-    bf16_gemm: bool = False  # bfloat16 GEMM operands inside the fused path (float32 state)
-    name: str = ""  # run name (default: <readout>-T<steps>)
-    runs_dir: str = "runs"  # where runs/<name>/ lives
-    cache_dir: str = "data/cache"  # dataset cache
-    out: str = ""  # weights file to export (default: runs/<name>/<name>.l2w)
-    progress: bool = True  # show a progress bar
-    export_only: bool = False  # export the run's checkpoint as it is (train nothing)
-    init: str = ""  # start from this weights file's message and GRU tensors (a fine-tune)
+    readout: str = arg("local", "local (one estimate per robot) or global (one per graph)")
+    global_pool: str = arg("mean", "global readout: mean (MLP of mean state) or readout_mean")
+    steps: int = arg(8, "T, rounds of message passing")
+    hidden_size: int = arg(100, "GRU state size")
+    epochs: int = arg(100, "passes over the training set")
+    lr: float = arg(1e-3, "Adam learning rate")
+    decay_epochs: int = arg(
+        -1, "decay lr linearly to 0 over the last N epochs (-1: all; 0: constant)"
+    )
+    batch_size: int = arg(128, "graphs per step")
+    clip: float = arg(1.0, "gradient-norm clip (0 disables)")
+    seed: int = arg(0, "model init and batch order")
+    features: tuple[str, ...] = arg(("one", "degree"), "h(0) inputs: one degree log_degree random")
+    aggregation: str = arg("sum", "neighbour messages combined by their sum or mean")
+    output: str = arg("linear", "readout is lambda_2 (linear, the paper's L2 loss) or its log")
+    family: str = arg(GraphSpec.family, "graph family: rgg, er, ws or mix (trainer/data.py)")
+    sizes: tuple[int, ...] = arg(GraphSpec.sizes, "robots per graph (see --size-range)")
+    size_range: tuple[int, ...] = arg((), "LO HI: every size from LO to HI (replaces --sizes)")
+    radius: float = arg(GraphSpec.radius, "rgg radio range in the unit square (without --degree)")
+    p: float = arg(GraphSpec.p, "er link probability (without --degree)")
+    degree: tuple[float, ...] = arg(
+        GraphSpec.degree, "LO HI: mean degree drawn per graph (LO 0: 1.2 ln n + 1)"
+    )
+    aspect: float = arg(GraphSpec.aspect, "rgg: largest arena width/height")
+    rewire: float = arg(GraphSpec.rewire, "ws: largest rewiring probability")
+    size_weight: str = arg(GraphSpec.size_weight, "training sizes uniform, or inverse (P(n) ~ 1/n)")
+    batch_nodes: int = arg(
+        0, "if > 0: graphs per batch = max(1, batch_nodes // n) (not batch_size)"
+    )
+    graph_weighted: bool = arg(False, "every graph weighs the same in the loss, whatever its size")
+    gate_bias: float = arg(0.0, "added to the GRU update-gate bias at init (> 0: h(0) persists)")
+    train_count: int = arg(100_000, "training graphs")
+    val_count: int = arg(10_000, "validation graphs")
+    threads: int = arg(0, "torch threads (0 = torch default)")
+    bf16: bool = arg(False, "bfloat16 autocast for forward/backward")
+    bf16_gemm: bool = arg(False, "bfloat16 GEMM operands inside the fused path (float32 state)")
+    name: str = arg("", "run name (default: <readout>-T<steps>)")
+    runs_dir: str = arg("runs", "where runs/<name>/ lives")
+    cache_dir: str = arg("", CACHE_HELP)
+    out: str = arg("", "weights file to export (default: runs/<name>/<name>.l2w)")
+    progress: bool = arg(True, "show a progress bar")
+    export_only: bool = arg(False, "export the run's checkpoint as it is (train nothing)")
+    init: str = arg("", "start from this weights file's message and GRU tensors (a fine-tune)")
 
     @property
     def run_name(self) -> str:
@@ -198,12 +206,13 @@ def epoch_lr(cfg: TrainConfig, epoch: int) -> float:
 
 
 def _same_run(saved: dict, cfg: TrainConfig) -> bool:
-    """A checkpoint resumes a run whose options match, except the epoch budget and schedule
-    (and where it exports: ``--export-only --out F`` writes the checkpoint's model to F)."""
+    """A checkpoint resumes a run whose options match, except the epoch budget and schedule,
+    where it exports (``--export-only --out F`` writes the checkpoint's model to F) and where
+    the data is cached (the data specs are compared)."""
     now = asdict(cfg)
     defaults = asdict(TrainConfig())
     keys = (set(saved) | set(now)) - {
-        "epochs", "decay_epochs", "progress", "threads", "out", "export_only"
+        "epochs", "decay_epochs", "progress", "threads", "out", "export_only", "cache_dir"
     }  # fmt: skip
     return all(saved.get(k, defaults.get(k)) == now.get(k) for k in keys)
 
@@ -267,28 +276,21 @@ def _init_from(model: GatedGNN, path: str) -> None:
     print(f"initialised message and GRU from {path}")
 
 
-def train(cfg: TrainConfig) -> Path:
-    """Run (or resume) training and export the weights; returns the weights path."""
-    from trainer.export import export_model
-
-    if cfg.decay_epochs < -1:
-        raise SystemExit(
-            f"--decay-epochs {cfg.decay_epochs}: use -1 (all epochs), 0 (none) or N > 0"
-        )
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    run_dir = Path(cfg.runs_dir) / cfg.run_name
-    run_dir.mkdir(parents=True, exist_ok=True)
-    ckpt_path, csv_path = run_dir / "checkpoint.pt", run_dir / "metrics.csv"
-
+def load_data(cfg: TrainConfig) -> tuple[TorchGraphs, TorchGraphs, dict]:
+    """The training and validation sets (generated once, then cached) and the training
+    set's envelope (what the exported file records it was trained on)."""
     t0 = time.time()
     train_graphs = load_or_generate(cfg.train_spec(), cfg.cache_dir)
     envelope = train_graphs.envelope()
     train_set = TorchGraphs(train_graphs)
-    del train_graphs
+    del train_graphs  # the numpy copy: only the torch one is kept
     val_set = TorchGraphs(load_or_generate(cfg.val_spec(), cfg.cache_dir))
     print(f"data: {len(train_set)} train, {len(val_set)} val graphs ({time.time() - t0:.1f}s)")
+    return train_set, val_set, envelope
 
+
+def init_model(cfg: TrainConfig) -> tuple[GatedGNN, torch.optim.Optimizer]:
+    """The model at its seeded init (the gate bias, ``--init``'s tensors) and its Adam."""
     torch.manual_seed(cfg.seed)
     model = GatedGNN(cfg.model_config())
     model.bf16_gemm = cfg.bf16_gemm
@@ -300,19 +302,70 @@ def train(cfg: TrainConfig) -> Path:
             model.gru.bias_hh[hs : 2 * hs] += cfg.gate_bias
     if cfg.init:
         _init_from(model, cfg.init)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    start, history = 0, []
+    return model, torch.optim.Adam(model.parameters(), lr=cfg.lr)
+
+
+def resume(
+    cfg: TrainConfig, ckpt_path: Path, model: GatedGNN, opt: torch.optim.Optimizer
+) -> tuple[int, list[dict]]:
+    """Load the run's checkpoint, if any, into ``model`` and ``opt``; returns the epochs
+    done and their history rows (0 and none for a fresh run)."""
     if ckpt_path.exists():
         ck = torch.load(ckpt_path, weights_only=False)
         if not _same_run(ck["config"], cfg):
             raise SystemExit(f"{ckpt_path}: checkpoint is from a different configuration")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])
-        start, history = ck["epoch"], ck["history"]
-        print(f"resuming {cfg.run_name} after epoch {start}")
-    elif cfg.export_only:
+        print(f"resuming {cfg.run_name} after epoch {ck['epoch']}")
+        return ck["epoch"], ck["history"]
+    if cfg.export_only:
         raise SystemExit(f"{ckpt_path}: no checkpoint to export")
+    return 0, []
 
+
+def write_metrics(csv_path: Path, history: list[dict]) -> None:
+    """metrics.csv: one row per epoch so far (rewritten whole after each epoch)."""
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(history[-1]))
+        w.writeheader()
+        w.writerows(history)
+
+
+def save_checkpoint(
+    ckpt_path: Path,
+    cfg: TrainConfig,
+    model: GatedGNN,
+    opt: torch.optim.Optimizer,
+    epoch: int,
+    history: list[dict],
+) -> None:
+    """checkpoint.pt (config, model, optimiser, epochs done, history), replaced atomically."""
+    tmp = ckpt_path.with_suffix(".tmp")
+    torch.save(
+        {
+            "config": asdict(cfg),
+            "model": model.state_dict(),
+            "optim": opt.state_dict(),
+            "epoch": epoch,
+            "history": history,
+        },
+        tmp,
+    )
+    tmp.replace(ckpt_path)
+
+
+def fit(
+    cfg: TrainConfig,
+    model: GatedGNN,
+    opt: torch.optim.Optimizer,
+    data: tuple[TorchGraphs, TorchGraphs],
+    start: int,
+    history: list[dict],
+    run_dir: Path,
+) -> None:
+    """Epochs ``start`` .. ``cfg.epochs`` (none with ``--export-only``): train, validate,
+    print a line, and after each one rewrite metrics.csv and the checkpoint."""
+    train_set, val_set = data
     for epoch in range(start, start if cfg.export_only else cfg.epochs):
         t = time.time()
         loss = train_epoch(model, opt, train_set, cfg, epoch, f"{cfg.run_name} ep {epoch + 1}")
@@ -331,22 +384,16 @@ def train(cfg: TrainConfig) -> Path:
             f"val L1 {l1:.4f} MAE {mae:.4f} median rel {rel:.3f} ({row['seconds']:.1f}s)",
             flush=True,
         )
-        with open(csv_path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(row))
-            w.writeheader()
-            w.writerows(history)
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save(
-            {
-                "config": asdict(cfg),
-                "model": model.state_dict(),
-                "optim": opt.state_dict(),
-                "epoch": epoch + 1,
-                "history": history,
-            },
-            tmp,
-        )
-        tmp.replace(ckpt_path)
+        write_metrics(run_dir / "metrics.csv", history)
+        save_checkpoint(run_dir / "checkpoint.pt", cfg, model, opt, epoch + 1, history)
+
+
+def export(
+    cfg: TrainConfig, run_dir: Path, model: GatedGNN, history: list[dict], envelope: dict
+) -> Path:
+    """Write the weights file (``--out``, default runs/<name>/<name>.l2w) with its
+    provenance: the data specs, the options, the history and the torch version."""
+    from trainer.export import export_model
 
     out = Path(cfg.out) if cfg.out else run_dir / f"{cfg.run_name}.l2w"
     provenance = {
@@ -362,3 +409,20 @@ def train(cfg: TrainConfig) -> Path:
     export_model(model, out, provenance, envelope)
     print(f"exported {out}")
     return out
+
+
+def train(cfg: TrainConfig) -> Path:
+    """Run (or resume) training and export the weights; returns the weights path."""
+    if cfg.decay_epochs < -1:
+        raise SystemExit(
+            f"--decay-epochs {cfg.decay_epochs}: use -1 (all epochs), 0 (none) or N > 0"
+        )
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    run_dir = Path(cfg.runs_dir) / cfg.run_name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    train_set, val_set, envelope = load_data(cfg)
+    model, opt = init_model(cfg)
+    start, history = resume(cfg, run_dir / "checkpoint.pt", model, opt)
+    fit(cfg, model, opt, (train_set, val_set), start, history, run_dir)
+    return export(cfg, run_dir, model, history, envelope)
