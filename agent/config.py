@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any, cast
 
 from agent import keys
+from agent.cliparse import StrictParser
 from agent.faults import DelayRule, DropRule, FaultError, parse_delay, parse_drop
 
 MODES = ("peer", "client")
@@ -39,6 +40,7 @@ LEASE_MS = 1000
 #: is under 100 for every connected team of up to 100 robots (the diameter is at most n - 1)
 AGREE_ROUNDS = 100
 MAX_AGREE_ROUNDS = 10_000
+MAX_PROGRESS_EVERY = 1_000_000
 
 
 class ConfigError(ValueError):
@@ -101,13 +103,67 @@ def opt(
     metavar: str | None = None,
     short: str | None = None,
     choices: tuple[str, ...] | None = None,
+    shown: str | None = None,
+    cli: bool = True,
 ) -> Any:
     """One option, declared once: its default, help, kind, and where --help shows it. An
-    option whose default is None may be None (unset) in a robot config file."""
+    option whose default is None may be None (unset) in a robot config file. ``shown``
+    replaces the default --help names; ``cli=False``: a Python-API option, no flag."""
     meta = {"help": help, "kind": kind, "group": group, "metavar": metavar, "short": short}
-    meta["choices"] = choices
+    meta["choices"], meta["shown"], meta["cli"] = choices, shown, cli
     meta["optional"] = default is None
     return field(default=default, metadata=meta)
+
+
+#: the most any duration option may be: a day (86,400 s); a longer deadline is a typo, and
+#: the run's certificates must outlive its deadlines (orchestrator/plan.py)
+MAX_DURATION_S = 86_400.0
+
+
+def flag(name: str) -> str:
+    """The flag of field ``name``: ``round_timeout_ms`` -> ``--round-timeout-ms``."""
+    return "--" + name.replace("_", "-")
+
+
+def check_duration(name: str, value: Any, *, positive: bool = False) -> None:
+    """A duration option (``name`` ends in _ms or _s): a finite number in 0..a day (> 0
+    when ``positive``); ConfigError naming the flag and the bound."""
+    most = MAX_DURATION_S * (1000.0 if name.endswith("_ms") else 1.0)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{flag(name)} must be a number, not {value!r}")
+    low = "> 0" if positive else ">= 0"
+    if not math.isfinite(value) or value < 0 or (positive and value == 0) or value > most:
+        raise ConfigError(
+            f"{flag(name)} must be {low} and at most {most:.0f} (a day), not {value:g}"
+        )
+
+
+def check_int(name: str, value: Any, lo: int, hi: int, why: str = "") -> None:
+    """An integer option in lo..hi; ConfigError naming the flag (and ``why``, if given)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(f"{flag(name)} must be an integer in {lo}..{hi}{why}, not {value!r}")
+
+
+def check_estimator(estimator: str, weights: bool, rounds: Any) -> None:
+    """The estimator, its weights file (gnn only) and its --rounds (classical, flood only)."""
+    if estimator not in ESTIMATORS:
+        raise ConfigError(f"--estimator must be one of {ESTIMATORS}, not {estimator!r}")
+    if estimator == "gnn":
+        if rounds is not None:
+            raise ConfigError(
+                "--rounds is for --estimator classical or flood (a GNN's T is in its weights file)"
+            )
+        return
+    if weights:
+        raise ConfigError(f"--weights is for --estimator gnn ({estimator} needs none)")
+    if rounds is not None:
+        check_int("rounds", rounds, ROUND_ESTIMATORS[estimator], MAX_ROUNDS)
+
+
+#: the least zenoh lease that works: at 50 ms and less a team of 10 robots did not get
+#: ready (links closed as expired while the robots start); 100 ms ran (docs/orchestrator.md)
+MIN_LEASE_MS, MAX_LEASE_MS = 100, 3_600_000
+LEASE_WHY = " (a shorter lease expires links while robots start)"
 
 
 @dataclass(frozen=True)
@@ -242,40 +298,23 @@ class AgentConfig:
                 keys.check_id(n, "neighbour id")
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-        if self.estimator not in ESTIMATORS:
-            raise ConfigError(f"--estimator must be one of {ESTIMATORS}, not {self.estimator!r}")
-        if self.estimator == "gnn":
-            if not self.weights:
-                raise ConfigError("--weights is required")
-            if self.rounds is not None:
-                raise ConfigError(
-                    "--rounds is for --estimator classical or flood (a GNN's T is in its "
-                    "weights file)"
-                )
-        else:
-            least = ROUND_ESTIMATORS[self.estimator]
-            if self.weights:
-                raise ConfigError(f"--weights is for --estimator gnn ({self.estimator} needs none)")
-            if self.rounds is not None and not least <= self.rounds <= MAX_ROUNDS:
-                raise ConfigError(f"--rounds must be in {least}..{MAX_ROUNDS}, not {self.rounds}")
+        check_estimator(self.estimator, bool(self.weights), self.rounds)
+        if self.estimator == "gnn" and not self.weights:
+            raise ConfigError("--weights is required")
         if self.id in self.neighbors:
             raise ConfigError(f"robot {self.id!r} lists itself as a neighbour")
         if len(set(self.neighbors)) != len(self.neighbors):
             raise ConfigError(f"duplicate neighbour ids in {list(self.neighbors)}")
         if self.mode not in MODES:
             raise ConfigError(f"--mode must be one of {MODES}, not {self.mode!r}")
-        for name in ("round_timeout_ms", "period_ms", "ready_timeout_s", "delay_jitter_ms"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value < 0:
-                raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, not {value}")
-        if self.round_timeout_ms <= 0 or self.ready_timeout_s <= 0 or self.lease_ms <= 0:
-            raise ConfigError("--round-timeout-ms, --ready-timeout-s, --lease-ms must be > 0")
-        if self.progress_every < 0:
-            raise ValueError(f"--progress-every must be >= 0, not {self.progress_every}")
-        if not 0 <= self.agree_rounds <= MAX_AGREE_ROUNDS:
-            raise ConfigError(
-                f"--agree-rounds must be in 0..{MAX_AGREE_ROUNDS}, not {self.agree_rounds}"
-            )
+        check_duration("round_timeout_ms", self.round_timeout_ms, positive=True)
+        check_duration("period_ms", self.period_ms)
+        check_duration("ready_timeout_s", self.ready_timeout_s, positive=True)
+        if not math.isfinite(self.delay_jitter_ms) or self.delay_jitter_ms < 0:
+            raise ConfigError(f"--delay-jitter-ms must be >= 0, not {self.delay_jitter_ms}")
+        check_int("lease_ms", self.lease_ms, MIN_LEASE_MS, MAX_LEASE_MS, LEASE_WHY)
+        check_int("progress_every", self.progress_every, 0, MAX_PROGRESS_EVERY)
+        check_int("agree_rounds", self.agree_rounds, 0, MAX_AGREE_ROUNDS)
         self._check_security()
         if self.team_size is not None and not 1 <= self.team_size <= 1_000_000:
             raise ConfigError(f"--team-size must be in 1..1000000, not {self.team_size}")
@@ -364,9 +403,55 @@ class AgentConfig:
 _ALWAYS = ("id", "neighbors", "weights", "run_id")
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(StrictParser):
     def error(self, message: str) -> Any:  # one line, no usage dump
-        raise ConfigError(message)
+        raise ConfigError(message + self.hint(message))
+
+
+def add_options(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One flag per `opt` field of dataclass ``cls`` (those with ``cli``), with its help,
+    default, kind and choices; every flag defaults to 'not given' (argparse.SUPPRESS), so
+    `values_from` returns only what was given. The agent's and the orchestrator's run
+    options are both built here."""
+    groups: dict[str, Any] = {"": parser}
+    defaults = cls()
+    for f in fields(cls):
+        meta, kind = f.metadata, f.metadata["kind"]
+        if not meta["cli"]:
+            continue
+        group = meta["group"]
+        if group not in groups:
+            groups[group] = parser.add_argument_group(group)
+        d = getattr(defaults, f.name)
+        shown = "off" if d is False else ("" if d in ("", (), None) or d is True else d)
+        shown = meta["shown"] if meta["shown"] is not None else shown
+        text = meta["help"] + (f" (default: {shown})" if shown != "" else "")
+        names = [meta["short"]] if meta["short"] else []
+        names.append(flag(f.name))
+        kw: dict[str, Any] = {"help": text, "default": argparse.SUPPRESS}
+        if kind.boolean:
+            kw["action"] = argparse.BooleanOptionalAction
+        else:
+            kw["type"] = kind.parse
+            if meta["metavar"]:
+                kw["metavar"] = meta["metavar"]
+            if meta["choices"]:
+                kw["choices"] = meta["choices"]
+            if kind.repeat:
+                kw["action"] = "append"
+        groups[group].add_argument(*names, **kw)
+
+
+def values_from(ns: argparse.Namespace | dict[str, Any], cls: type) -> dict[str, Any]:
+    """The fields of ``cls`` given in a namespace parsed by `add_options` (repeatable flags
+    as tuples); pass them to ``dataclasses.replace(cls(), **values)``."""
+    given = vars(ns) if isinstance(ns, argparse.Namespace) else ns
+    out: dict[str, Any] = {}
+    for f in fields(cls):
+        if f.name in given:
+            value = given[f.name]
+            out[f.name] = tuple(value) if f.metadata["kind"].repeat else value
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -379,30 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
         argument_default=argparse.SUPPRESS,
     )
     p.add_argument("--robot-config", metavar="FILE", help="JSON file holding any of these keys")
-    groups: dict[str, Any] = {"": p}
-    defaults = AgentConfig()
-    for f in fields(AgentConfig):
-        meta, kind = f.metadata, f.metadata["kind"]
-        group = meta["group"]
-        if group not in groups:
-            groups[group] = p.add_argument_group(group)
-        d = getattr(defaults, f.name)
-        shown = "off" if d is False else ("" if d in ("", (), None) or d is True else d)
-        text = meta["help"] + (f" (default: {shown})" if shown != "" else "")
-        names = [meta["short"]] if meta["short"] else []
-        names.append("--" + f.name.replace("_", "-"))
-        kw: dict[str, Any] = {"help": text}
-        if kind.boolean:
-            kw["action"] = argparse.BooleanOptionalAction
-        else:
-            kw["type"] = kind.parse
-            if meta["metavar"]:
-                kw["metavar"] = meta["metavar"]
-            if meta["choices"]:
-                kw["choices"] = meta["choices"]
-            if kind.repeat:
-                kw["action"] = "append"
-        groups[group].add_argument(*names, **kw)
+    add_options(p, AgentConfig)
     return p
 
 
@@ -465,10 +527,7 @@ def parse_args(argv: Sequence[str] | None = None) -> AgentConfig:
     file_path = ns.pop("robot_config", None)
     if file_path is not None:
         values.update(_from_file(file_path))
-    for f in fields(AgentConfig):
-        if f.metadata["kind"].repeat and f.name in ns:
-            ns[f.name] = tuple(ns[f.name])
-    values.update(ns)
+    values.update(values_from(ns, AgentConfig))
     required = ["id", "weights", "run_id"]
     if values.get("estimator") in ROUND_ESTIMATORS:
         required.remove("weights")

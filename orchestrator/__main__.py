@@ -18,17 +18,15 @@ import json
 import signal
 import sys
 from collections.abc import Sequence
-from dataclasses import fields
 from pathlib import Path
 from types import FrameType
 
-from agent.config import ESTIMATORS
+from agent.cliparse import StrictParser
 from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
 from orchestrator.formats import MAX_ROBOTS
-from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
+from orchestrator.options import add_run_options, run_values
 from orchestrator.topology import TopologyError
 
-_HELP = {f.name: f.metadata["help"] for f in fields(RunOptions)}
 _FAULT_HELP = {
     "kill": "robot=ID,round=R | robot=ID,time=SECONDS: SIGKILL the robot",
     "stall": "robot=ID,ms=D,round=R | ...,time=SECONDS: SIGSTOP, then SIGCONT after D ms",
@@ -51,7 +49,7 @@ def _error(msg: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = StrictParser(
         prog="orchestrator",
         description="Spawn a team of gnn-agent processes from a topology file, inject faults, "
         "gather the logs and report every robot's lambda_2 estimate against the truth.",
@@ -60,37 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a team (see docs/topology.md, docs/protocol.md)")
     run.add_argument("topology", type=Path, help="topology file (JSON, node-link or edge list)")
-    run.add_argument(
-        "--weights",
-        type=Path,
-        default=DEFAULT_WEIGHTS,
-        help=_HELP["weights"] + " (default: auto)",
-    )
-    run.add_argument(
-        "--estimator", choices=ESTIMATORS, default="gnn",
-        help=_HELP["estimator"] + " (default: gnn)",
-    )  # fmt: skip
-    run.add_argument("--rounds", type=int, metavar="N", help=_HELP["rounds"])
-    run.add_argument("--runs-dir", type=Path, default=Path("runs"), help=_HELP["runs_dir"])
-    run.add_argument("--run-id", help=_HELP["run_id"])
-    run.add_argument("--period-ms", type=float, help=_HELP["period_ms"] + " (default 0)")
-    run.add_argument(
-        "--round-timeout-ms", type=float, default=None, help=_HELP["round_timeout_ms"],
-    )  # fmt: skip
-    run.add_argument("--ready-timeout-s", type=float, help=_HELP["ready_timeout_s"])
-    run.add_argument("--run-timeout-s", type=float, help=_HELP["run_timeout_s"])
-    run.add_argument("--seed", type=int, help=_HELP["seed"])
-    run.add_argument(
-        "--agree-rounds", type=int, default=RunOptions.agree_rounds, metavar="K",
-        help=_HELP["agree_rounds"] + f" (default {RunOptions.agree_rounds})",
-    )  # fmt: skip
-    run.add_argument(
-        "--progress-every", type=int, default=None, metavar="K", help=_HELP["progress_every"],
-    )  # fmt: skip
-    run.add_argument("--router", metavar="ENDPOINT", help=_HELP["router"])
-    run.add_argument(
-        "--lease-ms", type=int, default=None, metavar="MS", help=_HELP["lease_ms"],
-    )  # fmt: skip
+    add_run_options(run)  # every RunOptions field (orchestrator/options.py)
     f = run.add_argument_group(
         "faults (one vocabulary with the scenario file, orchestrator/faults.py)"
     )
@@ -101,26 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-robots", type=int, default=MAX_ROBOTS,
         help=f"refuse a team of more robots (default {MAX_ROBOTS})",
     )  # fmt: skip
-    run.add_argument(
-        "--spawn",
-        choices=("fork", "exec"),
-        default="fork",
-        help=_HELP["spawn"] + " (default: fork)",
-    )
-    run.add_argument("--insecure", action="store_true", help=_HELP["insecure"])
-    run.add_argument("--netns", action="store_true", help=_HELP["netns"])
-    run.add_argument(
-        "--by-hand", default="", metavar="ID[,ID...]", help=_HELP["by_hand"],
-    )  # fmt: skip
-    run.add_argument("--keep-credentials", action="store_true", help=_HELP["keep_credentials"])
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
-    run.add_argument("--no-picture", action="store_true", help="do not write topology.png")
-    run.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress on stderr (default: when stderr is a terminal)",
-    )
     run.add_argument("--json", action="store_true", help="print summary.json instead of the table")
 
     val = sub.add_parser("validate", help="check topology files; exit 2 on the first bad one")
@@ -177,32 +126,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from orchestrator.team import Team
 
     try:  # every input is checked here, in one plan, before anything starts
-        team = Team.from_file(args.topology, max_robots=args.max_robots)
         faults, scenario_period = _faults(args)
-        period = args.period_ms if args.period_ms is not None else (scenario_period or 0.0)
-        team.configure(
-            estimator=args.estimator,
-            rounds=args.rounds,
-            weights=args.weights,
-            runs_dir=args.runs_dir,
-            run_id=args.run_id,
-            period_ms=period,
-            round_timeout_ms=args.round_timeout_ms,
-            ready_timeout_s=args.ready_timeout_s,
-            run_timeout_s=args.run_timeout_s,
-            seed=args.seed,
-            agree_rounds=args.agree_rounds,
-            router=args.router,
-            progress_every=args.progress_every,
-            lease_ms=args.lease_ms,
-            picture=not args.no_picture,
-            insecure=args.insecure,
-            spawn=args.spawn,
-            keep_credentials=args.keep_credentials,
-            netns=args.netns,
-            by_hand=tuple(x.strip() for x in args.by_hand.split(",") if x.strip()),
-            progress=sys.stderr.isatty() if args.progress is None else args.progress,
-        ).add(*faults)
+        # what applies when a flag is not given: the Python API's defaults but these two
+        given = {"progress": sys.stderr.isatty(), "period_ms": scenario_period or 0.0}
+        options = run_values(args, **given)
+        team = Team.from_file(args.topology, max_robots=args.max_robots, **options).add(*faults)
         plan = team.plan()
     except (TopologyError, FaultError, WeightsError, ValueError) as exc:
         return _error(str(exc))
@@ -220,6 +148,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from orchestrator.report import format_report
     from orchestrator.runner import TeamRun
 
+    o = plan.options
     try:
         run = TeamRun(plan)
     except OSError as exc:  # a run directory that cannot be made
@@ -238,8 +167,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         run.finish()
         return _error(f"--netns: {exc}")
 
-    print(json.dumps(summary, indent=2) if args.json else format_report(summary), flush=True)
-    if plan.options.picture:
+    shown = json.dumps(summary, indent=2) if args.json else format_report(summary, quiet=o.quiet)
+    print(shown, flush=True)
+    if o.picture:
         run.draw_picture()
     return summary.exit_status
 

@@ -357,16 +357,8 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 "steps": plan.steps,
                 "auto": plan.weights_choice,  # why --weights auto chose this file (or null)
             },
-            "options": {
-                "period_ms": plan.options.period_ms,
-                "round_timeout_ms": plan.options.round_timeout_ms,
-                "lease_ms": plan.options.lease_ms,
-                "seed": plan.options.seed,
-                "agree_rounds": plan.options.agree_rounds,
-                "progress_every": plan.options.progress_every,
-                "netns": plan.options.netns,
-                "router": run.router,
-            },
+            # every run option as the run took it (RunOptions.record); the router's endpoint
+            "options": {**plan.options.record(), "router": run.router},
             "true_lambda2": truth,
             "scored_against": {
                 "groups": [{"robots": list(g.robots), "lambda2": g.lambda2} for g in scored],

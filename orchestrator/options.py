@@ -1,21 +1,43 @@
-"""Run options: one typed dataclass, every field with a default and a one-line help."""
+"""Run options: one typed dataclass, every field declared once with `opt` (agent/config.py):
+its default, one-line help, kind and choices. `add_run_options` makes the ``orchestrator
+run`` flags from it, `from_namespace` the options from the parsed flags, `RunOptions.record`
+the ``"options"`` of summary.json and of ``--dry-run``; `orchestrator.Team(**options)` takes
+the same names. A new option is one field here."""
 
 from __future__ import annotations
 
+import argparse
+import re
+import socket
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 from agent.config import (
     AGREE_ROUNDS,
     CLASSICAL_ROUNDS,
     ESTIMATORS,
+    FLOAT,
     FLOOD_ROUNDS,
+    IDS,
+    INT,
     LEASE_MS,
+    LEASE_WHY,
     MAX_AGREE_ROUNDS,
-    MAX_ROUNDS,
-    ROUND_ESTIMATORS,
+    MAX_DURATION_S,
+    MAX_LEASE_MS,
+    MAX_PROGRESS_EVERY,
+    MIN_LEASE_MS,
     ROUND_TIMEOUT_MS,
+    SWITCH,
+    Kind,
+    add_options,
+    check_duration,
+    check_estimator,
+    check_int,
+    opt,
+    values_from,
 )
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
@@ -40,187 +62,180 @@ AGENT_COMMAND = (sys.executable, "-m", "agent")
 DEFAULT_WEIGHTS = AUTO
 
 
+PATH = Kind("path", Path)
+#: the durations a run takes, and whether 0 is refused (each at most a day: MAX_DURATION_S)
+DURATIONS = {
+    "round_timeout_ms": True,
+    "period_ms": False,
+    "ready_timeout_s": True,
+    "run_timeout_s": True,
+    "exit_grace_s": False,
+    "int_timeout_s": False,
+    "term_timeout_s": False,
+}
+_DAY = " (at most a day)"
+
+
 @dataclass(frozen=True)
 class RunOptions:
     """How a team is run (the faults are separate: orchestrator/faults.py)."""
 
-    weights: Path = field(
-        default=DEFAULT_WEIGHTS,
-        metadata={
-            "help": "exported weights file, or auto: the paper's local-T8 inside its training "
-            "envelope (9-11 robots of its degrees), the general model for every other team"
-        },
+    weights: Path = opt(
+        DEFAULT_WEIGHTS,
+        "exported weights file, or auto: the paper's local-T8 inside its training envelope "
+        "(9-11 robots of its degrees), the general model for every other team",
+        PATH, metavar="FILE",
+    )  # fmt: skip
+    estimator: str = opt(
+        "gnn",
+        "the robots' algorithm: gnn (the weights file), classical (distributed power "
+        "iteration, agent/classical.py) or flood (exact: link-state flooding and a local "
+        "solve, agent/flood.py); the last two need no weights",
+        choices=ESTIMATORS,
     )
-    estimator: str = field(
-        default="gnn",
-        metadata={
-            "help": "the robots' algorithm: gnn (the weights file), classical (distributed "
-            "power iteration, agent/classical.py) or flood (exact: link-state flooding and a "
-            "local solve, agent/flood.py); the last two need no weights"
-        },
+    rounds: int | None = opt(
+        None,
+        f"--estimator classical: its rounds in all (default {CLASSICAL_ROUNDS}); --estimator "
+        f"flood: its most rounds (default {FLOOD_ROUNDS}: it stops by itself once exact); a "
+        "GNN's T is in its weights file",
+        INT, metavar="N",
+    )  # fmt: skip
+    runs_dir: Path = opt(Path("runs"), "where runs/<run-id>/ goes", PATH, metavar="DIR")
+    run_id: str | None = opt(None, "run id (default: generated)")
+    period_ms: float = opt(
+        0.0, "round period in ms" + _DAY + "; 0 = as fast as messages allow", FLOAT,
+        metavar="MS", shown="a scenario file's period_ms, else 0",
+    )  # fmt: skip
+    agree_rounds: int = opt(
+        AGREE_ROUNDS,
+        "most agreement rounds after the T model rounds (0: none); robots stop sooner once "
+        "a round teaches them nothing new",
+        INT, metavar="K",
+    )  # fmt: skip
+    round_timeout_ms: float | None = opt(
+        None,
+        f"round deadline: neighbours not heard are skipped (default {ROUND_TIMEOUT_MS:g}, "
+        f"or {ROUND_TIMEOUT_PER_ROBOT_MS} ms per robot for big teams)" + _DAY,
+        FLOAT, metavar="MS",
+    )  # fmt: skip
+    ready_timeout_s: float | None = opt(
+        None, "give up if not all ready by then (default 20 + N/2 s)" + _DAY, FLOAT,
+        metavar="S",
+    )  # fmt: skip
+    run_timeout_s: float | None = opt(
+        None,
+        "give up on the rounds after this (default from T: 15 s + 1.5 x rounds x (round "
+        "timeout + period); at most a day)",
+        FLOAT, metavar="S",
+    )  # fmt: skip
+    exit_grace_s: float = opt(
+        5.0, "wait this long for robots to exit after the last result" + _DAY, FLOAT,
+        group="shutdown", metavar="S",
+    )  # fmt: skip
+    int_timeout_s: float = opt(
+        2.0, "SIGINT -> SIGTERM after this" + _DAY, FLOAT, group="shutdown", metavar="S"
     )
-    rounds: int | None = field(
-        default=None,
-        metadata={
-            "help": f"--estimator classical: its rounds in all (default {CLASSICAL_ROUNDS}); "
-            f"--estimator flood: its most rounds (default {FLOOD_ROUNDS}: it stops by itself "
-            "once exact); a GNN's T is in its weights file"
-        },
+    term_timeout_s: float = opt(
+        2.0, "SIGTERM -> SIGKILL after this" + _DAY, FLOAT, group="shutdown", metavar="S"
     )
-    runs_dir: Path = field(default=Path("runs"), metadata={"help": "where runs/<run-id>/ goes"})
-    run_id: str | None = field(default=None, metadata={"help": "run id (default: generated)"})
-    period_ms: float = field(
-        default=0.0, metadata={"help": "round period in ms; 0 = as fast as messages allow"}
+    lease_ms: int | None = opt(
+        None,
+        f"zenoh lease of every process, router included: a frozen process is noticed after "
+        f"about this long (default {LEASE_MS}, or {LEASE_PER_ROBOT_MS} ms per robot for big "
+        f"teams: idle links cost CPU; {MIN_LEASE_MS}..{MAX_LEASE_MS})",
+        INT, metavar="MS",
+    )  # fmt: skip
+    seed: int | None = opt(
+        None, "run seed (default 0): drop coins, delay jitter, random inputs", INT
     )
-    agree_rounds: int = field(
-        default=AGREE_ROUNDS,
-        metadata={
-            "help": "most agreement rounds after the T model rounds (0: none); robots stop "
-            "sooner once a round teaches them nothing new"
-        },
+    progress_every: int | None = opt(
+        None,
+        f"robots put their round for the progress display every K rounds (0: never; "
+        f"default 1, or ceil(n / {PROGRESS_ROBOTS}) for more than {PROGRESS_ROBOTS} robots: "
+        "one message per robot per round the rounds do not need)",
+        INT, metavar="K",
+    )  # fmt: skip
+    router: str | None = opt(
+        None,
+        "router listen endpoint, an address of this machine (default: a free loopback port)",
+        metavar="ENDPOINT",
     )
-    round_timeout_ms: float | None = field(
-        default=None,
-        metadata={
-            "help": f"round deadline: neighbours not heard are skipped (default "
-            f"{ROUND_TIMEOUT_MS:g}, or {ROUND_TIMEOUT_PER_ROBOT_MS} ms per robot for big teams)"
-        },
+    insecure: bool = opt(
+        False,
+        "plain tcp links, no credentials, no access control (default: mutual TLS with "
+        "per-run certificates and a per-robot ACL)",
+        SWITCH, shown="",
+    )  # fmt: skip
+    keep_credentials: bool = opt(
+        False,
+        "keep the run's private keys after it ends (for robots started by hand: "
+        "orchestrator credentials RUN-DIR ROBOT)",
+        SWITCH,
     )
-    ready_timeout_s: float | None = field(
-        default=None, metadata={"help": "give up if not all ready by then (default 20 + N/2 s)"}
+    picture: bool = opt(True, "write topology.png (matplotlib)", SWITCH, shown="on")
+    progress: bool = opt(
+        False, "show progress on stderr", SWITCH,
+        shown="on when stderr is a terminal; the Python API: off",
+    )  # fmt: skip
+    quiet: bool = opt(
+        False, "print the summary lines only, not the per-robot table (for big teams)", SWITCH
     )
-    run_timeout_s: float | None = field(
-        default=None, metadata={"help": "give up on the rounds after this (default from T)"}
+    spawn: str = opt(
+        "fork",
+        "how local robots start: fork (from a pre-imported zygote, milliseconds each) or "
+        "exec (one fresh interpreter per robot)",
+        choices=SPAWNS,
     )
-    exit_grace_s: float = field(
-        default=5.0, metadata={"help": "wait this long for robots to exit after the last result"}
+    netns: bool = opt(
+        False,
+        "one network namespace per robot and one link per radio link, so link faults act in "
+        "the network itself (root only; docs/netns.md)",
+        SWITCH,
     )
-    int_timeout_s: float = field(default=2.0, metadata={"help": "SIGINT -> SIGTERM after this"})
-    term_timeout_s: float = field(default=2.0, metadata={"help": "SIGTERM -> SIGKILL after this"})
-    lease_ms: int | None = field(
-        default=None,
-        metadata={
-            "help": f"zenoh lease of every process, router included: a frozen process is "
-            f"noticed after about this long (default {LEASE_MS}, or {LEASE_PER_ROBOT_MS} ms "
-            "per robot for big teams: idle links cost CPU)"
-        },
+    by_hand: tuple[str, ...] = opt(
+        (),
+        "--netns: robots the orchestrator does not start; it prints their commands (ip netns "
+        "exec ...) for you to run, as on another host",
+        IDS, metavar="ID[,ID...]",
+    )  # fmt: skip
+    # the Python API's own: test fixtures and benchmarks start other programs as agents
+    agent_command: tuple[str, ...] = opt(AGENT_COMMAND, "how an agent is started", cli=False)
+    agent_args: tuple[str, ...] = opt((), "extra flags passed to every agent", cli=False)
+    die_with_parent: bool = opt(
+        True, "agents get SIGKILL if the orchestrator dies (setpriv)", SWITCH, cli=False
     )
-    seed: int | None = field(
-        default=None,
-        metadata={"help": "run seed (default 0): drop coins, delay jitter, random inputs"},
-    )
-    progress_every: int | None = field(
-        default=None,
-        metadata={
-            "help": f"robots put their round for the progress display every K rounds (0: "
-            f"never; default 1, or ceil(n / {PROGRESS_ROBOTS}) for more than "
-            f"{PROGRESS_ROBOTS} robots: one message per robot per round the rounds do "
-            "not need)"
-        },
-    )
-    router: str | None = field(
-        default=None, metadata={"help": "router listen endpoint (default: a free loopback port)"}
-    )
-    insecure: bool = field(
-        default=False,
-        metadata={
-            "help": "plain tcp links, no credentials, no access control (default: mutual TLS "
-            "with per-run certificates and a per-robot ACL)"
-        },
-    )
-    keep_credentials: bool = field(
-        default=False,
-        metadata={
-            "help": "keep the run's private keys after it ends (for robots started by hand: "
-            "orchestrator credentials RUN-DIR ROBOT)"
-        },
-    )
-    picture: bool = field(default=True, metadata={"help": "write topology.png (matplotlib)"})
-    progress: bool = field(default=False, metadata={"help": "show progress on stderr"})
-    agent_command: tuple[str, ...] = field(
-        default=AGENT_COMMAND, metadata={"help": "how an agent is started"}
-    )
-    agent_args: tuple[str, ...] = field(
-        default=(), metadata={"help": "extra flags passed to every agent"}
-    )
-    spawn: str = field(
-        default="fork",
-        metadata={
-            "help": "how local robots start: fork (from a pre-imported zygote, milliseconds "
-            "each) or exec (one fresh interpreter per robot)"
-        },
-    )
-    netns: bool = field(
-        default=False,
-        metadata={
-            "help": "one network namespace per robot and one link per radio link, so link "
-            "faults act in the network itself (root only; docs/netns.md)"
-        },
-    )
-    by_hand: tuple[str, ...] = field(
-        default=(),
-        metadata={
-            "help": "--netns: robots the orchestrator does not start; it prints their "
-            "commands (ip netns exec ...) for you to run, as on another host"
-        },
-    )
-    die_with_parent: bool = field(
-        default=True, metadata={"help": "agents get SIGKILL if the orchestrator dies (setpriv)"}
-    )
+
+    @property
+    def forks(self) -> bool:
+        """Local robots are forked from the zygote (``--spawn fork``, the default, with the
+        default agent command; a custom ``agent_command`` is always exec'd)."""
+        return self.spawn == "fork" and self.agent_command == AGENT_COMMAND
+
+    def record(self) -> dict[str, Any]:
+        """Every option by field name, as JSON values (summary.json's and --dry-run's
+        ``options``)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Path):
+                value = str(value)
+            elif isinstance(value, tuple):
+                value = list(value)
+            out[f.name] = value
+        return out
 
     def validate(self) -> RunOptions:
         """Check every value before anything starts; ValueError naming the option (one line)."""
-        import math
-        import re
-
-        def flag(name: str) -> str:
-            return "--" + name.replace("_", "-")
-
-        for name, positive in (
-            ("round_timeout_ms", True),
-            ("period_ms", False),
-            ("ready_timeout_s", True),
-            ("run_timeout_s", True),
-            ("exit_grace_s", False),
-            ("int_timeout_s", False),
-            ("term_timeout_s", False),
-        ):
+        for name, positive in DURATIONS.items():
             value = getattr(self, name)
-            if value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"{flag(name)} must be a number, not {value!r}")
-            if not math.isfinite(value) or value < 0 or (positive and value == 0):
-                want = "> 0" if positive else ">= 0"
-                raise ValueError(f"{flag(name)} must be a finite number {want}, not {value}")
-        for name, lo, hi in (
-            ("agree_rounds", 0, MAX_AGREE_ROUNDS),
-            ("lease_ms", 1, 3_600_000),
-            ("progress_every", 0, 1_000_000),
-        ):
-            value = getattr(self, name)
-            if value is None and name != "agree_rounds":
-                continue
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ValueError(f"{flag(name)} must be an integer in {lo}..{hi}, not {value!r}")
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"--estimator must be one of {ESTIMATORS}, not {self.estimator!r}")
-        if self.estimator in ROUND_ESTIMATORS and Path(self.weights) != AUTO:
-            raise ValueError(
-                f"--weights is for --estimator gnn ({self.estimator} needs no weights)"
-            )
-        if self.rounds is not None:
-            if self.estimator not in ROUND_ESTIMATORS:
-                raise ValueError(
-                    "--rounds is for --estimator classical or flood (a GNN's T is in its "
-                    "weights file)"
-                )
-            r = self.rounds
-            if isinstance(r, bool) or not isinstance(r, int):
-                raise ValueError(f"--rounds must be an integer, not {r!r}")
-            least = ROUND_ESTIMATORS[self.estimator]
-            if not least <= r <= MAX_ROUNDS:
-                raise ValueError(f"--rounds must be in {least}..{MAX_ROUNDS}, not {r}")
+            if value is not None:
+                check_duration(name, value, positive=positive)
+        check_int("agree_rounds", self.agree_rounds, 0, MAX_AGREE_ROUNDS)
+        if self.lease_ms is not None:
+            check_int("lease_ms", self.lease_ms, MIN_LEASE_MS, MAX_LEASE_MS, LEASE_WHY)
+        if self.progress_every is not None:
+            check_int("progress_every", self.progress_every, 0, MAX_PROGRESS_EVERY)
+        check_estimator(self.estimator, Path(self.weights) != AUTO, self.rounds)
         if self.seed is not None and (
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):
@@ -236,10 +251,8 @@ class RunOptions:
             )
         if self.netns and self.router is not None:
             raise ValueError("--router cannot be given with --netns (the router is on the hub)")
-        if self.router is not None and not re.fullmatch(
-            r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:]+\]|[A-Za-z0-9.-]+):[0-9]{1,5}", self.router
-        ):
-            raise ValueError(f"--router {self.router!r} is not an endpoint like tcp/127.0.0.1:7447")
+        if self.router is not None:
+            check_router(self.router)
         return self
 
     def scaled(self, robots: int) -> RunOptions:
@@ -265,4 +278,68 @@ class RunOptions:
         if self.run_timeout_s is not None:
             return self.run_timeout_s
         per_round = (self.round_timeout_ms or ROUND_TIMEOUT_MS) + self.period_ms + delay_ms
-        return 15.0 + 1.5 * rounds * per_round / 1000.0 + stall_ms / 1000.0
+        derived = 15.0 + 1.5 * rounds * per_round / 1000.0 + stall_ms / 1000.0
+        return min(derived, MAX_DURATION_S)
+
+
+#: names that never resolve (RFC 6761): refused without asking a name server
+_NEVER_RESOLVES = (".invalid", ".test", ".example")
+
+
+def check_router(endpoint: str) -> None:
+    """``--router``: an endpoint the router can listen on, here: ``PROTO/HOST:PORT`` with a
+    port in 1..65535, a host that resolves to an address of this machine (tried by binding
+    a socket to it: nothing is sent) and, for tcp and tls, a port not in use. ValueError."""
+    m = re.fullmatch(
+        r"(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):([0-9]{1,5})", endpoint
+    )
+    if m is None:
+        raise ValueError(f"--router {endpoint!r} is not an endpoint like tcp/127.0.0.1:7447")
+    proto, host, port = m.group(1), m.group(2).strip("[]"), int(m.group(3))
+    if not 1 <= port <= 65535:
+        raise ValueError(
+            f"--router {endpoint}: the port must be in 1..65535 (leave --router out for a "
+            "free loopback port)"
+        )
+    if ("." + host.lower().rstrip(".")).endswith(_NEVER_RESOLVES):
+        raise ValueError(f"--router {endpoint}: {host} does not resolve (a reserved name)")
+    kind = socket.SOCK_STREAM if proto in ("tcp", "tls") else socket.SOCK_DGRAM
+    try:
+        infos = socket.getaddrinfo(host, port, type=kind)
+    except (socket.gaierror, UnicodeError) as exc:
+        why = exc.strerror if isinstance(exc, socket.gaierror) else str(exc)
+        raise ValueError(f"--router {endpoint}: {host} does not resolve ({why})") from None
+    in_use = False
+    for family, _, _, _, addr in infos:
+        with socket.socket(family, kind) as sock:
+            try:
+                sock.bind((addr[0], 0))  # an address of this machine?
+            except OSError:
+                continue
+        with socket.socket(family, kind) as sock:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                sock.bind(addr)
+            except OSError:
+                in_use = True
+                continue
+        return
+    if in_use:
+        raise ValueError(f"--router {endpoint}: port {port} is in use on {host}")
+    raise ValueError(
+        f"--router {endpoint}: {host} is not an address of this machine (the router listens "
+        "here: give one of its addresses, or leave --router out)"
+    )
+
+
+def add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The ``orchestrator run`` flags of every `RunOptions` field (agent/config.py
+    add_options); a flag not given is absent from the parsed namespace."""
+    add_options(parser, RunOptions)
+
+
+def run_values(ns: argparse.Namespace | dict[str, Any], **defaults: Any) -> dict[str, Any]:
+    """The options given in a namespace parsed by `add_run_options`, over ``defaults``
+    (what applies when a flag is not given: a scenario's period): keyword arguments of
+    ``RunOptions`` and of `orchestrator.Team`."""
+    return {**defaults, **values_from(ns, RunOptions)}

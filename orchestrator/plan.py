@@ -8,13 +8,13 @@ and `--dry-run` both use the same plan; nothing after it reads a file again::
 
     plan = make_plan(topology, faults, options)   # ValueError / FaultError / WeightsError
     plan.lines                                    # the faults with their mechanism
-    plan.agent_argv("3", endpoints=..., router=..., log=...)   # the one argv writer
+    plan.agent_flags("3", endpoints=..., router=..., log=..., parent_pid=...)  # the one writer
     TeamRun(plan).run()
 """
 
 from __future__ import annotations
 
-import os
+import json
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -24,14 +24,14 @@ from types import MappingProxyType
 from typing import Any
 
 from agent import keys
-from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, AgentConfig
+from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, MAX_DURATION_S, AgentConfig
 from agent.weights import Weights, load_weights
-from orchestrator import envelope, netns
+from orchestrator import describe, envelope, netns
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
 from orchestrator.netns import Layout
-from orchestrator.options import AGENT_COMMAND, RunOptions
+from orchestrator.options import RunOptions
 from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology
 
@@ -128,11 +128,8 @@ class Plan:
     @property
     def model_text(self) -> str:
         """What the robots run, for the report and --dry-run."""
-        if self.estimator == "flood":
-            return f"estimator flood (link-state flooding, exact; at most {self.steps} rounds)"
-        if self.weights is None:
-            return f"estimator classical (power iteration, {self.steps} rounds)"
-        return f"weights {self.options.weights.name} ({self.readout}, T = {self.steps})"
+        weights = None if self.weights is None else self.options.weights
+        return describe.model_text(self.estimator, self.steps, weights, self.readout)
 
     @property
     def lines(self) -> list[str]:
@@ -163,9 +160,8 @@ class Plan:
 
     @cached_property
     def remote(self) -> set[str]:
-        """Robots the orchestrator does not start: an endpoint on another host, or
-        ``--by-hand`` under --netns."""
-        return self.topology.remote() | set(self.options.by_hand)
+        """Robots the orchestrator does not start (`remote_robots`)."""
+        return remote_robots(self.topology, self.options)
 
     @cached_property
     def _order(self) -> dict[str, int]:
@@ -184,9 +180,17 @@ class Plan:
         return self.options.run_timeout(rounds, self.schedule.stall_ms(), self.schedule.delay_ms())
 
     def agent_config(
-        self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
+        self,
+        rid: str,
+        *,
+        endpoints: Mapping[str, str],
+        router: str,
+        log: str | Path,
+        parent_pid: int | None = None,
     ) -> AgentConfig:
-        """Robot ``rid``'s full configuration, once its endpoints and log file are known."""
+        """Robot ``rid``'s full configuration, once its endpoints, log file and parent (the
+        process it watches: the orchestrator, or the zygote it is forked from) are known. A
+        robot started by hand watches no parent (it keeps its own ready timeout)."""
         base = self.agents[rid]
         peers = dials(rid, base.neighbors, self._order, self.remote)
         if self.layout is not None:  # one address per link, in the robot's namespace
@@ -198,7 +202,8 @@ class Plan:
         # every link TLS (a topology's tcp/ endpoint becomes tls/), or plain tcp
         listen = tuple(self.endpoint(e) for e in listen)
         connect = tuple(self.endpoint(e) for e in connect)
-        return replace(base, log=str(log), listen=listen, connect=connect)
+        watch = None if rid in self.remote else parent_pid
+        return replace(base, log=str(log), listen=listen, connect=connect, parent_pid=watch)
 
     def exec_prefix(self, rid: str) -> list[str]:
         """What a robot's command starts with to run in its namespace ([] without --netns)."""
@@ -206,50 +211,52 @@ class Plan:
 
     def security_text(self) -> str:
         """One line: what protects the run's links."""
-        if self.credentials is None:
-            return (
-                "security: none (--insecure: plain tcp, anyone who reaches a port can read "
-                "and steer the team)"
-            )
-        kept = "kept" if self.options.keep_credentials else "deleted when the run ends"
-        return (
-            f"security: mutual TLS and a per-robot ACL; credentials are made in "
-            f"{self.credentials.root} when the run starts (private keys {kept})"
+        where = None if self.credentials is None else self.credentials.root
+        kept = self.options.keep_credentials
+        return describe.security_text(self.secure, keys_kept=kept, where=where)
+
+    def agent_flags(
+        self,
+        rid: str,
+        *,
+        endpoints: Mapping[str, str],
+        router: str,
+        log: str | Path,
+        parent_pid: int | None = None,
+    ) -> list[str]:
+        """Robot ``rid``'s agent flags: `AgentConfig.to_argv` (the one writer of agent
+        flags), then any extra ``agent_args``; what the zygote runs a forked robot with."""
+        cfg = self.agent_config(
+            rid, endpoints=endpoints, router=router, log=log, parent_pid=parent_pid
         )
+        return [*cfg.to_argv(), *self.options.agent_args]
 
-    def agent_argv(
-        self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
-    ) -> list[str]:
-        """The `python -m agent` command line of robot ``rid``: `AgentConfig.to_argv` (the
-        one writer of agent flags), then any extra ``agent_args``."""
-        cfg = self.agent_config(rid, endpoints=endpoints, router=router, log=log)
-        return [*self.options.agent_command, *cfg.to_argv(), *self.options.agent_args]
+    def agent_argv(self, rid: str, **launch: Any) -> list[str]:
+        """The `python -m agent` command line of robot ``rid`` (``launch``: the keywords of
+        `agent_flags`)."""
+        return [*self.options.agent_command, *self.agent_flags(rid, **launch)]
 
-    def command(
-        self, rid: str, *, endpoints: Mapping[str, str], router: str, log: str | Path
-    ) -> list[str]:
-        """The whole command that starts robot ``rid``: `agent_argv`, in its namespace
-        under --netns (``ip netns exec NS ...``)."""
-        argv = self.agent_argv(rid, endpoints=endpoints, router=router, log=log)
-        return [*self.exec_prefix(rid), *argv]
+    def command(self, rid: str, flags: Sequence[str]) -> list[str]:
+        """The whole command that starts robot ``rid`` with agent ``flags`` (`agent_flags`):
+        the agent command, in its namespace under --netns (``ip netns exec NS ...``)."""
+        return [*self.exec_prefix(rid), *self.options.agent_command, *flags]
 
     def dry_run_text(self) -> str:
         """The plan as ``--dry-run`` prints it: topology, truth, weights, faults with their
         mechanism, and every agent's command line (ports are chosen when the run starts)."""
         topo, o = self.topology, self.options
-        what = (
-            f"weights {o.weights} ({self.readout}, T = {self.steps})"
-            if self.weights is not None
-            else self.model_text
-        )
         lines = [
             f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} "
             f"links, true lambda_2 {topo.lambda2():.4f}",
-            f"{what}; period {o.period_ms:g} ms, round timeout {o.round_timeout_ms:g} ms",
+            f"{self.model_text}; period {o.period_ms:g} ms, round timeout "
+            f"{o.round_timeout_ms:g} ms",
+            "options: " + json.dumps(o.record()),
             self.security_text(),
             f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
             *(f"  {line}" for line in self.lines),
-            "agents (ports are chosen when the run starts):",
+            "agents (ports are chosen when the run starts; each robot the orchestrator starts "
+            "also gets --parent-pid: the pid of the orchestrator, or of the zygote it is "
+            "forked from):",
         ]
         endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
         router = o.router or "tcp/127.0.0.1:<router-port>"
@@ -259,9 +266,8 @@ class Plan:
         run_dir = RunDir(Path(o.runs_dir) / self.run_id)  # the paths the run will use
         for rid in topo.ids:
             log = run_dir.robot_log(rid)
-            argv = self.command(rid, endpoints=endpoints, router=router, log=log)
-            if "--parent-pid" in argv:  # the pid of the orchestrator that will run it
-                argv[argv.index("--parent-pid") + 1] = "<orchestrator-pid>"
+            flags = self.agent_flags(rid, endpoints=endpoints, router=router, log=log)
+            argv = self.command(rid, flags)
             where = " (remote: start it by hand)" if rid in self.remote else ""
             shown = [("python" if a == sys.executable else a) for a in argv]
             lines.append(f"  {rid}{where}: {' '.join(shown)}")
@@ -271,12 +277,14 @@ class Plan:
         """One line: the run's network (--netns)."""
         lay = self.layout
         assert lay is not None
-        relayed = f", {len(lay.relayed)} through the relay (tap devices)" if lay.relayed else ""
-        return (
-            f"network: one namespace per robot ({lay.ns(lay.ids[0])} ...), "
-            f"{len(lay.links)} point-to-point link(s){relayed}, router on {lay.router_addr} "
-            f"(hub {lay.hub})"
-        )
+        router = f"{lay.router_addr} (hub {lay.hub})"
+        return describe.network_text(len(lay.ids), len(lay.links), len(lay.relayed), router=router)
+
+
+def remote_robots(topology: Topology, options: RunOptions) -> set[str]:
+    """Robots the orchestrator does not start: an endpoint on another host, or
+    ``--by-hand`` under --netns."""
+    return topology.remote() | set(options.by_hand)
 
 
 def run_credentials(options: RunOptions, run_id: str) -> RunCredentials | None:
@@ -290,18 +298,16 @@ def make_plan(
     topology: Topology,
     faults: Sequence[Fault] = (),
     options: RunOptions | None = None,
-    *,
-    parent_pid: int | None = None,
 ) -> Plan:
     """Check every input and freeze the run's plan (nothing is spawned or written).
 
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
-    does not fit the team) or WeightsError (a weights file). ``parent_pid`` is the process
-    the agents watch (default: this one)."""
+    does not fit the team) or WeightsError (a weights file)."""
     given = (options or RunOptions()).validate()
     options = given.scaled(len(topology))
-    forks = options.spawn == "fork" and options.agent_command == AGENT_COMMAND
-    check_memory(len(topology) - len(topology.remote()), FORKED_PSS_MB if forks else AGENT_PSS_MB)
+    remote = remote_robots(topology, options)
+    per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
+    check_memory(len(topology) - len(remote), per_robot)
     weights: Weights | None = None
     why: str | None = None
     if options.estimator == "gnn":
@@ -322,10 +328,8 @@ def make_plan(
         raise ValueError(
             f"run directory {Path(options.runs_dir) / run_id} exists: pick another --run-id"
         )
-    remote = topology.remote() | set(options.by_hand)
-    watch = os.getpid() if parent_pid is None else parent_pid
     # the orchestrator gives up first (its own deadline), then the agents
-    agent_ready_s = float(options.ready_timeout(len(topology)) + 10)
+    agent_ready_s = min(options.ready_timeout(len(topology)) + 10, MAX_DURATION_S)
     agents = {}
     creds = run_credentials(options, run_id)
     for rid in topology.ids:
@@ -345,9 +349,6 @@ def make_plan(
             agree_rounds=options.agree_rounds,
             progress_every=1 if options.progress_every is None else options.progress_every,
             team_size=len(topology),  # the roster: input of a model with log_size
-            # spawned by this orchestrator: it watches it and ends when it dies; a robot
-            # started by hand on another host keeps its own ready timeout
-            parent_pid=None if rid in remote else watch,
         )
         if creds is not None:
             c = creds.robot(rid)

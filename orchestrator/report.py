@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from orchestrator import describe
+
 SUMMARY_FORMAT = "gnnl2-run-summary"
 SUMMARY_VERSION = 3  # 3: scoring by group, warnings, traffic (docs/orchestrator.md)
 
@@ -195,15 +197,15 @@ def _num(x: float | None, width: int, digits: int = 4, signed: bool = False) -> 
     return f"{x:+.{digits}f}".rjust(width) if signed else f"{x:.{digits}f}".rjust(width)
 
 
-def format_report(summary: Mapping[str, Any]) -> str:
-    """The human table: robot, estimate, error, rounds, missing, status; then the totals."""
+def format_report(summary: Mapping[str, Any], quiet: bool = False) -> str:
+    """The human table: robot, estimate, error, rounds, missing, status; then the totals.
+    ``quiet``: the totals only (for big teams)."""
     topo, w = summary["topology"], summary["weights"]
     if w is not None:
-        what = f"weights {Path(w['file']).name} ({w['readout']}, T = {w['steps']})"
+        what = describe.model_text("gnn", w["steps"], w["file"], w["readout"])
     else:
         est = summary["estimator"]
-        most = "at most " if est["name"] == "flood" else ""
-        what = f"estimator {est['name']} ({most}{est['steps']} rounds)"
+        what = describe.model_text(est["name"], est["steps"], None, "local")
     lines = [
         f"run {summary['run_id']}: {topo['name']} ({topo['robots']} robots, {topo['links']} "
         f"links), {what}",
@@ -214,13 +216,17 @@ def format_report(summary: Mapping[str, Any]) -> str:
     show_agreed = bool(agree.get("robots"))
     scored = summary.get("scored_against") or {}
     by_group = bool(scored.get("why"))
-    lines.append(
-        f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  {'rel_err':>7}  "
-        + (f"{'truth':>7}  " if by_group else "")
-        + (f"{'agreed':>9}  " if show_agreed else "")
-        + f"{'rounds':>6}  {'missing':>7}  status"
+    lines += (
+        []
+        if quiet
+        else [
+            f"{'robot'.ljust(width)}  {'estimate':>9}  {'error':>9}  {'rel_err':>7}  "
+            + (f"{'truth':>7}  " if by_group else "")
+            + (f"{'agreed':>9}  " if show_agreed else "")
+            + f"{'rounds':>6}  {'missing':>7}  status"
+        ]
     )
-    for rid, r in robots.items():
+    for rid, r in {} if quiet else robots.items():
         rel = r.get("rel_error")
         lines.append(
             f"{rid.ljust(width)}  {_num(r['estimate'], 9)}  {_num(r['error'], 9, signed=True)}"
@@ -276,30 +282,26 @@ def format_report(summary: Mapping[str, Any]) -> str:
             f"(per robot median {traffic['sent_bytes_per_robot_median']:.0f} bytes; a message "
             f"median {traffic['msg_bytes_median']:.0f}, largest {traffic['msg_bytes_max']} bytes)"
         )
-    sec = summary.get("security") or {}
-    if sec.get("tls"):
-        keys = "kept" if sec.get("keys_kept") else f"{sec.get('keys_removed', 0)} deleted"
-        made = sec.get("credentials_s")
+    if "security" in summary:
+        sec = summary["security"] or {}
         lines.append(
-            "security: mutual TLS, per-robot ACL (credentials "
-            + (f"made in {made:.2f} s, " if made is not None else "")
-            + f"private keys {keys})"
+            describe.security_text(
+                bool(sec.get("tls")),
+                keys_kept=bool(sec.get("keys_kept")),
+                made_s=sec.get("credentials_s"),
+                keys_removed=sec.get("keys_removed", 0),
+            )
         )
-    elif "security" in summary:
-        lines.append("security: none (--insecure: plain tcp, no authentication)")
     net = summary.get("network")
     if net:
         kinds = [link["kind"] for link in net["links"]]
-        relayed = kinds.count("tap+relay")
         lines.append(
-            f"network: one namespace per robot ({len(net['robots'])}), {len(kinds)} "
-            f"point-to-point link(s)"
-            + (f" ({relayed} through the relay)" if relayed else "")
-            + (f", made in {net['setup_s']:.2f} s" if net.get("setup_s") is not None else "")
-            + (
-                "; every namespace removed at the end"
-                if not net.get("left")
-                else f"; NOT removed: {', '.join(net['left'])} (orchestrator cleanup)"
+            describe.network_text(
+                len(net["robots"]),
+                len(kinds),
+                kinds.count("tap+relay"),
+                setup_s=net.get("setup_s"),
+                left=list(net.get("left") or []),
             )
         )
         for err in net.get("errors") or []:

@@ -29,7 +29,6 @@ from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
 from orchestrator.inject import Injector, NetInjector
 from orchestrator.netns import Network
-from orchestrator.options import AGENT_COMMAND
 from orchestrator.plan import Plan
 from orchestrator.plot import draw
 from orchestrator.ports import PortPool
@@ -128,10 +127,11 @@ class TeamRun:
                 elif self.plan.layout is None:
                     ports[r.id] = pool.reserve()
                     self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
-            n_cmd = len(self.options.agent_command)
             forked: list[tuple[str, Sequence[str], list[str], Path, str | None]] = []
+            parent = os.getpid() if zygote is None else zygote  # what the robots watch
             for r in self.topology.robots:
-                self.commands[r.id] = argv = self.agent_argv(r.id)
+                flags = self.agent_flags(r.id, parent)
+                self.commands[r.id] = argv = self.plan.command(r.id, flags)
                 if r.id in self.remote:
                     continue
                 if r.id in ports:
@@ -140,10 +140,6 @@ class TeamRun:
                 if zygote is None:
                     self.sup.spawn(r.id, argv, out, env=self._env())
                     continue
-                prefix = len(self.plan.exec_prefix(r.id))
-                flags = argv[prefix + n_cmd :]
-                if "--parent-pid" in flags:  # a forked robot's parent is the zygote
-                    flags[flags.index("--parent-pid") + 1] = str(zygote)
                 ns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
                 forked.append((r.id, argv, flags, out, ns))
             self.sup.spawn_forked(forked)
@@ -154,9 +150,8 @@ class TeamRun:
 
     @property
     def forks(self) -> bool:
-        """Local robots are forked from the zygote (``--spawn fork``, the default, with the
-        default agent command; a custom ``agent_command`` is always exec'd)."""
-        return self.options.spawn == "fork" and self.options.agent_command == AGENT_COMMAND
+        """Local robots are forked from the zygote (RunOptions.forks)."""
+        return self.options.forks
 
     def _make_credentials(self) -> tuple[tuple[str, str, str] | None, dict | None]:
         """The run's CA and certificates (orchestrator/credentials.py), timed; the router's
@@ -197,13 +192,14 @@ class TeamRun:
             f"{self.network_s:.2f} s"
         )
 
-    def agent_argv(self, rid: str) -> list[str]:
-        """The command line of robot ``rid`` (the plan writes it)."""
-        return self.plan.command(
+    def agent_flags(self, rid: str, parent_pid: int) -> list[str]:
+        """The agent flags of robot ``rid``, watching ``parent_pid`` (the plan writes them)."""
+        return self.plan.agent_flags(
             rid,
             endpoints=self.endpoints,
             router=self.router_endpoint,
             log=self.dir.robot_log(rid).resolve(),
+            parent_pid=parent_pid,
         )
 
     def _env(self) -> dict[str, str]:

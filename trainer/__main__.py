@@ -39,10 +39,11 @@ def _cmd_train(ns: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from agent.cliparse import StrictParser  # no abbreviated flags, a did-you-mean
     from trainer.data import GraphSpec
     from trainer.train import TrainConfig
 
-    parser = argparse.ArgumentParser(
+    parser = StrictParser(
         prog="python -m trainer", description="Train and evaluate the lambda_2 gated GNN."
     )
     sub = parser.add_subparsers(dest="cmd", required=True)

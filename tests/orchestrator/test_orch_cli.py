@@ -89,7 +89,9 @@ def test_dry_run_prints_the_plan_and_spawns_nothing(tmp_path: Path, weights4: Pa
     assert "true lambda_2 1.0000" in out and "faults: 3" in out
     assert "--exit-at-round 2" in out and "--drop 1:0.5:0:4" in out and "--drop 3:1.0:1:4" in out
     # no pid of this short-lived process: a copied command would exit at once
-    assert "--parent-pid <orchestrator-pid>" in out and "--team-size 9" in out
+    # the plan says which parent a run's robots watch
+    assert "--parent-pid " not in out and "gets --parent-pid" in out
+    assert "--team-size 9" in out
     assert not runs.exists()
 
 
