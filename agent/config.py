@@ -160,8 +160,9 @@ def check_estimator(estimator: str, weights: bool, rounds: Any) -> None:
         check_int("rounds", rounds, ROUND_ESTIMATORS[estimator], MAX_ROUNDS)
 
 
-#: the least zenoh lease that works: at 50 ms and less a team of 10 robots did not get
-#: ready (links closed as expired while the robots start); 100 ms ran (docs/orchestrator.md)
+#: the least zenoh lease taken: on 2 cores (`orchestrator run T --lease-ms L`, 2026-12-17)
+#: ring10 got ready at 4 ms and never at 1-2 ms; rgg50 never at 10 or 50 ms (links expire
+#: while 50 robots start), and ran at 100 ms (docs/orchestrator.md)
 MIN_LEASE_MS, MAX_LEASE_MS = 100, 3_600_000
 LEASE_WHY = " (a shorter lease expires links while robots start)"
 
