@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
 import socket
 import subprocess
@@ -16,11 +17,12 @@ from typing import Any
 import pytest
 from conftest import REPO, WAIT_S
 
-from agent.config import flag
+from agent.config import flag, parse_args
 from orchestrator import Team
 from orchestrator.__main__ import build_parser, main
+from orchestrator.describe import INSECURE
 from orchestrator.generate import ring
-from orchestrator.options import AUTO, RunOptions, run_values
+from orchestrator.options import AGENT_COMMAND, AUTO, RunOptions, run_values
 
 FIELDS = dataclasses.fields(RunOptions)
 #: options of the Python API alone (test fixtures start other programs as agents); every
@@ -106,6 +108,10 @@ def test_dry_run_and_summary_record_every_option(tmp_path: Path) -> None:
     assert set(summary["options"]) == names
     assert summary["options"]["insecure"] is True and summary["options"]["quiet"] is False
     assert "estimate" in res.stdout.splitlines()[1]  # the table's header
+    # the plan and the report describe the model and the security in the same words
+    model = "estimator flood (link-state flooding, exact; at most 128 rounds)"
+    assert model in dry.stdout and res.stdout.splitlines()[0].endswith(model)
+    assert f"{INSECURE}\n" in dry.stdout and f"{INSECURE}\n" in res.stdout
 
 
 def test_quiet_prints_the_summary_lines_only(tmp_path: Path) -> None:
@@ -231,3 +237,23 @@ def test_every_run_flag_is_in_the_docs() -> None:
     flags = [f for f in flags if not f.startswith("--no-")]
     missing = [f for f in flags if not has_flag(doc, f)]
     assert not missing, f"docs/orchestrator.md does not list {missing}"
+
+
+@pytest.mark.parametrize("spawn", ["fork", "exec"])
+def test_each_robot_watches_its_real_parent_in_one_written_command(
+    tmp_path: Path, spawn: str
+) -> None:
+    """A robot's command is written once, with the parent it watches: the zygote it is
+    forked from, or this orchestrator for --spawn exec; it parses back to its config."""
+    team = Team(
+        ring(3), runs_dir=tmp_path, estimator="flood", insecure=True, picture=False, spawn=spawn
+    )
+    summary = team.run()
+    assert summary.status == "ok"
+    (run,) = team.runs
+    parent = run.sup.zygote.pid if spawn == "fork" else os.getpid()
+    for rid, robot in summary["robots"].items():
+        argv = robot["command"]
+        assert argv[:3] == list(AGENT_COMMAND)
+        cfg = parse_args(argv[3:])
+        assert cfg.id == rid and cfg.parent_pid == parent
