@@ -87,6 +87,10 @@ class Kind:
 STR = Kind("str")
 INT = Kind("int", int, (int,))
 FLOAT = Kind("float", float, (int, float))
+#: a duration (the field's name ends in _ms or _s): at most a day, >= 0 (`check_durations`)
+DURATION = Kind("duration", float, (int, float))
+#: a deadline: a duration > 0
+TIMEOUT = Kind("timeout", float, (int, float))
 SWITCH = Kind("switch", file_types=(bool,), boolean=True)
 IDS = Kind("ids", _id_list, (list, str), text=",".join)
 ENDPOINTS = Kind("endpoints", str, (list,), repeat=True)
@@ -136,6 +140,15 @@ def check_duration(name: str, value: Any, *, positive: bool = False) -> None:
         raise ConfigError(
             f"{flag(name)} must be {low} and at most {most:.0f} (a day), not {value:g}"
         )
+
+
+def check_durations(options: Any) -> None:
+    """Every DURATION and TIMEOUT field of dataclass ``options`` that is set (not None):
+    `check_duration`. The agent's and the orchestrator's options are checked here."""
+    for f in fields(options):
+        kind, value = f.metadata.get("kind"), getattr(options, f.name)
+        if kind in (DURATION, TIMEOUT) and value is not None:
+            check_duration(f.name, value, positive=kind is TIMEOUT)
 
 
 def check_int(name: str, value: Any, lo: int, hi: int, why: str = "") -> None:
@@ -226,15 +239,15 @@ class AgentConfig:
     )  # fmt: skip
     tls_key: str | None = opt(None, "my private key (PEM)", group="security", metavar="FILE")
     round_timeout_ms: float = opt(
-        ROUND_TIMEOUT_MS, "round deadline: skip neighbours not heard by then", FLOAT,
+        ROUND_TIMEOUT_MS, "round deadline: skip neighbours not heard by then", TIMEOUT,
         group="rounds",
     )  # fmt: skip
     period_ms: float = opt(
-        0.0, "fixed round period; 0 = as fast as messages allow", FLOAT, group="rounds"
+        0.0, "fixed round period; 0 = as fast as messages allow", DURATION, group="rounds"
     )
     ready_timeout_s: float = opt(
         30.0, "exit 3 if not ready this long after joining, or not started after ready",
-        FLOAT, group="rounds",
+        TIMEOUT, group="rounds",
     )  # fmt: skip
     autostart: bool = opt(
         False, "start when all neighbours are ready (no orchestrator)", SWITCH, group="rounds"
@@ -308,9 +321,7 @@ class AgentConfig:
             raise ConfigError(f"duplicate neighbour ids in {list(self.neighbors)}")
         if self.mode not in MODES:
             raise ConfigError(f"--mode must be one of {MODES}, not {self.mode!r}")
-        check_duration("round_timeout_ms", self.round_timeout_ms, positive=True)
-        check_duration("period_ms", self.period_ms)
-        check_duration("ready_timeout_s", self.ready_timeout_s, positive=True)
+        check_durations(self)
         if not math.isfinite(self.delay_jitter_ms) or self.delay_jitter_ms < 0:
             raise ConfigError(f"--delay-jitter-ms must be >= 0, not {self.delay_jitter_ms}")
         check_int("lease_ms", self.lease_ms, MIN_LEASE_MS, MAX_LEASE_MS, LEASE_WHY)

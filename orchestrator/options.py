@@ -17,8 +17,8 @@ from typing import Any
 from agent.config import (
     AGREE_ROUNDS,
     CLASSICAL_ROUNDS,
+    DURATION,
     ESTIMATORS,
-    FLOAT,
     FLOOD_ROUNDS,
     IDS,
     INT,
@@ -31,9 +31,10 @@ from agent.config import (
     MIN_LEASE_MS,
     ROUND_TIMEOUT_MS,
     SWITCH,
+    TIMEOUT,
     Kind,
     add_options,
-    check_duration,
+    check_durations,
     check_estimator,
     check_int,
     opt,
@@ -63,16 +64,6 @@ DEFAULT_WEIGHTS = AUTO
 
 
 PATH = Kind("path", Path)
-#: the durations a run takes, and whether 0 is refused (each at most a day: MAX_DURATION_S)
-DURATIONS = {
-    "round_timeout_ms": True,
-    "period_ms": False,
-    "ready_timeout_s": True,
-    "run_timeout_s": True,
-    "exit_grace_s": False,
-    "int_timeout_s": False,
-    "term_timeout_s": False,
-}
 _DAY = " (at most a day)"
 
 
@@ -103,7 +94,7 @@ class RunOptions:
     runs_dir: Path = opt(Path("runs"), "where runs/<run-id>/ goes", PATH, metavar="DIR")
     run_id: str | None = opt(None, "run id (default: generated)")
     period_ms: float = opt(
-        0.0, "round period in ms" + _DAY + "; 0 = as fast as messages allow", FLOAT,
+        0.0, "round period in ms" + _DAY + "; 0 = as fast as messages allow", DURATION,
         metavar="MS", shown="a scenario file's period_ms, else 0",
     )  # fmt: skip
     agree_rounds: int = opt(
@@ -116,27 +107,27 @@ class RunOptions:
         None,
         f"round deadline: neighbours not heard are skipped (default {ROUND_TIMEOUT_MS:g}, "
         f"or {ROUND_TIMEOUT_PER_ROBOT_MS} ms per robot for big teams)" + _DAY,
-        FLOAT, metavar="MS",
+        TIMEOUT, metavar="MS",
     )  # fmt: skip
     ready_timeout_s: float | None = opt(
-        None, "give up if not all ready by then (default 20 + N/2 s)" + _DAY, FLOAT,
+        None, "give up if not all ready by then (default 20 + N/2 s)" + _DAY, TIMEOUT,
         metavar="S",
     )  # fmt: skip
     run_timeout_s: float | None = opt(
         None,
         "give up on the rounds after this (default from T: 15 s + 1.5 x rounds x (round "
         "timeout + period); at most a day)",
-        FLOAT, metavar="S",
+        TIMEOUT, metavar="S",
     )  # fmt: skip
     exit_grace_s: float = opt(
-        5.0, "wait this long for robots to exit after the last result" + _DAY, FLOAT,
+        5.0, "wait this long for robots to exit after the last result" + _DAY, DURATION,
         group="shutdown", metavar="S",
     )  # fmt: skip
     int_timeout_s: float = opt(
-        2.0, "SIGINT -> SIGTERM after this" + _DAY, FLOAT, group="shutdown", metavar="S"
+        2.0, "SIGINT -> SIGTERM after this" + _DAY, DURATION, group="shutdown", metavar="S"
     )
     term_timeout_s: float = opt(
-        2.0, "SIGTERM -> SIGKILL after this" + _DAY, FLOAT, group="shutdown", metavar="S"
+        2.0, "SIGTERM -> SIGKILL after this" + _DAY, DURATION, group="shutdown", metavar="S"
     )
     lease_ms: int | None = opt(
         None,
@@ -226,10 +217,7 @@ class RunOptions:
 
     def validate(self) -> RunOptions:
         """Check every value before anything starts; ValueError naming the option (one line)."""
-        for name, positive in DURATIONS.items():
-            value = getattr(self, name)
-            if value is not None:
-                check_duration(name, value, positive=positive)
+        check_durations(self)
         check_int("agree_rounds", self.agree_rounds, 0, MAX_AGREE_ROUNDS)
         if self.lease_ms is not None:
             check_int("lease_ms", self.lease_ms, MIN_LEASE_MS, MAX_LEASE_MS, LEASE_WHY)

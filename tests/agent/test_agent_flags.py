@@ -3,12 +3,13 @@ miss, durations bounded and the lease at least one that works; one line, exit 2.
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
 import pytest
 
-from agent.config import MIN_LEASE_MS, ConfigError, parse_args
+from agent.config import DURATION, MIN_LEASE_MS, TIMEOUT, AgentConfig, ConfigError, parse_args
 
 BASE = ["--id", "1", "--neighbors", "2", "--run-id", "r", "--weights", "w.l2w"]
 
@@ -56,3 +57,15 @@ def test_the_agent_cli_refuses_an_abbreviation_in_one_line_exit_2() -> None:
     assert res.stderr.strip().splitlines() == [
         "gnn-agent: error: unrecognized arguments: --lease 500 (did you mean --lease-ms?)"
     ]
+
+
+def test_every_duration_flag_is_bounded() -> None:
+    """A field named ..._ms or ..._s is a duration (at most a day), but the lease (its own
+    range) and the delay fault's values (orchestrator/faults.py bounds them)."""
+    for f in dataclasses.fields(AgentConfig):
+        if f.name.endswith(("_ms", "_s")) and f.name not in (
+            "lease_ms",
+            "delay_ms",
+            "delay_jitter_ms",
+        ):
+            assert f.metadata["kind"] in (DURATION, TIMEOUT), f.name

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from conftest import REPO, WAIT_S
 
-from agent.config import flag, parse_args
+from agent.config import DURATION, TIMEOUT, flag, parse_args
 from orchestrator import Team
 from orchestrator.__main__ import build_parser, main
 from orchestrator.describe import INSECURE
@@ -49,7 +49,8 @@ def a_value(f: dataclasses.Field) -> tuple[list[str], Any]:
     if meta["choices"]:
         choice = next(c for c in meta["choices"] if c != default)
         return [flag(f.name), choice], choice
-    text = {"int": "7", "float": "7.5", "path": "some/where", "ids": "a,b"}.get(kind.name, "x7")
+    texts = {"int": "7", "duration": "7.5", "timeout": "7.5", "path": "some/where", "ids": "a,b"}
+    text = texts.get(kind.name, "x7")
     return [flag(f.name), text], kind.parse(text)
 
 
@@ -139,6 +140,13 @@ def refused(capsys: pytest.CaptureFixture[str], tmp_path: Path, *args: str) -> s
     assert len(err.strip().splitlines()) == 1, err
     assert not runs.exists()
     return err
+
+
+def test_every_duration_option_is_bounded() -> None:
+    """A field named ..._ms or ..._s is a duration (checked: at most a day) or the lease."""
+    for f in FIELDS:
+        if f.name.endswith(("_ms", "_s")) and f.name != "lease_ms":
+            assert f.metadata["kind"] in (DURATION, TIMEOUT), f.name
 
 
 @pytest.mark.parametrize(
