@@ -8,9 +8,11 @@ Nothing here reads a command line back or imports the runner.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -356,17 +358,10 @@ def _weights(plan: Plan) -> sm.WeightsInfo | None:
 
 
 def _options(plan: Plan, run: RunRecord) -> sm.OptionsInfo:
-    o = plan.options
-    return sm.OptionsInfo(
-        period_ms=o.period_ms,
-        round_timeout_ms=o.round_timeout_ms,
-        lease_ms=o.lease_ms,
-        seed=o.seed,
-        agree_rounds=o.agree_rounds,
-        progress_every=o.progress_every,
-        netns=o.netns,
-        router=run.router,
-    )
+    """Every run option as the run took it; ``router``: the endpoint it used."""
+    values = {f.name: getattr(plan.options, f.name) for f in dataclasses.fields(plan.options)}
+    values = {k: str(v) if isinstance(v, Path) else v for k, v in values.items()}
+    return sm.OptionsInfo(**{**values, "router": run.router})
 
 
 def _timings(run: RunRecord, robots: dict[str, Any], stats: dict[str, Any]) -> sm.Timings:

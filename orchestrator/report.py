@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from orchestrator import describe
 from orchestrator.summary import RobotStatus, RunStatus, RunSummary
 
 #: why a robot's Inbox drops a message (agent/wire.py REASONS), for the report's legend
@@ -203,11 +204,10 @@ def format_report(summary: RunSummary, quiet: bool = False) -> str:
     faults."""
     topo, w = summary.topology, summary.weights
     if w is not None:
-        what = f"weights {Path(w.file).name} ({w.readout}, T = {w.steps})"
+        what = describe.model_text("gnn", w.steps, w.file, w.readout)
     else:
         est = summary.estimator
-        most = "at most " if est.name == "flood" else ""
-        what = f"estimator {est.name} ({most}{est.steps} rounds)"
+        what = describe.model_text(est.name, est.steps, None, "local")
     lines = [
         f"run {summary.run_id}: {topo.name} ({topo.robots} robots, {topo.links} links), {what}",
     ]
@@ -325,29 +325,24 @@ def _security_lines(summary: RunSummary) -> list[str]:
     """The security line and the --netns network lines."""
     lines = []
     sec = summary.security
-    if sec.tls:
-        keys = "private keys kept" if sec.keys_kept else f"{sec.keys_removed} private keys deleted"
-        made = sec.credentials_s
-        lines.append(
-            "security: mutual TLS, per-robot ACL (credentials "
-            + (f"made in {made:.2f} s, " if made is not None else "")
-            + f"{keys})"
+    lines.append(
+        describe.security_text(
+            sec.tls,
+            keys_kept=sec.keys_kept,
+            made_s=sec.credentials_s,
+            keys_removed=sec.keys_removed,
         )
-    else:
-        lines.append("security: none (--insecure: plain tcp, no authentication)")
+    )
     net = summary.network
     if net:
         kinds = [link["kind"] for link in net["links"]]
-        relayed = kinds.count("tap+relay")
         lines.append(
-            f"network: one namespace per robot ({len(net['robots'])}), {len(kinds)} "
-            f"point-to-point link(s)"
-            + (f" ({relayed} through the relay)" if relayed else "")
-            + (f", made in {net['setup_s']:.2f} s" if net.get("setup_s") is not None else "")
-            + (
-                "; every namespace removed at the end"
-                if not net.get("left")
-                else f"; NOT removed: {', '.join(net['left'])} (orchestrator cleanup)"
+            describe.network_text(
+                len(net["robots"]),
+                len(kinds),
+                kinds.count("tap+relay"),
+                setup_s=net.get("setup_s"),
+                left=list(net.get("left") or []),
             )
         )
         for err in net.get("errors") or []:

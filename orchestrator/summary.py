@@ -102,18 +102,46 @@ class WeightsInfo(_Record):
     auto: str | None
 
 
-@dataclass(frozen=True)
-class OptionsInfo(_Record):
-    """The run options as used, defaults filled in."""
+def _is_union(tp: Any) -> bool:
+    return typing.get_origin(tp) in (typing.Union, types.UnionType)
 
-    period_ms: float
-    round_timeout_ms: float | None
-    lease_ms: float | None
-    seed: int | None
-    agree_rounds: int
-    progress_every: int | None
-    netns: bool
-    router: str
+
+def _json_type(tp: Any) -> Any:
+    """A run option's type as summary.json holds it: a path is its string."""
+    if tp is Path:
+        return str
+    if _is_union(tp):
+        return typing.Union[tuple(_json_type(a) for a in typing.get_args(tp))]  # noqa: UP007
+    return tp
+
+
+def _options_record() -> type:
+    """The options record: one field per RunOptions field (orchestrator/options.py declares
+    each option once; the summary records every one), ``router`` the endpoint the run used."""
+    from orchestrator.options import RunOptions
+
+    hints = typing.get_type_hints(RunOptions)
+    return dataclasses.make_dataclass(
+        "OptionsInfo",
+        [(f.name, _json_type(hints[f.name])) for f in dataclasses.fields(RunOptions)],
+        bases=(_Record,),
+        frozen=True,
+        namespace={
+            "__doc__": "Every run option as the run took it (RunOptions, defaults "
+            "filled in); ``router``: the endpoint the run used."
+        },
+    )
+
+
+if typing.TYPE_CHECKING:
+
+    class OptionsInfo(_Record):
+        """Every RunOptions field (built from RunOptions at import)."""
+
+        def __init__(self, **values: Any) -> None: ...
+
+else:
+    OptionsInfo = _options_record()
 
 
 @dataclass(frozen=True)
@@ -433,10 +461,6 @@ def _fields(cls: type) -> dict[str, Any]:
         hints = typing.get_type_hints(cls)
         _hints[cls] = {f.name: hints[f.name] for f in dataclasses.fields(cls)}
     return _hints[cls]
-
-
-def _is_union(tp: Any) -> bool:
-    return typing.get_origin(tp) in (typing.Union, types.UnionType)
 
 
 def _from_json(tp: Any, value: Any, where: str) -> Any:
