@@ -50,9 +50,9 @@ no two share bytes and none is left over.
 opens only a regular file of at most ``MAX_FILE_BYTES`` (256 MiB; a FIFO or a device such
 as /dev/zero is refused without blocking, agent/files.py), then checks magic, version,
 lengths, the checksums, every header field's type and range (`ModelConfig` validates its
-own: ``steps`` an int in 1..MAX_STEPS, ``readout`` a known name, ...), every tensor's name, shape, offset and size against the config, and
-finiteness; any failure raises `WeightsError` whose message is one line naming the file
-and the problem.
+own: ``steps`` an int in 1..MAX_STEPS, ``readout`` a known name, ...), every tensor's name,
+shape, offset and size against the config, and finiteness; any failure raises
+`WeightsError` whose message is one line naming the file and the problem.
 """
 
 from __future__ import annotations

@@ -104,7 +104,14 @@ def test_every_summary_field_is_in_the_docs_field_list() -> None:
     section = text[start : text.index("\n## ", start)]
     assert f"version {SUMMARY_VERSION}" in section[:200]
     named = set(re.findall(r"`([a-z_0-9]+)`", section))
-    missing = sorted(_names(json_schema()) - named)
+    # `options` holds every RunOptions field: the doc's table of run options names each one
+    # by its flag (tests/orchestrator/test_orch_options.py checks that table), not this list
+    schema = json_schema()
+    options = schema["properties"]["options"]
+    options = schema["$defs"][options["$ref"].rsplit("/", 1)[1]] if "$ref" in options else options
+    keep = set(options["properties"]) & {"router", "weights", "lease_ms", "round_timeout_ms"}
+    every = (_names({**schema, "properties": {**schema["properties"], "options": {}}}) | keep)
+    missing = sorted(every - named)
     assert not missing, f"docs/orchestrator.md's summary fields lack {missing}"
 
 
