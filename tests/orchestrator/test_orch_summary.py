@@ -110,7 +110,7 @@ def test_every_summary_field_is_in_the_docs_field_list() -> None:
     options = schema["properties"]["options"]
     options = schema["$defs"][options["$ref"].rsplit("/", 1)[1]] if "$ref" in options else options
     keep = set(options["properties"]) & {"router", "weights", "lease_ms", "round_timeout_ms"}
-    every = (_names({**schema, "properties": {**schema["properties"], "options": {}}}) | keep)
+    every = _names({**schema, "properties": {**schema["properties"], "options": {}}}) | keep
     missing = sorted(every - named)
     assert not missing, f"docs/orchestrator.md's summary fields lack {missing}"
 
