@@ -4,7 +4,8 @@
 record is flushed); ``--delay-ms D[:FROM[:UNTIL]]`` holds each outgoing state of rounds
 FROM..UNTIL-1 for D ms, plus or minus ``--delay-jitter-ms J`` (uniform; never below 0);
 ``--drop SENDER:P[:FROM[:UNTIL]]`` drops incoming states from neighbour SENDER with
-probability P in rounds FROM..UNTIL-1.
+probability P in rounds FROM..UNTIL-1 (several ``--drop`` rules share one coin per state:
+`drop_predicate`).
 
 One round convention end to end (the orchestrator's faults, these rules, the logs): ``from``
 is the first affected round, ``until`` the first round no longer affected (half-open), and
@@ -129,15 +130,18 @@ def delay_function(
 
 def drop_predicate(
     rules: Sequence[DropRule], seed: int, receiver: str
-) -> Callable[[str, int], bool] | None:
-    """A coin per incoming state covered by a rule, drawn from (seed, receiver, sender,
-    round) (agent/inputs.py), not from arrival order; None when there are no rules."""
+) -> Callable[[str, int], tuple[int, ...]] | None:
+    """Which rules drop an incoming state: one coin u per state, drawn from (seed, receiver,
+    sender, round) (agent/inputs.py), not from arrival order, shared by every rule; the
+    state is dropped by each rule that covers it with p > u (their indices in ``rules``,
+    empty: kept). So rules that overlap drop it as the largest p alone would, and each is
+    told apart in the log (``injected``). None when there are no rules."""
     if not rules:
         return None
 
-    def drop(sender: str, round_: int) -> bool:
+    def drop(sender: str, round_: int) -> tuple[int, ...]:
         u = uniform("l2gnn-drop", seed, receiver, sender, round_)
-        return any(r.applies(sender, round_) and u < r.p for r in rules)
+        return tuple(i for i, r in enumerate(rules) if r.applies(sender, round_) and u < r.p)
 
     return drop
 

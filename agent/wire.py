@@ -459,7 +459,7 @@ class Inbox:
         neighbors: frozenset[str],
         hidden_size: int,
         steps: int,
-        drop: Callable[[str, int], bool] | None = None,
+        drop: Callable[[str, int], tuple[int, ...]] | None = None,
         agree_rounds: int = 0,
         hops: bool = False,
         flood: bool = False,
@@ -480,8 +480,9 @@ class Inbox:
         self.finished: dict[str, int] = {}
         #: set once the robot's rounds are over: later arrivals are ignored, not counted
         self.closed = False
-        #: (sender, round) of every state an injected fault dropped, in arrival order
-        self.injected: list[tuple[str, int]] = []
+        #: (sender, round, the indices of the drop rules that dropped it) of every state an
+        #: injected fault dropped, in arrival order
+        self.injected: list[tuple[str, int, tuple[int, ...]]] = []
         #: round -> senders whose state for it an injected fault dropped: it did arrive, so
         #: the robot does not wait for it (a drop costs no round timeout, and a run with
         #: drops is reproducible from its seed: agent/simulate.py)
@@ -534,8 +535,9 @@ class Inbox:
             slot = self._buffer.setdefault(msg.round, {})
             if msg.sender in slot:
                 raise WireError("duplicate", f"second state of {msg.sender!r} for {msg.round}")
-            if self._drop is not None and self._drop(msg.sender, msg.round):
-                self.injected.append((msg.sender, msg.round))
+            hit = () if self._drop is None else self._drop(msg.sender, msg.round)
+            if hit:
+                self.injected.append((msg.sender, msg.round, hit))
                 self._discarded.setdefault(msg.round, set()).add(msg.sender)
                 raise WireError("injected", f"dropped by a fault hook ({msg.sender!r})")
         except WireError as exc:

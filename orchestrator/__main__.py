@@ -23,26 +23,13 @@ from pathlib import Path
 from types import FrameType
 
 from agent.config import ESTIMATORS
-from orchestrator.faults import KINDS, Fault, FaultError, load_scenario, parse_flag
+from orchestrator import faults
+from orchestrator.faults import FaultError
 from orchestrator.formats import MAX_ROBOTS
 from orchestrator.options import DEFAULT_WEIGHTS, RunOptions
 from orchestrator.topology import TopologyError
 
 _HELP = {f.name: f.metadata["help"] for f in fields(RunOptions)}
-_FAULT_HELP = {
-    "kill": "robot=ID,round=R | robot=ID,time=SECONDS: SIGKILL the robot",
-    "stall": "robot=ID,ms=D,round=R | ...,time=SECONDS: SIGSTOP, then SIGCONT after D ms",
-    "delay": "robot=ID,ms=D[,jitter=J][,from=R][,until=R]: hold its outgoing states D ms",
-    "drop": "robot=ID|*,p=P[,from=R][,until=R] | link=A:B,p=P: drop states with probability P",
-    "partition": "groups=A:B:C/D:E[,from=R][,until=R][,by=network]: drop everything across "
-    "the cut (by=network, --netns: take the links across it down)",
-    "link-down": "link=A:B|*[,from=R,until=R | from_s=S,until_s=S]: take the link down "
-    "(--netns; rounds need --period-ms)",
-    "link-rate": "link=A:B|*,rate=1mbit[,span]: limit the link's rate (a tbf qdisc; --netns)",
-    "link-delay": "link=A:B|*,ms=D[,jitter=J][,span]: hold its packets D ms (the relay; --netns)",
-    "link-loss": "link=A:B|*,p=P[,span]: lose each of its IP packets with probability P "
-    "(the relay; --netns)",
-}
 
 
 def _error(msg: str) -> int:
@@ -91,12 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--lease-ms", type=int, default=None, metavar="MS", help=_HELP["lease_ms"],
     )  # fmt: skip
-    f = run.add_argument_group(
-        "faults (one vocabulary with the scenario file, orchestrator/faults.py)"
-    )
-    f.add_argument("--scenario", type=Path, help='JSON scenario file: {"faults": [...]}')
-    for kind, text in _FAULT_HELP.items():
-        f.add_argument(f"--{kind}", action="append", default=[], metavar="K=V,...", help=text)
+    faults.add_arguments(run)
     run.add_argument(
         "--max-robots", type=int, default=MAX_ROBOTS,
         help=f"refuse a team of more robots (default {MAX_ROBOTS})",
@@ -156,18 +138,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _faults(args: argparse.Namespace) -> tuple[list[Fault], float | None]:
-    faults: list[Fault] = []
-    period = None
-    if args.scenario is not None:
-        sc = load_scenario(args.scenario)
-        faults.extend(sc.faults)
-        period = sc.period_ms
-    for kind in KINDS:
-        faults.extend(parse_flag(kind, spec) for spec in getattr(args, kind.replace("-", "_")))
-    return faults, period
-
-
 def _terminate(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
@@ -178,7 +148,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     try:  # every input is checked here, in one plan, before anything starts
         team = Team.from_file(args.topology, max_robots=args.max_robots)
-        faults, scenario_period = _faults(args)
+        fault_list, scenario_period = faults.from_args(args)
         period = args.period_ms if args.period_ms is not None else (scenario_period or 0.0)
         team.configure(
             estimator=args.estimator,
@@ -202,7 +172,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             netns=args.netns,
             by_hand=tuple(x.strip() for x in args.by_hand.split(",") if x.strip()),
             progress=sys.stderr.isatty() if args.progress is None else args.progress,
-        ).add(*faults)
+        ).add(*fault_list)
         plan = team.plan()
     except (TopologyError, FaultError, WeightsError, ValueError) as exc:
         return _error(str(exc))

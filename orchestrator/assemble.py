@@ -17,7 +17,7 @@ import numpy as np
 from agent import wire
 from agent.model import NumpyGNN
 from orchestrator import report, trust
-from orchestrator.faults import Delay, Drop, Partition, fault_to_dict
+from orchestrator.faults import count, fault_to_dict
 from orchestrator.plan import Plan
 from orchestrator.rundir import RunDir
 from orchestrator.summary import Summary
@@ -58,9 +58,6 @@ class RunRecord:
     credentials_s: float | None = None  # time to make the run's credentials (None: insecure)
     keys_removed: int = 0  # private keys deleted when the run ended
     network: dict[str, Any] | None = None  # --netns: layout, cost, relay counters
-
-
-_HOOK_EVENTS = {"exit": "kill", "stop": "stall", "resume": "stall"}
 
 
 def _rel(t: Any, origin: float | None) -> float | None:
@@ -185,13 +182,76 @@ def _traffic(robots: dict[str, Any], stats: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str, Any]]:
+#: orchestrator signals that act on a robot's rounds: one that reached a robot whose rounds
+#: were done (its final record says so) changed nothing and is reported as not fired
+_ROUND_SIGNALS = ("SIGKILL", "SIGSTOP")
+
+
+class Credit:
+    """What a fault kind's ``credit`` (orchestrator/faults.py) reads the run's record with,
+    for fault ``k``: the events it fired so far (``fired``), the plan, the run, the logs."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        run: RunRecord,
+        stats: dict[str, Any],
+        k: int,
+        fired: list[dict[str, Any]],
+    ) -> None:
+        self.plan, self.run, self.stats, self.k, self.fired = plan, run, stats, k, fired
+
+    def drops(self) -> dict[str, Any]:
+        """The states its own drop rules dropped (the receivers' logs: each injected drop
+        names the rules that dropped it; one drop may count for several overlapping faults)."""
+        n, receivers = self.plan.schedule.credited_drops(
+            self.k, {rid: st.injected for rid, st in self.stats.items()}
+        )
+        event = f"{count(n, 'state')} dropped at {count(len(receivers), 'receiving robot')}"
+        return {"fault": self.k, "robot": ",".join(receivers), "event": event, "dropped": n}
+
+    def agent_started(self, robot: str, from_round: int) -> list[dict[str, Any]]:
+        """The agent hook robot ``robot`` was started with (none if it was not started)."""
+        if robot not in self.run.commands:
+            return []
+        hooks = self.plan.schedule.hooks[robot]
+        event = "agent started with"
+        if hooks.delay_ms is not None:
+            event += f" --delay-ms {hooks.delay_ms.to_text()}"
+        if hooks.delay_jitter_ms:
+            event += f" --delay-jitter-ms {hooks.delay_jitter_ms:g}"
+        return [{"fault": self.k, "robot": robot, "event": event, "round": from_round}]
+
+    def network(self) -> dict[str, Any]:
+        """What a network fault did (see `_net_credit`)."""
+        return _net_credit(self.plan, self.run, self.stats, self.k, self.fired)
+
+
+def _settled(e: dict[str, Any], robots: dict[str, Any]) -> dict[str, Any]:
+    """A round signal that reached a robot already done is reported as not fired."""
+    rid = str(e.get("robot"))
+    if e.get("event") in _ROUND_SIGNALS and robots.get(rid, {}).get("status") == "done":
+        return {
+            **e,
+            "event": f"not fired: the robot had finished its rounds when the {e['event']} "
+            "reached it",
+            "signal": e["event"],
+            "not_fired": True,
+        }
+    return e
+
+
+def _faults(
+    plan: Plan, run: RunRecord, stats: dict[str, Any], robots: dict[str, Any]
+) -> list[dict[str, Any]]:
+    """Per fault: what it is, its plan line, what it fired (the orchestrator's signals with
+    their lag, the agent hooks' log records, and what its kind credits it with)."""
     out = []
     for k, fault in enumerate(plan.faults):
-        fired = [dict(e) for e in run.fired if e["fault"] == k]
+        fired = [_settled(dict(e), robots) for e in run.fired if e["fault"] == k]
         robot = getattr(fault, "robot", None)
         for rec in stats[robot].faults if robot in stats else []:
-            if _HOOK_EVENTS.get(str(rec.get("fault"))) == fault.kind:
+            if rec.get("fault") in fault.hook_events:
                 fired.append(
                     {
                         "fault": k,
@@ -202,26 +262,9 @@ def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str,
                         "time_s": _rel(rec.get("time"), run.start_epoch),
                     }
                 )
-        if isinstance(fault, Drop) or (isinstance(fault, Partition) and fault.by == "agents"):
-            # credited from the receivers' logs: the (sender, round) of each injected drop
-            # that falls under this fault's own rules, not every injected drop
-            n, receivers = plan.schedule.credited_drops(
-                k, {rid: st.injected for rid, st in stats.items()}
-            )
-            event = f"{n} state(s) dropped at {len(receivers)} receiving robot(s)"
-            fired.append({"fault": k, "robot": ",".join(receivers), "event": event, "dropped": n})
-        if any(a.fault == k for a in plan.schedule.net):
-            fired.append(_net_credit(plan, run, stats, k, fired))
-        if isinstance(fault, Delay) and fault.robot in run.commands:
-            hooks = plan.schedule.hooks[fault.robot]
-            assert hooks.delay_ms is not None
-            event = f"agent started with --delay-ms {hooks.delay_ms.to_text()}"
-            if hooks.delay_jitter_ms:
-                event += f" --delay-jitter-ms {hooks.delay_jitter_ms:g}"
-            fired.append(
-                {"fault": k, "robot": fault.robot, "event": event, "round": fault.from_round}
-            )
+        fired.extend(fault.credit(Credit(plan, run, stats, k, fired)))
         fired.sort(key=lambda e: (e.get("time_s") is None, e.get("time_s") or 0.0))
+        lags = [e["lag_s"] for e in fired if isinstance(e.get("lag_s"), (int, float))]
         out.append(
             {
                 "index": k,
@@ -230,6 +273,7 @@ def _faults(plan: Plan, run: RunRecord, stats: dict[str, Any]) -> list[dict[str,
                 "description": fault.describe(),
                 "plan": plan.lines[k],
                 "fired": fired,
+                "lag_s": max(lags) if lags else None,
             }
         )
     return out
@@ -239,10 +283,13 @@ def _net_credit(
     plan: Plan, run: RunRecord, stats: dict[str, Any], k: int, fired: list[dict[str, Any]]
 ) -> dict[str, Any]:
     """What network fault k did: the states its links' robots did not hear while it was on
-    (a round that overlaps its span), and for relayed links the relay's lost packets."""
-    ons = [e["time_s"] for e in fired if e.get("by") == "network" and "link(s)" in e["event"]]
+    (a round that overlaps its span); for a loss on relayed links, the frames the relay
+    lost on them, and for a delay the frames it held (frames the relay or the network lost
+    otherwise are theirs, not a delay's)."""
+    ons = [e["time_s"] for e in fired if e.get("by") == "network" and e.get("on")]
     offs = [e["time_s"] for e in fired if e.get("by") == "network" and e["event"] == "undone"]
-    links = {frozenset(x) for a in plan.schedule.net if a.fault == k for x in a.links}
+    actions = [a for a in plan.schedule.net if a.fault == k]
+    links = {frozenset(x) for a in actions for x in a.links}
     unheard = 0
     if ons and run.start_epoch is not None:
         on, off = ons[0], offs[0] if offs else float("inf")
@@ -251,19 +298,28 @@ def _net_credit(
                 t_end = end - run.start_epoch
                 if frozenset((rid, sender)) in links and t_end >= on and t_end - dur <= off:
                     unheard += 1
-    event = f"{unheard} state(s) not heard on its {len(links)} link(s) while it was on"
+    on_links = count(len(links), "link")
+    event = f"{count(unheard, 'state')} not heard on its {on_links} while it was on"
     out: dict[str, Any] = {"fault": k, "event": event, "by": "network", "unheard": unheard}
     relay = (run.network or {}).get("relay") or {}
-    impairs = any(a.what == "impair" for a in plan.schedule.net if a.fault == k)
-    if relay and impairs and plan.layout is not None:
+    loses = any(a.what == "impair" and a.loss > 0 for a in actions)
+    holds = any(a.what == "impair" and (a.delay_ms > 0 or a.jitter_ms > 0) for a in actions)
+    if relay and (loses or holds) and plan.layout is not None:
         ids = {str(plan.layout.link_index(*x)) for x in links}
-        frames = lost = 0
+        frames = lost = delayed = 0
         for j in ids & set(relay):
             for d in relay[j].values():
                 frames, lost = frames + d["frames"], lost + d["lost"]
+                delayed += d.get("delayed", 0)
         if frames:
-            out["relay_frames"], out["relay_lost"] = frames, lost
-            out["event"] += f"; the relay carried {frames} frame(s) on them, lost {lost}"
+            out["relay_frames"] = frames
+            out["event"] += f"; the relay carried {count(frames, 'frame')} on them"
+            if loses:
+                out["relay_lost"] = lost
+                out["event"] += f", lost {lost}"
+            if holds:
+                out["relay_delayed"] = delayed
+                out["event"] += f", held {delayed}"
     return out
 
 
@@ -400,7 +456,7 @@ def build_summary(plan: Plan, run: RunRecord) -> Summary:
                 "reasons": env["reasons"],
                 "trained_on": env["trained_on"],
             },
-            "faults": _faults(plan, run, stats),
+            "faults": _faults(plan, run, stats, robots),
             "dropped": dropped,
             "timings": {
                 "spawn_s": None if t.t_spawned is None else t.t_spawned - t.t_created,

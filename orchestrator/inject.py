@@ -30,6 +30,7 @@ round r - 1's states have crossed and round r's are not yet sent. In seconds it 
 from __future__ import annotations
 
 import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -37,21 +38,7 @@ from typing import Any
 
 from agent.config import AgentConfig
 from agent.faults import DelayRule, DropRule
-from orchestrator.faults import (
-    EVERY,
-    LINK_KINDS,
-    Delay,
-    Drop,
-    Fault,
-    FaultError,
-    Kill,
-    LinkDelay,
-    LinkDown,
-    LinkLoss,
-    LinkRate,
-    Partition,
-    Stall,
-)
+from orchestrator.faults import Fault, FaultError, count
 from orchestrator.procstate import is_frozen
 from orchestrator.supervisor import Child
 from orchestrator.topology import Topology
@@ -129,17 +116,18 @@ class FaultSchedule:
     hooks: dict[str, Hooks] = field(default_factory=dict)
     actions: list[SignalAction] = field(default_factory=list)
     lines: list[str] = field(default_factory=list)
-    #: per drop or partition fault (by index): its (receiver, rule) pairs, so its effect can
-    #: be credited to it from the receivers' logs
-    drop_rules: dict[int, list[tuple[str, DropRule]]] = field(default_factory=dict)
+    #: per drop or partition fault (by index): its (receiver, index of the rule in that
+    #: receiver's ``drop`` hooks) pairs, so its effect can be credited to it from the
+    #: receivers' logs
+    drop_rules: dict[int, list[tuple[str, int]]] = field(default_factory=dict)
     #: changes of the network itself (--netns): link state, rate, the relay's delay and loss
     net: list[NetAction] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.hooks = {rid: Hooks() for rid in self.topology.ids}
         for k, fault in enumerate(self.faults):
-            self._check(fault)
-            self.lines.append(f"[{k}] {fault.describe()}: {self._apply(k, fault)}")
+            fault.check(self)
+            self.lines.append(f"[{k}] {fault.describe()}: {fault.apply(self, k)}")
         remote = sorted(self.signalled() & self.topology.remote())
         if remote:
             raise FaultError(
@@ -151,8 +139,8 @@ class FaultSchedule:
         return {a.robot for a in self.actions}
 
     def doomed(self) -> set[str]:
-        """Robots a kill fault takes out of the team."""
-        return {f.robot for f in self.faults if isinstance(f, Kill)}
+        """Robots a fault takes out of the team (a kill)."""
+        return set().union(*(f.doomed() for f in self.faults))
 
     def relayed(self) -> set[tuple[str, str]]:
         """Links that need the relay (a delay or loss on them), as in the topology."""
@@ -174,183 +162,112 @@ class FaultSchedule:
                 )
 
     def stall_ms(self) -> float:
-        return sum(f.ms for f in self.faults if isinstance(f, Stall))
+        return sum(f.stall_ms() for f in self.faults)
 
     def delay_ms(self) -> float:
-        return max([f.ms for f in self.faults if isinstance(f, Delay)] + [0.0])
+        return max([f.round_delay_ms() for f in self.faults] + [0.0])
 
-    # -- checks ---------------------------------------------------------------------------
-    def _robot(self, rid: str, what: str) -> None:
+    # -- what a fault kind's check and apply use (orchestrator/faults.py) -----------------
+    def check_robot(self, rid: str, what: str) -> None:
         if rid not in self.topology.ids:
             raise FaultError(f"{what}: robot {rid!r} is not in topology {self.topology.name!r}")
 
-    def _round(self, r: int | None, what: str) -> None:
+    def check_round(self, r: int | None, what: str) -> None:
         if r is not None and r >= self.steps:
             raise FaultError(f"{what}: round {r} is past the last round ({self.steps - 1})")
 
-    def _check(self, f: Fault) -> None:
-        what = f.kind
-        if isinstance(f, LINK_KINDS):
-            self._round(f.from_round, what)
-            if f.link != EVERY:
-                for end in f.link:
-                    self._robot(end, what)
-                if not self.topology.has_link(*f.link):
-                    raise FaultError(f"{what}: there is no link {f.link[0]}-{f.link[1]}")
-            return
-        if isinstance(f, (Kill, Stall)):
-            self._robot(f.robot, what)
-            self._round(f.round, what)
-        elif isinstance(f, Delay):
-            self._robot(f.robot, what)
-            self._round(f.from_round, what)
-        elif isinstance(f, Drop):
-            self._round(f.from_round, what)
-            if f.link is not None:
-                for end in f.link:
-                    self._robot(end, what)
-                if not self.topology.has_link(*f.link):
-                    raise FaultError(f"drop: there is no link {f.link[0]}-{f.link[1]}")
-            elif f.robot != EVERY:
-                assert f.robot is not None
-                self._robot(f.robot, what)
-        elif isinstance(f, Partition):
-            self._round(f.from_round, what)
-            seen: set[str] = set()
-            for g in f.groups:
-                for rid in g:
-                    self._robot(rid, what)
-                    if rid in seen:
-                        raise FaultError(f"partition: robot {rid!r} is in two groups")
-                    seen.add(rid)
+    def check_link(self, link: tuple[str, str], what: str) -> None:
+        for end in link:
+            self.check_robot(end, what)
+        if not self.topology.has_link(*link):
+            raise FaultError(f"{what}: there is no link {link[0]}-{link[1]}")
 
-    # -- effects --------------------------------------------------------------------------
-    def _until(self, until: int | None) -> int:
+    def until(self, until: int | None) -> int:
         """A fault without ``until`` ends with the model rounds (round T - 1 is the last)."""
         return self.steps if until is None else until
 
-    def _hook(self, rid: str, **changes: Any) -> None:
+    def hook(self, rid: str, **changes: Any) -> None:
+        """Change robot ``rid``'s hooks (fields of `Hooks`)."""
         self.hooks[rid] = replace(self.hooks[rid], **changes)
 
-    def _drop(
+    def signal(
+        self,
+        k: int,
+        robot: str,
+        sig: str,
+        time: float | None = None,
+        resume_ms: float | None = None,
+    ) -> None:
+        """The orchestrator signals ``robot`` for fault ``k`` (see `SignalAction`)."""
+        self.actions.append(SignalAction(k, robot, sig, time=time, resume_ms=resume_ms))
+
+    def drop(
         self, k: int, receiver: str, sender: str, p: float, start: int, until: int | None
     ) -> None:
-        rule = DropRule(sender, p, start, self._until(until))
-        self._hook(receiver, drop=(*self.hooks[receiver].drop, rule))
-        self.drop_rules.setdefault(k, []).append((receiver, rule))
+        """``receiver`` drops ``sender``'s states with probability ``p`` for fault ``k``."""
+        rule = DropRule(sender, p, start, self.until(until))
+        self.drop_rules.setdefault(k, []).append((receiver, len(self.hooks[receiver].drop)))
+        self.hook(receiver, drop=(*self.hooks[receiver].drop, rule))
 
-    def credited_drops(
-        self, k: int, injected: Mapping[str, Iterable[Sequence[Any]]]
-    ) -> tuple[int, list[str]]:
-        """(states dropped by fault k, its receivers that dropped any) from each receiver's
-        logged injected drops ``[sender, round]`` (docs/protocol.md, round record)."""
-        rules: dict[str, list[DropRule]] = {}  # by receiver, in the order they were made
-        for receiver, rule in self.drop_rules.get(k, []):
-            rules.setdefault(receiver, []).append(rule)
-        total, receivers = 0, []
-        for receiver, mine in rules.items():
-            n = sum(
-                1
-                for sender, rnd in injected.get(receiver, [])
-                if any(rule.applies(sender, rnd) for rule in mine)
-            )
-            if n:
-                total += n
-                receivers.append(receiver)
-        return total, receivers
+    def net_action(
+        self,
+        k: int,
+        what: str,
+        links: tuple[tuple[str, str], ...],
+        from_round: int | None = None,
+        until_round: int | None = None,
+        from_s: float | None = None,
+        until_s: float | None = None,
+        **values: Any,
+    ) -> None:
+        """A change of the network for fault ``k`` (see `NetAction`)."""
+        self.net.append(
+            NetAction(k, what, links, from_round, until_round, from_s, until_s, **values)
+        )
 
-    def _links(self, link: tuple[str, str] | str) -> tuple[tuple[str, str], ...]:
+    def links(self, link: tuple[str, str] | str) -> tuple[tuple[str, str], ...]:
         """The topology's links a link fault names (as the topology orders their ends)."""
         if isinstance(link, str):  # EVERY
             return tuple(self.topology.links)
         a, b = link
         return tuple(x for x in self.topology.links if set(x) == {a, b})
 
-    def _net(self, k: int, f: Fault) -> str:
-        assert isinstance(f, LINK_KINDS)
-        links = self._links(f.link)
-        if isinstance(f, LinkRate):  # one qdisc per link: spans would not compose
-            shaped = {link for a in self.net if a.what == "rate" for link in a.links}
-            if shaped & set(links):
-                raise FaultError("link-rate: a link has two link-rate faults (one per link)")
-        where = f"{len(links)} link(s)"
-        span = NetAction(k, "down", links, f.from_round, f.until_round, f.from_s, f.until_s)
-        if isinstance(f, LinkDown):
-            self.net.append(span)
-            return f"ip link set down on both ends of {where}, up again after"
-        if isinstance(f, LinkRate):
-            self.net.append(replace(span, what="rate", rate=f.rate))
-            return f"tbf qdisc (rate {f.rate}) on both ends of {where}, removed after"
-        if isinstance(f, LinkDelay):
-            self.net.append(replace(span, what="impair", delay_ms=f.ms, jitter_ms=f.jitter))
-            return f"the relay holds packets {f.ms:g} ms on {where} (tap devices)"
-        assert isinstance(f, LinkLoss)
-        self.net.append(replace(span, what="impair", loss=f.p))
-        return f"the relay loses IP packets with p = {f.p:g} on {where} (tap devices)"
-
-    def _apply(self, k: int, f: Fault) -> str:
-        if isinstance(f, LINK_KINDS):
-            return self._net(k, f)
-        if isinstance(f, Kill):
-            if f.round is not None:
-                if self.hooks[f.robot].exit_at_round is not None:
-                    raise FaultError(f"kill: robot {f.robot!r} is killed at two rounds")
-                self._hook(f.robot, exit_at_round=f.round)
-                return f"agent {f.robot} --exit-at-round {f.round}"
-            self.actions.append(SignalAction(k, f.robot, "SIGKILL", time=f.time))
-            return f"orchestrator SIGKILLs {f.robot} at t = {f.time} s"
-        if isinstance(f, Stall):
-            stalled = {a.robot for a in self.actions if a.signal == "SIGSTOP"}
-            if f.robot in stalled:
-                # one SIGCONT would end both: overlapping stalls cannot be composed by signals
-                raise FaultError(f"stall: robot {f.robot!r} has two stalls (one per robot)")
-            if f.round is not None:
-                self._hook(f.robot, stop_at_round=f.round)
-                self.actions.append(SignalAction(k, f.robot, "SIGSTOP", resume_ms=f.ms))
-                return (
-                    f"agent {f.robot} --stop-at-round {f.round}; orchestrator SIGCONTs it "
-                    f"{f.ms:g} ms after it stops"
-                )
-            self.actions.append(SignalAction(k, f.robot, "SIGSTOP", time=f.time, resume_ms=f.ms))
-            return f"orchestrator SIGSTOPs {f.robot} at t = {f.time} s, SIGCONT {f.ms:g} ms later"
-        if isinstance(f, Delay):
-            if self.hooks[f.robot].delay_ms is not None:
-                raise FaultError(f"delay: robot {f.robot!r} is delayed twice (one hook each)")
-            rule = DelayRule(f.ms, f.from_round, self._until(f.until_round))
-            self._hook(f.robot, delay_ms=rule, delay_jitter_ms=f.jitter)
-            jitter = f" --delay-jitter-ms {f.jitter:g}" if f.jitter else ""
-            return f"agent {f.robot} --delay-ms {rule.to_text()}{jitter}"
-        if isinstance(f, Drop):
-            pairs: list[tuple[str, str]]
-            if f.link is not None:
-                a, b = f.link
-                pairs = [(a, b), (b, a)]
-            else:
-                receivers = self.topology.ids if f.robot == EVERY else (str(f.robot),)
-                pairs = [(r, s) for r in receivers for s in self.topology.neighbors(r)]
-            for receiver, sender in pairs:
-                self._drop(k, receiver, sender, f.p, f.from_round, f.until_round)
-            return f"--drop on {len(pairs)} receiving end(s)"
-        assert isinstance(f, Partition)
-        groups = [set(g) for g in f.groups]
-        rest = set(self.topology.ids) - set().union(*groups)
-        if rest:
-            groups.append(rest)
-        if len(groups) < 2:
-            raise FaultError("partition: needs at least two groups")
-        side = {rid: i for i, g in enumerate(groups) for rid in g}
-        cut = [(a, b) for a, b in self.topology.links if side[a] != side[b]]
-        if f.by == "network":
-            self.net.append(NetAction(k, "down", tuple(cut), f.from_round, f.until_round))
-            return f"ip link set down on both ends of {len(cut)} link(s) across the cut"
-        for a, b in cut:
-            self._drop(k, a, b, 1.0, f.from_round, f.until_round)
-            self._drop(k, b, a, 1.0, f.from_round, f.until_round)
-        return f"--drop p=1 on both ends of {len(cut)} link(s) across the cut"
+    # -- the accounting of drops --------------------------------------------------------
+    def credited_drops(
+        self, k: int, injected: Mapping[str, Iterable[Sequence[Any]]]
+    ) -> tuple[int, list[str]]:
+        """(states dropped by fault k, its receivers that dropped any) from each receiver's
+        logged injected drops ``[sender, round, rules]`` (docs/protocol.md, round record):
+        a drop counts for fault k where one of k's rules at that receiver is among the
+        rules that dropped it (every rule whose p exceeds the state's one coin)."""
+        mine: dict[str, set[int]] = {}  # receiver -> the indices of k's rules there
+        for receiver, index in self.drop_rules.get(k, []):
+            mine.setdefault(receiver, set()).add(index)
+        total, receivers = 0, []
+        for receiver, indices in mine.items():
+            rules = self.hooks[receiver].drop
+            n = 0
+            for entry in injected.get(receiver, []):
+                sender, rnd = entry[0], entry[1]
+                hit = entry[2] if len(entry) > 2 and entry[2] is not None else None
+                if hit is None:  # a log without the rules: every rule that covers it
+                    hit = [i for i, r in enumerate(rules) if r.applies(sender, rnd)]
+                n += any(i in indices for i in hit)
+            if n:
+                total += n
+                receivers.append(receiver)
+        return total, receivers
 
 
 class Injector:
-    """Sends the plan's signals at the right moment and records what fired when."""
+    """Sends the plan's signals at the right moment and records what fired when (and how
+    late: ``lag_s``, the time it acted less the time it was due).
+
+    `start` starts a timer thread of its own that acts on every timed fault, the robots'
+    signals and the network's actions (a `NetInjector` given to `start`), so the runner's
+    spawning, collecting and reporting cannot delay them; it sleeps until the next one is
+    due (or 2 ms while it watches for a self-stopped robot). `tick` does one pass (under a
+    lock: a test may drive it by hand). `close` stops the thread."""
 
     def __init__(
         self,
@@ -368,32 +285,59 @@ class Injector:
         #: robots whose result is in (kept current by the runner): a time fault that falls
         #: due after its robot finished is reported as not fired, and no signal is sent
         self.finished: set[str] = set()
+        self.net: NetInjector | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
-    def start(self, t0: float) -> None:
-        self.t0 = t0
+    def start(self, t0: float, thread: bool = True, net: NetInjector | None = None) -> None:
+        """The start signal went at ``t0`` (clock): the faults' clock starts; with
+        ``thread``, the timer thread acts on them from now on."""
+        self.t0, self.net = t0, net
+        if thread and (self._todo or (net is not None and net.events)):
+            self._thread = threading.Thread(target=self._run, name="fault-timer", daemon=True)
+            self._thread.start()
 
-    def _record(self, action: SignalAction, event: str, now: float) -> None:
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            wake = self.tick()
+            if wake is None and not self.pending and (self.net is None or not self.net.events):
+                return
+            pause = 0.05 if wake is None else max(0.0, wake - self.clock())
+            self._stop.wait(min(pause, 0.05))
+
+    def _record(
+        self, action: SignalAction, event: str, now: float, due: float | None = None
+    ) -> dict[str, Any]:
         assert self.t0 is not None
-        self.fired.append(
-            {
-                "fault": action.fault,
-                "robot": action.robot,
-                "event": event,
-                "by": "orchestrator",
-                "time_s": round(now - self.t0, 6),
-            }
-        )
+        rec: dict[str, Any] = {
+            "fault": action.fault,
+            "robot": action.robot,
+            "event": event,
+            "by": "orchestrator",
+            "time_s": round(now - self.t0, 6),
+        }
+        if due is not None:
+            rec["lag_s"] = round(max(0.0, now - due), 6)
+        self.fired.append(rec)
+        return rec
 
     def close(self) -> None:
-        """The run is over: every time fault still waiting is reported as not fired."""
+        """The run is over: the timer thread stops, and every time fault still waiting is
+        reported as not fired."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
         if self.t0 is None:
             return
-        now = self.clock()
-        for action in self._todo:
-            if action.time is not None:
-                self._record(action, "not fired: the robot had finished before it was due", now)
-                self.fired[-1]["not_fired"] = True
-        self._todo = []
+        with self._lock:
+            now = self.clock()
+            for action in self._todo:
+                if action.time is not None:
+                    why = "not fired: the robot had finished before it was due"
+                    self._record(action, why, now)["not_fired"] = True
+            self._todo = []
 
     @property
     def pending(self) -> bool:
@@ -403,6 +347,17 @@ class Injector:
         """Act on what is due; returns the next time (clock) something is due, or None."""
         if self.t0 is None:
             return None
+        with self._lock:
+            wake = self._signals()
+            if self.net is not None:
+                self.net.due(self.clock() - self.t0)
+                nxt = self.net.next_due()
+                if nxt is not None:
+                    wake.append(self.t0 + nxt)
+        return min(wake) if wake else None
+
+    def _signals(self) -> list[float]:
+        assert self.t0 is not None
         now = self.clock()
         wake: list[float] = []
         for action in list(self._todo):
@@ -410,8 +365,8 @@ class Injector:
             if child is None or not child.running:
                 self._todo.remove(action)
                 if child is not None and action.time is not None:
-                    self._record(action, "not fired: the robot had exited", now)
-                    self.fired[-1]["not_fired"] = True
+                    why = "not fired: the robot had exited"
+                    self._record(action, why, now)["not_fired"] = True
                 continue
             if action.time is None:  # agent hook: resume once it is seen frozen
                 if is_frozen(child.pid):
@@ -427,21 +382,23 @@ class Injector:
                 continue
             self._todo.remove(action)
             if action.robot in self.finished:
-                self._record(action, "not fired: the robot had finished its rounds", now)
-                self.fired[-1]["not_fired"] = True
+                why = "not fired: the robot had finished its rounds"
+                self._record(action, why, now)["not_fired"] = True
                 continue
+            now = self.clock()  # the moment it is sent
             if child.send(signal.Signals[action.signal]):
-                self._record(action, action.signal, now)
+                self._record(action, action.signal, now, due)
                 if action.resume_ms is not None:
                     self._resume.append((now + action.resume_ms / 1000.0, action))
         for due, action in list(self._resume):
+            now = self.clock()
             if now >= due:
                 self._resume.remove((due, action))
                 if self.children[action.robot].send(signal.SIGCONT):
-                    self._record(action, "SIGCONT", now)
+                    self._record(action, "SIGCONT", now, due)
             else:
                 wake.append(due)
-        return min(wake) if wake else None
+        return wake
 
 
 class NetInjector:
@@ -481,7 +438,7 @@ class NetInjector:
     def due(self, t: float) -> None:
         """Act on every event due at ``t`` seconds after the start signal."""
         while self.events and self.events[0][0] <= t:
-            _, n, action, turn_on = self.events.pop(0)
+            due, n, action, turn_on = self.events.pop(0)
             before = {link: self._state(link) for link in action.links}
             (self.active.add if turn_on else self.active.discard)(n)
             try:
@@ -490,14 +447,16 @@ class NetInjector:
             except Exception as exc:  # noqa: BLE001 - recorded, the run goes on
                 self.errors.append(str(exc).splitlines()[0] if str(exc) else repr(exc))
             what = {"down": "down", "rate": "shaped", "impair": "impaired"}[action.what]
-            event = f"{len(action.links)} link(s) {what}" if turn_on else "undone"
+            event = f"{count(len(action.links), 'link')} {what}" if turn_on else "undone"
             self.fired.append(
                 {
                     "fault": action.fault,
                     "event": event,
                     "by": "network",
                     "time_s": round(t, 6),
+                    "lag_s": round(max(0.0, t - due), 6),
                     "links": [list(link) for link in action.links],
+                    **({"on": True} if turn_on else {}),
                 }
             )
 

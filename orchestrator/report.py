@@ -55,7 +55,9 @@ class LogStats:
     dropped: dict[str, int] = field(default_factory=dict)
     round_ms: list[float] = field(default_factory=list)
     faults: list[dict[str, Any]] = field(default_factory=list)
-    injected: list[tuple[str, int]] = field(default_factory=list)  # (sender, round) dropped
+    #: (sender, round, indices of the receiver's drop rules that dropped it; None in a log
+    #: without them) of each state an injected fault dropped
+    injected: list[tuple[str, int, list[int] | None]] = field(default_factory=list)
     #: (sender, round, end of the round (Unix s), its duration (s)) of every state not heard
     unheard: list[tuple[str, int, float, float]] = field(default_factory=list)
     estimates: dict[int, float] = field(default_factory=dict)  # round -> the round's estimate
@@ -96,9 +98,10 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
             est = rec.get("estimate")
             if kind == "round" and isinstance(est, (int, float)) and not isinstance(est, bool):
                 s.estimates[int(rec.get("round", -1))] = float(est)
-            for pair in rec.get("injected") or []:
-                if isinstance(pair, list) and len(pair) == 2 and isinstance(pair[1], int):
-                    s.injected.append((str(pair[0]), pair[1]))
+            for entry in rec.get("injected") or []:  # [sender, round, rules]
+                if isinstance(entry, list) and len(entry) in (2, 3) and isinstance(entry[1], int):
+                    rules = entry[2] if len(entry) == 3 and isinstance(entry[2], list) else None
+                    s.injected.append((str(entry[0]), entry[1], rules))
         elif kind == "revived":  # its token came back: not dead at the end
             if rec.get("robot") in s.dead:
                 s.dead.remove(rec["robot"])

@@ -12,7 +12,6 @@ Every wait has a deadline. Ctrl-C (KeyboardInterrupt) inside a wait stops the te
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import sys
@@ -259,7 +258,8 @@ class TeamRun:
             self.net_injector.due(0.0)
         self._ctl().start()
         self.t_start, self.start_epoch = time.monotonic(), time.time()
-        self.injector.start(self.t_start)
+        # timed faults fire from the injector's own timer thread (orchestrator/inject.py)
+        self.injector.start(self.t_start, net=self.net_injector)
 
     def wait(self, timeout: float | None = None) -> Summary:
         """Run until every robot ended (or the deadline), then `finish`."""
@@ -273,12 +273,6 @@ class TeamRun:
             while True:
                 alive, _, progress, results = ctl.snapshot()
                 self.injector.finished = set(results)
-                wake = self.injector.tick()
-                if self.net_injector is not None:
-                    self.net_injector.due(time.monotonic() - self.t_start)
-                    nxt = self.net_injector.next_due()
-                    if nxt is not None:
-                        wake = min(wake or math.inf, self.t_start + nxt)
                 running = {c.name for c in self.sup.children.values() if c.running}
                 waiting_remote = {r for r in self.remote if r not in results and r in alive}
                 now = time.monotonic()
@@ -295,10 +289,7 @@ class TeamRun:
                 if progress:
                     lo, hi = min(progress.values()), max(progress.values())
                     self.progress.update(f"rounds {lo}..{hi} of {self.steps}, {len(results)} done")
-                pause = 0.005 if grace_until else 0.02
-                if wake is not None:
-                    pause = min(pause, max(0.0, wake - now))
-                ctl.wait_changed(pause)
+                ctl.wait_changed(0.005 if grace_until else 0.02)
         except KeyboardInterrupt:
             self.interrupted = True
             self.finish()

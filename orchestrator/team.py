@@ -9,27 +9,20 @@
         ...                                   # e.g. publish on run.control.session
         summary = run.wait()
 
-Each fault method returns the team, so calls chain; the vocabulary is orchestrator/faults.py.
+Each fault method returns the team, so calls chain; there is one per fault kind, made from
+its declaration (orchestrator/faults.py: the keys of the flag and the scenario file, as
+keywords; ``help(team.kill)`` lists them).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from orchestrator.faults import (
-    EVERY,
-    Delay,
-    Drop,
-    Fault,
-    Kill,
-    Partition,
-    Scenario,
-    Stall,
-    load_scenario,
-)
+from orchestrator import faults
+from orchestrator.faults import Fault, Scenario, load_scenario
 from orchestrator.formats import load_topology
 from orchestrator.options import RunOptions
 from orchestrator.plan import Plan, make_plan
@@ -79,57 +72,28 @@ class Team:
             self.period(sc.period_ms)
         return self.add(*sc.faults)
 
-    def kill(
-        self, robot: str | int, at_round: int | None = None, at_time: float | None = None
-    ) -> Team:
-        """SIGKILL ``robot`` at the start of round ``at_round`` or ``at_time`` s after start."""
-        return self.add(Kill(str(robot), at_round, at_time))
+    def fault(self, kind: str, *args: Any, **kwargs: Any) -> Team:
+        """Add a fault of ``kind`` (a registered kind, orchestrator/faults.py KINDS) from its
+        keys: positional in the kind's field order, or by keyword. Checked as a flag is
+        (FaultError, one line)."""
+        return self.add(faults.from_api(kind, args, kwargs))
 
-    def stall(
-        self,
-        robot: str | int,
-        ms: float,
-        at_round: int | None = None,
-        at_time: float | None = None,
-    ) -> Team:
-        """SIGSTOP ``robot`` at a round or time, SIGCONT ``ms`` later."""
-        return self.add(Stall(str(robot), float(ms), at_round, at_time))
+    def __getattr__(self, name: str) -> Callable[..., Team]:
+        """One method per fault kind, named by its ``api`` (``kill``, ``drop``,
+        ``link_down``, ...): ``team.kill(3, at_round=2)``, ``team.drop(0.2)``."""
+        cls = faults.by_api(name)
+        if cls is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
-    def delay(
-        self,
-        robot: str | int,
-        ms: float,
-        jitter: float = 0.0,
-        from_round: int = 0,
-        until_round: int | None = None,
-    ) -> Team:
-        """Delay ``robot``'s outgoing states by ``ms`` (+- ``jitter``) in rounds [from, until)."""
-        return self.add(Delay(str(robot), float(ms), float(jitter), from_round, until_round))
+        def method(*args: Any, **kwargs: Any) -> Team:
+            return self.fault(cls.kind, *args, **kwargs)
 
-    def drop(
-        self,
-        p: float,
-        robot: str | int | None = None,
-        link: tuple[str | int, str | int] | None = None,
-        from_round: int = 0,
-        until_round: int | None = None,
-    ) -> Team:
-        """Drop states with probability ``p``: ``robot``'s inputs ("*": everyone's) or a link."""
-        if robot is None and link is None:
-            robot = EVERY
-        ends = None if link is None else (str(link[0]), str(link[1]))
-        rid = None if robot is None else str(robot)
-        return self.add(Drop(float(p), rid, ends, from_round, until_round))
+        method.__name__ = name
+        method.__doc__ = faults.api_doc(cls)
+        return method
 
-    def partition(
-        self,
-        groups: Iterable[Iterable[str | int]],
-        from_round: int = 0,
-        until_round: int | None = None,
-    ) -> Team:
-        """Cut the team into ``groups`` (robots left out form one more group) from a round."""
-        gs = tuple(tuple(str(r) for r in g) for g in groups)
-        return self.add(Partition(gs, from_round, until_round))
+    def __dir__(self) -> list[str]:
+        return sorted(set(super().__dir__()) | {c.api for c in faults.KINDS.values()})
 
     # -- running --------------------------------------------------------------------------
     def plan(self) -> Plan:

@@ -13,6 +13,8 @@ import pytest
 from agent_harness import Router, Team, poll_for, torch_estimates
 
 from agent import keys, wire
+from agent.faults import DropRule, drop_predicate
+from agent.inputs import uniform
 from agent.model import NumpyGNN
 from agent.weights import load_weights
 
@@ -231,6 +233,26 @@ def test_drop_hook_discards_states_in_its_rounds(team: Team, make_weights) -> No
     # a round's record counts the drops made while it ran: r0's h(1) may arrive in round 0
     assert sum(r["dropped"].get("injected", 0) for r in rounds) == 2
     assert team.robots["r1"].final()["dropped"] == {"injected": 2}
+    # each drop names the rules that dropped it: [sender, round, [rule indices]]
+    injected = sorted(e for r in rounds for e in r.get("injected", []))
+    assert injected == [["r0", 1, [0]], ["r0", 2, [0]]]
+
+
+def test_overlapping_drop_rules_share_one_coin_and_each_names_itself() -> None:
+    """Rules on one sender draw one coin u per state (old seeds keep their drops): a state
+    is dropped by every rule with p > u, so a p = 0.1 rule drops a subset of a p = 0.6
+    rule's, about a sixth (agent/faults.py drop_predicate)."""
+    rules = (DropRule("a", 0.6), DropRule("a", 0.1), DropRule("b", 1.0, 0, 2))
+    drop = drop_predicate(rules, 7, "me")
+    assert drop is not None and drop_predicate((), 7, "me") is None
+    both = only_first = 0
+    for rnd in range(600):
+        u = uniform("l2gnn-drop", 7, "me", "a", rnd)
+        assert drop("a", rnd) == tuple(i for i, p in ((0, 0.6), (1, 0.1)) if u < p)
+        both += drop("a", rnd) == (0, 1)
+        only_first += drop("a", rnd) == (0,)
+    assert drop("b", 1) == (2,) and drop("b", 2) == () and drop("c", 0) == ()
+    assert 0.1 < both / (both + only_first) < 0.25  # 600 coins: 1/6 +- a few sigma
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])

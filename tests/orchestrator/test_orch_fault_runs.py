@@ -14,6 +14,7 @@ from conftest import WAIT_S
 from test_orch_team import assert_matches_reference
 
 from agent import keys, wire
+from agent.inputs import uniform
 from orchestrator.generate import line, ring
 from orchestrator.report import read_log
 from orchestrator.testing import TeamFactory, poll_for
@@ -243,6 +244,29 @@ def test_each_drop_fault_is_credited_with_its_own_drops(team: TeamFactory) -> No
     assert first["dropped"] == 8 and first["robot"] == "1"
     assert second["dropped"] == 4 and second["robot"] == "5"
     assert summary["dropped"]["injected"] == 12
+
+
+def test_overlapping_drop_faults_are_each_credited_by_their_own_p(team: TeamFactory) -> None:
+    """Issue 25: `--drop robot=*,p=0.6 --drop robot=*,p=0.1` credited all drops to both. The
+    rules share one coin u per state; each drop counts for every fault whose p exceeds u,
+    as the receiver's log says (``injected``: [sender, round, rules])."""
+    topo, seed = ring(10), 11
+    summary = team(topo, picture=False, seed=seed).drop(0.6).drop(0.1).run()
+    assert summary.ok
+    total = summary["dropped"]["injected"]
+    wide, narrow = (f["fired"][-1] for f in summary["faults"])
+    by_coin = {0: 0, 1: 0}
+    for rid, r in summary.robots.items():
+        for rec in rounds(r["log"]):
+            for sender, rnd, rules in rec.get("injected", []):
+                u = uniform("l2gnn-drop", seed, rid, sender, rnd)
+                # a ring robot's rules: fault 0's on its 2 neighbours, then fault 1's
+                assert [i // 2 for i in rules] == [k for k, p in ((0, 0.6), (1, 0.1)) if u < p]
+                for i in rules:
+                    by_coin[i // 2] += 1
+    assert wide["dropped"] == total == by_coin[0] > 0
+    assert narrow["dropped"] == by_coin[1] < total
+    assert narrow["event"].startswith(f"{by_coin[1]} state")
 
 
 def test_a_time_fault_after_its_robot_finished_is_reported_as_not_fired(team: TeamFactory) -> None:

@@ -136,7 +136,8 @@ def test_plan_turns_faults_into_agent_hooks_on_the_right_ends() -> None:
     assert DropRule("0", 1.0, 2, 4) in h["5"].drop
     assert plan.doomed() == {"1"} and len(plan.lines) == 5
     # the fault's rules, by fault: what its effect is credited from
-    assert plan.drop_rules[3] == [("4", DropRule("5", 0.2, 1, 3)), ("5", DropRule("4", 0.2, 1, 3))]
+    # (receiver, the index of the rule in its drop hooks)
+    assert plan.drop_rules[3] == [("4", 0), ("5", 0)]
     cfg = h["3"].apply(AgentConfig(id="3", neighbors=("2", "4"), weights="w", run_id="r"))
     assert "--delay-ms" in cfg.to_argv() and cfg.drop == h["3"].drop
 

@@ -160,7 +160,7 @@ def test_the_network_injector_acts_half_a_period_before_the_round_and_composes_f
     assert sorted(net.calls) == [("link", "0", "1", True), ("link", "2", "3", True)]
     assert inj.next_due() is None
     events = [(e["fault"], e["event"]) for e in inj.fired]
-    assert events[0] == (3, "1 link(s) impaired") and (1, "undone") in events
+    assert events[0] == (3, "1 link impaired") and (1, "undone") in events
 
 
 def test_netns_without_root_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -229,7 +229,7 @@ def test_a_link_taken_down_by_round_is_not_heard_in_exactly_those_rounds(
     credit = [e for e in s["faults"][0]["fired"] if "unheard" in e][0]
     assert credit["unheard"] >= 4
     assert [e["event"] for e in s["faults"][0]["fired"] if "time_s" in e][:2] == [
-        "1 link(s) down",
+        "1 link down",
         "undone",
     ]
     assert_clean(s["network"]["tag"])
@@ -516,9 +516,9 @@ def test_dry_run_shows_the_network_and_each_link_fault_with_its_mechanism(tmp_pa
     assert done.returncode == 0, done.stderr
     out = done.stdout
     assert "network: one namespace per robot" in out and "10 through the relay" in out
-    assert "tbf qdisc (rate 1mbit) on both ends of 1 link(s)" in out
-    assert "ip link set down on both ends of 1 link(s), up again after" in out
-    assert "the relay loses IP packets with p = 0.05 on 10 link(s)" in out
+    assert "tbf qdisc (rate 1mbit) on both ends of 1 link" in out
+    assert "ip link set down on both ends of 1 link, up again after" in out
+    assert "the relay loses IP packets with p = 0.05 on 10 links" in out
     agents = [line for line in out.splitlines() if line.startswith("  ") and "agent --id" in line]
     assert len(agents) == 10 and all("ip netns exec gl2-" in line for line in agents)
     assert "127.0.0.1" not in "\n".join(agents)
