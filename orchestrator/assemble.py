@@ -182,9 +182,10 @@ def _traffic(robots: dict[str, Any], stats: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-#: orchestrator signals that act on a robot's rounds: one that reached a robot whose rounds
-#: were done (its final record says so) changed nothing and is reported as not fired
-_ROUND_SIGNALS = ("SIGKILL", "SIGSTOP")
+#: a kill that reached a robot whose rounds were done (its result is in, or its final record
+#: says done: it landed as the robot was finishing) changed nothing: reported as not fired.
+#: (A stall's SIGSTOP is not: a stalled robot resumes and finishes, done either way.)
+_ROUND_SIGNALS = ("SIGKILL",)
 
 
 class Credit:
@@ -228,7 +229,7 @@ class Credit:
 
 
 def _settled(e: dict[str, Any], robots: dict[str, Any]) -> dict[str, Any]:
-    """A round signal that reached a robot already done is reported as not fired."""
+    """A kill that reached a robot already done is reported as not fired."""
     rid = str(e.get("robot"))
     if e.get("event") in _ROUND_SIGNALS and robots.get(rid, {}).get("status") == "done":
         return {

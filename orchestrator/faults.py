@@ -153,7 +153,7 @@ def seconds(value: Any, key: str) -> float:
     if number < 0:
         raise FaultError(f"{key}={value!r} must be >= 0")
     if number > MAX_S:
-        raise FaultError(f"{key}={value!r} is too late: at most {MAX_S:g} s (a day)")
+        raise FaultError(f"{key}={value!r} is too late: at most {MAX_S:.0f} s (a day)")
     return number
 
 
@@ -162,7 +162,7 @@ def _millis(value: Any, key: str, positive: bool) -> float:
     if number < 0 or (positive and number == 0):
         raise FaultError(f"{key}={value!r} must be positive")
     if number > MAX_MS:
-        raise FaultError(f"{key}={value!r} is too long: at most {MAX_MS:g} ms (an hour)")
+        raise FaultError(f"{key}={value!r} is too long: at most {MAX_MS:.0f} ms (an hour)")
     return number
 
 

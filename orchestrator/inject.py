@@ -29,6 +29,7 @@ round r - 1's states have crossed and round r's are not yet sent. In seconds it 
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -266,8 +267,10 @@ class Injector:
     `start` starts a timer thread of its own that acts on every timed fault, the robots'
     signals and the network's actions (a `NetInjector` given to `start`), so the runner's
     spawning, collecting and reporting cannot delay them; it sleeps until the next one is
-    due (or 2 ms while it watches for a self-stopped robot). `tick` does one pass (under a
-    lock: a test may drive it by hand). `close` stops the thread."""
+    due (or 2 ms while it watches for a self-stopped robot), at the real-time priority
+    SCHED_FIFO 1 where the process may (root): then the robots' rounds, which saturate the
+    cores of a big team, do not delay it either (docs/orchestrator.md: the lag measured).
+    `tick` does one pass (under a lock: a test may drive it by hand). `close` stops it."""
 
     def __init__(
         self,
@@ -289,6 +292,8 @@ class Injector:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        #: whether the timer thread runs at a real-time priority (SCHED_FIFO 1)
+        self.realtime = False
 
     def start(self, t0: float, thread: bool = True, net: NetInjector | None = None) -> None:
         """The start signal went at ``t0`` (clock): the faults' clock starts; with
@@ -299,12 +304,17 @@ class Injector:
             self._thread.start()
 
     def _run(self) -> None:
+        try:  # where allowed (root, or an RLIMIT_RTPRIO): no busy robot delays this thread
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))  # this thread only
+            self.realtime = True
+        except (OSError, AttributeError):
+            self.realtime = False
         while not self._stop.is_set():
             wake = self.tick()
             if wake is None and not self.pending and (self.net is None or not self.net.events):
                 return
-            pause = 0.05 if wake is None else max(0.0, wake - self.clock())
-            self._stop.wait(min(pause, 0.05))
+            pause = 0.05 if wake is None else wake - self.clock()
+            self._stop.wait(min(max(pause, 0.0002), 0.05))  # never a busy loop
 
     def _record(
         self, action: SignalAction, event: str, now: float, due: float | None = None

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import pytest
-from conftest import WAIT_S, child_command
+from conftest import REPO, WAIT_S, child_command
 
 from agent.config import AgentConfig
 from agent.faults import DelayRule, DropRule
@@ -18,6 +20,7 @@ from orchestrator.faults import (
     Kill,
     Partition,
     Stall,
+    count,
     fault_to_dict,
     load_scenario,
     make_fault,
@@ -72,6 +75,11 @@ def test_flags_parse_and_round_trip_through_the_scenario_form(kind: str, spec: s
         ("partition", "groups=0:1,from=3,until=2", "must be after"),
         ("kill", "robot 3", "key=value"),
         ("boom", "robot=1", "unknown fault kind"),
+        ("stall", "robot=3,round=1,ms=1e308", "too long: at most 3600000 ms"),
+        ("delay", "robot=3,ms=1e308", "too long"),
+        ("delay", "robot=3,ms=20,jitter=1e9", "too long"),
+        ("kill", "robot=3,time=1e12", "too late: at most 86400 s"),
+        ("link-delay", "link=1:2,ms=1e308", "too long"),
     ],
 )
 def test_bad_flags_say_what_is_wrong(kind: str, spec: str, problem: str) -> None:
@@ -209,3 +217,78 @@ def test_two_stalls_on_one_robot_are_refused_in_one_line() -> None:
             FaultPlan((a, b), topo, 4)
         assert "\n" not in str(info.value)
     FaultPlan((Stall("1", 500.0, time=0.1), Stall("2", 500.0, time=0.1)), topo, 4)  # two robots
+
+
+@pytest.mark.parametrize(
+    "flags", [["--stall", "robot=3,round=1,ms=1e308"], ["--delay", "robot=3,ms=1e308"]]
+)
+def test_huge_holds_exit_2_in_one_line_and_spawn_nothing(tmp_path: Path, flags: list[str]) -> None:
+    runs = tmp_path / "runs"
+    res = subprocess.run(
+        [sys.executable, "-m", "orchestrator", "run", "topologies/ring10.json"]
+        + ["--runs-dir", str(runs), *flags],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=WAIT_S,
+    )
+    assert res.returncode == 2 and "too long" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not runs.exists()
+
+
+def test_timed_faults_fire_from_the_timer_thread_while_the_caller_is_busy(
+    tmp_path: Path,
+) -> None:
+    """Nothing calls `tick`: the injector's own thread fires the kill and the stall (with
+    its SIGCONT) while this thread computes, as the runner's spawning would."""
+    topo = line(2)
+    plan = FaultPlan((Kill("0", time=0.05), Stall("1", 100.0, time=0.05)), topo, 4)
+    sup = Supervisor()
+    inj = Injector(plan, sup.children)
+    try:
+        for rid in topo.ids:
+            marker = tmp_path / f"{rid}.m"
+            sup.spawn(rid, child_command("misbehave", "--marker", str(marker)))
+            poll_for(marker.exists, WAIT_S, what=f"child {rid}")
+        inj.start(time.monotonic())
+        deadline, busy = time.monotonic() + WAIT_S, 0
+        while inj.pending or sup["0"].poll() is None:  # busy: pure Python, no tick
+            busy = (busy * 31 + 7) % 1_000_003
+            assert time.monotonic() < deadline, "the timer thread did not fire"
+        events = {e["event"]: e for e in inj.fired}
+        assert {"SIGKILL", "SIGSTOP", "SIGCONT"} <= set(events)
+        assert sup["0"].exit_signal == "SIGKILL"
+        assert not is_frozen(sup["1"].pid)
+        for e in events.values():  # the lag: when it acted less when it was due
+            assert e["lag_s"] >= 0
+        assert events["SIGCONT"]["time_s"] - events["SIGSTOP"]["time_s"] >= 0.1
+    finally:
+        inj.close()
+        sup.stop_all()
+        assert not sup.leftover()
+
+
+def test_a_signal_that_reached_a_robot_already_done_is_not_fired() -> None:
+    """A time kill that lands as its robot finishes (its final record says done, or its
+    result is in: status done) changed nothing: reported as not fired, the signal named."""
+    from orchestrator.assemble import _settled
+
+    sent = {"fault": 0, "robot": "9", "event": "SIGKILL", "by": "orchestrator", "time_s": 0.09}
+    robots = {"9": {"status": "done"}, "3": {"status": "killed"}}
+    late = _settled(dict(sent), robots)
+    assert (
+        late["not_fired"]
+        and late["signal"] == "SIGKILL"
+        and late["event"].startswith("not fired: the robot had finished its rounds")
+    )
+    assert _settled({**sent, "robot": "3"}, robots) == {**sent, "robot": "3"}  # it fired
+    for other in ("SIGSTOP", "SIGCONT"):  # a stalled robot resumes and finishes: done
+        assert _settled({**sent, "event": other}, robots) == {**sent, "event": other}
+
+
+def test_counts_read_as_english() -> None:
+    assert count(1, "state") == "1 state" and count(0, "state") == "0 states"
+    assert count(2, "receiving robot") == "2 receiving robots"
+    plan = FaultPlan((Drop(0.5, link=("0", "1")),), line(3), 4)
+    assert plan.lines == ["[0] drop states on link 0-1 (both ways) with p = 0.5 from round 0 "
+                          "to the end: --drop on 2 receiving ends"]  # fmt: skip
