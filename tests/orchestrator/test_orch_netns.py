@@ -245,6 +245,7 @@ def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_loss
         team(topo, picture=False, netns=True, period_ms=400, round_timeout_ms=300, seed=1)
         .add(parse_flag("link-delay", "link=2:3,ms=10,jitter=2"))
         .add(parse_flag("link-loss", "link=4:5,p=20%"))
+        .add(parse_flag("link-delay", "link=4:5,ms=5"))  # on the lossy link too
         .run()
     )
     assert clean.ok and s.ok
@@ -255,7 +256,11 @@ def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_loss
     lossy = [e for e in s["faults"][1]["fired"] if "relay_lost" in e][0]
     assert lossy["relay_lost"] > 0 and lossy["relay_frames"] > lossy["relay_lost"]
     delayed = [e for e in s["faults"][0]["fired"] if "relay_frames" in e][0]
-    assert delayed["relay_lost"] == 0
+    assert "relay_lost" not in delayed and delayed["relay_delayed"] > 0
+    # the loss coin's frames are the loss fault's, not those of a delay on the same link
+    both = [e for e in s["faults"][2]["fired"] if "relay_frames" in e][0]
+    assert "relay_lost" not in both and "lost" not in both["event"]
+    assert both["relay_frames"] == lossy["relay_frames"] and both["relay_delayed"] > 0
     assert sum(d["delayed"] for link in relay.values() for d in link.values()) > 0
     for rid in ("0", "1", "2", "3"):  # away from the lossy link: nothing late, same numbers
         # robots 0-3 hear 4/5 only through 3-4 and 0-5, which are clean veths
