@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -46,6 +47,9 @@ def test_kill_at_a_time_is_a_real_sigkill_from_the_orchestrator(team: TeamFactor
     assert summary.ok and summary.lost == ["4"]
     fired = summary["faults"][0]["fired"]
     assert fired[0]["event"] == "SIGKILL" and fired[0]["time_s"] >= 0.15
+    # its lag, when it went less when it was due, in the event and the fault's entry
+    assert fired[0]["lag_s"] == pytest.approx(fired[0]["time_s"] - 0.15, abs=1e-5)
+    assert summary["faults"][0]["lag_s"] == fired[0]["lag_s"]
     assert summary.robot(4)["rounds_completed"] < 4
 
 
@@ -274,3 +278,45 @@ def test_a_time_fault_after_its_robot_finished_is_reported_as_not_fired(team: Te
     fired = summary["faults"][0]["fired"]
     assert summary.robot(1)["status"] == "done" and summary.robot(1)["exit_signal"] is None
     assert len(fired) == 1 and fired[0]["not_fired"] and "not fired" in fired[0]["event"]
+
+
+def test_a_kill_that_reaches_a_robot_already_done_is_reported_not_fired(
+    team: TeamFactory,
+) -> None:
+    """Issue 25: a time kill landing as its robot finished was reported as a fired SIGKILL
+    while the robot was `done`. Made deterministic: the zygote is held stopped, so robot 1,
+    done and exited, stays a zombie the orchestrator still counts as running; then the
+    kill falls due (the injector's clock is moved on) and the SIGKILL goes to it."""
+    run = team(line(3), picture=False).kill(1, at_time=3600.0).start()
+    offset = [0.0]
+    run.injector.clock = lambda: time.monotonic() + offset[0]
+    zygote = run.sup.zygote.pid
+    try:
+        assert run.wait_ready()
+        os.kill(zygote, signal.SIGSTOP)  # nothing reaps the robots now
+        run.start()
+        pid = run.sup["1"].pid
+        log = run.dir.robot_log("1")
+
+        def done_and_gone() -> bool:
+            final = [r for r in read_log(log) if r["type"] == "final"] if log.exists() else []
+            return bool(final) and final[0]["status"] == "done" and _state(pid) == "Z"
+
+        poll_for(done_and_gone, WAIT_S, what="robot 1 done and exited")
+        offset[0] = 7200.0  # the kill is due
+        poll_for(lambda: run.injector.fired, WAIT_S, what="the kill to be sent")
+        assert run.injector.fired[0]["event"] == "SIGKILL"  # sent: the pid was still there
+    finally:
+        os.kill(zygote, signal.SIGCONT)
+    summary = run.wait()
+    assert summary.robot(1)["status"] == "done" and summary.ok
+    (event,) = summary["faults"][0]["fired"]
+    assert event["not_fired"] and event["signal"] == "SIGKILL"
+    assert event["event"].startswith("not fired: the robot had finished its rounds")
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "?"
