@@ -30,13 +30,15 @@ permanent; a stall lasts ``ms``. Robots left out of ``groups`` form one more gro
 `key`: the converter that checks a flag's or a file's value, and a help line), ``kind`` (the
 flag ``--kind`` and the scenario's ``"kind"``), ``usage`` and ``help`` (the flag's help),
 ``api`` (the `orchestrator.Team` method; default the kind with ``_`` for ``-``),
-``example`` (a flag value, for the docs and the tests), and its
-methods: ``validate`` (checks across keys), ``check`` (does it fit the team), ``apply`` (the
-mechanism: the hooks, signals or network actions it becomes, on an
-`orchestrator.inject.FaultSchedule`) and ``credit`` (the accounting: what it did, from the
-run's record, on an `orchestrator.assemble.Credit`). The CLI flags (`add_arguments`,
-`from_args`), the scenario loader, the injector, the summary and the Python API are all
-generated from `KINDS`.
+``example`` (a flag value, for the docs and the tests), and its methods: ``validate``
+(checks across keys), ``check`` (does it fit the team), ``apply`` (the mechanism: the
+hooks, signals or network actions it becomes, on an `orchestrator.inject.FaultSchedule`),
+``credit`` (the accounting: what it did, from the run's record, on an
+`orchestrator.assemble.Credit`), and where they apply ``doomed``, ``stall_ms``,
+``round_delay_ms`` and ``cut_at_end`` (robots it removes, time it adds to the run or a
+round, links it still cuts at the end). The CLI flags (`add_arguments`, `from_args`), the
+scenario loader, the injector, the summary, the scoring and the Python API are all made
+from `KINDS`.
 """
 
 from __future__ import annotations
@@ -333,6 +335,10 @@ class FaultSpec:
         """Time the fault adds to a round."""
         return 0.0
 
+    def cut_at_end(self, topology: Topology) -> set[frozenset[str]]:
+        """Links the fault still cuts when the run ends (the robots are scored by group)."""
+        return set()
+
 
 KINDS: dict[str, type[FaultSpec]] = {}
 _S = TypeVar("_S", bound=type[FaultSpec])
@@ -628,6 +634,12 @@ class Partition(FaultSpec):
     def credit(self, acc: Credit) -> list[dict[str, Any]]:
         return [acc.network()] if self.by == "network" else [acc.drops()]
 
+    def cut_at_end(self, topology: Topology) -> set[frozenset[str]]:
+        if self.until_round is not None:
+            return set()
+        side = {r: k for k, g in enumerate(self.groups) for r in g}  # the rest: one more
+        return {frozenset(x) for x in topology.links if side.get(x[0], -1) != side.get(x[1], -1)}
+
 
 _LINK = "a link, A:B, or * (every link)"
 _SPAN = "[,from=R,until=R | from_s=S,until_s=S]"
@@ -693,6 +705,11 @@ class LinkDown(_LinkFault):
 
     def describe(self) -> str:
         return f"take {self._where()} down {self.span()}"
+
+    def cut_at_end(self, topology: Topology) -> set[frozenset[str]]:
+        if self.until_round is not None or self.until_s is not None:
+            return set()
+        return {frozenset(x) for x in topology.links if self.link in (EVERY, x, x[::-1])}
 
     def apply(self, sched: FaultSchedule, k: int) -> str:
         where = self._act(sched, k, "down")

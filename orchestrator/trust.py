@@ -26,7 +26,7 @@ import numpy as np
 
 from agent.graphs import laplacian_lambda2
 from agent.interval import relative_width
-from orchestrator.faults import Fault, LinkDown, Partition
+from orchestrator.faults import Fault
 from orchestrator.topology import Topology, _components
 
 #: an interval whose half-width, relative to its estimate, is above this is a warning
@@ -47,19 +47,8 @@ class Group:
 
 
 def _cut_at_end(faults: Sequence[Fault], topology: Topology) -> set[frozenset[str]]:
-    """Links a partition or a link-down still cuts at the end of the run."""
-    cut: set[frozenset[str]] = set()
-    links = [frozenset(lk) for lk in topology.links]
-    for f in faults:
-        if isinstance(f, Partition) and f.until_round is None:
-            side = {r: k for k, g in enumerate(f.groups) for r in g}
-            cut |= {lk for lk in links if len({side.get(r, -1) for r in lk}) == 2}
-        elif isinstance(f, LinkDown) and f.until_round is None and f.until_s is None:
-            if f.link == "*":
-                cut |= set(links)
-            else:
-                cut.add(frozenset(f.link))
-    return cut
+    """Links a fault (a partition, a link-down) still cuts at the end of the run."""
+    return set().union(*(f.cut_at_end(topology) for f in faults))
 
 
 def groups(

@@ -154,3 +154,16 @@ def test_the_api_checks_values_as_the_flags_do() -> None:
         Team(ring(4)).kill(1, speed=3)
     assert Team(ring(4)).drop(0.2).faults == [parse_flag("drop", "robot=*,p=0.2")]
     assert Team(ring(4)).kill(1, at_time=0.5).faults == [parse_flag("kill", "robot=1,time=0.5")]
+
+
+def test_what_a_fault_still_cuts_at_the_end_is_its_own() -> None:
+    """The scoring groups robots by the links still cut when the run ends (trust.py)."""
+    topo = ring(4)
+    every = {frozenset(x) for x in topo.links}
+    assert parse_flag("link-down", "link=1:0").cut_at_end(topo) == {frozenset(("0", "1"))}
+    assert parse_flag("link-down", "link=*").cut_at_end(topo) == every
+    assert parse_flag("link-down", "link=0:1,from_s=0,until_s=1").cut_at_end(topo) == set()
+    halves = parse_flag("partition", "groups=0:1,from=1")  # 2 and 3: one more group
+    assert halves.cut_at_end(topo) == {frozenset(("1", "2")), frozenset(("3", "0"))}
+    assert parse_flag("partition", "groups=0:1,until=3").cut_at_end(topo) == set()
+    assert parse_flag("drop", "robot=*,p=1").cut_at_end(topo) == set()
