@@ -290,10 +290,12 @@ def test_inbox_buffers_future_rounds_and_drops_stale_duplicate_strangers() -> No
 
 
 def test_inbox_applies_injected_drops_after_validation() -> None:
-    inbox = _inbox(drop=lambda sender, r: sender == "b" and r == 1)
+    # the predicate names the drop rules that dropped a state (empty: kept)
+    inbox = _inbox(drop=lambda sender, r: (0, 2) if sender == "b" and r == 1 else ())
     assert inbox.offer(keys.state(RUN, "b"), _pack(_state_body(round=1))) is None
     assert inbox.offer(keys.state(RUN, "b"), _pack(_state_body(round=2))) is not None
     assert inbox.dropped == {"injected": 1}
+    assert inbox.injected == [("b", 1, (0, 2))] and inbox.discarded(1) == {"b"}
 
 
 def test_inbox_never_raises_on_random_junk() -> None:
