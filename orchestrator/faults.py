@@ -51,11 +51,13 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import MISSING, Field, dataclass, fields
 from dataclasses import field as _field
 from pathlib import Path
-from typing import Any, ClassVar, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
 
 from agent.faults import DelayRule
 from agent.keys import is_id
-from orchestrator.topology import Topology
+
+if TYPE_CHECKING:
+    from orchestrator.topology import Topology
 
 EVERY = "*"
 #: the longest hold a fault may ask for (a stall, a delay, its jitter), in ms: one hour

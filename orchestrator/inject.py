@@ -1,11 +1,14 @@
-"""The one place faults act: agent hooks at spawn, and signals sent during the run.
+"""Where faults act: agent hooks at spawn, signals and network changes during the run.
 
-`FaultSchedule` turns (faults, topology, T) into data: per robot the `Hooks` its
-`AgentConfig` gets (agent/faults.py rules, no flag strings), the signals the orchestrator
-sends, and per fault the rules it owns (so its effect is credited to it). Round ranges are
-half-open everywhere, ``from_round`` .. ``until_round`` - 1 (agent/faults.py); a fault
-without ``until`` lasts to the last model round, T - 1 (the agreement rounds after it are
-not affected).
+`FaultSchedule` turns (faults, topology, T) into data, each fault through its kind's
+``apply`` (orchestrator/faults.py) on the schedule's primitives (`FaultSchedule.hook`,
+``signal``, ``drop``, ``net_action``): per robot the `Hooks` its `AgentConfig` gets
+(agent/faults.py rules, no flag strings), the signals the orchestrator sends, the network's
+actions, and per fault the rules it owns (so its effect is credited to it). `Injector`
+acts on the timed ones from a timer thread of its own. Round ranges are half-open
+everywhere, ``from_round`` .. ``until_round`` - 1 (agent/faults.py); a fault without
+``until`` lasts to the last model round, T - 1 (the agreement rounds after it are not
+affected). What the registered kinds become:
 
 kill  at round r   hook exit_at_round r (the agent SIGKILLs itself at the start of round r)
 kill  at time t    SIGKILL from the orchestrator t s after the start signal
