@@ -383,9 +383,10 @@ class Injector:
                 continue
             if action.time is None:  # agent hook: resume once it is seen frozen
                 if is_frozen(child.pid):
+                    seen = self.clock()  # after the check: never before it stopped
                     self._todo.remove(action)
-                    self._record(action, "seen stopped", now)
-                    self._resume.append((now + (action.resume_ms or 0) / 1000.0, action))
+                    self._record(action, "seen stopped", seen)
+                    self._resume.append((seen + (action.resume_ms or 0) / 1000.0, action))
                 else:
                     wake.append(now + 0.002)
                 continue
