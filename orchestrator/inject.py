@@ -308,7 +308,9 @@ class Injector:
 
     def _run(self) -> None:
         try:  # where allowed (root, or an RLIMIT_RTPRIO): no busy robot delays this thread
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))  # this thread only
+            # this thread only; what it starts (the network's ip and tc) runs at normal priority
+            policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+            os.sched_setscheduler(0, policy, os.sched_param(1))
             self.realtime = True
         except (OSError, AttributeError):
             self.realtime = False
