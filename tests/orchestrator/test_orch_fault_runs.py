@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from conftest import WAIT_S
 from test_orch_team import assert_matches_reference
 
 from agent import keys, wire
+from agent.inputs import uniform
 from orchestrator.generate import line, ring
 from orchestrator.report import read_log
 from orchestrator.testing import TeamFactory, poll_for
@@ -45,6 +47,9 @@ def test_kill_at_a_time_is_a_real_sigkill_from_the_orchestrator(team: TeamFactor
     assert summary.ok and summary.lost == ["4"]
     fired = summary["faults"][0]["fired"]
     assert fired[0]["event"] == "SIGKILL" and fired[0]["time_s"] >= 0.15
+    # its lag, when it went less when it was due, in the event and the fault's entry
+    assert fired[0]["lag_s"] == pytest.approx(fired[0]["time_s"] - 0.15, abs=1e-5)
+    assert summary["faults"][0]["lag_s"] == fired[0]["lag_s"]
     assert summary.robot(4)["rounds_completed"] < 4
 
 
@@ -245,8 +250,73 @@ def test_each_drop_fault_is_credited_with_its_own_drops(team: TeamFactory) -> No
     assert summary["dropped"]["injected"] == 12
 
 
+def test_overlapping_drop_faults_are_each_credited_by_their_own_p(team: TeamFactory) -> None:
+    """Issue 25: `--drop robot=*,p=0.6 --drop robot=*,p=0.1` credited all drops to both. The
+    rules share one coin u per state; each drop counts for every fault whose p exceeds u,
+    as the receiver's log says (``injected``: [sender, round, rules])."""
+    topo, seed = ring(10), 11
+    summary = team(topo, picture=False, seed=seed).drop(0.6).drop(0.1).run()
+    assert summary.ok
+    total = summary["dropped"]["injected"]
+    wide, narrow = (f["fired"][-1] for f in summary["faults"])
+    by_coin = {0: 0, 1: 0}
+    for rid, r in summary.robots.items():
+        for rec in rounds(r["log"]):
+            for sender, rnd, rules in rec.get("injected", []):
+                u = uniform("l2gnn-drop", seed, rid, sender, rnd)
+                # a ring robot's rules: fault 0's on its 2 neighbours, then fault 1's
+                assert [i // 2 for i in rules] == [k for k, p in ((0, 0.6), (1, 0.1)) if u < p]
+                for i in rules:
+                    by_coin[i // 2] += 1
+    assert wide["dropped"] == total == by_coin[0] > 0
+    assert narrow["dropped"] == by_coin[1] < total
+    assert narrow["event"].startswith(f"{by_coin[1]} state")
+
+
 def test_a_time_fault_after_its_robot_finished_is_reported_as_not_fired(team: TeamFactory) -> None:
     summary = team(line(3), picture=False).kill(1, at_time=30.0).run()
     fired = summary["faults"][0]["fired"]
     assert summary.robot(1)["status"] == "done" and summary.robot(1)["exit_signal"] is None
     assert len(fired) == 1 and fired[0]["not_fired"] and "not fired" in fired[0]["event"]
+
+
+def test_a_kill_that_reaches_a_robot_already_done_is_reported_not_fired(
+    team: TeamFactory,
+) -> None:
+    """Issue 25: a time kill landing as its robot finished was reported as a fired SIGKILL
+    while the robot was `done`. Made deterministic: the zygote is held stopped, so robot 1,
+    done and exited, stays a zombie the orchestrator still counts as running; then the
+    kill falls due (the injector's clock is moved on) and the SIGKILL goes to it."""
+    run = team(line(3), picture=False).kill(1, at_time=3600.0).start()
+    offset = [0.0]
+    run.injector.clock = lambda: time.monotonic() + offset[0]
+    zygote = run.sup.zygote.pid
+    try:
+        assert run.wait_ready()
+        os.kill(zygote, signal.SIGSTOP)  # nothing reaps the robots now
+        run.start()
+        pid = run.sup["1"].pid
+        log = run.dir.robot_log("1")
+
+        def done_and_gone() -> bool:
+            final = [r for r in read_log(log) if r["type"] == "final"] if log.exists() else []
+            return bool(final) and final[0]["status"] == "done" and _state(pid) == "Z"
+
+        poll_for(done_and_gone, WAIT_S, what="robot 1 done and exited")
+        offset[0] = 7200.0  # the kill is due
+        poll_for(lambda: run.injector.fired, WAIT_S, what="the kill to be sent")
+        assert run.injector.fired[0]["event"] == "SIGKILL"  # sent: the pid was still there
+    finally:
+        os.kill(zygote, signal.SIGCONT)
+    summary = run.wait()
+    assert summary.robot(1)["status"] == "done" and summary.ok
+    (event,) = summary["faults"][0]["fired"]
+    assert event["not_fired"] and event["signal"] == "SIGKILL"
+    assert event["event"].startswith("not fired: the robot had finished its rounds")
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "?"
