@@ -209,7 +209,7 @@ def test_a_missing_agreement_message_is_late_unsettles_and_is_learnt_when_it_com
 def test_a_silent_neighbour_is_late_dead_or_dropped_as_documented() -> None:
     inbox = wire.Inbox(
         run=RUN, neighbors=frozenset("bcd"), hidden_size=6, steps=4,
-        drop=lambda sender, t: sender == "d",
+        drop=lambda sender, t: (0,) if sender == "d" else (),  # rule 0 drops d
     )  # fmt: skip
     book = RoundRecords(frozenset("bcd"), inbox)
     inbox.advance(0)
@@ -218,7 +218,7 @@ def test_a_silent_neighbour_is_late_dead_or_dropped_as_documented() -> None:
     alive = {"b", "d"}  # c's token is gone
     rec = book.fields("round", 0, got, alive, never, 1.0)
     assert rec["missing"] == ["b", "c", "d"] and rec["late"] == ["b"] and rec["dead"] == ["c"]
-    assert rec["injected"] == [["d", 0]] and rec["dropped"] == {"injected": 1}
+    assert rec["injected"] == [["d", 0, (0,)]] and rec["dropped"] == {"injected": 1}
     dropped = inbox.discarded(0)
     assert not heard_all(0, "bcd", got, dropped, alive, never)  # b is alive, not heard
     assert heard_all(0, "bcd", {"b": 1}, dropped, alive, never)  # c dead, d dropped
