@@ -197,8 +197,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         sys.stdout.flush()
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a third must not cut this line short
-        where = summary.run_dir / "summary.json"
-        print(f"orchestrator: interrupted; summary in {where}", file=sys.stderr)
+        print(f"orchestrator: interrupted; summary in {summary.path}", file=sys.stderr)
         return 130
     return summary.exit_status
 

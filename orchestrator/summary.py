@@ -386,6 +386,11 @@ class RunSummary(_Record):
     def statuses(self) -> dict[str, str]:
         return {rid: r.status for rid, r in self.robots.items()}
 
+    @property
+    def path(self) -> Path:
+        """Where this summary is written: ``run_dir/summary.json``."""
+        return Path(self.run_dir) / "summary.json"
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (what summary.json holds)."""
         out = to_json(self)
