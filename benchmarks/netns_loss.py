@@ -2,7 +2,7 @@
 
     python benchmarks/netns_loss.py [--topology topologies/rgg10.json] [--csv F] [--plot F]
 
-Every link of the team goes through the relay (orchestrator/relay.py), which loses each IP
+Every link of the team goes through the relay (orchestrator/netns/relay.py), which loses each IP
 packet with probability p and holds each for d ms; the robots' TCP (TLS, zenoh) retransmits
 what is lost. For each condition, one run with the default round timeout (2,000 ms) and no
 period: team MAE of the local estimates and of the agreed estimate, rounds completed,
@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from orchestrator import netns
 from orchestrator.faults import parse_flag
-from orchestrator.report import read_log
+from orchestrator.netns import network as netns
+from orchestrator.results.report import read_log
 from orchestrator.team import Team
 
 REPO = Path(__file__).resolve().parents[1]

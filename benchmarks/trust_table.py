@@ -16,7 +16,7 @@ For every family of agent/formations.py and every size, ``--count`` fresh connec
   diameter D), the rounds until the last robot stops, and the bytes each robot sends
   (every message encoded as on the wire);
 * the run's ``interval`` warning (the agreed estimate's error bar is wider than +/- 25 %:
-  orchestrator/trust.py): on how many graphs it fires, how many graphs missed by over 25 %
+  orchestrator/results/trust.py): on how many graphs it fires, how many graphs missed by over 25 %
   without one ("silent"), and on how many of the graphs whose agreed estimate is within 10 %
   one fired; and, for calibrated files (agent/interval.py), how often the agreed interval
   holds lambda_2 (over graphs), how often a robot's own does (over robots), and the agreed
@@ -39,7 +39,7 @@ from agent import flood, formations
 from agent.graphs import lambda2
 from agent.interval import relative_width
 from agent.weights import choose_auto, load_weights
-from orchestrator.trust import INTERVAL_BOUND
+from orchestrator.results.trust import INTERVAL_BOUND
 from trainer.calibrate import eccentricities
 
 REPO = Path(__file__).resolve().parents[1]

@@ -3,7 +3,7 @@
 import orchestrator._startup  # noqa: F401 - first: the CLI's Ctrl-C before the run exists
 from orchestrator.faults import Delay, Drop, Kill, Partition, Stall
 from orchestrator.formats import load_topology
-from orchestrator.summary import RunSummary, Summary, load_summary
+from orchestrator.results.summary import RunSummary, Summary, load_summary
 from orchestrator.team import Team
 from orchestrator.topology import Robot, Topology, TopologyError
 

@@ -114,7 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_logs_parser(sub: argparse._SubParsersAction) -> None:
-    """``orchestrator logs RUN_DIR --csv [-o FILE]`` (orchestrator/logs.py)."""
+    """``orchestrator logs RUN_DIR --csv [-o FILE]`` (orchestrator/results/logs.py)."""
     logs = sub.add_parser(
         "logs",
         help="export a run's per-robot logs: one row per robot per round (docs/orchestrator.md)",
@@ -156,7 +156,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if plan.weights_choice is not None:
         print(f"weights auto: {plan.options.weights.name} ({plan.weights_choice})",
               file=sys.stderr, flush=True)  # fmt: skip
-    from orchestrator.trust import period_check
+    from orchestrator.results.trust import period_check
 
     for warning in (
         envelope.warning_line(plan.envelope),
@@ -168,7 +168,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(plan.dry_run_text())
         return 0
-    from orchestrator.report import format_report
+    from orchestrator.results.report import format_report
     from orchestrator.runner import TeamRun
 
     o = plan.options
@@ -180,7 +180,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
     # ignored (a shell script's background job: `orchestrator run ... &`)
     signal.signal(signal.SIGINT, _interrupt)
-    from orchestrator.netns import NetnsError
+    from orchestrator.netns.network import NetnsError
 
     try:
         summary = run.run()
@@ -240,8 +240,8 @@ def cmd_credentials(args: argparse.Namespace) -> int:
 
 
 def cmd_cleanup(args: argparse.Namespace) -> int:
-    from orchestrator import netns
     from orchestrator.credentials import sweep_stale_keys
+    from orchestrator.netns import network as netns
 
     swept = sweep_stale_keys(args.runs_dir)
     print(
@@ -306,8 +306,8 @@ def _write_team(topo: Topology, args: argparse.Namespace) -> int:
 
 
 def cmd_logs(args: argparse.Namespace) -> int:
-    """The long-format export (orchestrator/logs.py), to stdout or ``-o FILE``."""
-    from orchestrator.logs import LogsError, write_csv
+    """The long-format export (orchestrator/results/logs.py), to stdout or ``-o FILE``."""
+    from orchestrator.results.logs import LogsError, write_csv
     from orchestrator.topology import TopologyError
 
     try:

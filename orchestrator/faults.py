@@ -15,7 +15,7 @@ the flag, and the keyword arguments of the `Team` method)::
     --link-down  link=3:4|*[,from=R][,until=R]        the network itself (--netns, root):
     --link-rate  link=3:4|*,rate=1mbit[,...]          link state, a tbf qdisc, and the
     --link-delay link=3:4|*,ms=D[,jitter=J][,...]     relay's delay and loss of packets
-    --link-loss  link=3:4|*,p=P[,...]                 (orchestrator/relay.py)
+    --link-loss  link=3:4|*,p=P[,...]                 (orchestrator/netns/relay.py)
 
 A link fault lasts from round ``from`` to ``until`` (rounds need ``--period-ms``: the
 orchestrator acts at known times, half a period before the round) or from ``from_s`` to
@@ -34,7 +34,7 @@ flag ``--kind`` and the scenario's ``"kind"``), ``usage`` and ``help`` (the flag
 (checks across keys), ``check`` (does it fit the team), ``apply`` (the mechanism: the
 hooks, signals or network actions it becomes, on an `orchestrator.inject.FaultSchedule`),
 ``credit`` (the accounting: what it did, from the run's record, on an
-`orchestrator.assemble.Credit`), and where they apply ``doomed``, ``stall_ms``,
+`orchestrator.results.assemble.Credit`), and where they apply ``doomed``, ``stall_ms``,
 ``round_delay_ms`` and ``cut_at_end`` (robots it removes, time it adds to the run or a
 round, links it still cuts at the end). The CLI flags (`add_arguments`, `from_args`), the
 scenario loader, the injector, the summary, the scoring and the Python API are all made
@@ -281,7 +281,7 @@ class FaultSchedule(Protocol):
 
 
 class Credit(Protocol):
-    """The run's record for one fault (orchestrator/assemble.py `Credit`), as ``credit``
+    """The run's record for one fault (orchestrator/results/assemble.py `Credit`), as ``credit``
     sees it; each method returns summary events."""
 
     def drops(self) -> dict[str, Any]: ...

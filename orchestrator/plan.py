@@ -26,11 +26,12 @@ from typing import Any
 from agent import keys
 from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, MAX_DURATION_S, AgentConfig
 from agent.weights import Weights, load_weights
-from orchestrator import describe, envelope, netns
+from orchestrator import describe, envelope
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
-from orchestrator.netns import Layout
+from orchestrator.netns import network as netns
+from orchestrator.netns.network import Layout
 from orchestrator.options import RunOptions
 from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology
@@ -106,7 +107,7 @@ class Plan:
     run_id: str
     #: every robot's configuration except what the launch decides (endpoints, log file)
     agents: Mapping[str, AgentConfig]
-    #: --netns: the names and addresses of the run's network (orchestrator/netns.py)
+    #: --netns: the names and addresses of the run's network (orchestrator/netns/network.py)
     layout: Layout | None = None
 
     @property

@@ -4,7 +4,7 @@ runs/<run-id>/topology.json     the topology as used (documented JSON format)
 runs/<run-id>/faults.json       the faults (scenario-file form) and their plan
 runs/<run-id>/robots/<id>.jsonl each robot's JSON-lines log (written by the agent)
 runs/<run-id>/robots/<id>.out   each robot's stdout and stderr
-runs/<run-id>/summary.json      machine-readable summary (orchestrator/report.py)
+runs/<run-id>/summary.json      machine-readable summary (orchestrator/results/report.py)
 runs/<run-id>/topology.png      the topology with each robot's estimate (if matplotlib)
 runs/<run-id>/credentials/      the run's CA certificate, certificates and keys
                                 (orchestrator/credentials.py; keys deleted when it ends)

@@ -23,19 +23,20 @@ from typing import Any
 
 from agent import wire
 from agent.security import router_acl
-from orchestrator import credentials, netns
-from orchestrator.assemble import ProcessRecord, RunRecord, build_summary
+from orchestrator import credentials
 from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
 from orchestrator.inject import Injector, NetInjector
-from orchestrator.netns import Network
+from orchestrator.netns import network as netns
+from orchestrator.netns.network import Network
 from orchestrator.options import AGENT_COMMAND
 from orchestrator.plan import Plan
-from orchestrator.plot import draw
 from orchestrator.ports import PortPool
 from orchestrator.progress import Progress
+from orchestrator.results.assemble import ProcessRecord, RunRecord, build_summary
+from orchestrator.results.plot import draw
+from orchestrator.results.summary import Summary, write_summary
 from orchestrator.rundir import RunDir
-from orchestrator.summary import Summary, write_summary
 from orchestrator.supervisor import Supervisor, signals_deferred, signals_handled_by
 
 

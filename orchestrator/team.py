@@ -26,8 +26,8 @@ from orchestrator.faults import Fault, Scenario, load_scenario
 from orchestrator.formats import load_topology
 from orchestrator.options import RunOptions
 from orchestrator.plan import Plan, make_plan
+from orchestrator.results.summary import Summary
 from orchestrator.runner import TeamRun
-from orchestrator.summary import Summary
 from orchestrator.topology import Topology
 
 

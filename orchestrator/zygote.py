@@ -50,7 +50,7 @@ def _child(argv: list[str], out: str, zygote: int, netns: str | None) -> None:
         if os.getppid() != zygote:  # the zygote died before the death signal was armed
             os._exit(1)
         if netns is not None:
-            from orchestrator.nsenter import enter
+            from orchestrator.netns.nsenter import enter
 
             enter(netns)
         # as in a fresh interpreter: SIGCHLD default, SIGPIPE ignored (Python's own start-up)

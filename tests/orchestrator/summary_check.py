@@ -9,7 +9,7 @@ from typing import Any
 
 import jsonschema
 
-from orchestrator.summary import SUMMARY_VERSION, RunSummary, load_summary
+from orchestrator.results.summary import SUMMARY_VERSION, RunSummary, load_summary
 
 REPO = Path(__file__).resolve().parents[2]
 SCHEMA_FILE = REPO / "schemas" / f"summary-v{SUMMARY_VERSION}.schema.json"

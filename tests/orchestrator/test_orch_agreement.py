@@ -11,10 +11,11 @@ import pytest
 from agent.model import NumpyGNN
 from agent.simulate import Heard, agreed, ball_sizes, gnn_readouts
 from agent.weights import load_weights
-from orchestrator import envelope, report
+from orchestrator import envelope
 from orchestrator.faults import parse_flag
 from orchestrator.formats import load_topology
 from orchestrator.generate import random_geometric, ring
+from orchestrator.results import report
 from orchestrator.testing import TeamFactory
 
 REPO = Path(__file__).resolve().parents[2]

@@ -11,10 +11,10 @@ import pytest
 
 from agent.classical import PowerIteration, start_value
 from agent.simulate import Heard, classical_run
-from orchestrator import report
 from orchestrator.faults import parse_flag
 from orchestrator.generate import grid, random_geometric
 from orchestrator.options import AUTO
+from orchestrator.results import report
 from orchestrator.testing import TeamFactory
 
 CLASSICAL = {"estimator": "classical", "weights": AUTO}

@@ -17,7 +17,7 @@ from test_orch_team import assert_matches_reference
 from agent import keys, wire
 from agent.inputs import uniform
 from orchestrator.generate import line, ring
-from orchestrator.report import read_log
+from orchestrator.results.report import read_log
 from orchestrator.testing import TeamFactory, poll_for
 
 

@@ -271,7 +271,7 @@ def test_timed_faults_fire_from_the_timer_thread_while_the_caller_is_busy(
 def test_a_signal_that_reached_a_robot_already_done_is_not_fired() -> None:
     """A time kill that lands as its robot finishes (its final record says done, or its
     result is in: status done) changed nothing: reported as not fired, the signal named."""
-    from orchestrator.assemble import _settled
+    from orchestrator.results.assemble import _settled
 
     sent = {"fault": 0, "robot": "9", "event": "SIGKILL", "by": "orchestrator", "time_s": 0.09}
     robots = {"9": {"status": "done"}, "3": {"status": "killed"}}

@@ -13,10 +13,10 @@ import scipy.linalg
 
 from agent import flood
 from agent.simulate import Heard
-from orchestrator import report
 from orchestrator.faults import parse_flag
 from orchestrator.generate import grid, random_geometric
 from orchestrator.options import AUTO
+from orchestrator.results import report
 from orchestrator.testing import TeamFactory
 from orchestrator.topology import Topology
 

@@ -1,4 +1,5 @@
-"""`orchestrator logs RUN_DIR --csv`: a real run's logs as one long table (orchestrator/logs.py)."""
+"""`orchestrator logs RUN_DIR --csv`: a real run's logs as one long table
+(orchestrator/results/logs.py)."""
 
 from __future__ import annotations
 

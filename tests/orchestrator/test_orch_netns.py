@@ -19,11 +19,11 @@ from pathlib import Path
 import pytest
 from conftest import REPO, WAIT_S
 
-from orchestrator import netns
 from orchestrator.faults import FaultError, parse_flag
 from orchestrator.generate import random_geometric, ring
 from orchestrator.inject import FaultSchedule, NetInjector
-from orchestrator.netns import Layout
+from orchestrator.netns import network as netns
+from orchestrator.netns.network import Layout
 from orchestrator.plan import NETWORK_FAULT_LEASE_MS
 from orchestrator.team import Team
 from orchestrator.testing import TeamFactory, poll_for

@@ -10,9 +10,9 @@ import pytest
 from summary_check import check_summary
 
 from agent.keys import ID_PATTERN
-from orchestrator.report import classify, format_report, log_stats, read_log, run_status
+from orchestrator.results.report import classify, format_report, log_stats, read_log, run_status
+from orchestrator.results.summary import RunWarning, load_summary
 from orchestrator.rundir import new_run_id
-from orchestrator.summary import RunWarning, load_summary
 
 RECORDS = [
     {"type": "start", "time": 1.0},

@@ -21,8 +21,9 @@ from agent.model import NumpyGNN
 from agent.security import robot_acl, router_acl, tls_settings
 from agent.simulate import Heard, gnn_readouts
 from agent.weights import load_weights
-from orchestrator import credentials, report
+from orchestrator import credentials
 from orchestrator.generate import ring
+from orchestrator.results import report
 from orchestrator.testing import TeamFactory, poll_for
 
 

@@ -15,7 +15,7 @@ from conftest import REPO, WAIT_S
 from summary_check import SCHEMA_FILE, check_summary, validator
 
 from orchestrator.options import AUTO
-from orchestrator.summary import (
+from orchestrator.results.summary import (
     EXIT_STATUS,
     SCHEMA_ID,
     SUMMARY_VERSION,

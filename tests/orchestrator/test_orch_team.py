@@ -12,8 +12,8 @@ import pytest
 from agent.model import NumpyGNN
 from agent.weights import load_weights
 from orchestrator.generate import random_geometric, ring
-from orchestrator.report import read_log
-from orchestrator.summary import Summary
+from orchestrator.results.report import read_log
+from orchestrator.results.summary import Summary
 from orchestrator.testing import TeamFactory
 from orchestrator.topology import Topology
 

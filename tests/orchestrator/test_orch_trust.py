@@ -1,4 +1,4 @@
-"""What a robot is scored against, and the run's warnings (orchestrator/trust.py)."""
+"""What a robot is scored against, and the run's warnings (orchestrator/results/trust.py)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ from typing import Any
 
 import pytest
 
-from orchestrator import trust
 from orchestrator.faults import parse_flag
 from orchestrator.generate import grid, line
-from orchestrator.report import LogStats
+from orchestrator.results import trust
+from orchestrator.results.report import LogStats
 
 
 def test_a_fault_free_team_is_scored_against_itself() -> None:

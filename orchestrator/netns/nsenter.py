@@ -1,7 +1,7 @@
 """Enter a named network namespace from Python (3.11 has no ``os.setns``): ctypes ``setns``.
 
 Used by a forked robot (orchestrator/zygote.py) before it opens its session, and by the
-link relay (orchestrator/relay.py) to make a tap device in each end's namespace.
+link relay (orchestrator/netns/relay.py) to make a tap device in each end's namespace.
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@ key (``summary["timings"]["total_s"]``: the field's JSON value), as the JSON fil
 `json_schema()` is the JSON Schema of the same records; schemas/summary-v4.schema.json is its
 text (`python scripts/summary_schema.py` writes it; a test keeps the two equal).
 
-The per-fault entries (``faults``: orchestrator/assemble.py ``_faults``) and the network
-record (``network``: orchestrator/netns.py) are loosely typed mappings.
+The per-fault entries (``faults``: orchestrator/results/assemble.py ``_faults``) and the network
+record (``network``: orchestrator/netns/network.py) are loosely typed mappings.
 """
 
 from __future__ import annotations
@@ -171,7 +171,7 @@ class Spread(_Record):
 
 @dataclass(frozen=True)
 class RunWarning(_Record):
-    """One warning (orchestrator/trust.py): its kind, its line, the robots it names."""
+    """One warning (orchestrator/results/trust.py): its kind, its line, the robots it names."""
 
     kind: str
     message: str

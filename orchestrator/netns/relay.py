@@ -1,6 +1,6 @@
 """The link relay: delay and loss of real packets where the kernel has no netem.
 
-    python -m orchestrator.relay     (started by the orchestrator under --netns)
+    python -m orchestrator.netns.relay     (started by the orchestrator under --netns)
 
 A link that gets ``link-delay`` or ``link-loss`` is not a veth pair but two tap devices, one
 in each robot's namespace, and this process carries every Ethernet frame between them. So
@@ -21,7 +21,7 @@ generator seeded by (seed, link, direction), so a run repeats its coin sequence;
 packets the coins fall on depends on timing), then held D +- X ms (uniform), never
 reordered (a frame leaves no earlier than the one before it on that direction). Frames that
 are not IPv4 are delayed but never lost; there are hardly any: every neighbour entry is
-permanent (no ARP) and IPv6 is off on the links (orchestrator/netns.py). Not modelled:
+permanent (no ARP) and IPv6 is off on the links (orchestrator/netns/network.py). Not modelled:
 bandwidth (use ``link-rate``, a tbf qdisc on the tap), corruption, duplication, reordering.
 """
 
@@ -46,7 +46,7 @@ ETH_IPV4 = b"\x08\x00"
 
 def open_tap(netns: str, dev: str) -> int:
     """Create tap ``dev`` in namespace ``netns``; its descriptor (non-blocking)."""
-    from orchestrator.nsenter import inside
+    from orchestrator.netns.nsenter import inside
 
     with inside(netns):
         fd = os.open("/dev/net/tun", os.O_RDWR | os.O_NONBLOCK)
@@ -182,7 +182,7 @@ class RelayProcess:
     def __init__(self, links: list[dict[str, Any]], seed: int, output: str | os.PathLike[str]):
         from orchestrator.helper import start_helper
 
-        self.popen = start_helper("orchestrator.relay", output)
+        self.popen = start_helper("orchestrator.netns.relay", output)
         self.stats: dict[str, Any] = {}
         self._send({"seed": seed, "links": links})
         reply = self._read()

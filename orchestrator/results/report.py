@@ -1,6 +1,6 @@
 """What a run reports: robot logs read back, each robot and the run classified, the report.
 
-The run record these feed (summary.json) is orchestrator/summary.py; `format_report` is the
+The run record these feed (summary.json) is orchestrator/results/summary.py; `format_report` is the
 human report of one (docs/orchestrator.md, "The report").
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from orchestrator import describe
-from orchestrator.summary import RobotStatus, RunStatus, RunSummary
+from orchestrator.results.summary import RobotStatus, RunStatus, RunSummary
 
 #: why a robot's Inbox drops a message (agent/wire.py REASONS), for the report's legend
 DROP_REASONS = {

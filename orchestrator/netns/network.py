@@ -5,7 +5,7 @@ network that can fail link by link (docs/netns.md)::
 
     gl2-<tag>-<k>    robot k (its index in the topology); in it:
         l<m>         the link to robot m: a veth pair, or a pair of tap devices joined by
-                     the relay (orchestrator/relay.py) when the link gets delay or loss;
+                     the relay (orchestrator/netns/relay.py) when the link gets delay or loss;
                      172.16.0.0/12, one /30 per link (link j: .4j+1 on the earlier robot,
                      .4j+2 on the later)
         hub0         the robot's path to the orchestrator's router: a veth into the hub
@@ -408,7 +408,7 @@ def _owner_alive(tag: str) -> bool:
 def pids_in(names: Iterable[str]) -> list[int]:
     """The processes whose network namespace is one of ``names`` (what ``ip netns pids``
     finds, for all of them in one pass over /proc)."""
-    from orchestrator.nsenter import NETNS_DIR
+    from orchestrator.netns.nsenter import NETNS_DIR
 
     wanted = set()
     for name in names:
@@ -483,14 +483,14 @@ def sweep(everything: bool = False) -> list[str]:
 @dataclass
 class Network:
     """A run's network, made from its `Layout` and removed on every exit path; links that
-    get delay or loss are carried by the relay (orchestrator/relay.py), started here."""
+    get delay or loss are carried by the relay (orchestrator/netns/relay.py), started here."""
 
     layout: Layout
     run_id: str
     seed: int = 0
     relay_output: Path | None = None
     made: list[str] = field(default_factory=list)
-    relay: Any = None  # orchestrator.relay.RelayProcess, when a link is relayed
+    relay: Any = None  # orchestrator.netns.relay.RelayProcess, when a link is relayed
     relay_stats: dict[str, Any] = field(default_factory=dict)
 
     def create(self) -> None:
@@ -508,7 +508,7 @@ class Network:
         ip(batch=lay.hub_batch(), netns=lay.hub)
         relayed = [link for link in lay.links if link in lay.relayed]
         if relayed:
-            from orchestrator.relay import RelayProcess
+            from orchestrator.netns.relay import RelayProcess
 
             specs = [
                 {

@@ -19,10 +19,10 @@ import numpy as np
 
 from agent import wire
 from agent.model import NumpyGNN
-from orchestrator import report, trust
-from orchestrator import summary as sm
 from orchestrator.faults import count, fault_to_dict
 from orchestrator.plan import Plan
+from orchestrator.results import report, trust
+from orchestrator.results import summary as sm
 from orchestrator.rundir import RunDir
 
 
@@ -444,7 +444,7 @@ def _warnings(
     intervals: dict[str, Any],
     missed: trust.Missed,
 ) -> list[dict[str, Any]]:
-    """The run's warnings (orchestrator/trust.py)."""
+    """The run's warnings (orchestrator/results/trust.py)."""
     env = plan.envelope
     return trust.warnings(
         envelope_reasons=env["reasons"] if env["outside"] else [],
@@ -464,7 +464,7 @@ def _warnings(
 
 
 def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
-    """The whole run record (orchestrator/summary.py has its fields; ``picture`` null: the
+    """The whole run record (orchestrator/results/summary.py has its fields; ``picture`` null: the
     runner draws it from this record and records it). (Long for a reason: the scoring steps
     fill the robots' entries in order, then one keyword per summary field, in file order.)"""
     topo = plan.topology
