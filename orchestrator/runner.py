@@ -6,38 +6,102 @@
         run.start()           # start token: round 0 begins
         summary = run.wait()  # until every robot ended or the deadline; then finish()
 
+`TeamRun` keeps the run's clock and coordinates its parts, one job each: the `Launcher`
+(orchestrator/launch.py: network, zygote, router, credentials, agents), the `Watch` (below:
+the ready barrier and the rounds, with the progress line and each agent's peak RSS), the
+`Injector` (orchestrator/inject.py: the faults, from their own timer) and the `Ending`
+(orchestrator/ending.py: stop, collect, summary.json).
+
 Every wait has a deadline. Ctrl-C (KeyboardInterrupt) inside a wait stops the team
 (SIGINT, SIGTERM, SIGKILL), writes summary.json with status "interrupted" and re-raises.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import os
 import signal
-import sys
 import time
-from collections.abc import Sequence
-from pathlib import Path
-from typing import Any
 
-from agent import wire
-from agent.security import router_acl
-from orchestrator import credentials
 from orchestrator.control import Control
+from orchestrator.ending import Ended, Ending
 from orchestrator.faults import fault_to_dict
 from orchestrator.inject import Injector, NetInjector
-from orchestrator.netns import network as netns
+from orchestrator.launch import Launcher
 from orchestrator.netns.network import Network
-from orchestrator.options import AGENT_COMMAND
 from orchestrator.plan import Plan
-from orchestrator.ports import PortPool
 from orchestrator.progress import Progress
-from orchestrator.results.assemble import ProcessRecord, RunRecord, build_summary
-from orchestrator.results.plot import draw
-from orchestrator.results.summary import Summary, write_summary
+from orchestrator.results.assemble import ProcessRecord, RunRecord
+from orchestrator.results.summary import Summary
 from orchestrator.rundir import RunDir
-from orchestrator.supervisor import Supervisor, signals_deferred, signals_handled_by
+from orchestrator.supervisor import Supervisor, signals_handled_by
+
+
+class Watch:
+    """The run's two waits, each until a condition or its deadline: the ready barrier and
+    the rounds. Meanwhile it updates the progress line and samples every agent's RSS (at
+    most every 0.1 s; `rss_max` keeps each one's peak)."""
+
+    def __init__(self, plan: Plan, sup: Supervisor, progress: Progress) -> None:
+        self.plan, self.sup, self.progress = plan, sup, progress
+        self.rss_max: dict[str, int] = {}
+        self._rss_at = 0.0
+
+    def ready(self, ctl: Control, t_spawned: float) -> float | None:
+        """Until every robot's ready token is seen: the time it was (monotonic); None once
+        the ready deadline passed or a robot exited first."""
+        deadline = t_spawned + self.plan.ready_timeout()
+        want = set(self.plan.topology.ids)
+        while True:
+            ready = ctl.snapshot().ready
+            if want <= ready:
+                t_ready = time.monotonic()
+                self.progress.milestone(f"all {len(want)} ready in {t_ready - t_spawned:.2f} s")
+                return t_ready
+            dead = [c.name for c in self.sup.children.values() if not c.running]
+            if dead or time.monotonic() >= deadline:
+                why = f"exited: {', '.join(dead)}" if dead else "deadline passed"
+                self.progress.milestone(f"not ready ({why}); missing {sorted(want - ready)}")
+                return None
+            self.sample_rss()
+            self.progress.update(f"ready {len(ready & want)}/{len(want)}")
+            ctl.wait_changed(0.02)
+
+    def rounds(self, ctl: Control, injector: Injector, deadline: float) -> bool:
+        """Until every robot ended (or, once every running robot's result is in and no fault
+        is pending, the exit grace passed): False, or True when ``deadline`` came first.
+        Keeps ``injector.finished`` current (a time fault due after its robot finished is
+        not fired)."""
+        grace_until: float | None = None
+        remote = self.plan.remote
+        while True:
+            snap = ctl.snapshot()
+            alive, progress, results = snap.alive, snap.progress, snap.results
+            injector.finished = set(results)
+            running = {c.name for c in self.sup.children.values() if c.running}
+            waiting_remote = {r for r in remote if r not in results and r in alive}
+            now = time.monotonic()
+            if not running and not waiting_remote:
+                return False
+            if running <= set(results) and not waiting_remote and not injector.pending:
+                grace_until = grace_until or now + self.plan.options.exit_grace_s
+                if now >= grace_until:
+                    return False
+            if now >= deadline:
+                return True
+            self.sample_rss()
+            if progress:
+                lo, hi = min(progress.values()), max(progress.values())
+                self.progress.update(f"rounds {lo}..{hi} of {self.plan.steps}, {len(results)} done")
+            ctl.wait_changed(0.005 if grace_until else 0.02)
+
+    def sample_rss(self) -> None:
+        now = time.monotonic()
+        if now - self._rss_at < 0.1:
+            return
+        self._rss_at = now
+        for c in self.sup.children.values():
+            rss = c.rss()
+            if rss is not None:
+                self.rss_max[c.name] = max(rss, self.rss_max.get(c.name, 0))
 
 
 class TeamRun:
@@ -55,8 +119,6 @@ class TeamRun:
         self.sup = Supervisor(die_with_parent=plan.options.die_with_parent)
         self.injector = Injector(plan.schedule, self.sup.children)
         self.network: Network | None = None
-        self.network_s: float | None = None
-        self.network_removed: list[str] = []
         self.net_injector: NetInjector | None = None
         if plan.layout is not None:
             self.network = Network(
@@ -68,17 +130,15 @@ class TeamRun:
             self.net_injector = NetInjector(
                 plan.schedule, self.network, plan.options.period_ms / 1000.0
             )
-        self.control: Control | None = None
         self.progress = Progress(plan.options.progress)
-        self.endpoints: dict[str, str] = {}
-        self.router_endpoint = ""
-        self.commands: dict[str, list[str]] = {}
-        self.credentials_s: float | None = None
-        self.keys_removed = 0
+        self.launcher = Launcher(plan, self.dir, self.sup, self.progress, self.network)
+        self.watch = Watch(plan, self.sup, self.progress)
+        self.ending = Ending(
+            plan, self.dir, self.sup, self.progress, self.injector, self.net_injector,
+            self.network,
+        )  # fmt: skip
         self.summary: Summary | None = None
         self.picture = False  # draw topology.png in `finish` (`run` sets it from the options)
-        self.rss_max: dict[str, int] = {}
-        self._rss_at = 0.0
         self.t_spawned = self.t_ready = self.t_start = self.t_end = None  # type: float | None
         self.t0_epoch = time.time()
         self.start_epoch: float | None = None
@@ -89,168 +149,76 @@ class TeamRun:
             {"faults": [fault_to_dict(f) for f in plan.faults], "plan": plan.lines},
         )
 
-    # -- life cycle -----------------------------------------------------------------------
-    def launch(self) -> None:
-        """Start the zygote (the fork path), open the router, then spawn one agent per local
-        robot."""
-        if self.network is not None:
-            self._make_network(self.network)
-        with PortPool() as pool:
-            # the zygote first: its imports (about 0.2 s) overlap the credentials and the
-            # router's open
-            zygote = None
-            if self.forks:
-                zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self._env())
-            if self.options.router is not None:
-                self.router_endpoint = self.plan.endpoint(self.options.router)
-            else:
-                port = pool.reserve()
-                host = "127.0.0.1" if self.plan.layout is None else self.plan.layout.router_addr
-                self.router_endpoint = self.plan.endpoint(f"{host}:{port}")
-                pool.release(port)
-            tls, acl = self._make_credentials()
-            control = Control(
-                self.run_id,
-                self.router_endpoint,
-                lease_ms=int(self.options.lease_ms or 0),
-                tls=tls,
-                acl=acl,
-                max_sessions=len(self.topology) + 64,
-            )
-            # A Ctrl-C inside the open would leave a session that nothing closes, and its
-            # callback threads keep the interpreter from exiting: hold it until `finish`
-            # can close the router.
-            with signals_deferred():
-                self.control = control
-                control.open()
-            ports: dict[str, int] = {}
-            for r in self.topology.robots:
-                if r.endpoint is not None:
-                    self.endpoints[r.id] = r.endpoint
-                elif self.plan.layout is None:
-                    ports[r.id] = pool.reserve()
-                    self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
-            forked: list[tuple[str, Sequence[str], list[str], Path, str | None]] = []
-            parent = os.getpid() if zygote is None else zygote  # what the robots watch
-            for r in self.topology.robots:
-                flags = self.agent_flags(r.id, parent)
-                self.commands[r.id] = argv = self.plan.command(r.id, flags)
-                if r.id in self.remote:
-                    continue
-                if r.id in ports:
-                    pool.release(ports[r.id])
-                out = self.dir.robot_output(r.id)
-                if zygote is None:  # the agent's own command sets its handlers first thing
-                    quiet = self.options.agent_command == AGENT_COMMAND
-                    self.sup.spawn(r.id, argv, out, env=self._env(), quiet_start=quiet)
-                    continue
-                ns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
-                forked.append((r.id, argv, flags, out, ns))
-            self.sup.spawn_forked(forked)
-        self.t_spawned = time.monotonic()
-        self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
-        for rid in sorted(self.remote):  # always shown: someone has to start them
-            print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+    # -- what the parts hold ----------------------------------------------------------------
+    @property
+    def control(self) -> Control | None:
+        """The router session (orchestrator/control.py), once `launch` made it."""
+        return self.launcher.control
+
+    @property
+    def endpoints(self) -> dict[str, str]:
+        """Robot id -> the endpoint it listens on (chosen by `launch`)."""
+        return self.launcher.endpoints
+
+    @property
+    def router_endpoint(self) -> str:
+        return self.launcher.router_endpoint
+
+    @property
+    def commands(self) -> dict[str, list[str]]:
+        """Robot id -> the command that starts it (a remote robot's: to start by hand)."""
+        return self.launcher.commands
+
+    @property
+    def credentials_s(self) -> float | None:
+        return self.launcher.credentials_s
+
+    @property
+    def network_s(self) -> float | None:
+        return self.launcher.network_s
+
+    @property
+    def network_removed(self) -> list[str]:
+        return self.ending.network_removed
+
+    @property
+    def keys_removed(self) -> int:
+        return self.ending.keys_removed
+
+    @property
+    def rss_max(self) -> dict[str, int]:
+        return self.watch.rss_max
 
     @property
     def forks(self) -> bool:
         """Local robots are forked from the zygote (RunOptions.forks)."""
         return self.options.forks
 
-    def _make_credentials(self) -> tuple[tuple[str, str, str] | None, dict | None]:
-        """The run's CA and certificates (orchestrator/credentials.py), timed; the router's
-        TLS files and ACL (None, None with --insecure)."""
-        creds = self.plan.credentials
-        if creds is None:
-            return None, None
-        t0 = time.monotonic()
-        # a robot with an endpoint may be reached on another host: its certificate names it
-        hosts = {r.id: [r.host] for r in self.topology.robots if r.host is not None}
-        router_hosts: list[str] = []
-        lay = self.plan.layout
-        if lay is not None:  # --netns: every address of every robot, and the router's
-            hosts = {rid: lay.hosts(rid) for rid in self.topology.ids}
-            router_hosts = [lay.router_addr]
-        credentials.make(
-            creds.root, self.topology.ids, hosts, self.plan.credentials_valid_s(), router_hosts,
-            keep=self.options.keep_credentials,
-        )  # fmt: skip
-        self.credentials_s = time.monotonic() - t0
-        self.progress.milestone(
-            f"credentials for {len(self.topology)} robots in {self.credentials_s:.2f} s"
-        )
-        o = creds.orchestrator
-        tls = (str(creds.ca), str(o.cert), str(o.key))
-        return tls, router_acl(self.run_id, self.topology.ids)
-
-    def _make_network(self, net: Network) -> None:
-        """--netns: sweep what dead runs left, then make this run's network (timed)."""
-        t0 = time.monotonic()
-        swept = netns.sweep()
-        if swept:
-            self.progress.milestone(f"removed {len(swept)} namespace(s) dead runs left")
-        self.dir.write_json(self.dir.root / "network.json", net.layout.to_dict())
-        net.create()
-        self.network_s = time.monotonic() - t0
-        self.progress.milestone(
-            f"network: {len(net.layout.ids)} namespaces, {len(net.layout.links)} links in "
-            f"{self.network_s:.2f} s"
-        )
-
     def agent_flags(self, rid: str, parent_pid: int) -> list[str]:
         """The agent flags of robot ``rid``, watching ``parent_pid`` (the plan writes them)."""
-        return self.plan.agent_flags(
-            rid,
-            endpoints=self.endpoints,
-            router=self.router_endpoint,
-            log=self.dir.robot_log(rid).resolve(),
-            parent_pid=parent_pid,
-        )
-
-    def _env(self) -> dict[str, str]:
-        """Every process of the run (agents, the zygote) carries GNNL2_RUN=<run id> and
-        GNNL2_ORCHESTRATOR=<pid> in its environment: a forked robot's command line is the
-        zygote's, so this is how a test (or a user) finds a run's processes by PID."""
-        env = dict(os.environ)
-        env["GNNL2_RUN"], env["GNNL2_ORCHESTRATOR"] = self.run_id, str(os.getpid())
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            env.setdefault(var, "1")
-        return env
-
-    def _ready_timeout(self) -> float:
-        return self.plan.ready_timeout()
+        return self.launcher.agent_flags(rid, parent_pid)
 
     def _ctl(self) -> Control:
         if self.control is None:
             raise RuntimeError("launch() the team first")
         return self.control
 
+    # -- life cycle -----------------------------------------------------------------------
+    def launch(self) -> None:
+        """Start the zygote (the fork path), open the router, then spawn one agent per local
+        robot (orchestrator/launch.py)."""
+        self.t_spawned = self.launcher.launch()
+
     def wait_ready(self) -> bool:
         """Wait until every robot's ready token is seen; False on deadline or an early death."""
-        ctl, t_spawned = self._ctl(), self.t_spawned or time.monotonic()
-        deadline = t_spawned + self._ready_timeout()
-        want = set(self.topology.ids)
+        ctl = self._ctl()
         try:
-            while True:
-                ready = ctl.snapshot().ready
-                if want <= ready:
-                    self.t_ready = time.monotonic()
-                    self.progress.milestone(
-                        f"all {len(want)} ready in {self.t_ready - t_spawned:.2f} s"
-                    )
-                    return True
-                dead = [c.name for c in self.sup.children.values() if not c.running]
-                if dead or time.monotonic() >= deadline:
-                    why = f"exited: {', '.join(dead)}" if dead else "deadline passed"
-                    self.progress.milestone(f"not ready ({why}); missing {sorted(want - ready)}")
-                    return False
-                self._sample_rss()
-                self.progress.update(f"ready {len(ready & want)}/{len(want)}")
-                ctl.wait_changed(0.02)
+            self.t_ready = self.watch.ready(ctl, self.t_spawned or time.monotonic())
         except KeyboardInterrupt:
             self.interrupted = True
             self.finish()
             raise
+        return self.t_ready is not None
 
     def start(self) -> None:
         """Declare the start token; the faults' clock starts now (network faults due at
@@ -268,30 +236,9 @@ class TeamRun:
         if self.t_start is None:
             self.start()
         assert self.t_start is not None
-        budget = timeout or self.plan.run_timeout()
-        deadline, grace_until = self.t_start + budget, None
+        deadline = self.t_start + (timeout or self.plan.run_timeout())
         try:
-            while True:
-                snap = ctl.snapshot()
-                alive, progress, results = snap.alive, snap.progress, snap.results
-                self.injector.finished = set(results)
-                running = {c.name for c in self.sup.children.values() if c.running}
-                waiting_remote = {r for r in self.remote if r not in results and r in alive}
-                now = time.monotonic()
-                if not running and not waiting_remote:
-                    break
-                if running <= set(results) and not waiting_remote and not self.injector.pending:
-                    grace_until = grace_until or now + self.options.exit_grace_s
-                    if now >= grace_until:
-                        break
-                if now >= deadline:
-                    self.timed_out = True
-                    break
-                self._sample_rss()
-                if progress:
-                    lo, hi = min(progress.values()), max(progress.values())
-                    self.progress.update(f"rounds {lo}..{hi} of {self.steps}, {len(results)} done")
-                ctl.wait_changed(0.005 if grace_until else 0.02)
+            self.timed_out = self.watch.rounds(ctl, self.injector, deadline)
         except KeyboardInterrupt:
             self.interrupted = True
             self.finish()
@@ -314,54 +261,22 @@ class TeamRun:
     # -- ending -----------------------------------------------------------------------------
     def stop(self) -> dict[str, str]:
         """Stop whatever still runs: SIGINT, then SIGTERM, then SIGKILL, with the timeouts."""
-        running = self.sup.running()
-        if running:
-            self.progress.milestone(f"stopping {len(running)} agents")
-        return self.sup.stop_all(self.options.int_timeout_s, self.options.term_timeout_s)
+        return self.ending.stop()
 
     def finish(self) -> Summary:
         """Stop the team, close the router, draw the picture (`picture`), write summary.json
-        (once); returns the summary.
+        (once); returns the summary (orchestrator/ending.py).
 
         A second Ctrl-C (or SIGTERM) meanwhile is ignored: the escalation is bounded."""
         if self.summary is not None:
             return self.summary
         with signals_handled_by(signal.SIG_IGN):  # the escalation is bounded
-            self.injector.close()
-            if self.net_injector is not None and self.t_start is not None:
-                self.net_injector.close(time.monotonic() - self.t_start)
-            stopped = self.stop()
-            ready_seen: set[str] = set()
-            results: dict[str, wire.Result] = {}
-            if self.control is not None:
-                ready_seen = self.control.seen_ready()
-                results = self.control.snapshot().results
-                self.control.close()
-            if self.network is not None:  # after the robots: nothing runs in it now
-                # robots started by hand finish on their own (their result is in): a grace
-                self.network_removed = self.network.destroy(self.options.exit_grace_s)
-            creds = self.plan.credentials
-            if creds is not None and not self.options.keep_credentials:
-                self.keys_removed = credentials.remove_keys(creds)
+            ended = self.ending.tear_down(self.control, self.t_start)
             self.progress.close()
-            summary = build_summary(self.plan, self._record(stopped, ready_seen, results))
-            if self.picture:
-                summary = self._draw_picture(summary)
-            write_summary(self.dir.summary, summary)  # once, after the picture
-            self.summary = summary
+            self.summary = self.ending.write(self._record(ended), self.picture)
         return self.summary
 
-    def _draw_picture(self, s: Summary) -> Summary:
-        """Write topology.png (if matplotlib imports); the summary that records it."""
-        title = f"{self.topology.name}: true lambda_2 = {s.true_lambda2:.3f}"
-        if s.mae is not None:
-            title += f", MAE = {s.mae:.3f}"
-        path = draw(self.topology, s.estimates, s.statuses(), title, self.dir.picture)
-        return s if path is None else dataclasses.replace(s, picture=str(path))
-
-    def _record(
-        self, stopped: dict[str, str], ready_seen: set[str], results: dict[str, wire.Result]
-    ) -> RunRecord:
+    def _record(self, ended: Ended) -> RunRecord:
         """What happened: the processes, results, signals and times (for the summary)."""
         return RunRecord(
             run_dir=self.dir,
@@ -371,13 +286,12 @@ class TeamRun:
                 c.name: ProcessRecord(c.pid, c.returncode, c.exit_signal)
                 for c in self.sup.children.values()
             },
-            stopped=stopped,
-            results=results,
-            ready_seen=ready_seen,
+            stopped=ended.stopped,
+            results=ended.results,
+            ready_seen=ended.ready_seen,
             rss_max=dict(self.rss_max),
-            fired=list(self.injector.fired)
-            + ([] if self.net_injector is None else list(self.net_injector.fired)),
-            network=self._network_record(),
+            fired=self.ending.fired(),
+            network=self.ending.network_record(self.network_s),
             leftover=self.sup.leftover(),
             interrupted=self.interrupted,
             timed_out=self.timed_out,
@@ -391,29 +305,6 @@ class TeamRun:
             credentials_s=self.credentials_s,
             keys_removed=self.keys_removed,
         )
-
-    def _network_record(self) -> dict[str, Any] | None:
-        """--netns: the layout, its cost, the relay's counters, what failed (or None)."""
-        if self.network is None:
-            return None
-        return {
-            **self.network.layout.to_dict(),
-            "setup_s": self.network_s,
-            "relay": self.network.relay_stats or None,
-            "removed": len(self.network_removed),
-            "left": sorted(set(self.network.layout.all_namespaces()) & set(netns.namespaces())),
-            "errors": [] if self.net_injector is None else list(self.net_injector.errors),
-        }
-
-    def _sample_rss(self) -> None:
-        now = time.monotonic()
-        if now - self._rss_at < 0.1:
-            return
-        self._rss_at = now
-        for c in self.sup.children.values():
-            rss = c.rss()
-            if rss is not None:
-                self.rss_max[c.name] = max(rss, self.rss_max.get(c.name, 0))
 
     def __enter__(self) -> TeamRun:
         return self

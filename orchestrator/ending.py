@@ -1,0 +1,121 @@
+"""The end of a run (a part of runner.TeamRun): stop the fault injectors and the team, close
+the router and the network, delete the private keys; then the summary, built from the run's
+record, drawn (topology.png) and written once.
+
+    ending = Ending(plan, run_dir, supervisor, progress, injector, net_injector, network)
+    ended = ending.tear_down(control, t_start)     # what the router saw, how each robot ended
+    summary = ending.write(record, picture=True)   # record: a results.assemble.RunRecord
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, NamedTuple
+
+from agent import wire
+from orchestrator import credentials
+from orchestrator.control import Control
+from orchestrator.inject import Injector, NetInjector
+from orchestrator.netns import network as netns
+from orchestrator.netns.network import Network
+from orchestrator.plan import Plan
+from orchestrator.progress import Progress
+from orchestrator.results.assemble import RunRecord, build_summary
+from orchestrator.results.plot import draw
+from orchestrator.results.summary import Summary, write_summary
+from orchestrator.rundir import RunDir
+from orchestrator.supervisor import Supervisor
+
+
+class Ended(NamedTuple):
+    """What `Ending.tear_down` collected."""
+
+    stopped: dict[str, str]  # robot id -> the signal that ended it (Supervisor.stop_all)
+    ready_seen: set[str]  # robots whose ready token the router saw
+    results: dict[str, wire.Result]  # robot id -> its result
+
+
+class Ending:
+    """Ends a run's processes and sessions in order, then writes its summary."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        run_dir: RunDir,
+        sup: Supervisor,
+        progress: Progress,
+        injector: Injector,
+        net_injector: NetInjector | None = None,
+        network: Network | None = None,
+    ) -> None:
+        self.plan, self.dir, self.sup, self.progress = plan, run_dir, sup, progress
+        self.injector, self.net_injector, self.network = injector, net_injector, network
+        self.keys_removed = 0
+        self.network_removed: list[str] = []
+
+    def stop(self) -> dict[str, str]:
+        """Stop whatever still runs: SIGINT, then SIGTERM, then SIGKILL, with the timeouts."""
+        running = self.sup.running()
+        if running:
+            self.progress.milestone(f"stopping {len(running)} agents")
+        o = self.plan.options
+        return self.sup.stop_all(o.int_timeout_s, o.term_timeout_s)
+
+    def tear_down(self, control: Control | None, t_start: float | None) -> Ended:
+        """Stop the faults and the team, close the router (``control``), remove the network
+        (after the robots: nothing runs in it then), delete the private keys."""
+        self.injector.close()
+        if self.net_injector is not None and t_start is not None:
+            self.net_injector.close(time.monotonic() - t_start)
+        stopped = self.stop()
+        ready_seen: set[str] = set()
+        results: dict[str, wire.Result] = {}
+        if control is not None:
+            ready_seen = control.seen_ready()
+            results = control.snapshot().results
+            control.close()
+        if self.network is not None:
+            # robots started by hand finish on their own (their result is in): a grace
+            self.network_removed = self.network.destroy(self.plan.options.exit_grace_s)
+        creds = self.plan.credentials
+        if creds is not None and not self.plan.options.keep_credentials:
+            self.keys_removed = credentials.remove_keys(creds)
+        return Ended(stopped, ready_seen, results)
+
+    def fired(self) -> list[dict[str, Any]]:
+        """Every fault action sent: the signals', then the network's."""
+        net = [] if self.net_injector is None else list(self.net_injector.fired)
+        return list(self.injector.fired) + net
+
+    def network_record(self, setup_s: float | None) -> dict[str, Any] | None:
+        """--netns: the layout, its cost, the relay's counters, what failed (or None)."""
+        if self.network is None:
+            return None
+        layout = self.network.layout
+        return {
+            **layout.to_dict(),
+            "setup_s": setup_s,
+            "relay": self.network.relay_stats or None,
+            "removed": len(self.network_removed),
+            "left": sorted(set(layout.all_namespaces()) & set(netns.namespaces())),
+            "errors": [] if self.net_injector is None else list(self.net_injector.errors),
+        }
+
+    def write(self, record: RunRecord, picture: bool) -> Summary:
+        """The summary of ``record``; topology.png first (``picture``), then summary.json
+        (once, naming the picture)."""
+        summary = build_summary(self.plan, record)
+        if picture:
+            summary = self._draw_picture(summary)
+        write_summary(self.dir.summary, summary)
+        return summary
+
+    def _draw_picture(self, s: Summary) -> Summary:
+        """Write topology.png (if matplotlib imports); the summary that records it."""
+        topology = self.plan.topology
+        title = f"{topology.name}: true lambda_2 = {s.true_lambda2:.3f}"
+        if s.mae is not None:
+            title += f", MAE = {s.mae:.3f}"
+        path = draw(topology, s.estimates, s.statuses(), title, self.dir.picture)
+        return s if path is None else dataclasses.replace(s, picture=str(path))

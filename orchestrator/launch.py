@@ -1,0 +1,196 @@
+"""Bringing a planned team up: its network (--netns), the zygote, the router, the run's
+credentials and one agent process per local robot (a part of runner.TeamRun).
+
+    launcher = Launcher(plan, run_dir, supervisor, progress, network)
+    t_spawned = launcher.launch()   # then: launcher.control, .endpoints, .commands, ...
+
+The zygote starts first (the fork path): its imports overlap the credentials and the
+router's open. Robots with an endpoint in the topology keep it; every other local robot
+gets a free loopback port (or, under --netns, its namespace's addresses).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from agent.security import router_acl
+from orchestrator import credentials
+from orchestrator.control import Control
+from orchestrator.netns import network as netns
+from orchestrator.netns.network import Network
+from orchestrator.options import AGENT_COMMAND
+from orchestrator.plan import Plan
+from orchestrator.ports import PortPool
+from orchestrator.progress import Progress
+from orchestrator.rundir import RunDir
+from orchestrator.supervisor import Supervisor, signals_deferred
+
+#: one robot the zygote forks: (id, command, agent flags, output file, namespace)
+Forked = tuple[str, Sequence[str], list[str], Path, str | None]
+
+
+class Launcher:
+    """Starts a run's processes and its router session; records what it chose and how long
+    the credentials and the network took."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        run_dir: RunDir,
+        sup: Supervisor,
+        progress: Progress,
+        network: Network | None = None,
+    ) -> None:
+        self.plan, self.dir, self.sup, self.progress = plan, run_dir, sup, progress
+        self.network = network
+        self.control: Control | None = None  # set before it opens: `finish` closes it
+        self.endpoints: dict[str, str] = {}  # robot id -> the endpoint it listens on
+        self.router_endpoint = ""
+        self.commands: dict[str, list[str]] = {}  # robot id -> the command that starts it
+        self.credentials_s: float | None = None
+        self.network_s: float | None = None
+
+    def launch(self) -> float:
+        """Make the network (--netns), start the zygote (the fork path), open the router,
+        then spawn one agent per local robot; the time (monotonic) the last was spawned."""
+        if self.network is not None:
+            self._make_network(self.network)
+        with PortPool() as pool:
+            zygote = None
+            if self.plan.options.forks:
+                zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self.env())
+            self.router_endpoint = self._router_endpoint(pool)
+            self._open_router()
+            ports = self._local_ports(pool)
+            self._spawn(pool, ports, zygote)
+        t_spawned = time.monotonic()
+        self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.plan.run_id})")
+        for rid in sorted(self.plan.remote):  # always shown: someone has to start them
+            print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+        return t_spawned
+
+    def _router_endpoint(self, pool: PortPool) -> str:
+        """--router as given, else a free port on loopback (the hub's address under --netns)."""
+        if self.plan.options.router is not None:
+            return self.plan.endpoint(self.plan.options.router)
+        port = pool.reserve()
+        host = "127.0.0.1" if self.plan.layout is None else self.plan.layout.router_addr
+        endpoint = self.plan.endpoint(f"{host}:{port}")
+        pool.release(port)
+        return endpoint
+
+    def _open_router(self) -> None:
+        """The orchestrator's router session (orchestrator/control.py), with TLS and ACL."""
+        tls, acl = self._make_credentials()
+        control = Control(
+            self.plan.run_id,
+            self.router_endpoint,
+            lease_ms=int(self.plan.options.lease_ms or 0),
+            tls=tls,
+            acl=acl,
+            max_sessions=len(self.plan.topology) + 64,
+        )
+        # A Ctrl-C inside the open would leave a session that nothing closes, and its
+        # callback threads keep the interpreter from exiting: hold it until `finish`
+        # can close the router.
+        with signals_deferred():
+            self.control = control
+            control.open()
+
+    def _local_ports(self, pool: PortPool) -> dict[str, int]:
+        """Every robot's endpoint: the topology's, or a reserved loopback port (returned,
+        released just before its robot is spawned); none under --netns."""
+        ports: dict[str, int] = {}
+        for r in self.plan.topology.robots:
+            if r.endpoint is not None:
+                self.endpoints[r.id] = r.endpoint
+            elif self.plan.layout is None:
+                ports[r.id] = pool.reserve()
+                self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
+        return ports
+
+    def _spawn(self, pool: PortPool, ports: dict[str, int], zygote: int | None) -> None:
+        """Write every robot's command; start each local one (as its own process, or forked
+        from the zygote)."""
+        forked: list[Forked] = []
+        parent = os.getpid() if zygote is None else zygote  # what the robots watch
+        for r in self.plan.topology.robots:
+            flags = self.agent_flags(r.id, parent)
+            self.commands[r.id] = argv = self.plan.command(r.id, flags)
+            if r.id in self.plan.remote:
+                continue
+            if r.id in ports:
+                pool.release(ports[r.id])
+            out = self.dir.robot_output(r.id)
+            if zygote is None:  # the agent's own command sets its handlers first thing
+                quiet = self.plan.options.agent_command == AGENT_COMMAND
+                self.sup.spawn(r.id, argv, out, env=self.env(), quiet_start=quiet)
+                continue
+            ns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
+            forked.append((r.id, argv, flags, out, ns))
+        self.sup.spawn_forked(forked)
+
+    def agent_flags(self, rid: str, parent_pid: int) -> list[str]:
+        """The agent flags of robot ``rid``, watching ``parent_pid`` (the plan writes them)."""
+        return self.plan.agent_flags(
+            rid,
+            endpoints=self.endpoints,
+            router=self.router_endpoint,
+            log=self.dir.robot_log(rid).resolve(),
+            parent_pid=parent_pid,
+        )
+
+    def env(self) -> dict[str, str]:
+        """Every process of the run (agents, the zygote) carries GNNL2_RUN=<run id> and
+        GNNL2_ORCHESTRATOR=<pid> in its environment: a forked robot's command line is the
+        zygote's, so this is how a test (or a user) finds a run's processes by PID."""
+        env = dict(os.environ)
+        env["GNNL2_RUN"], env["GNNL2_ORCHESTRATOR"] = self.plan.run_id, str(os.getpid())
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, "1")
+        return env
+
+    def _make_credentials(self) -> tuple[tuple[str, str, str] | None, dict | None]:
+        """The run's CA and certificates (orchestrator/credentials.py), timed; the router's
+        TLS files and ACL (None, None with --insecure)."""
+        plan, topology = self.plan, self.plan.topology
+        creds = plan.credentials
+        if creds is None:
+            return None, None
+        t0 = time.monotonic()
+        # a robot with an endpoint may be reached on another host: its certificate names it
+        hosts = {r.id: [r.host] for r in topology.robots if r.host is not None}
+        router_hosts: list[str] = []
+        lay = plan.layout
+        if lay is not None:  # --netns: every address of every robot, and the router's
+            hosts = {rid: lay.hosts(rid) for rid in topology.ids}
+            router_hosts = [lay.router_addr]
+        credentials.make(
+            creds.root, topology.ids, hosts, plan.credentials_valid_s(), router_hosts,
+            keep=plan.options.keep_credentials,
+        )  # fmt: skip
+        self.credentials_s = time.monotonic() - t0
+        self.progress.milestone(
+            f"credentials for {len(topology)} robots in {self.credentials_s:.2f} s"
+        )
+        o = creds.orchestrator
+        tls = (str(creds.ca), str(o.cert), str(o.key))
+        return tls, router_acl(plan.run_id, topology.ids)
+
+    def _make_network(self, net: Network) -> None:
+        """--netns: sweep what dead runs left, then make this run's network (timed)."""
+        t0 = time.monotonic()
+        swept = netns.sweep()
+        if swept:
+            self.progress.milestone(f"removed {len(swept)} namespace(s) dead runs left")
+        self.dir.write_json(self.dir.root / "network.json", net.layout.to_dict())
+        net.create()
+        self.network_s = time.monotonic() - t0
+        self.progress.milestone(
+            f"network: {len(net.layout.ids)} namespaces, {len(net.layout.links)} links in "
+            f"{self.network_s:.2f} s"
+        )
