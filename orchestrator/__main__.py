@@ -22,6 +22,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from agent.cliparse import StrictParser
 from orchestrator import faults
@@ -30,6 +31,10 @@ from orchestrator.formats import MAX_ROBOTS
 from orchestrator.generate import SHAPES
 from orchestrator.options import add_run_options, run_values
 from orchestrator.topology import Topology, TopologyError
+
+if TYPE_CHECKING:
+    from orchestrator.plan import Plan
+    from orchestrator.results.summary import Summary
 
 
 def _error(msg: str) -> int:
@@ -44,28 +49,47 @@ def build_parser() -> argparse.ArgumentParser:
         "gather the logs and report every robot's lambda_2 estimate against the truth.",
     )
     sub = p.add_subparsers(dest="command", required=True)
+    for add in (
+        _add_run_parser,
+        _add_validate_parser,
+        _add_credentials_parser,
+        _add_cleanup_parser,
+        _add_make_parser,
+        _add_random_parser,
+        _add_logs_parser,
+    ):
+        add(sub)
+    return p
 
+
+def _add_max_robots(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--max-robots", type=int, default=MAX_ROBOTS,
+        help=f"refuse a team of more robots (default {MAX_ROBOTS})",
+    )  # fmt: skip
+
+
+def _add_run_parser(sub: argparse._SubParsersAction) -> None:
+    """``orchestrator run TOPOLOGY [options] [faults]``."""
     run = sub.add_parser("run", help="run a team (see docs/topology.md, docs/protocol.md)")
     run.add_argument("topology", type=Path, help="topology file (JSON, node-link or edge list)")
     add_run_options(run)  # every RunOptions field (orchestrator/options.py)
     faults.add_arguments(run)  # --scenario and one flag per fault kind (orchestrator/faults.py)
-    run.add_argument(
-        "--max-robots", type=int, default=MAX_ROBOTS,
-        help=f"refuse a team of more robots (default {MAX_ROBOTS})",
-    )  # fmt: skip
+    _add_max_robots(run)
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
     run.add_argument("--json", action="store_true", help="print summary.json instead of the table")
 
+
+def _add_validate_parser(sub: argparse._SubParsersAction) -> None:
     val = sub.add_parser(
         "validate",
         help="check topology files (or shipped names), one line each; exit 2 if any is bad",
     )
     val.add_argument("files", nargs="+", type=Path)
-    val.add_argument(
-        "--max-robots", type=int, default=MAX_ROBOTS,
-        help=f"refuse a team of more robots (default {MAX_ROBOTS})",
-    )  # fmt: skip
+    _add_max_robots(val)
 
+
+def _add_credentials_parser(sub: argparse._SubParsersAction) -> None:
     cred = sub.add_parser(
         "credentials",
         help="print the TLS flags a robot of a run started with --keep-credentials needs",
@@ -73,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     cred.add_argument("run_dir", type=Path, help="the run's directory (runs/<run-id>)")
     cred.add_argument("robot", help="the robot's id")
 
+
+def _add_cleanup_parser(sub: argparse._SubParsersAction) -> None:
     clean = sub.add_parser(
         "cleanup",
         help="remove what runs whose orchestrator is gone left behind: their private keys "
@@ -85,6 +111,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--all", action="store_true", help="also the namespaces of runs still going (stops them)"
     )
 
+
+def _add_make_parser(sub: argparse._SubParsersAction) -> None:
     mk = sub.add_parser(
         "make",
         help="write a team of a shape, with positions: grid RxC, line N, ring N, star N, "
@@ -100,6 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     mk.add_argument("--name", help="topology name (default: the shape and size, e.g. grid3x4)")
     mk.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
 
+
+def _add_random_parser(sub: argparse._SubParsersAction) -> None:
     rnd = sub.add_parser(
         "random", help="write a random geometric team (connected; as make random N)"
     )
@@ -109,8 +139,6 @@ def build_parser() -> argparse.ArgumentParser:
     rnd.add_argument("--side", type=float, default=1.0, help="side of the square (default 1)")
     rnd.add_argument("--name", help="topology name (default rgg<N>)")
     rnd.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
-    _add_logs_parser(sub)
-    return p
 
 
 def _add_logs_parser(sub: argparse._SubParsersAction) -> None:
@@ -139,6 +167,36 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    plan = _plan(args)
+    if isinstance(plan, str):
+        return _error(plan)
+    _warn(plan)
+    if args.dry_run:
+        print(plan.dry_run_text())
+        return 0
+    from orchestrator.netns.network import NetnsError
+    from orchestrator.runner import TeamRun
+
+    try:
+        run = TeamRun(plan)
+    except OSError as exc:  # a run directory that cannot be made
+        return _error(str(exc))
+    signal.signal(signal.SIGTERM, _terminate)
+    # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
+    # ignored (a shell script's background job: `orchestrator run ... &`)
+    signal.signal(signal.SIGINT, _interrupt)
+    try:
+        summary = run.run()
+    except KeyboardInterrupt:
+        summary = run.finish()
+    except NetnsError as exc:  # the network could not be made: nothing ran, nothing is left
+        run.finish()
+        return _error(f"--netns: {exc}")
+    return _print_summary(summary, args.json, plan.options.quiet)
+
+
+def _plan(args: argparse.Namespace) -> Plan | str:
+    """The run's plan from the command line, every input checked; or the one-line error."""
     from agent.weights import WeightsError
     from orchestrator.team import Team
 
@@ -148,16 +206,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         given = {"progress": sys.stderr.isatty(), "period_ms": scenario_period or 0.0}
         options = run_values(args, **given)
         team = Team.from_file(args.topology, max_robots=args.max_robots, **options).add(*fault_list)
-        plan = team.plan()
+        return team.plan()
     except (TopologyError, FaultError, WeightsError, ValueError) as exc:
-        return _error(str(exc))
+        return str(exc)
+
+
+def _warn(plan: Plan) -> None:
+    """On stderr: the weights ``--weights auto`` chose, a team outside the weights' envelope,
+    a period shorter than a round."""
     from orchestrator import envelope
+    from orchestrator.results.trust import period_check
 
     if plan.weights_choice is not None:
         print(f"weights auto: {plan.options.weights.name} ({plan.weights_choice})",
               file=sys.stderr, flush=True)  # fmt: skip
-    from orchestrator.results.trust import period_check
-
     for warning in (
         envelope.warning_line(plan.envelope),
         period_check(plan.topology, plan.options.period_ms, plan.estimator),
@@ -165,34 +227,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         if warning is not None:
             print(warning if warning.startswith("warning:") else f"warning: {warning}",
                   file=sys.stderr, flush=True)  # fmt: skip
-    if args.dry_run:
-        print(plan.dry_run_text())
-        return 0
+
+
+def _print_summary(summary: Summary, as_json: bool, quiet: bool) -> int:
+    """The report (or, ``as_json``, summary.json's own bytes) on stdout; the exit status."""
     from orchestrator.results.report import format_report
-    from orchestrator.runner import TeamRun
-
-    o = plan.options
-    try:
-        run = TeamRun(plan)
-    except OSError as exc:  # a run directory that cannot be made
-        return _error(str(exc))
-    signal.signal(signal.SIGTERM, _terminate)
-    # Ctrl-C and `kill -INT` stop the run even where the orchestrator inherited SIGINT
-    # ignored (a shell script's background job: `orchestrator run ... &`)
-    signal.signal(signal.SIGINT, _interrupt)
-    from orchestrator.netns.network import NetnsError
-
-    try:
-        summary = run.run()
-    except KeyboardInterrupt:
-        summary = run.finish()
-    except NetnsError as exc:  # the network could not be made: nothing ran, nothing is left
-        run.finish()
-        return _error(f"--netns: {exc}")
 
     try:  # summary.json is written: a Ctrl-C now (a second one) ends in one line
         # --json: summary.json's own bytes (written once, after the picture)
-        text = summary.to_json_text() if args.json else format_report(summary, quiet=o.quiet) + "\n"
+        text = summary.to_json_text() if as_json else format_report(summary, quiet=quiet) + "\n"
         sys.stdout.write(text)
         sys.stdout.flush()
     except KeyboardInterrupt:

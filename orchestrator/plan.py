@@ -309,12 +309,8 @@ def make_plan(
     remote = remote_robots(topology, options)
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
     check_memory(len(topology) - len(remote), per_robot)
-    weights: Weights | None = None
-    why: str | None = None
-    if options.estimator == "gnn":
-        chosen, why, loaded = envelope.resolve(options.weights, topology)
-        options = replace(options, weights=Path(chosen).resolve())
-        weights = loaded if loaded is not None else load_weights(options.weights)
+    options, weights, why = _weights(topology, options)
+    if weights is not None:
         steps = weights.config.steps
     else:
         steps = options.rounds or default_rounds(options.estimator)
@@ -323,16 +319,57 @@ def make_plan(
     if schedule.net and given.lease_ms is None:  # measured: docs/netns.md, the lease
         options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
     layout = _layout(topology, options, schedule) if options.netns else None
+    run_id = _run_id(topology, options)
+    return Plan(
+        topology=topology,
+        options=options,
+        weights=weights,
+        weights_choice=why,
+        faults=tuple(faults),
+        schedule=schedule,
+        run_id=run_id,
+        agents=MappingProxyType(_agents(topology, options, weights, schedule, run_id)),
+        layout=layout,
+    )
+
+
+def _weights(
+    topology: Topology, options: RunOptions
+) -> tuple[RunOptions, Weights | None, str | None]:
+    """--estimator gnn: the options with ``weights`` resolved to a file (``auto`` chooses by
+    the team), the weights loaded once, and why ``auto`` chose them (None: given). Other
+    estimators: the options, None, None."""
+    if options.estimator != "gnn":
+        return options, None, None
+    chosen, why, loaded = envelope.resolve(options.weights, topology)
+    options = replace(options, weights=Path(chosen).resolve())
+    return options, loaded if loaded is not None else load_weights(options.weights), why
+
+
+def _run_id(topology: Topology, options: RunOptions) -> str:
+    """--run-id (checked), or a new one named after the team; its directory must not exist."""
     run_id = options.run_id or new_run_id(topology.name or "team")
     keys.check_id(run_id, "run id")
     if (Path(options.runs_dir) / run_id).exists():
         raise ValueError(
             f"run directory {Path(options.runs_dir) / run_id} exists: pick another --run-id"
         )
+    return run_id
+
+
+def _agents(
+    topology: Topology,
+    options: RunOptions,
+    weights: Weights | None,
+    schedule: FaultSchedule,
+    run_id: str,
+) -> dict[str, AgentConfig]:
+    """Every robot's configuration, its fault hooks applied and checked against the model;
+    the launch adds its endpoints, log file and parent."""
     # the orchestrator gives up first (its own deadline), then the agents
     agent_ready_s = min(options.ready_timeout(len(topology)) + 10, MAX_DURATION_S)
-    agents = {}
     creds = run_credentials(options, run_id)
+    agents = {}
     for rid in topology.ids:
         base = AgentConfig(
             id=rid,
@@ -363,18 +400,8 @@ def make_plan(
         if weights is not None:
             agents[rid].check_model(weights.config)
         else:
-            agents[rid].check_steps(steps)
-    return Plan(
-        topology=topology,
-        options=options,
-        weights=weights,
-        weights_choice=why,
-        faults=tuple(faults),
-        schedule=schedule,
-        run_id=run_id,
-        agents=MappingProxyType(agents),
-        layout=layout,
-    )
+            agents[rid].check_steps(schedule.steps)
+    return agents
 
 
 def _layout(topology: Topology, options: RunOptions, schedule: FaultSchedule) -> Layout:
