@@ -384,7 +384,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "cleanup": cmd_cleanup,
         "logs": cmd_logs,
     }[args.command]
-    return command(args)
+    try:
+        return command(args)
+    except BrokenPipeError:  # `orchestrator ... | head`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

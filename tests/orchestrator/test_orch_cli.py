@@ -272,3 +272,22 @@ def test_a_team_that_would_not_fit_in_memory_is_refused_before_spawning(
     assert started == [] and not runs.exists()
     monkeypatch.setattr(plan, "available_mb", lambda: 3 * plan.AGENT_PSS_MB)  # the control
     assert team.plan().topology is not None  # three robots' worth: the same team is planned
+
+
+def test_a_reader_that_stops_early_gets_no_traceback(tmp_path: Path) -> None:
+    """`orchestrator ... | head -1`: the pipe closes after the first line; the CLI ends
+    quietly, exit 0, not with a BrokenPipeError traceback."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "run", "rgg10", "--dry-run", "--runs-dir",
+         str(tmp_path)],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().startswith("topology rgg10")
+        proc.stdout.close()  # the reader is gone: the next write gets EPIPE
+        _, err = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "Traceback" not in err and proc.returncode == 0, err
