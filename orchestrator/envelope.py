@@ -53,9 +53,16 @@ def resolve_weights(weights: str | Path) -> Path:
     from orchestrator.options import WEIGHTS_DIR
 
     path = Path(weights)
-    if path.exists() or len(path.parts) != 1 or str(weights) != path.name:
-        return path
     stem = path.name[:-4] if path.name.endswith(".l2w") else path.name
+    if path.exists():
+        return path
+    if len(path.parts) != 1 or str(weights) != path.name:
+        if stem in shipped_weights():  # `weights/local-T4.l2w` from another folder
+            raise WeightsError(
+                f"{weights}: no such file (the shipped model is named by itself, from any "
+                f"folder: --weights {stem})"
+            )
+        return path
     if stem in shipped_weights():
         return WEIGHTS_DIR / f"{stem}.l2w"
     raise WeightsError(

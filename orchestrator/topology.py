@@ -193,9 +193,16 @@ def resolve_topology(arg: str | Path) -> Path:
     (``./x``, ``a/b.json``); else a bare name of a shipped team (``rgg10`` or
     ``rgg10.json``); an unknown bare name raises `TopologyError` listing the shipped ones."""
     path = Path(arg)
-    if path.exists() or len(path.parts) != 1 or str(arg) != path.name:
-        return path
     stem = path.name[:-5] if path.name.endswith(".json") else path.name
+    if path.exists():
+        return path
+    if len(path.parts) != 1 or str(arg) != path.name:
+        if stem in shipped_topologies():  # `topologies/rgg10.json` from another folder
+            raise TopologyError(
+                f"{arg}: no such file (the shipped team is named by itself, from any "
+                f"folder: {stem})"
+            )
+        return path
     shipped = SHIPPED_DIR / f"{stem}.json"
     if stem in shipped_topologies():
         return shipped

@@ -83,6 +83,11 @@ def test_shipped_names_resolve_from_a_folder_outside_the_checkout(tmp_path: Path
     one_error(unknown, "rgg11", "not a shipped topology", ", ".join(shipped_topologies()))
     bad_w = cli("run", "rgg10", "--weights", "global-T9", "--dry-run", cwd=tmp_path)
     one_error(bad_w, "global-T9", "not a shipped model", "global-T8")
+    # the README's checkout-relative paths, typed in another folder: the name to use instead
+    path_t = cli("run", "topologies/rgg10.json", "--dry-run", cwd=tmp_path)
+    one_error(path_t, "topologies/rgg10.json: no such file", "from any folder: rgg10)")
+    path_w = cli("run", "rgg10", "--weights", "weights/local-T4.l2w", "--dry-run", cwd=tmp_path)
+    one_error(path_w, "weights/local-T4.l2w: no such file", "--weights local-T4)")
 
 
 def test_a_file_in_the_folder_or_a_path_wins_over_a_shipped_name(tmp_path: Path) -> None:
@@ -91,13 +96,20 @@ def test_a_file_in_the_folder_or_a_path_wins_over_a_shipped_name(tmp_path: Path)
     try:
         assert resolve_topology("rgg10") == Path("rgg10")
         assert load_topology("rgg10").ids == ("a", "b")
-        assert resolve_topology("sub/ring10.json") == Path("sub/ring10.json")  # a path
+        assert resolve_topology("sub/my10.json") == Path("sub/my10.json")  # a path as given
+        with pytest.raises(TopologyError, match=r"no such file .*named by itself.*: ring10\)"):
+            resolve_topology("sub/ring10.json")  # a missing path that names a shipped team
+        (tmp_path / "sub").mkdir()
+        (tmp_path / "sub" / "ring10.json").write_text("x y\n")
+        assert resolve_topology("sub/ring10.json") == Path("sub/ring10.json")  # it exists
         assert resolve_topology("ring10") == SHIPPED_DIR / "ring10.json"
         (tmp_path / "general").write_bytes(b"")
         assert resolve_weights("general") == Path("general")
     finally:
         os.chdir(REPO)
     with pytest.raises(TopologyError, match="cannot read"):
+        load_topology(tmp_path / "nosuch" / "my10.json")
+    with pytest.raises(TopologyError, match="named by itself"):
         load_topology(tmp_path / "nosuch" / "ring10.json")
 
 
