@@ -215,22 +215,10 @@ class PowerIteration:
             known |= got
             # a live neighbour not heard counts with its last x and m (never a dead one)
             use = got | (known & (links > 0) & live[None, :])
-            w = use.astype(np.float64)
-            diff = np.where(use, x[:, None] - last_x, 0.0)
-            g = diff.sum(axis=1)
-            bound = self._bound(np.maximum(m[:, None], last_m))
-            new_x = x - (w / bound * diff).sum(axis=1)
-            closed = mask + np.eye(n)
+            g, new_x = self._power_step(x, m, last_x, last_m, use)
             heard_m = np.where(got, m[None, :], -np.inf).max(axis=1, initial=-np.inf)
             new_m = np.maximum(m, heard_m)
-            num, den, size = closed @ (g2 * g1), closed @ (g2 * g2), closed @ (x * x)
-            ok = (den > TINY) & (den > FLOOR * FLOOR * size) & live
-            ratio = num / np.where(ok, den, 1.0)
-            raw = np.maximum(0.0, (1.0 - ratio) * self._bound(new_m))
-            stable = (e < 0) | (np.abs(raw - r_prev) <= STABLE * raw)
-            smoothed = np.where(stable, raw, (1.0 - SMOOTH) * e + SMOOTH * raw)
-            new_e = np.where(ok, smoothed, e)
-            r_prev = np.where(ok & live, raw, r_prev)
+            new_e, r_prev = self._estimate_step(mask + np.eye(n), x, g1, g2, new_m, e, r_prev, live)
             x = np.where(live, new_x, x)
             m = np.where(live, new_m, m)
             g1, g2 = np.where(live, g, g1), np.where(live, g1, g2)
@@ -241,3 +229,39 @@ class PowerIteration:
         for k in dead_at:
             final[k] = np.nan
         return (final, np.array(rows)) if history else final
+
+    def _power_step(
+        self,
+        x: np.ndarray,
+        m: np.ndarray,
+        last_x: np.ndarray,
+        last_m: np.ndarray,
+        use: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`run_graph`'s g = L x and x(t+1) = W x(t) of every robot, over the [receiver,
+        sender] links ``use`` with the senders' last x and m."""
+        w = use.astype(np.float64)
+        diff = np.where(use, x[:, None] - last_x, 0.0)
+        bound = self._bound(np.maximum(m[:, None], last_m))
+        return diff.sum(axis=1), x - (w / bound * diff).sum(axis=1)
+
+    def _estimate_step(
+        self,
+        closed: np.ndarray,
+        x: np.ndarray,
+        g1: np.ndarray,
+        g2: np.ndarray,
+        m: np.ndarray,
+        e: np.ndarray,
+        r_prev: np.ndarray,
+        live: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`run_graph`'s estimate of every robot from its closed neighbourhood (``closed``:
+        who hears whom plus itself): the new e and r (unchanged where there is no signal)."""
+        num, den, size = closed @ (g2 * g1), closed @ (g2 * g2), closed @ (x * x)
+        ok = (den > TINY) & (den > FLOOR * FLOOR * size) & live
+        ratio = num / np.where(ok, den, 1.0)
+        raw = np.maximum(0.0, (1.0 - ratio) * self._bound(m))
+        stable = (e < 0) | (np.abs(raw - r_prev) <= STABLE * raw)
+        smoothed = np.where(stable, raw, (1.0 - SMOOTH) * e + SMOOTH * raw)
+        return np.where(ok, smoothed, e), np.where(ok & live, raw, r_prev)

@@ -311,16 +311,24 @@ def simulate(
         for r in finals:
             stopped[r] = t
     return {
-        r: Outcome(
-            s.estimate,
-            s.closed,
-            s.exact_round,
-            done_rounds[r],
-            s.component,
-            history[r],
-            sum(sizes[r]),
-            max(sizes[r], default=0),
-        )
+        r: _outcome(s, done_rounds[r], history[r], sizes[r])
         for r, s in robots.items()
         if r not in killed
     }
+
+
+def _outcome(
+    robot: LinkState, rounds: int, estimates: list[float | None], sizes: list[int]
+) -> Outcome:
+    """`simulate`'s result for one robot that ran ``rounds`` rounds and sent messages of
+    ``sizes`` bytes (none counted: empty)."""
+    return Outcome(
+        robot.estimate,
+        robot.closed,
+        robot.exact_round,
+        rounds,
+        robot.component,
+        estimates,
+        sum(sizes),
+        max(sizes, default=0),
+    )

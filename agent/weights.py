@@ -60,7 +60,7 @@ from __future__ import annotations
 import hashlib
 import json
 import struct
-from collections.abc import Mapping
+from collections.abc import Callable, Container, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -478,6 +478,21 @@ def load_weights(path: str | Path) -> Weights:
         data = read_regular_file(path, MAX_FILE_BYTES)
     except OSError as exc:
         raise fail(f"cannot read weights file ({exc.strerror or exc})") from None
+    version, hlen, data = _checked_body(data, fail)
+    header, payload = _header_and_payload(data, hlen, fail)
+    config, envelope, interval = _header_records(header, version, fail)
+    tensors = _tensors(header["tensors"], config.tensor_shapes(), payload, fail)
+    prov = header["provenance"] if isinstance(header["provenance"], dict) else {}
+    return Weights(config, tensors, prov, version, envelope, interval)
+
+
+#: how `load_weights`'s steps raise: a WeightsError naming the file and the problem
+_Fail = Callable[[str], WeightsError]
+
+
+def _checked_body(data: bytes, fail: _Fail) -> tuple[int, int, bytes]:
+    """The file's version and header length, and its bytes without the trailing checksum
+    (checked: version 2 and later)."""
     if len(data) < _PREFIX.size:
         raise fail(f"truncated: {len(data)} bytes is shorter than the {_PREFIX.size}-byte prefix")
     magic, version, hlen = _PREFIX.unpack_from(data)
@@ -494,6 +509,12 @@ def load_weights(path: str | Path) -> Weights:
         data, digest = data[:-_DIGEST], data[-_DIGEST:]
         if hashlib.sha256(data).digest() != digest:
             raise fail("corrupted or truncated: the file's checksum does not match its contents")
+    return version, hlen, data
+
+
+def _header_and_payload(data: bytes, hlen: int, fail: _Fail) -> tuple[dict[str, Any], bytes]:
+    """The JSON header (an object with the required keys) and the payload it describes
+    (size and checksum checked)."""
     if hlen > _MAX_HEADER or _PREFIX.size + hlen > len(data):
         raise fail(f"truncated or corrupt header (header length {hlen}, file {len(data)} bytes)")
     try:
@@ -515,6 +536,13 @@ def load_weights(path: str | Path) -> Weights:
         )
     if hashlib.sha256(payload).hexdigest() != header["payload_sha256"]:
         raise fail("corrupted: payload checksum does not match the header")
+    return header, payload
+
+
+def _header_records(
+    header: dict[str, Any], version: int, fail: _Fail
+) -> tuple[ModelConfig, dict[str, Any] | None, Calibration | None]:
+    """The header's model config, envelope (or None) and interval calibration (or None)."""
     try:
         config = ModelConfig.from_dict(header["config"])
     except (TypeError, ValueError) as exc:
@@ -531,43 +559,61 @@ def load_weights(path: str | Path) -> Weights:
             interval = Calibration.from_dict(header["interval"])
         except ValueError as exc:
             raise fail(f"bad interval ({exc})") from None
-    shapes = config.tensor_shapes()
-    tensors: dict[str, np.ndarray] = {}
-    if not isinstance(header["tensors"], list):
-        raise fail("corrupt header (tensors must be a list)")
+    return config, envelope, interval
 
-    for entry in header["tensors"]:
-        if not isinstance(entry, dict):
-            raise fail("corrupt header (a tensor entry is not an object)")
-        name = entry.get("name")
-        if not isinstance(name, str) or name not in shapes:
-            raise fail(f"unexpected tensor {name!r}")
-        if name in tensors:
-            raise fail(f"tensor {name} is listed twice")
-        raw_shape = entry.get("shape")
-        if not isinstance(raw_shape, list) or not all(is_int(x) for x in raw_shape):
-            raise fail(f"tensor {name} has a malformed shape {raw_shape!r}")
-        shape = tuple(raw_shape)
-        if shape != shapes[name]:
-            raise fail(f"tensor {name} has shape {shape}, config needs {shapes[name]}")
-        off, nbytes = entry.get("offset"), entry.get("nbytes")
-        if not isinstance(off, int) or not isinstance(nbytes, int) or not is_int(off + nbytes):
-            raise fail(f"tensor {name} has a non-integer offset or size")
-        if nbytes != 4 * int(np.prod(shape)) or off < 0 or off + nbytes > len(payload):
-            raise fail(f"tensor {name} has a bad offset/size")
-        arr = np.frombuffer(payload, dtype="<f4", count=nbytes // 4, offset=off).reshape(shape)
-        if not np.all(np.isfinite(arr)):
-            raise fail(f"tensor {name} holds NaN or inf")
-        tensors[name] = arr.astype(np.float64)
+
+def _tensors(
+    entries: Any, shapes: Mapping[str, tuple[int, ...]], payload: bytes, fail: _Fail
+) -> dict[str, np.ndarray]:
+    """The header's tensor entries read from the payload: each of ``shapes`` once, finite,
+    the entries tiling the payload."""
+    if not isinstance(entries, list):
+        raise fail("corrupt header (tensors must be a list)")
+    tensors: dict[str, np.ndarray] = {}
+    for entry in entries:
+        name, arr = _tensor(entry, shapes, tensors, payload, fail)
+        tensors[name] = arr
     absent = set(shapes) - set(tensors)
     if absent:
         raise fail(f"missing tensors {sorted(absent)}")
-    prov = header["provenance"] if isinstance(header["provenance"], dict) else {}
     end = 0
-    for off, nbytes in sorted((e["offset"], e["nbytes"]) for e in header["tensors"]):
+    for off, nbytes in sorted((e["offset"], e["nbytes"]) for e in entries):
         if off != end:
             raise fail("tensors do not tile the payload (two share bytes, or a gap)")
         end = off + nbytes
     if end != len(payload):
         raise fail("tensors do not tile the payload (bytes left over)")
-    return Weights(config, tensors, prov, version, envelope, interval)
+    return tensors
+
+
+def _tensor(
+    entry: Any,
+    shapes: Mapping[str, tuple[int, ...]],
+    seen: Container[str],
+    payload: bytes,
+    fail: _Fail,
+) -> tuple[str, np.ndarray]:
+    """One tensor entry's name (none of ``seen``) and values (float64), its shape and bytes
+    checked."""
+    if not isinstance(entry, dict):
+        raise fail("corrupt header (a tensor entry is not an object)")
+    name = entry.get("name")
+    if not isinstance(name, str) or name not in shapes:
+        raise fail(f"unexpected tensor {name!r}")
+    if name in seen:
+        raise fail(f"tensor {name} is listed twice")
+    raw_shape = entry.get("shape")
+    if not isinstance(raw_shape, list) or not all(is_int(x) for x in raw_shape):
+        raise fail(f"tensor {name} has a malformed shape {raw_shape!r}")
+    shape = tuple(raw_shape)
+    if shape != shapes[name]:
+        raise fail(f"tensor {name} has shape {shape}, config needs {shapes[name]}")
+    off, nbytes = entry.get("offset"), entry.get("nbytes")
+    if not isinstance(off, int) or not isinstance(nbytes, int) or not is_int(off + nbytes):
+        raise fail(f"tensor {name} has a non-integer offset or size")
+    if nbytes != 4 * int(np.prod(shape)) or off < 0 or off + nbytes > len(payload):
+        raise fail(f"tensor {name} has a bad offset/size")
+    arr = np.frombuffer(payload, dtype="<f4", count=nbytes // 4, offset=off).reshape(shape)
+    if not np.all(np.isfinite(arr)):
+        raise fail(f"tensor {name} holds NaN or inf")
+    return name, arr.astype(np.float64)

@@ -359,6 +359,24 @@ def decode(
     hidden_size: int | None = None,
 ) -> Message:
     """Parse and validate one message of ``run`` (put on ``key``, if given), or raise WireError."""
+    body = _unpack(payload)
+    kind, sender = _kind_and_sender(body, run, key)
+    if kind == "progress":
+        return Progress(run, sender, _round(body))
+    if kind == "agree":
+        return _agree(run, sender, body)
+    if kind == "flood":
+        return _flood(run, sender, body)
+    h = _vector(body["h"], hidden_size)
+    if kind == "state":
+        round_ = _round(body)
+        ids = tuple(_ids_in(body["ids"], sender)) if "ids" in body else None
+        return State(run, sender, round_, h, ids)
+    return _result(run, sender, body, h)
+
+
+def _unpack(payload: bytes | bytearray | memoryview) -> dict[Any, Any]:
+    """The message's msgpack map, of this wire version (not yet checked any further)."""
     if len(payload) > MAX_MESSAGE_BYTES:
         raise WireError("oversized", f"{len(payload)} bytes > {MAX_MESSAGE_BYTES}")
     try:
@@ -375,6 +393,11 @@ def decode(
         raise WireError("malformed", "not a msgpack map")
     if body.get("v") != WIRE_VERSION:
         raise WireError("version", f"wire version {body.get('v')!r}, expected {WIRE_VERSION}")
+    return body
+
+
+def _kind_and_sender(body: dict[Any, Any], run: str, key: str | None) -> tuple[str, str]:
+    """The message's type and sender, once its fields, run, sender id and key are checked."""
     kind = body.get("type")
     fields = tuple(body)
     if kind not in _FIELDS or (
@@ -392,20 +415,16 @@ def decode(
     key_kind = "state" if kind in ("agree", "flood") else kind
     if key is not None and keys.parse(run, key) != (key_kind, sender):
         raise WireError("forged", f"sender {sender!r} does not match key {key!r}")
-    if kind == "progress":
-        if not is_int(body["round"]) or body["round"] < 0:
-            raise WireError("malformed", "round must be an int >= 0")
-        return Progress(run, sender, body["round"])
-    if kind == "agree":
-        return _agree(run, sender, body)
-    if kind == "flood":
-        return _flood(run, sender, body)
-    h = _vector(body["h"], hidden_size)
-    if kind == "state":
-        if not is_int(body["round"]) or body["round"] < 0:
-            raise WireError("malformed", "round must be an int >= 0")
-        ids = tuple(_ids_in(body["ids"], sender)) if "ids" in body else None
-        return State(run, sender, body["round"], h, ids)
+    return kind, sender
+
+
+def _round(body: dict[str, Any]) -> int:
+    if not is_int(body["round"]) or body["round"] < 0:
+        raise WireError("malformed", "round must be an int >= 0")
+    return int(body["round"])
+
+
+def _result(run: str, sender: str, body: dict[str, Any], h: np.ndarray) -> Result:
     est, rounds = body["estimate"], body["rounds"]
     if not isinstance(body["status"], str) or not is_int(rounds) or rounds < 0:
         raise WireError("malformed", "status must be a string and rounds an int >= 0")
@@ -430,8 +449,7 @@ def decode(
 
 
 def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
-    if not is_int(body["round"]) or body["round"] < 0:
-        raise WireError("malformed", "round must be an int >= 0")
+    round_ = _round(body)
     ids = _ids_in(body["ids"], sender)
     values = _vector(body["values"], len(ids))
     raw = body["degrees"]
@@ -443,7 +461,7 @@ def _agree(run: str, sender: str, body: dict[str, Any]) -> Agree:
         raise WireError("malformed", "final and settled must be booleans")
     values_by_id = dict(zip(ids, values.tolist(), strict=True))
     degrees = dict(zip(ids, np.frombuffer(raw, dtype="<u2").tolist(), strict=True))
-    return Agree(run, sender, body["round"], values_by_id, body["final"], body["settled"], degrees)
+    return Agree(run, sender, round_, values_by_id, body["final"], body["settled"], degrees)
 
 
 class Inbox:

@@ -24,6 +24,7 @@ from orchestrator.plan import Plan
 from orchestrator.results import report, trust
 from orchestrator.results import summary as sm
 from orchestrator.rundir import RunDir
+from orchestrator.topology import Topology
 
 
 @dataclass(frozen=True)
@@ -443,10 +444,10 @@ def _warnings(
     finals: dict[str, Any],
     intervals: dict[str, Any],
     missed: trust.Missed,
-) -> list[dict[str, Any]]:
+) -> tuple[sm.RunWarning, ...]:
     """The run's warnings (orchestrator/results/trust.py)."""
     env = plan.envelope
-    return trust.warnings(
+    found = trust.warnings(
         envelope_reasons=env["reasons"] if env["outside"] else [],
         intervals=intervals,
         robots=robots,
@@ -461,49 +462,31 @@ def _warnings(
         period=trust.period_check(plan.topology, plan.options.period_ms, plan.estimator),
         period_ms=plan.options.period_ms,
     )
+    return tuple(sm.RunWarning(w["kind"], w["message"], tuple(w["robots"])) for w in found)
 
 
 def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
     """The whole run record (orchestrator/results/summary.py has its fields; ``picture`` null: the
-    runner draws it from this record and records it). (Long for a reason: the scoring steps
-    fill the robots' entries in order, then one keyword per summary field, in file order.)"""
+    runner draws it from this record and records it): the robots' entries filled step by step
+    (estimates, agreement, scores, intervals, flood closure), then each field in file order."""
     topo = plan.topology
     robots, stats = _robots(plan, run)
     team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)
-    env = plan.envelope
     lost = [rid for rid, r in robots.items() if r["status"] != "done"]
-    surv = topo.without(lost)
-    surv_truth = surv.lambda2()
-    _, surv_mae = report.errors({r: robots[r]["estimate"] for r in surv.ids}, surv_truth)
+    surviving = _surviving(topo, lost, robots)
     scored, why = trust.groups(topo, lost, plan.faults)
     trust.score(robots, scored)
-    abs_errs = [abs(r["error"]) for r in robots.values() if r["error"] is not None]
-    mae = float(np.mean(abs_errs)) if abs_errs else None
-    agreed_errs = [abs(r["agreed_error"]) for r in robots.values() if r["agreed_error"] is not None]
+    mae = _mean_abs(robots, "error")
     finals = {rid: st.final or {} for rid, st in stats.items()}
     intervals = trust.intervals(robots, finals)
     missed = trust.missed(stats, plan.faults)
     warnings = _warnings(plan, robots, stats, finals, intervals, missed)
-    status = report.run_status(
-        {rid: r["status"] for rid, r in robots.items()},
-        plan.schedule.doomed(),
-        interrupted=run.interrupted,
-        started=run.t_start is not None,
-        timed_out=run.timed_out,
-        missed=missed.states,
-    )
-    for rid, f in finals.items():
-        if plan.estimator == "flood" and f:
-            robots[rid]["closed"] = f.get("closed")
-            robots[rid]["exact_round"] = f.get("exact_round")
+    status = _status(plan, run, robots, missed)
+    if plan.estimator == "flood":
+        _closure(robots, finals)
     traffic = _traffic(robots, stats)
-    dropped: dict[str, int] = {}
-    for st in stats.values():
-        for reason, n in st.dropped.items():
-            dropped[reason] = dropped.get(reason, 0) + n
-    rows = report.by_round(stats, truth)
     return sm.RunSummary(
         format=sm.SUMMARY_FORMAT,
         version=sm.SUMMARY_VERSION,
@@ -516,48 +499,114 @@ def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
         weights=_weights(plan),
         options=_options(plan, run),
         true_lambda2=truth,
-        scored_against=sm.Scoring(
-            groups=tuple(sm.GroupInfo(tuple(g.robots), g.lambda2) for g in scored), why=why
-        ),
+        scored_against=_scoring(scored, why),
         rel_error=_spread([r["rel_error"] for r in robots.values()]),
         agreed_rel_error=_spread([r["agreed_rel_error"] for r in robots.values()]),
-        warnings=tuple(
-            sm.RunWarning(w["kind"], w["message"], tuple(w["robots"])) for w in warnings
-        ),
-        interval=sm.Intervals(
-            agreed=_interval(intervals["agreed"]),
-            agreed_rel_halfwidth=intervals["agreed_rel_halfwidth"],
-            local_rel_halfwidth_median=intervals["local_rel_halfwidth_median"],
-            local_coverage=intervals["local_coverage"],
-        ),
+        warnings=warnings,
+        interval=_intervals(intervals),
         traffic=traffic,
-        surviving=sm.Surviving(
-            robots=tuple(surv.ids),
-            lost=tuple(lost),
-            links=len(surv.links),
-            connected=surv.is_connected() and len(surv) >= 2,
-            lambda2=surv_truth,
-            mae=surv_mae,
-        ),
+        surviving=surviving,
         mae=mae,
         paper_l1=None if mae is None else mae / 2,
         estimated=sum(1 for r in robots.values() if r["estimate"] is not None),
         team_estimate=team_estimate,
-        agreement=sm.Agreement(
-            **agreement,
-            mae=float(np.mean(agreed_errs)) if agreed_errs else None,
-            interval=_interval(intervals["agreed"]),
-        ),
-        by_round=sm.ByRound(tuple(rows["round"]), tuple(rows["mae"]), tuple(rows["robots"])),
+        agreement=_agreement(agreement, robots, intervals),
+        by_round=_by_round(stats, truth),
         security=_security(plan, run),
         network=run.network,
-        envelope=sm.Envelope(
-            outside=env["outside"], reasons=tuple(env["reasons"]), trained_on=env["trained_on"]
-        ),
+        envelope=_envelope(plan.envelope),
         faults=tuple(_faults(plan, run, stats, robots)),
-        dropped=dropped,
+        dropped=_dropped(stats),
         timings=_timings(run, robots, stats),
         leftover_pids=tuple(run.leftover),
         picture=None,
         robots={rid: _robot_record(r) for rid, r in robots.items()},
     )
+
+
+def _surviving(topo: Topology, lost: list[str], robots: dict[str, Any]) -> sm.Surviving:
+    """The team without its ``lost`` robots, and the MAE of its robots against its lambda_2."""
+    surv = topo.without(lost)
+    surv_truth = surv.lambda2()
+    _, surv_mae = report.errors({r: robots[r]["estimate"] for r in surv.ids}, surv_truth)
+    return sm.Surviving(
+        robots=tuple(surv.ids),
+        lost=tuple(lost),
+        links=len(surv.links),
+        connected=surv.is_connected() and len(surv) >= 2,
+        lambda2=surv_truth,
+        mae=surv_mae,
+    )
+
+
+def _mean_abs(robots: dict[str, Any], key: str) -> float | None:
+    """The mean of the robots' absolute ``key`` (an error), None when no robot has one."""
+    errs = [abs(r[key]) for r in robots.values() if r[key] is not None]
+    return float(np.mean(errs)) if errs else None
+
+
+def _status(
+    plan: Plan, run: RunRecord, robots: dict[str, Any], missed: trust.Missed
+) -> sm.RunStatus:
+    """The run's status (report.run_status) from its robots' and what it missed."""
+    return report.run_status(
+        {rid: r["status"] for rid, r in robots.items()},
+        plan.schedule.doomed(),
+        interrupted=run.interrupted,
+        started=run.t_start is not None,
+        timed_out=run.timed_out,
+        missed=missed.states,
+    )
+
+
+def _closure(robots: dict[str, Any], finals: dict[str, Any]) -> None:
+    """Fill each flood robot's ``closed`` and ``exact_round`` from its final record."""
+    for rid, f in finals.items():
+        if f:
+            robots[rid]["closed"] = f.get("closed")
+            robots[rid]["exact_round"] = f.get("exact_round")
+
+
+def _scoring(scored: list[trust.Group], why: str | None) -> sm.Scoring:
+    return sm.Scoring(
+        groups=tuple(sm.GroupInfo(tuple(g.robots), g.lambda2) for g in scored), why=why
+    )
+
+
+def _intervals(intervals: dict[str, Any]) -> sm.Intervals:
+    return sm.Intervals(
+        agreed=_interval(intervals["agreed"]),
+        agreed_rel_halfwidth=intervals["agreed_rel_halfwidth"],
+        local_rel_halfwidth_median=intervals["local_rel_halfwidth_median"],
+        local_coverage=intervals["local_coverage"],
+    )
+
+
+def _agreement(
+    agreement: dict[str, Any], robots: dict[str, Any], intervals: dict[str, Any]
+) -> sm.Agreement:
+    return sm.Agreement(
+        **agreement,
+        mae=_mean_abs(robots, "agreed_error"),
+        interval=_interval(intervals["agreed"]),
+    )
+
+
+def _by_round(stats: dict[str, Any], truth: float) -> sm.ByRound:
+    rows = report.by_round(stats, truth)
+    return sm.ByRound(tuple(rows["round"]), tuple(rows["mae"]), tuple(rows["robots"]))
+
+
+def _envelope(env: dict[str, Any]) -> sm.Envelope:
+    return sm.Envelope(
+        outside=env["outside"], reasons=tuple(env["reasons"]), trained_on=env["trained_on"]
+    )
+
+
+def _dropped(stats: dict[str, Any]) -> dict[str, int]:
+    """The states the robots dropped, by reason, summed over the team."""
+    dropped: dict[str, int] = {}
+    for st in stats.values():
+        for reason, n in st.dropped.items():
+            dropped[reason] = dropped.get(reason, 0) + n
+    return dropped

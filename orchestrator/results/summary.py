@@ -469,54 +469,74 @@ def _fields(cls: type) -> dict[str, Any]:
 
 
 def _from_json(tp: Any, value: Any, where: str) -> Any:
-    def bad(what: str) -> SummaryError:
-        return SummaryError(f"{where}: {what}")
-
+    """``value`` read as type ``tp`` (a record, an optional, a literal, a tuple, a dict or a
+    plain value); ``where``: its place in the summary, for the SummaryError."""
     if tp is Any:
         return value
     if _is_union(tp):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        (inner,) = [a for a in args if a is not type(None)]
-        return _from_json(inner, value, where)
+        return _optional_from_json(tp, value, where)
     origin = typing.get_origin(tp)
     if origin is Literal:
         if value not in typing.get_args(tp):
-            raise bad(f"{value!r} is not one of {', '.join(map(str, typing.get_args(tp)))}")
+            raise _bad(where, f"{value!r} is not one of {', '.join(map(str, typing.get_args(tp)))}")
         return value
     if dataclasses.is_dataclass(tp):
-        if not isinstance(value, dict):
-            raise bad("not an object")
-        fields = _fields(tp)  # type: ignore[arg-type]
-        extra = sorted(set(value) - set(fields))
-        if extra:
-            raise bad(f"unknown key(s) {', '.join(extra)}")
-        missing = [k for k in fields if k not in value]
-        if missing:
-            raise bad(f"missing key(s) {', '.join(missing)}")
-        make: Any = tp
-        return make(**{k: _from_json(t, value[k], f"{where}.{k}") for k, t in fields.items()})
+        return _record_from_json(tp, value, where)
     if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, list):
-            raise bad("not a list")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_from_json(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise bad(f"not {len(args)} values")
-        return tuple(
-            _from_json(a, v, f"{where}[{i}]")
-            for i, (a, v) in enumerate(zip(args, value, strict=True))
-        )
+        return _tuple_from_json(tp, value, where)
     if origin is dict:
         _, val_t = typing.get_args(tp)
         if not isinstance(value, dict):
-            raise bad("not an object")
+            raise _bad(where, "not an object")
         return {str(k): _from_json(val_t, v, f"{where}.{k}") for k, v in value.items()}
+    return _plain_from_json(tp, value, where)
+
+
+def _bad(where: str, what: str) -> SummaryError:
+    return SummaryError(f"{where}: {what}")
+
+
+def _optional_from_json(tp: Any, value: Any, where: str) -> Any:
+    args = typing.get_args(tp)
+    if value is None and type(None) in args:
+        return None
+    (inner,) = [a for a in args if a is not type(None)]
+    return _from_json(inner, value, where)
+
+
+def _record_from_json(tp: Any, value: Any, where: str) -> Any:
+    """A record: an object with exactly its fields."""
+    if not isinstance(value, dict):
+        raise _bad(where, "not an object")
+    fields = _fields(tp)
+    extra = sorted(set(value) - set(fields))
+    if extra:
+        raise _bad(where, f"unknown key(s) {', '.join(extra)}")
+    missing = [k for k in fields if k not in value]
+    if missing:
+        raise _bad(where, f"missing key(s) {', '.join(missing)}")
+    return tp(**{k: _from_json(t, value[k], f"{where}.{k}") for k, t in fields.items()})
+
+
+def _tuple_from_json(tp: Any, value: Any, where: str) -> tuple[Any, ...]:
+    """A tuple: a list, of any length (``tuple[X, ...]``) or of exactly its types' count."""
+    args = typing.get_args(tp)
+    if not isinstance(value, list):
+        raise _bad(where, "not a list")
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_from_json(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+    if len(value) != len(args):
+        raise _bad(where, f"not {len(args)} values")
+    return tuple(
+        _from_json(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+    )
+
+
+def _plain_from_json(tp: Any, value: Any, where: str) -> Any:
+    """A path (from a string), a bool, an int, a float (an int is one too) or a string."""
     if tp is Path:
         if not isinstance(value, str):
-            raise bad("not a string")
+            raise _bad(where, "not a string")
         return Path(value)
     if tp is bool:
         ok = isinstance(value, bool)
@@ -529,7 +549,7 @@ def _from_json(tp: Any, value: Any, where: str) -> Any:
     else:
         raise TypeError(f"{where}: no reader for {tp!r}")
     if not ok:
-        raise bad(f"{value!r} is not a {tp.__name__}")
+        raise _bad(where, f"{value!r} is not a {tp.__name__}")
     return value
 
 

@@ -213,112 +213,143 @@ def warnings(
     period: str | None = None,
     period_ms: float = 0.0,
 ) -> list[dict[str, Any]]:
-    """The run's warnings (module docstring); ``waited``: the states the robots waited for in
-    all, ``late``: how many of them did not arrive in time; ``steps``: the model's T;
-    ``missed``: the states no fault explains (`missed`); ``period``: `period_check`'s line;
-    ``period_ms``: the run's --period-ms (0: none)."""
-    out: list[dict[str, Any]] = []
-    if period is not None:
-        out.append({"kind": "period", "message": period, "robots": []})
-    if envelope_reasons:
-        out.append(
-            {
-                "kind": "envelope",
-                "message": "outside the model's training envelope: " + "; ".join(envelope_reasons),
-                "robots": [],
-            }
-        )
+    """The run's warnings (module docstring), in this order: period, envelope, interval,
+    agreement, not-closed and split (the flood estimator), missed or else late.
+    ``waited``: the states the robots waited for in all, ``late``: how many of them did not
+    arrive in time; ``steps``: the model's T; ``missed``: the states no fault explains
+    (`missed`); ``period``: `period_check`'s line; ``period_ms``: the run's --period-ms (0:
+    none)."""
     kinds = sorted({f.kind for f in faults})
-    iv = intervals or {}
+    found = [
+        None if period is None else _warning("period", period),
+        _envelope_warning(envelope_reasons),
+        _interval_warning(intervals or {}),
+        _agreement_warning(robots, kinds),
+    ]
+    if estimator == "flood":
+        done = {rid: f for rid, f in finals.items() if f.get("status") == "done"}
+        found += [_not_closed_warning(done), _split_warning(done, kinds)]
+    if missed is not None and missed.states:
+        found.append(_missed_warning(missed, waited, team_size, period_ms))
+    else:
+        found.append(_late_warning(waited, late))
+    return [w for w in found if w is not None]
+
+
+def _warning(kind: str, message: str, robots: Sequence[str] = ()) -> dict[str, Any]:
+    return {"kind": kind, "message": message, "robots": list(robots)}
+
+
+def _envelope_warning(reasons: Sequence[str]) -> dict[str, Any] | None:
+    """The team is outside what the weights file was trained on (size, degree)."""
+    if not reasons:
+        return None
+    return _warning("envelope", "outside the model's training envelope: " + "; ".join(reasons))
+
+
+def _interval_warning(iv: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The agreed error bar (else the robots' own, median) is wider than INTERVAL_BOUND."""
     width = iv.get("agreed_rel_halfwidth")
     which = "agreed estimate's"
     if width is None:
         width, which = iv.get("local_rel_halfwidth_median"), "robots' own estimates' (median)"
-    if width is not None and width > INTERVAL_BOUND:
-        out.append(
-            {
-                "kind": "interval",
-                "message": f"the {which} error bar is wide: +/- {100 * width:.0f} % (the "
-                f"bound is {100 * INTERVAL_BOUND:.0f} %): on teams like this the model was "
-                "often far off (docs/trust.md)",
-                "robots": [],
-            }
-        )
+    if width is None or not width > INTERVAL_BOUND:
+        return None
+    return _warning(
+        "interval",
+        f"the {which} error bar is wide: +/- {100 * width:.0f} % (the "
+        f"bound is {100 * INTERVAL_BOUND:.0f} %): on teams like this the model was "
+        "often far off (docs/trust.md)",
+    )
+
+
+def _agreement_warning(
+    robots: Mapping[str, Mapping[str, Any]], kinds: Sequence[str]
+) -> dict[str, Any] | None:
+    """The robots' agreed values differ by more than AGREE_SPREAD: the odd ones out."""
     agreed = {rid: r["agreed"] for rid, r in robots.items() if r.get("agreed") is not None}
-    if agreed and max(agreed.values()) - min(agreed.values()) > AGREE_SPREAD:
-        values, counts = np.unique(list(agreed.values()), return_counts=True)
-        common = values[int(np.argmax(counts))]
-        odd = sorted(rid for rid, v in agreed.items() if abs(v - common) > AGREE_SPREAD)
-        why = (
-            f"the faults ({', '.join(kinds)}) held back or cut off part of the agreement"
-            if kinds
-            else "states arrived late during the agreement"
-        )
-        out.append(
-            {
-                "kind": "agreement",
-                "message": f"the robots' agreed estimates differ by "
-                f"{max(agreed.values()) - min(agreed.values()):.3g}: robot(s) {_short(odd)} "
-                f"agreed on other values than the {int(counts.max())} robot(s) at "
-                f"{common:.4f} ({why})",
-                "robots": odd,
-            }
-        )
-    if estimator == "flood":
-        done = {rid: f for rid, f in finals.items() if f.get("status") == "done"}
-        open_ = sorted(rid for rid, f in done.items() if f.get("closed") is False)
-        if open_:
-            out.append(
-                {
-                    "kind": "not-closed",
-                    "message": f"robot(s) {_short(open_)} ended with a topology that is not "
-                    "closed: their estimate is the lambda_2 of a part of their team, not of "
-                    "the team (raise --rounds, or see the faults)",
-                    "robots": open_,
-                }
-            )
-        # a team is its robots and its confirmed links: robots that stopped before a fault's
-        # news reached them hold the same robots with other links
-        teams = {
-            (tuple(f["component"]), f.get("links"))
-            for f in done.values()
-            if isinstance(f.get("component"), list)
-        }
-        if len(teams) > 1:
-            sizes = sorted((len(t) for t, _ in teams), reverse=True)
-            out.append(
-                {
-                    "kind": "split",
-                    "message": f"the robots ended in {len(teams)} different teams (sizes "
-                    f"{', '.join(map(str, sizes))}): each estimate is its own team's lambda_2"
-                    + (f" (faults: {', '.join(kinds)})" if kinds else ""),
-                    "robots": [],
-                }
-            )
-    if missed is not None and missed.states:
-        if period_ms:
-            use = max(round_ms_needed(team_size), 2 * period_ms)
-            fix = f"the period is shorter than a round takes: use a longer --period-ms ({use:g})"
-        else:
-            fix = "the round timeout is shorter than a round takes: raise --round-timeout-ms"
-        out.append(
-            {
-                "kind": "missed",
-                "message": f"{missed.states} of {waited} states were missed by {missed.robots} "
-                f"of {team_size} robots (a live neighbour's state not in by the end of its "
-                "round, no fault to explain it): those rounds went on without them and the "
-                f"estimates are off; {fix}",
-                "robots": [],
-            }
-        )
-    elif waited and late / waited > LATE_SHARE:
-        out.append(
-            {
-                "kind": "late",
-                "message": f"{late} of {waited} states ({100 * late / waited:.1f} %) arrived "
-                "after their round ended (round timeout, or a period shorter than a round): "
-                "those rounds went on without them",
-                "robots": [],
-            }
-        )
-    return out
+    if not agreed or not max(agreed.values()) - min(agreed.values()) > AGREE_SPREAD:
+        return None
+    values, counts = np.unique(list(agreed.values()), return_counts=True)
+    common = values[int(np.argmax(counts))]
+    odd = sorted(rid for rid, v in agreed.items() if abs(v - common) > AGREE_SPREAD)
+    why = (
+        f"the faults ({', '.join(kinds)}) held back or cut off part of the agreement"
+        if kinds
+        else "states arrived late during the agreement"
+    )
+    return _warning(
+        "agreement",
+        f"the robots' agreed estimates differ by "
+        f"{max(agreed.values()) - min(agreed.values()):.3g}: robot(s) {_short(odd)} "
+        f"agreed on other values than the {int(counts.max())} robot(s) at "
+        f"{common:.4f} ({why})",
+        odd,
+    )
+
+
+def _not_closed_warning(done: Mapping[str, Mapping[str, Any]]) -> dict[str, Any] | None:
+    """Flood robots that finished with a topology that is not closed (``done``: the finished
+    robots' final records)."""
+    open_ = sorted(rid for rid, f in done.items() if f.get("closed") is False)
+    if not open_:
+        return None
+    return _warning(
+        "not-closed",
+        f"robot(s) {_short(open_)} ended with a topology that is not "
+        "closed: their estimate is the lambda_2 of a part of their team, not of "
+        "the team (raise --rounds, or see the faults)",
+        open_,
+    )
+
+
+def _split_warning(
+    done: Mapping[str, Mapping[str, Any]], kinds: Sequence[str]
+) -> dict[str, Any] | None:
+    """Finished flood robots that hold different teams."""
+    # a team is its robots and its confirmed links: robots that stopped before a fault's
+    # news reached them hold the same robots with other links
+    teams = {
+        (tuple(f["component"]), f.get("links"))
+        for f in done.values()
+        if isinstance(f.get("component"), list)
+    }
+    if len(teams) <= 1:
+        return None
+    sizes = sorted((len(t) for t, _ in teams), reverse=True)
+    return _warning(
+        "split",
+        f"the robots ended in {len(teams)} different teams (sizes "
+        f"{', '.join(map(str, sizes))}): each estimate is its own team's lambda_2"
+        + (f" (faults: {', '.join(kinds)})" if kinds else ""),
+    )
+
+
+def _missed_warning(
+    missed: Missed, waited: int, team_size: int, period_ms: float
+) -> dict[str, Any]:
+    """States no fault explains were missed: what to raise."""
+    if period_ms:
+        use = max(round_ms_needed(team_size), 2 * period_ms)
+        fix = f"the period is shorter than a round takes: use a longer --period-ms ({use:g})"
+    else:
+        fix = "the round timeout is shorter than a round takes: raise --round-timeout-ms"
+    return _warning(
+        "missed",
+        f"{missed.states} of {waited} states were missed by {missed.robots} "
+        f"of {team_size} robots (a live neighbour's state not in by the end of its "
+        "round, no fault to explain it): those rounds went on without them and the "
+        f"estimates are off; {fix}",
+    )
+
+
+def _late_warning(waited: int, late: int) -> dict[str, Any] | None:
+    """More than LATE_SHARE of the states waited for arrived after their round."""
+    if not waited or not late / waited > LATE_SHARE:
+        return None
+    return _warning(
+        "late",
+        f"{late} of {waited} states ({100 * late / waited:.1f} %) arrived "
+        "after their round ended (round timeout, or a period shorter than a round): "
+        "those rounds went on without them",
+    )
