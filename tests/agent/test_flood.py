@@ -111,6 +111,20 @@ def test_dropped_messages_cost_rounds_never_a_record(seed: int) -> None:
     assert all(o.closed and abs(o.estimate - want) <= 1e-9 for o in out.values())  # type: ignore[operator]
 
 
+def test_counted_bytes_are_each_robots_total_and_its_largest_message() -> None:
+    adj, _ = formations.draw("rgg-square", 12, np.random.default_rng(1))
+    ids = ids_of(adj)
+    out = flood.simulate(ids, adj, 200, count_bytes=True)
+    for k, rid in enumerate(ids):
+        o = out[rid]
+        nbrs = [ids[int(j)] for j in np.nonzero(adj[k])[0]]
+        first = len(wire.encode(flood.LinkState(rid, nbrs).message("sim", 0, final=False)))
+        assert o.rounds > 1 and first <= o.msg_bytes_max < o.sent_bytes, rid
+        assert o.sent_bytes <= o.msg_bytes_max * (o.rounds + 1), rid  # one message a round
+    quiet = flood.simulate(ids, adj, 200)
+    assert all(o.sent_bytes == o.msg_bytes_max == 0 for o in quiet.values())
+
+
 def test_a_lost_message_is_sent_again_from_the_neighbours_ack() -> None:
     a = flood.LinkState("a", ["b"])
     b = flood.LinkState("b", ["a"])

@@ -6,6 +6,7 @@ import json
 import re
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,9 @@ from orchestrator.results.summary import (
     EXIT_STATUS,
     SCHEMA_ID,
     SUMMARY_VERSION,
+    RunSummary,
     SummaryError,
+    from_dict,
     json_schema,
     load_summary,
     schema_text,
@@ -73,6 +76,46 @@ def test_the_schema_and_the_reader_refuse_a_missing_renamed_or_mistyped_field(
     with pytest.raises(SummaryError, match=str(bad)):
         load_summary(bad)
     bad.unlink()  # not a run's summary: the autouse check must not read it
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d["timings"].__setitem__("extra", 1), "summary.timings: unknown key(s) extra"),
+        (lambda d: d["timings"].pop("total_s"), "summary.timings: missing key(s) total_s"),
+        (lambda d: d.__setitem__("timings", []), "summary.timings: not an object"),
+        (lambda d: d.__setitem__("mae", None), None),  # an optional field may be null
+        (lambda d: d.__setitem__("mae", True), "summary.mae: True is not a float"),
+        (lambda d: d.__setitem__("mae", 1), None),  # an int is a number
+        (lambda d: d.__setitem__("estimated", 1.5), "summary.estimated: 1.5 is not a int"),
+        (lambda d: d.__setitem__("run_dir", 3), "summary.run_dir: not a string"),
+        (lambda d: d.__setitem__("leftover_pids", {}), "summary.leftover_pids: not a list"),
+        (lambda d: d["leftover_pids"].append("7"), "summary.leftover_pids[0]: '7' is not a int"),
+        (
+            lambda d: d["interval"].__setitem__("agreed", [0.1]),
+            "summary.interval.agreed: not 2 values",
+        ),
+        (lambda d: d.__setitem__("dropped", []), "summary.dropped: not an object"),
+        (
+            lambda d: d["dropped"].__setitem__("stale", "3"),
+            "summary.dropped.stale: '3' is not a int",
+        ),
+        (lambda d: d.__setitem__("status", "fine"), "summary.status: 'fine' is not one of ok, "),
+    ],
+)
+def test_the_reader_names_the_field_it_refuses_and_why(change: Any, message: str | None) -> None:
+    """Each kind of type the reader walks (a record, an optional, a literal, a list of any
+    length or of a fixed one, a dict, a path, a plain value) refuses a wrong value by its place."""
+    data = json.loads(SAMPLE.read_text())
+    change(data)
+    if message is None:
+        validator().validate(data)
+        from_dict(data)
+        return
+    with pytest.raises(jsonschema.ValidationError):
+        validator().validate(data)
+    with pytest.raises(SummaryError, match="^" + re.escape(message)):
+        from_dict(data)
 
 
 def test_the_reader_refuses_another_version(tmp_path: Path) -> None:
@@ -168,7 +211,9 @@ def test_flood_classical_and_fault_runs_write_valid_records(team: TeamFactory) -
     """Real summaries of the three estimators, one with every agent-side fault kind, each
     valid against the schema and read back to the same bytes (check_summary)."""
     flood = team("topologies/ring10.json", estimator="flood", weights=AUTO).run(picture=False)
-    classical = team("topologies/ring10.json", estimator="classical", weights=AUTO, rounds=10)
+    classical = team(
+        "topologies/ring10.json", estimator="classical", weights=AUTO, rounds=10, agree_rounds=20
+    )
     faults = (
         team("topologies/rgg10.json", round_timeout_ms=500)
         .kill(3, at_round=2)
@@ -186,3 +231,25 @@ def test_flood_classical_and_fault_runs_write_valid_records(team: TeamFactory) -
     assert [f["kind"] for f in records[2].faults] == ["kill", "stall", "delay", "drop", "partition"]
     assert records[2].robot(3).status == "killed" and records[2].status == "ok"
     assert records == runs  # what the API returned is what the file holds
+    for r in records:
+        _totals_are_the_robots(r)
+    assert sum(records[2].dropped.values()) > 0  # the fault run's robots dropped states
+    assert records[1].agreement.mae is not None  # the classical robots agreed
+
+
+def _totals_are_the_robots(r: RunSummary) -> None:
+    """The run's totals, read back from the file, are what its robots' entries add up to."""
+    robots = list(r.robots.values())
+    dropped: Counter[str] = Counter()
+    for rob in robots:
+        dropped.update(rob.dropped)
+    assert r.dropped == dict(dropped)
+    errors = [abs(x.error) for x in robots if x.error is not None]
+    assert r.mae == pytest.approx(sum(errors) / len(errors))
+    agreed = [abs(x.agreed_error) for x in robots if x.agreed_error is not None]
+    assert r.agreement.mae == (pytest.approx(sum(agreed) / len(agreed)) if agreed else None)
+    assert r.estimated == sum(x.estimate is not None for x in robots)
+    lost = tuple(rid for rid, x in r.robots.items() if x.status != "done")
+    assert r.surviving.lost == lost
+    # no cut is on at the end of these runs: the survivors are connected when one group
+    assert r.surviving.connected == (len(r.scored_against.groups) == 1)

@@ -111,6 +111,43 @@ def test_late_states_above_one_percent_are_a_warning() -> None:
     assert w["kind"] == "late" and "11 of 1000" in w["message"]
 
 
+def test_a_wide_error_bar_is_a_warning_naming_whose_bar_it_is() -> None:
+    assert _warn(intervals={"agreed_rel_halfwidth": 0.25}) == []  # at the bound: none
+    (w,) = _warn(intervals={"agreed_rel_halfwidth": 0.3, "local_rel_halfwidth_median": 0.1})
+    assert w["kind"] == "interval" and w["robots"] == []
+    assert "the agreed estimate's error bar is wide: +/- 30 % (the bound is 25 %)" in w["message"]
+    # without an agreed bar, the robots' own (median) decides; with one, the agreed one does
+    (w,) = _warn(intervals={"agreed_rel_halfwidth": None, "local_rel_halfwidth_median": 0.4})
+    assert "the robots' own estimates' (median) error bar is wide: +/- 40 %" in w["message"]
+    assert _warn(intervals={"agreed_rel_halfwidth": 0.1, "local_rel_halfwidth_median": 0.9}) == []
+
+
+def test_warnings_come_in_the_documented_order() -> None:
+    """period, envelope, interval, agreement, not-closed, split, then missed or else late."""
+    robots = {r: {"agreed": 0.5} for r in "abc"}
+    robots["c"]["agreed"] = 0.6
+    finals = {
+        "a": {"status": "done", "closed": False, "component": ["a", "b"]},
+        "b": {"status": "done", "closed": True, "component": ["a"]},
+        "c": {"status": "killed"},
+    }
+    args: dict[str, Any] = {
+        "period": "a short period",
+        "envelope_reasons": ["50 robots"],
+        "intervals": {"agreed_rel_halfwidth": 0.5},
+        "robots": robots,
+        "finals": finals,
+        "estimator": "flood",
+        "waited": 1000,
+        "late": 50,
+    }
+    kinds = [w["kind"] for w in _warn(**args)]
+    assert kinds == ["period", "envelope", "interval", "agreement", "not-closed", "split", "late"]
+    kinds = [w["kind"] for w in _warn(**args, missed=trust.Missed(50, 2))]
+    assert kinds[-1] == "missed" and "late" not in kinds
+    assert [w["kind"] for w in _warn(**{**args, "estimator": "gnn"})][3:] == ["agreement", "late"]
+
+
 def test_the_envelope_is_a_warning_of_its_own() -> None:
     (w,) = _warn(envelope_reasons=["50 robots, trained on 9-11"])
     assert w["kind"] == "envelope" and "50 robots" in w["message"]

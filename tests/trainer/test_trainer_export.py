@@ -427,6 +427,17 @@ def test_tensors_that_share_bytes_are_refused_even_with_a_fresh_checksum(
     _fails(padded, "tile")
 
 
+def test_a_tensor_listed_twice_is_refused_by_name_even_with_a_fresh_checksum(
+    weights_file: Path, tmp_path: Path
+) -> None:
+    version, header, payload = _split(weights_file.read_bytes())
+    first = header["tensors"][0]
+    twice = _tamper(header, "tensors.1", dict(first, shape="not checked before the name"))
+    path = tmp_path / "twice.l2w"
+    path.write_bytes(_join(version, twice, payload, digest=True))
+    assert f"tensor {first['name']} is listed twice" in _fails(path)
+
+
 def _calibration():  # noqa: ANN202
     from agent.interval import Calibration
 
