@@ -23,14 +23,6 @@ REASON = re.compile(r"#\s*long:\s*\S")  # a `# long:` comment with a reason afte
 #: still long here, split on other branches: the integrator empties this at the merge (the
 #: last test fails until then)
 PENDING = {
-    # split on branch wt2-parts
-    "agent/classical.py:PowerIteration.run_graph",
-    "agent/flood.py:simulate",
-    "agent/weights.py:load_weights",
-    "agent/wire.py:decode",
-    "orchestrator/results/assemble.py:build_summary",
-    "orchestrator/results/summary.py:_from_json",
-    "orchestrator/results/trust.py:warnings",
     # split on the hosts branch (orchestrator/credentials.py)
     "orchestrator/credentials.py:make",
 }
