@@ -148,3 +148,64 @@ def router_acl(run: str, robots: Iterable[str]) -> dict[str, Any]:
     subjects.append({"id": "fleet", "cert_common_names": [robot_cn(r) for r in robots]})
     policies.append({"id": "p-fleet", "rules": ["declare-in", "out"], "subjects": ["fleet"]})
     return _acl(rules, subjects, policies)
+
+
+#: OpenSSL's X509_V_ERR_UNABLE_TO_GET_ISSUER_CERT_LOCALLY: a certificate of another CA
+UNKNOWN_ISSUER = 20
+
+
+def tls_probe(
+    endpoint: str, ca: str | None, cert: str | None, key: str | None, timeout_s: float = 3.0
+) -> str | None:
+    """Dial ``endpoint`` (``tls/host:port``, or ``tcp/``: a plain connect) as a zenoh link
+    would: verify the listener's certificate against the run's CA and the address dialled,
+    present ``cert``. None when the handshake completes, else the reason in one line (zenoh
+    does not surface TLS errors to Python: this is how a run tells why a robot never joined)."""
+    import socket
+    import ssl
+
+    scheme, _, rest = endpoint.partition("/")
+    host, _, port_text = rest.rpartition(":")
+    host = host.strip("[]")
+    try:
+        port = int(port_text)
+    except ValueError:
+        return f"{endpoint}: not host:port"
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout_s)
+    except ConnectionRefusedError:
+        return f"{endpoint}: connection refused (nothing listens there)"
+    except TimeoutError:
+        return f"{endpoint}: no answer in {timeout_s:g} s (unreachable)"
+    except OSError as exc:
+        return f"{endpoint}: {exc.strerror or exc}"
+    with sock:
+        if scheme != "tls" or ca is None or cert is None or key is None:
+            return None
+        ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+        try:
+            ctx.load_verify_locations(ca)
+            ctx.load_cert_chain(cert, key)
+        except (OSError, ssl.SSLError) as exc:
+            return f"{endpoint}: cannot load this run's credentials ({exc})"
+        try:
+            with ctx.wrap_socket(sock, server_hostname=host) as tls:
+                # TLS 1.3: a listener that refuses our certificate says so after the handshake
+                tls.settimeout(0.3)
+                try:
+                    tls.recv(1)
+                except TimeoutError:
+                    pass
+        except ssl.SSLCertVerificationError as exc:
+            hint = " (not of this run's CA: another run's credentials?)"
+            return (
+                f"{endpoint}: TLS handshake failed: certificate verify failed: "
+                f"{exc.verify_message}{hint if exc.verify_code == UNKNOWN_ISSUER else ''}"
+            )
+        except ssl.SSLError as exc:
+            return f"{endpoint}: TLS handshake failed: {exc.reason or exc}"
+        except TimeoutError:
+            return f"{endpoint}: TLS handshake timed out after {timeout_s:g} s"
+        except OSError as exc:
+            return f"{endpoint}: TLS handshake failed: {exc.strerror or exc}"
+    return None

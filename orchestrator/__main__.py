@@ -110,7 +110,33 @@ def build_parser() -> argparse.ArgumentParser:
     rnd.add_argument("--name", help="topology name (default rgg<N>)")
     rnd.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
     _add_logs_parser(sub)
+    _add_bundle_parser(sub)
     return p
+
+
+def _add_bundle_parser(sub: argparse._SubParsersAction) -> None:
+    """``orchestrator bundle RUN_DIR ROBOT -o DIR`` (orchestrator/bundle.py)."""
+    b = sub.add_parser(
+        "bundle",
+        help="copy what a robot started by hand needs (credentials, weights, its config file, "
+        "the command) to one folder for its host (docs/security.md)",
+    )
+    b.add_argument("run_dir", type=Path, help="the run's directory (runs/<run-id>)")
+    b.add_argument("robot", help="the robot's id")
+    b.add_argument("-o", "--output", type=Path, required=True, help="the folder to write")
+
+
+def cmd_bundle(args: argparse.Namespace) -> int:
+    """Copy one robot's bundle out of its run; the command to run in it on stdout."""
+    from orchestrator.bundle import COMMAND, BundleError, export
+
+    try:
+        out = export(args.run_dir, args.robot, args.output)
+    except BundleError as exc:
+        return _error(str(exc))
+    print(f"wrote {out}: copy it to robot {args.robot}'s host, then run in it:", file=sys.stderr)
+    print((out / COMMAND).read_text().strip())
+    return 0
 
 
 def _add_logs_parser(sub: argparse._SubParsersAction) -> None:
@@ -340,6 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "credentials": cmd_credentials,
         "cleanup": cmd_cleanup,
         "logs": cmd_logs,
+        "bundle": cmd_bundle,
     }[args.command]
     return command(args)
 

@@ -11,10 +11,12 @@ Made with the `cryptography` library (no hand-written crypto) when a run starts,
     robots/<id>.pem, <id>.key      CN "robot-<id>" (agent/security.py robot_cn)
 
 Keys are EC P-256, PKCS#8 PEM, mode 0600 (written through os.open with that mode). Each
-certificate names what its holder is reached at (subjectAltName): ``localhost`` and
-``127.0.0.1``, plus, for a robot with an ``endpoint`` on another host, that host (an IP
-address or a DNS name), and under --netns every address of the robot (its link addresses
-and its hub address) and the router's hub address. They are valid from a minute before
+certificate names what its holder is reached at (subjectAltName, an IP entry for an
+address, a DNS entry for a name): ``localhost`` and ``127.0.0.1``, plus `reached_at` its
+endpoint: for a robot with an ``endpoint`` on another host, that host; for the router, the
+``--router`` host (and, for an unspecified address such as 0.0.0.0, this host's names and
+addresses); under --netns every address of the robot (its link addresses and its hub
+address) and the router's hub address. They are valid from a minute before
 the run to ``valid_s`` after it (the plan's ready and run deadlines plus a margin, or a
 day with ``--keep-credentials``).
 `remove_keys` deletes every private key when the run ends, unless the user keeps them
@@ -68,9 +70,38 @@ class RunCredentials:
         return self.root / "owner.json"
 
     def keys(self) -> list[Path]:
-        """The private keys present now."""
+        """The private keys present now, the copies in the run's robot bundles included
+        (orchestrator/bundle.py)."""
         found = [self.orchestrator.key] + sorted((self.root / "robots").glob("*.key"))
+        found += sorted(self.root.parent.glob("bundles/*/robot.key"))
         return [p for p in found if p.exists()]
+
+
+def reached_at(endpoint: str | None) -> list[str]:
+    """The names and addresses, beyond `LOCAL_NAMES`, that a process listening on
+    ``endpoint`` (``tls/host:port``, ``tcp/...`` or ``host:port``) is dialled at: its host;
+    for an unspecified address (``0.0.0.0``, ``::``: every interface) also this host's name,
+    its fully qualified name and the addresses they resolve to. [] for `LOCAL_NAMES` or None."""
+    if endpoint is None:
+        return []
+    host = endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+    if not host or host in LOCAL_NAMES:
+        return []
+    try:
+        unspecified = ipaddress.ip_address(host).is_unspecified
+    except ValueError:
+        unspecified = False
+    names = [host]
+    if unspecified:
+        import socket
+
+        names += [socket.gethostname(), socket.getfqdn()]
+        try:
+            infos = socket.getaddrinfo(socket.gethostname(), None)
+        except OSError:
+            infos = []
+        names += [str(info[4][0]) for info in infos]
+    return [n for n in dict.fromkeys(names) if n and n not in LOCAL_NAMES]
 
 
 def _name(cn: str):

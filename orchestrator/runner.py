@@ -23,7 +23,7 @@ from typing import Any
 
 from agent import wire
 from agent.security import router_acl
-from orchestrator import credentials
+from orchestrator import bundle, credentials, reach
 from orchestrator.control import Control
 from orchestrator.faults import fault_to_dict
 from orchestrator.inject import Injector, NetInjector
@@ -73,8 +73,10 @@ class TeamRun:
         self.endpoints: dict[str, str] = {}
         self.router_endpoint = ""
         self.commands: dict[str, list[str]] = {}
+        self.bundles: dict[str, list[str]] = {}  # remote robot -> its bundle's command
         self.credentials_s: float | None = None
         self.keys_removed = 0
+        self.why: dict[str, str] = {}  # robot -> why it never got ready (orchestrator/reach.py)
         self.summary: Summary | None = None
         self.picture = False  # draw topology.png in `finish` (`run` sets it from the options)
         self.rss_max: dict[str, int] = {}
@@ -135,7 +137,8 @@ class TeamRun:
             for r in self.topology.robots:
                 flags = self.agent_flags(r.id, parent)
                 self.commands[r.id] = argv = self.plan.command(r.id, flags)
-                if r.id in self.remote:
+                if r.id in self.remote:  # everything it needs in one folder, to copy
+                    self.bundles[r.id] = self._bundle(r.id, parent)
                     continue
                 if r.id in ports:
                     pool.release(ports[r.id])
@@ -150,7 +153,9 @@ class TeamRun:
         self.t_spawned = time.monotonic()
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.run_id})")
         for rid in sorted(self.remote):  # always shown: someone has to start them
-            print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+            where = bundle.path(self.dir.root, rid)
+            print(f"start robot {rid} by hand in its bundle {where}: "
+                  f"{' '.join(self.bundles[rid])}", file=sys.stderr)  # fmt: skip
 
     @property
     def forks(self) -> bool:
@@ -165,8 +170,8 @@ class TeamRun:
             return None, None
         t0 = time.monotonic()
         # a robot with an endpoint may be reached on another host: its certificate names it
-        hosts = {r.id: [r.host] for r in self.topology.robots if r.host is not None}
-        router_hosts: list[str] = []
+        hosts = {r.id: credentials.reached_at(r.endpoint) for r in self.topology.robots}
+        router_hosts = credentials.reached_at(self.router_endpoint)  # the --router host
         lay = self.plan.layout
         if lay is not None:  # --netns: every address of every robot, and the router's
             hosts = {rid: lay.hosts(rid) for rid in self.topology.ids}
@@ -182,6 +187,14 @@ class TeamRun:
         o = creds.orchestrator
         tls = (str(creds.ca), str(o.cert), str(o.key))
         return tls, router_acl(self.run_id, self.topology.ids)
+
+    def _bundle(self, rid: str, parent: int) -> list[str]:
+        """Write remote robot ``rid``'s bundle (orchestrator/bundle.py); its command."""
+        cfg = self.plan.agent_config(
+            rid, endpoints=self.endpoints, router=self.router_endpoint, log="-", parent_pid=parent
+        )
+        prefix, extra = self.plan.exec_prefix(rid), self.options.agent_args
+        return bundle.for_run(self.dir.root, rid, cfg, prefix, extra)
 
     def _make_network(self, net: Network) -> None:
         """--netns: sweep what dead runs left, then make this run's network (timed)."""
@@ -243,6 +256,10 @@ class TeamRun:
                 if dead or time.monotonic() >= deadline:
                     why = f"exited: {', '.join(dead)}" if dead else "deadline passed"
                     self.progress.milestone(f"not ready ({why}); missing {sorted(want - ready)}")
+                    self.why = reach.why_not_ready(  # TLS probes while the router is open
+                        self.plan, self.router_endpoint, self.endpoints, ready,
+                        ctl.snapshot().alive, dead,
+                    )  # fmt: skip
                     return False
                 self._sample_rss()
                 self.progress.update(f"ready {len(ready & want)}/{len(want)}")
@@ -390,6 +407,7 @@ class TeamRun:
             start_epoch=self.start_epoch,
             credentials_s=self.credentials_s,
             keys_removed=self.keys_removed,
+            why=dict(self.why),
         )
 
     def _network_record(self) -> dict[str, Any] | None:

@@ -61,6 +61,7 @@ class RunRecord:
     credentials_s: float | None = None  # time to make the run's credentials (None: insecure)
     keys_removed: int = 0  # private keys deleted when the run ended
     network: dict[str, Any] | None = None  # --netns: layout, cost, relay counters
+    why: Mapping[str, str] = dataclasses.field(default_factory=dict)  # orchestrator/reach.py
 
 
 def _rel(t: Any, origin: float | None) -> float | None:
@@ -110,6 +111,7 @@ def _robots(plan: Plan, run: RunRecord) -> tuple[dict[str, Any], dict[str, Any]]
             "round_ms_median": report.median(st.round_ms),
             "rss_mb": None if rss is None else round(rss / 2**20, 1),
             "remote": rid in plan.remote,
+            "why": run.why.get(rid),
             "log": str(run.run_dir.robot_log(rid)),
             "output": str(run.run_dir.robot_output(rid)),
             "command": run.commands.get(rid, []),
@@ -393,6 +395,7 @@ def _robot_record(r: Mapping[str, Any]) -> sm.RobotSummary:
         round_ms_median=r["round_ms_median"],
         rss_mb=r["rss_mb"],
         remote=r["remote"],
+        why=r["why"],
         log=r["log"],
         output=r["output"],
         command=tuple(r["command"]),

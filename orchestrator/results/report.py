@@ -241,6 +241,10 @@ def format_report(summary: RunSummary, quiet: bool = False) -> str:
             + ", ".join(f"{k} {v}" for k, v in summary.dropped.items())
             + (f" ({'; '.join(known)})" if known else "")
         )
+    whys = [(rid, r.why) for rid, r in summary.robots.items() if r.why is not None]
+    lines += [f"robot {rid}: {why}" for rid, why in whys[:10]]  # orchestrator/reach.py
+    if len(whys) > 10:
+        lines.append(f"... and {len(whys) - 10} more robots not ready (summary.json: why)")
     t = summary.timings
     parts = [f"ready {_s(t.ready_s)}", f"rounds {_s(t.rounds_s)}"]
     if t.round_median_ms is not None:

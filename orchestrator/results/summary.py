@@ -324,6 +324,7 @@ class RobotSummary(_Record):
     round_ms_median: float | None
     rss_mb: float | None
     remote: bool
+    why: str | None  # why it never got ready (orchestrator/reach.py); null otherwise
     log: str
     output: str
     command: tuple[str, ...]

@@ -372,12 +372,18 @@ def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates
             WAIT_S,
             what="the by-hand commands",
         )
+        env = dict(os.environ, PATH=f"{Path(sys.executable).parent}:{os.environ['PATH']}")
         for line in lines:
             if line.startswith(prefix):
-                cmd = shlex.split(line.split(": ", 1)[1])
+                head, command = line.rstrip("\n").split(": ", 1)
+                cmd, where = shlex.split(command), head.split(" in its bundle ", 1)[1]
                 assert cmd[:3] == ["ip", "netns", "exec"]  # its own namespace
-                assert not any(a.startswith(("tls/127.", "tcp/127.")) for a in cmd)
-                started.append(subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL))
+                config = json.loads((Path(where) / "robot.json").read_text())
+                addrs = [*config["listen"], *config["connect"]]
+                assert addrs and not any(a.startswith(("tls/127.", "tcp/127.")) for a in addrs)
+                started.append(
+                    subprocess.Popen(cmd, cwd=where, env=env, stdout=subprocess.DEVNULL)
+                )  # from inside its bundle (orchestrator/bundle.py)
         out, _ = proc.communicate(timeout=WAIT_S)
         assert proc.returncode == 0
         got = json.loads(out)
