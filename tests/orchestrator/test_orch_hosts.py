@@ -102,6 +102,25 @@ def test_the_probe_names_a_certificate_missing_the_address_and_an_address_nobody
     assert why == f"{nobody}: connection refused (nothing listens there)"
 
 
+def test_robots_that_cannot_join_the_router_are_each_told_why(tmp_path: Path) -> None:
+    from orchestrator import reach
+
+    plan = Team(_team({"2": "tcp/192.0.2.2:7447"}, n=4), runs_dir=tmp_path / "runs").plan()
+    creds = plan.credentials
+    assert creds is not None
+    credentials.make(creds.root, plan.topology.ids)  # names no 127.0.0.2: the router's fails
+    o = creds.orchestrator
+    router = f"tls/127.0.0.2:{_free_port()}"
+    ctl = Control("hosts", router, tls=(str(creds.ca), str(o.cert), str(o.key))).open()
+    try:
+        why = reach.why_not_ready(plan, router, {"2": "tcp/192.0.2.2:7447"}, {"0"}, {"0", "1"})
+    finally:
+        ctl.close()
+    line = f"cannot join the router at {router}: TLS handshake failed: certificate verify failed"
+    assert set(why) == {"1", "2", "3"} and all(w.startswith(line) for w in why.values()), why
+    assert reach.why_not_ready(plan, router, {}, set(plan.topology.ids), set()) == {}
+
+
 def _free_port() -> int:
     import socket
 
