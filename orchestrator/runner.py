@@ -138,7 +138,9 @@ class TeamRun:
                 flags = self.agent_flags(r.id, parent)
                 self.commands[r.id] = argv = self.plan.command(r.id, flags)
                 if r.id in self.remote:  # everything it needs in one folder, to copy
-                    self.bundles[r.id] = self._bundle(r.id, parent)
+                    self.bundles[r.id] = bundle.for_remote(
+                        self.plan, self.dir.root, r.id, self.endpoints, self.router_endpoint
+                    )
                     continue
                 if r.id in ports:
                     pool.release(ports[r.id])
@@ -187,14 +189,6 @@ class TeamRun:
         o = creds.orchestrator
         tls = (str(creds.ca), str(o.cert), str(o.key))
         return tls, router_acl(self.run_id, self.topology.ids)
-
-    def _bundle(self, rid: str, parent: int) -> list[str]:
-        """Write remote robot ``rid``'s bundle (orchestrator/bundle.py); its command."""
-        cfg = self.plan.agent_config(
-            rid, endpoints=self.endpoints, router=self.router_endpoint, log="-", parent_pid=parent
-        )
-        prefix, extra = self.plan.exec_prefix(rid), self.options.agent_args
-        return bundle.for_run(self.dir.root, rid, cfg, prefix, extra)
 
     def _make_network(self, net: Network) -> None:
         """--netns: sweep what dead runs left, then make this run's network (timed)."""
