@@ -145,6 +145,12 @@ def for_remote(
 def export(run_dir: str | Path, rid: str, out: str | Path) -> Path:
     """Copy robot ``rid``'s bundle from run ``run_dir`` to ``out`` (which must not exist or
     be empty); BundleError (one line) when the run has none or its key is gone."""
+    from agent.keys import check_id
+
+    try:
+        check_id(rid, "robot id")  # a path inside the run's bundles, never outside
+    except ValueError as exc:
+        raise BundleError(str(exc)) from None
     src, out = path(run_dir, rid), Path(out)
     if not src.is_dir():
         raise BundleError(

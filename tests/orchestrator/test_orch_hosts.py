@@ -203,6 +203,7 @@ def test_the_bundle_command_copies_a_bundle_and_refuses_one_line_when_it_cannot(
     for args, why in (
         (("1", "-o", str(tmp_path / "o1")), "no bundle for robot '1'"),
         (("2", "-o", str(tmp_path / "out")), "exists and is not an empty folder"),
+        (("../run/bundles/2", "-o", str(tmp_path / "o3")), "robot id"),
     ):
         done = cli(*args)
         assert done.returncode == 2 and why in done.stderr and done.stderr.count("\n") == 1
