@@ -10,7 +10,6 @@ TEST-NET-1 (192.0.2.0/24), loopback only inside each; every one is removed, also
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import os
 import shlex
@@ -35,7 +34,7 @@ from orchestrator.topology import Topology
 
 WHY = netns.unavailable()
 needs_netns = pytest.mark.skipif(WHY is not None, reason=f"no network namespaces here: {WHY}")
-ORCH, ROBOT, ABSENT = "192.0.2.1", "192.0.2.2", "192.0.2.9"
+ORCH, ROBOT, ABSENT = "192.0.2.1", "192.0.2.2", "192.0.2.9"  # TEST-NET-1: no real host
 ROUTER = f"tcp/{ORCH}:17448"
 VENV_BIN = str(Path(sys.executable).parent)
 
@@ -400,4 +399,3 @@ def test_robots_that_never_join_are_reported_with_the_reason(tmp_path: Path, hos
         assert f"robot 2: {why['2']}" in report.splitlines()
     finally:
         _end(proc, robot)
-    ipaddress.ip_address(ABSENT)  # TEST-NET-1: never a real host
