@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from agent.security import router_acl
-from orchestrator import credentials
+from orchestrator import bundle, credentials
 from orchestrator.control import Control
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Network
@@ -51,6 +51,7 @@ class Launcher:
         self.endpoints: dict[str, str] = {}  # robot id -> the endpoint it listens on
         self.router_endpoint = ""
         self.commands: dict[str, list[str]] = {}  # robot id -> the command that starts it
+        self.bundles: dict[str, list[str]] = {}  # remote robot -> its bundle's command
         self.credentials_s: float | None = None
         self.network_s: float | None = None
 
@@ -70,7 +71,9 @@ class Launcher:
         t_spawned = time.monotonic()
         self.progress.milestone(f"spawned {len(self.sup.children)} agents ({self.plan.run_id})")
         for rid in sorted(self.plan.remote):  # always shown: someone has to start them
-            print(f"start robot {rid} by hand: {' '.join(self.commands[rid])}", file=sys.stderr)
+            where = bundle.path(self.dir.root, rid)
+            print(f"start robot {rid} by hand in its bundle {where}: "
+                  f"{' '.join(self.bundles[rid])}", file=sys.stderr)  # fmt: skip
         return t_spawned
 
     def _router_endpoint(self, pool: PortPool) -> str:
@@ -121,7 +124,10 @@ class Launcher:
         for r in self.plan.topology.robots:
             flags = self.agent_flags(r.id, parent)
             self.commands[r.id] = argv = self.plan.command(r.id, flags)
-            if r.id in self.plan.remote:
+            if r.id in self.plan.remote:  # everything it needs in one folder, to copy
+                self.bundles[r.id] = bundle.for_remote(
+                    self.plan, self.dir.root, r.id, self.endpoints, self.router_endpoint
+                )
                 continue
             if r.id in ports:
                 pool.release(ports[r.id])
@@ -163,8 +169,8 @@ class Launcher:
             return None, None
         t0 = time.monotonic()
         # a robot with an endpoint may be reached on another host: its certificate names it
-        hosts = {r.id: [r.host] for r in topology.robots if r.host is not None}
-        router_hosts: list[str] = []
+        hosts = {r.id: credentials.reached_at(r.endpoint) for r in topology.robots}
+        router_hosts = credentials.reached_at(self.router_endpoint)  # the --router host
         lay = plan.layout
         if lay is not None:  # --netns: every address of every robot, and the router's
             hosts = {rid: lay.hosts(rid) for rid in topology.ids}

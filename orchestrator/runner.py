@@ -21,6 +21,7 @@ from __future__ import annotations
 import signal
 import time
 
+from orchestrator import reach
 from orchestrator.control import Control
 from orchestrator.ending import Ended, Ending
 from orchestrator.faults import fault_to_dict
@@ -137,6 +138,7 @@ class TeamRun:
             plan, self.dir, self.sup, self.progress, self.injector, self.net_injector,
             self.network,
         )  # fmt: skip
+        self.why: dict[str, str] = {}  # robot -> why it never got ready (orchestrator/reach.py)
         self.summary: Summary | None = None
         self.picture = False  # draw topology.png in `finish` (`run` sets it from the options)
         self.t_spawned = self.t_ready = self.t_start = self.t_end = None  # type: float | None
@@ -214,6 +216,12 @@ class TeamRun:
         ctl = self._ctl()
         try:
             self.t_ready = self.watch.ready(ctl, self.t_spawned or time.monotonic())
+            if self.t_ready is None:  # TLS probes while the router is open: a line per robot
+                snap, sup = ctl.snapshot(), self.sup.children.values()
+                exited = [c.name for c in sup if not c.running]
+                self.why = reach.why_not_ready(
+                    self.plan, self.router_endpoint, self.endpoints, snap.ready, snap.alive, exited
+                )
         except KeyboardInterrupt:
             self.interrupted = True
             self.finish()
@@ -304,6 +312,7 @@ class TeamRun:
             start_epoch=self.start_epoch,
             credentials_s=self.credentials_s,
             keys_removed=self.keys_removed,
+            why=dict(self.why),
         )
 
     def __enter__(self) -> TeamRun:
