@@ -36,6 +36,7 @@ import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from agent.security import ORCHESTRATOR_CN, robot_cn
 
@@ -149,20 +150,34 @@ def make(
     ``root``; ``hosts[rid]``: extra names robot ``rid`` is reached at (another host, its
     --netns addresses), ``router_hosts``: the router's (its --netns hub address); ``keep``:
     the keys outlive this process (--keep-credentials: `sweep_stale_keys` leaves them)."""
+    creds = RunCredentials(Path(root))
+    (creds.root / "robots").mkdir(parents=True, exist_ok=True)
+    _write_owner(creds, keep)  # before any key: a run killed while they are written is swept
+    now = datetime.datetime.now(datetime.timezone.utc)
+    span = (now - datetime.timedelta(minutes=1), now + datetime.timedelta(seconds=valid_s))
+    ca_key, ca_name = _make_ca(creds, span)
+    _issue(ca_key, ca_name, span, ORCHESTRATOR_CN, creds.orchestrator, router_hosts)
+    for rid in robots:
+        _issue(ca_key, ca_name, span, robot_cn(rid), creds.robot(rid), (hosts or {}).get(rid, ()))
+    return creds
+
+
+def _write_owner(creds: RunCredentials, keep: bool) -> None:
+    """``owner.json``: which process owns the keys (`sweep_stale_keys` reads it)."""
+    from orchestrator.procstate import proc_start_ticks
+
+    pid = os.getpid()
+    owner = {"pid": pid, "start_ticks": proc_start_ticks(pid), "keep": bool(keep)}
+    creds.owner.write_text(json.dumps(owner) + "\n")
+
+
+def _make_ca(creds: RunCredentials, span: tuple[Any, Any]) -> tuple[Any, Any]:
+    """The run's CA (a fresh P-256 key, valid over ``span``), its certificate written to
+    ``ca.pem``; returns its key and name."""
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import ExtendedKeyUsageOID
 
-    from orchestrator.procstate import proc_start_ticks
-
-    creds = RunCredentials(Path(root))
-    (creds.root / "robots").mkdir(parents=True, exist_ok=True)
-    pid = os.getpid()  # before any key: a run killed while they are written is swept
-    owner = {"pid": pid, "start_ticks": proc_start_ticks(pid), "keep": bool(keep)}
-    creds.owner.write_text(json.dumps(owner) + "\n")
-    now = datetime.datetime.now(datetime.timezone.utc)
-    start, end = now - datetime.timedelta(minutes=1), now + datetime.timedelta(seconds=valid_s)
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca_name = _name(f"gnnl2 run CA {creds.root.parent.name}")
     ca = (
@@ -171,8 +186,8 @@ def make(
         .issuer_name(ca_name)
         .public_key(ca_key.public_key())
         .serial_number(x509.random_serial_number())
-        .not_valid_before(start)
-        .not_valid_after(end)
+        .not_valid_before(span[0])
+        .not_valid_after(span[1])
         .add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
         .add_extension(
             x509.KeyUsage(False, False, False, False, False, True, True, False, False),
@@ -181,32 +196,43 @@ def make(
         .sign(ca_key, hashes.SHA256())
     )
     creds.ca.write_bytes(ca.public_bytes(serialization.Encoding.PEM))
+    return ca_key, ca_name
+
+
+def _issue(
+    ca_key: Any,
+    ca_name: Any,
+    span: tuple[Any, Any],
+    cn: str,
+    where: Credential,
+    extra: Iterable[str] = (),
+) -> None:
+    """One leaf certificate and key (client and server use), signed by the CA, naming this
+    host's loopback names and ``extra`` (every address it is reached at)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
     usage = x509.ExtendedKeyUsage(
         [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
     )
-
-    def issue(cn: str, where: Credential, extra: Iterable[str] = ()) -> None:
-        key = ec.generate_private_key(ec.SECP256R1())
-        cert = (
-            x509.CertificateBuilder()
-            .subject_name(_name(cn))
-            .issuer_name(ca_name)
-            .public_key(key.public_key())
-            .serial_number(x509.random_serial_number())
-            .not_valid_before(start)
-            .not_valid_after(end)
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(usage, critical=False)
-            .add_extension(_san([*LOCAL_NAMES, *extra]), critical=False)
-            .sign(ca_key, hashes.SHA256())
-        )
-        _write_key(where.key, key)
-        where.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-
-    issue(ORCHESTRATOR_CN, creds.orchestrator, router_hosts)
-    for rid in robots:
-        issue(robot_cn(rid), creds.robot(rid), (hosts or {}).get(rid, ()))
-    return creds
+    key = ec.generate_private_key(ec.SECP256R1())
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(_name(cn))
+        .issuer_name(ca_name)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(span[0])
+        .not_valid_after(span[1])
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(usage, critical=False)
+        .add_extension(_san([*LOCAL_NAMES, *extra]), critical=False)
+        .sign(ca_key, hashes.SHA256())
+    )
+    _write_key(where.key, key)
+    where.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
 
 
 def remove_keys(creds: RunCredentials) -> int:

@@ -22,10 +22,7 @@ REASON = re.compile(r"#\s*long:\s*\S")  # a `# long:` comment with a reason afte
 
 #: still long here, split on other branches: the integrator empties this at the merge (the
 #: last test fails until then)
-PENDING = {
-    # split on the hosts branch (orchestrator/credentials.py)
-    "orchestrator/credentials.py:make",
-}
+PENDING: set[str] = set()
 
 Def = ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef
 
