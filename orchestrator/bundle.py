@@ -25,15 +25,12 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from agent.config import IDS, AgentConfig
-
-if TYPE_CHECKING:
-    from orchestrator.plan import Plan
 
 CONFIG, COMMAND, LOG = "robot.json", "command", "robot.jsonl"
 CA, CERT, KEY, ZENOH = "ca.pem", "robot.pem", "robot.key", "zenoh.json5"
@@ -131,15 +128,6 @@ def for_run(
     except OSError as exc:
         raise BundleError(f"{link}: cannot link the bundle's log ({exc.strerror or exc})") from None
     return command
-
-
-def for_remote(
-    plan: Plan, run_root: str | Path, rid: str, endpoints: Mapping[str, str], router: str
-) -> list[str]:
-    """Write remote robot ``rid``'s bundle into its run (`for_run`) from the plan, once the
-    run has chosen the endpoints and the router's; returns its command."""
-    cfg = plan.agent_config(rid, endpoints=endpoints, router=router, log="-")
-    return for_run(run_root, rid, cfg, plan.exec_prefix(rid), plan.options.agent_args)
 
 
 def export(run_dir: str | Path, rid: str, out: str | Path) -> Path:

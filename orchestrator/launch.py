@@ -125,8 +125,15 @@ class Launcher:
             flags = self.agent_flags(r.id, parent)
             self.commands[r.id] = argv = self.plan.command(r.id, flags)
             if r.id in self.plan.remote:  # everything it needs in one folder, to copy
-                self.bundles[r.id] = bundle.for_remote(
-                    self.plan, self.dir.root, r.id, self.endpoints, self.router_endpoint
+                cfg = self.plan.agent_config(
+                    r.id, endpoints=self.endpoints, router=self.router_endpoint, log="-"
+                )
+                self.bundles[r.id] = bundle.for_run(
+                    self.dir.root,
+                    r.id,
+                    cfg,
+                    self.plan.exec_prefix(r.id),
+                    self.plan.options.agent_args,
                 )
                 continue
             if r.id in ports:

@@ -26,7 +26,7 @@ from typing import Any
 from agent import keys
 from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, MAX_DURATION_S, AgentConfig
 from agent.weights import Weights, load_weights
-from orchestrator import describe, envelope
+from orchestrator import bundle, describe, envelope
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.inject import FaultSchedule
@@ -269,9 +269,17 @@ class Plan:
             log = run_dir.robot_log(rid)
             flags = self.agent_flags(rid, endpoints=endpoints, router=router, log=log)
             argv = self.command(rid, flags)
-            where = " (remote: start it by hand)" if rid in self.remote else ""
-            shown = [("python" if a == sys.executable else a) for a in argv]
-            lines.append(f"  {rid}{where}: {' '.join(shown)}")
+            shown = " ".join("python" if a == sys.executable else a for a in argv)
+            if rid in self.remote:  # what its host runs, from inside its bundle
+                where = bundle.path(run_dir.root, rid)
+                start = [*self.exec_prefix(rid), *bundle.AGENT, "--robot-config", bundle.CONFIG]
+                start += self.options.agent_args
+                lines.append(
+                    f"  {rid} (remote): by hand, in its bundle {where}: {' '.join(start)}; "
+                    f"robot.json holds (with the bundle's own paths) {shown}"
+                )
+            else:
+                lines.append(f"  {rid}: {shown}")
         return "\n".join(lines)
 
     def network_text(self) -> str:

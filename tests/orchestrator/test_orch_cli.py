@@ -169,7 +169,8 @@ def test_dry_run_shows_remote_robots_and_who_dials_whom(
     res = cli("run", str(path), "--weights", str(weights4), "--dry-run", *extra)
     assert res.returncode == 0, res.stderr
     cmds = {ln.split(":")[0].strip(): ln for ln in res.stdout.splitlines() if ln.startswith("  ")}
-    assert "remote: start it by hand" in cmds["2 (remote"]
+    assert "by hand, in its bundle " in cmds["2 (remote)"]
+    assert "bundles/2: python3 -m agent --robot-config robot.json;" in cmds["2 (remote)"]
     # every link is TLS unless --insecure: a topology's tcp/ endpoint is dialled as tls/
     p = "tcp" if insecure else "tls"
     # the later robot of a link dials the earlier one; local robots dial the remote one
@@ -182,8 +183,8 @@ def test_dry_run_shows_remote_robots_and_who_dials_whom(
         f"--listen {p}/127.0.0.1:7999" in cmds["3"]
         and f"--connect {p}/127.0.0.1:<port-1>" in cmds["3"]
     )
-    assert "<port-" not in cmds["2 (remote"]  # it dials the router only
-    assert ("--tls-cert" in cmds["2 (remote"]) is not insecure
+    assert "<port-" not in cmds["2 (remote)"]  # it dials the router only
+    assert ("--tls-cert" in cmds["2 (remote)"]) is not insecure
     assert ("security: none" in res.stdout) is insecure
     res = cli("run", str(path), "--weights", str(weights4), "--kill", "robot=2,time=1")
     assert res.returncode == 2 and "run on other hosts" in res.stderr
