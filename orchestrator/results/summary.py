@@ -534,14 +534,17 @@ def _tuple_from_json(tp: Any, value: Any, where: str) -> tuple[Any, ...]:
 
 
 def _plain_from_json(tp: Any, value: Any, where: str) -> Any:
-    """A path (from a string), a bool, an int, a float (an int is one too) or a string."""
+    """A path (from a string), a bool, an int (a float with no fraction is one, as in the
+    schema), a float (an int is one too) or a string."""
     if tp is Path:
         if not isinstance(value, str):
             raise _bad(where, "not a string")
         return Path(value)
     if tp is bool:
         ok = isinstance(value, bool)
-    elif tp is int:
+    elif tp is int:  # 3.0 is an integer to JSON Schema (draft 2020-12), so to this reader
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
         ok = isinstance(value, int) and not isinstance(value, bool)
     elif tp is float:
         ok = isinstance(value, int | float) and not isinstance(value, bool)

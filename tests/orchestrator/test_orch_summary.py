@@ -88,6 +88,7 @@ def test_the_schema_and_the_reader_refuse_a_missing_renamed_or_mistyped_field(
         (lambda d: d.__setitem__("mae", True), "summary.mae: True is not a float"),
         (lambda d: d.__setitem__("mae", 1), None),  # an int is a number
         (lambda d: d.__setitem__("estimated", 1.5), "summary.estimated: 1.5 is not a int"),
+        (lambda d: d.__setitem__("estimated", 3.0), None),  # an integer to the schema too
         (lambda d: d.__setitem__("run_dir", 3), "summary.run_dir: not a string"),
         (lambda d: d.__setitem__("leftover_pids", {}), "summary.leftover_pids: not a list"),
         (lambda d: d["leftover_pids"].append("7"), "summary.leftover_pids[0]: '7' is not a int"),
