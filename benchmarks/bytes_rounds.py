@@ -109,7 +109,7 @@ def one_dir(d: Path) -> list[dict]:
             elif est == "classical":
                 b, t = learned_bytes(adj, rounds, 6, False)
             else:
-                b, t = learned_bytes(adj, rounds, 100, est == "general")
+                b, t = learned_bytes(adj, rounds, 100, est.startswith("general"))
             per.append(b)
             total.append(t)
         out.append(

@@ -20,8 +20,11 @@ validation set, whose median relative error is printed per epoch; ``--family`` d
 from another family instead (``mixf``: the mix and the robot formations, trainer/data.py),
 and the exported file then records that set's envelope. A base that already has a hop
 readout (weights/general.l2w) keeps its message function and GRU; its readouts are
-replaced. Cost on this 2-core machine, one thread: about 2.5 min to compute h(T) and the
-profiles of 30,000 graphs, then 6-15 s an epoch of each readout (docs/general-model.md).
+replaced. ``--steps T'`` (below the base's T) fits the readouts on h(T'), the state after T'
+rounds of the same GRU, and the hop profile after T' rounds; the file runs T' rounds
+(weights/general-T2.l2w, -T4, -T8: the shipped GRU read after 2, 4 and 8 rounds). Cost on
+this 2-core machine, one thread: about 2.5 min to compute h(T) and the profiles of 30,000
+graphs, then 6-15 s an epoch of each readout (docs/general-model.md).
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ class HeadConfig:
     threads: int = arg(0, "torch threads (0: torch's default)")
     cache_dir: str = arg("", CACHE_HELP)
     family: str = arg("", 'training and validation family ("": the base\'s; mixf adds formations)')
+    steps: int = arg(0, "read h(T') after this many rounds of the base's GRU (0: the base's T)")
 
 
 def inputs(model, gs, chunk: int = 256):  # noqa: ANN001, ANN201 - torch types, late import
@@ -168,6 +172,10 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
             "inputs (a base with a hop readout keeps its GRU; its readouts are replaced)"
         )
     base = model_from_weights(base_path)
+    steps = cfg.steps or bc.steps
+    if not 1 <= steps <= bc.steps:
+        raise SystemExit(f"error: --steps must be 1..{bc.steps} (the base's T), not {cfg.steps}")
+    base.config = replace(bc, steps=steps)  # propagate and the hop profile read config.steps
     prov = base_w.provenance
     t0 = time.time()
     family = {"family": cfg.family} if cfg.family else {}
@@ -180,7 +188,9 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     print(f"inputs: {len(y)} training robots, {len(yv)} validation ({time.time() - t0:.0f}s)")
     fitted = {team: _fit(x, y, g, xv, yv, gv, cfg, team) for team in (False, True)}
 
-    config = replace(bc, readout_hidden=cfg.hidden, readout_inputs=("hops",), team_readout=True)
+    config = replace(
+        bc, steps=steps, readout_hidden=cfg.hidden, readout_inputs=("hops",), team_readout=True
+    )
     model = GatedGNN(config)
     with torch.no_grad():
         model.message_fn.load_state_dict(base.message_fn.state_dict())

@@ -19,7 +19,9 @@ and the agreed one. The estimators:
 * ``learned``: the default of `orchestrator run` (``--weights auto``: the paper's local-T8
   inside its envelope, weights/general.l2w elsewhere; T = 8 or 16 rounds);
 * ``local-T8``: the paper's model alone; on the rounds axis ``local-T2``, ``local-T4``,
-  ``local-T8`` and ``general`` (weights/general.l2w alone) each at its own T;
+  ``local-T8``, ``general-T2``, ``general-T4``, ``general-T8`` (weights/general.l2w's GRU
+  read after 2, 4 and 8 rounds: readouts refitted on h(T'), `python -m trainer head
+  --steps`) and ``general`` (weights/general.l2w alone, T = 16) each at its own T;
 * ``classical``: the power iteration (agent/classical.py), ``--classical-rounds`` (default 200)
   rounds, and on the rounds axis each of ``--rounds-grid``;
 * ``flood``: the exact estimator (agent/flood.py), at most 128 rounds (it stops by itself
@@ -67,6 +69,8 @@ GRIDS = {
     "kill": (0.0, 0.1, 0.2, 0.3),
     "stall": (0, 1, 2, 4, 8),
 }
+#: the shipped general GRU read after 2, 4 and 8 rounds (`python -m trainer head --steps`)
+GENERAL_T = ("general-T2", "general-T4", "general-T8")
 ROUNDS_GRID = (4, 8, 16, 32, 64, 128, 256, 512, 1024)
 FLOOR = 1e-6  # the figures' lowest error (a converged classical estimate is ~1e-7)
 FIELDS = (
@@ -257,7 +261,7 @@ def plan_cells(cfg: SweepConfig) -> list[Cell]:
             cells.append(Cell(float(r), "classical", int(r), cfg.size))
         for r in (1, 2, 4, 6, 8, 12, 16, 24, 32):  # the flood is exact by the hop diameter
             cells.append(Cell(float(r), "flood", r, cfg.size))
-        for name in ("local-T2", "local-T4", "local-T8", "general"):
+        for name in ("local-T2", "local-T4", "local-T8", *GENERAL_T, "general"):
             cells.append(Cell(0.0, name, 0, cfg.size))  # at their own T
         return cells
     for v in values:
@@ -274,7 +278,7 @@ def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
         fn, rounds = classical(cell.rounds), cell.rounds
     elif cfg.axis == "rounds" and cell.estimator == "flood":
         fn, rounds = flood_estimator(cell.rounds), cell.rounds
-    elif cfg.axis == "rounds" and cell.estimator.startswith("local-T"):
+    elif cfg.axis == "rounds" and cell.estimator.startswith(("local-T", "general-T")):
         fn, rounds, _ = gnn(REPO / "weights" / f"{cell.estimator}.l2w")
     elif cell.estimator == "general":
         fn, rounds, _ = gnn(repo_path(cfg.weights))

@@ -70,6 +70,24 @@ def test_the_head_keeps_the_gru_learns_a_hop_readout_and_exports_a_runnable_file
     assert {"ring", "star"} <= set(w2.envelope["families"]) and "tree" not in w2.envelope[
         "families"
     ]
+    # --steps T' < T: the same GRU read after T' rounds; the file runs T' rounds, and the
+    # agent's numpy model of it equals its torch model
+    short = tmp_path / "short.l2w"
+    train_head(base, dataclasses.replace(head, out=str(short), steps=2))
+    w3 = load_weights(short)
+    assert w3.config.steps == 2 and w3.provenance["head"]["config"]["steps"] == 2
+    for name in ("message.weight", "gru.weight_ih", "gru.bias_hh"):
+        np.testing.assert_array_equal(w3.tensors[name], b.tensors[name])
+    h2 = NumpyGNN(w3).final_states(adj[0])
+    b2 = dataclasses.replace(b, config=dataclasses.replace(b.config, steps=2))
+    np.testing.assert_allclose(h2, NumpyGNN(b2).final_states(adj[0]), rtol=1e-6)
+    assert not np.allclose(h2, NumpyGNN(b).final_states(adj[0]))  # h(2), not h(3)
+    with torch.no_grad():
+        theirs = model_from_weights(short).estimate(torch.from_numpy(adj).float()).numpy()
+    np.testing.assert_allclose(np.stack([NumpyGNN(w3).run_graph(a) for a in adj]), theirs,
+                               rtol=1e-5)  # fmt: skip
+    with pytest.raises(SystemExit, match="--steps must be 1..3"):
+        train_head(base, dataclasses.replace(head, out=str(short), steps=4))
     linear = train(dataclasses.replace(cfg, output="linear", name="linear"))
     with pytest.raises(SystemExit, match="local, log-output base"):
         train_head(linear, head)  # a linear-output model is no base
