@@ -286,8 +286,18 @@ def main() -> None:
                 w = csv.DictWriter(f, fieldnames=FIELDS)
                 w.writeheader()
                 w.writerows(rows)
-    figures([g for g in graphs if int(g["graph"]) < ns.count and int(g["size"]) in ns.sizes
-             and g["family"] in ns.families], ns.out)  # fmt: skip
+    mine = [g for g in graphs if int(g["graph"]) < ns.count and int(g["size"]) in ns.sizes
+            and g["family"] in ns.families]  # fmt: skip
+    print("\nevery family pooled, per graph (median / 90th percentile over graphs):")
+    for n in ns.sizes:
+        for r in summarise("all", n, [g for g in mine if int(g["size"]) == n]):
+            print(
+                f"{n:>4} {label(r):>20}  agreed {100 * r['agreed_median']:6.1f}% / "
+                f"{100 * r['agreed_p90']:6.1f}%  local {100 * r['local_median']:6.1f}% / "
+                f"{100 * r['local_p90']:6.1f}%  {r['rounds_in_all']:4.0f} rounds "
+                f"{r['bytes_per_robot']:7.0f} bytes"
+            )
+    figures(mine, ns.out)
     print(f"wrote {ns.out}/who-wins.csv, who-wins-graphs.csv, who-wins-rounds.png, -bytes.png")
 
 
