@@ -15,8 +15,9 @@ it and encoded by agent/wire.py (a run id of 31 characters, as `orchestrator run
   then one final message;
 * flood (capped at the row's rounds): agent/flood.py's batch form with every message encoded;
 
-and adds the rounds with the agreement ("rounds in all": the model's plus eccentricity + 2,
-the median over robots; the flood has no agreement). Writes ``DIR/bytes-rounds.csv`` and
+(a row already in ``DIR/bytes-rounds.csv`` is kept, not measured again) and adds the rounds
+with the agreement ("rounds in all": the model's plus eccentricity + 2, the median over
+robots; the flood has no agreement). Writes ``DIR/bytes-rounds.csv`` and
 ``DIR/bytes-rounds.png`` (median error against the median robot's bytes, log-log, 90th
 percentile as a band).
 """
@@ -99,9 +100,18 @@ def one_dir(d: Path) -> list[dict]:
     adjs = gs.adj[size]
     with open(d / "sweep-rounds.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["kind"] == "agreed"]
+    old = {}
+    if (d / "bytes-rounds.csv").exists():  # rows already measured are kept (a resumed sweep)
+        with open(d / "bytes-rounds.csv", newline="") as f:
+            old = {(o["estimator"], int(o["rounds"])): o for o in csv.DictReader(f)}
     out = []
     for r in rows:
         est, rounds = r["estimator"], int(r["rounds"])
+        if (est, rounds) in old:
+            o = old[(est, rounds)]
+            out.append({k: o[k] if k == "estimator" else float(o[k]) for k in o})
+            out[-1]["rounds"], out[-1]["size"] = rounds, size
+            continue
         per, total = [], []
         for adj in adjs:
             if est == "flood":

@@ -15,6 +15,9 @@ and on each graph:
 * ``classical`` at T = 2, 4, 8, 16, 64 and 256 model rounds (agent/classical.py
   `run_graph`, one 256-round run per graph read at each T; x(0) from run seed 0), agreed =
   the mean of the robots' estimates at T, as the agreement computes;
+* ``general local`` and ``classical local``: the same runs' robots' own estimates after the
+  T model rounds, without the agreement (rounds in all T, bytes of the model rounds alone;
+  their error per graph is the median over the robots, in both error columns);
 * ``flood`` capped at 2, 4, 8 and 16 rounds and uncapped (agent/flood.py `simulate`, every
   message encoded): a robot's estimate is the lambda_2 of the topology it holds at the cap
   (the whole team's once closed); it has no agreement, so its "agreed" error is the median of
@@ -46,7 +49,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "benchmarks"))
 
-from bytes_rounds import RUN, learned_bytes  # noqa: E402
+from bytes_rounds import RUN, balls, learned_bytes, state_bytes  # noqa: E402
 
 from agent import flood, formations  # noqa: E402
 from agent.classical import PowerIteration, start_value  # noqa: E402
@@ -121,20 +124,23 @@ def one_graph(adj: np.ndarray, models: dict[int, Model], have: set) -> list[dict
         return np.abs(np.asarray(x, dtype=np.float64) - lam) / lam
 
     for t, m in models.items():
-        if ("general", t) in have:
+        if ("general", t) in have and ("general local", t) in have:
             continue
         local, agreed = m(adj)
         b, _ = learned_bytes(adj, t, 100, True)
-        rows.append(("general", t, float(rel(agreed)), float(np.median(rel(local))), t + d + 1, b))
-    if not all(("classical", t) in have for t in CLASSICAL_T):
+        own = float(np.median(rel(local)))
+        rows.append(("general", t, float(rel(agreed)), own, t + d + 1, b))
+        rows.append(("general local", t, own, own, t, model_bytes(adj, t, 100, True)))
+    if not all((e, t) in have for t in CLASSICAL_T for e in ("classical", "classical local")):
         algo = PowerIteration(max(CLASSICAL_T))
         algo.team_size = n
         _, hist = algo.run_graph(adj, [start_value(0, str(i)) for i in range(n)], history=True)
         for t in CLASSICAL_T:
             est = np.nan_to_num(hist[t - 1])
             b, _ = learned_bytes(adj, t, 6, False)
-            rows.append(("classical", t, float(rel(est.mean())), float(np.median(rel(est))),
-                         t + d + 1, b))  # fmt: skip
+            own = float(np.median(rel(est)))
+            rows.append(("classical", t, float(rel(est.mean())), own, t + d + 1, b))
+            rows.append(("classical local", t, own, own, t, model_bytes(adj, t, 6, False)))
     if not all(("flood", c) in have for c in (*FLOOD_CAPS, 0)):
         ids = [str(i) for i in range(n)]
         sent, out = flood_run(ids, adj)
@@ -147,11 +153,25 @@ def one_graph(adj: np.ndarray, models: dict[int, Model], have: set) -> list[dict
             err = float(np.median(np.where(np.isnan(est), 1.0, rel(np.nan_to_num(est)))))
             rows.append(("flood", cap, err, err, c, b))
     keys = ("estimator", "T", "agreed", "local", "rounds", "bytes")
-    return [dict(zip(keys, r, strict=True)) | {"diameter": d} for r in rows]
+    return [dict(zip(keys, r, strict=True)) | {"diameter": d} for r in rows
+            if (r[0], r[1]) not in have]  # fmt: skip
+
+
+def model_bytes(adj: np.ndarray, steps: int, dim: int, hops: bool) -> float:
+    """The median robot's bytes of the model rounds alone (its own estimate, no agreement)."""
+    if not hops:
+        return float(steps * state_bytes(dim, None))
+    b = balls(adj)
+    n = len(adj)
+    return float(np.median([sum(state_bytes(dim, int(b[i, min(t, n)])) for t in range(steps))
+                            for i in range(n)]))  # fmt: skip
+
+
+ESTIMATORS = ("general", "general local", "classical", "classical local", "flood")
 
 
 def order(key: tuple[str, int]) -> tuple[int, int]:
-    return (("general", "classical", "flood").index(key[0]), key[1] or 10**6)
+    return (ESTIMATORS.index(key[0]), key[1] or 10**6)
 
 
 def summarise(fam: str, n: int, graphs: list[dict]) -> list[dict]:
@@ -195,7 +215,9 @@ def figures(graphs: list[dict], out: Path) -> None:
         fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4.2), sharey=True)
         for ax, n in zip(np.atleast_1d(axes), sizes, strict=True):
             gs = [g for g in graphs if int(g["size"]) == n]
-            for est in ("general", "classical", "flood"):
+            for est, style, color in (("general", "o-", "C0"), ("general local", "o--", "C0"),
+                                      ("classical", "s-", "C1"), ("classical local", "s--", "C1"),
+                                      ("flood", "^-", "C2")):  # fmt: skip
                 ts = sorted({int(g["T"]) for g in gs if g["estimator"] == est},
                             key=lambda t: t or 10**6)  # fmt: skip
                 xs, med, p90 = [], [], []
@@ -205,8 +227,10 @@ def figures(graphs: list[dict], out: Path) -> None:
                     errs = [float(g["agreed"]) for g in col]
                     med.append(max(float(np.median(errs)), 1e-6))
                     p90.append(max(float(np.percentile(errs, 90)), 1e-6))
-                (line,) = ax.plot(xs, med, "o-", label=est)
-                ax.fill_between(xs, med, p90, color=line.get_color(), alpha=0.12)
+                label = est if " " in est or est == "flood" else f"{est} agreed"
+                ax.plot(xs, med, style, color=color, label=label.replace("local", "own"))
+                if " " not in est:
+                    ax.fill_between(xs, med, p90, color=color, alpha=0.12)
                 for x, y, t in zip(xs, med, ts, strict=True):
                     ax.annotate(str(t) if t else "stop", (x, y), fontsize=7,
                                 textcoords="offset points", xytext=(3, 3))  # fmt: skip
