@@ -91,3 +91,15 @@ def test_the_head_keeps_the_gru_learns_a_hop_readout_and_exports_a_runnable_file
     linear = train(dataclasses.replace(cfg, output="linear", name="linear"))
     with pytest.raises(SystemExit, match="local, log-output base"):
         train_head(linear, head)  # a linear-output model is no base
+
+
+@pytest.mark.parametrize("steps", [2, 4, 8])
+def test_the_shipped_general_gru_read_after_fewer_rounds(steps: int) -> None:
+    """weights/general-T<T'>.l2w: the GRU of weights/general.l2w, readouts fitted on h(T')."""
+    weights = Path(__file__).resolve().parents[2] / "weights"
+    w, g = load_weights(weights / f"general-T{steps}.l2w"), load_weights(weights / "general.l2w")
+    assert w.config.steps == steps and w.provenance["head"]["config"]["steps"] == steps
+    assert dataclasses.replace(w.config, steps=16) == g.config
+    for name in ("message.weight", "gru.weight_ih", "gru.weight_hh", "gru.bias_hh"):
+        np.testing.assert_array_equal(w.tensors[name], g.tensors[name])
+    assert w.interval is not None  # calibrated (python -m trainer calibrate)
