@@ -32,7 +32,10 @@ every message built and encoded by agent/wire.py). Printed and written per (fami
 estimator, T): the median and 90th percentile over graphs of each error, the median rounds
 and bytes. Writes ``OUT/who-wins.csv``, ``OUT/who-wins-rounds.png`` (median agreed error
 against rounds in all, one panel per size, every family pooled per graph) and
-``OUT/who-wins-bytes.png`` (against bytes per robot).
+``OUT/who-wins-bytes.png`` (against bytes per robot); the classical estimator has no
+estimate after 2 rounds (counted as 0, 100 % off in the CSV; not drawn). Resumable: the
+per-graph rows go to ``OUT/who-wins-graphs.csv`` and a rerun measures only what is missing
+(``--steps 2 4 8 16`` after a ``--steps 16`` run adds the T' models).
 """
 
 from __future__ import annotations
@@ -218,7 +221,9 @@ def figures(graphs: list[dict], out: Path) -> None:
             for est, style, color in (("general", "o-", "C0"), ("general local", "o--", "C0"),
                                       ("classical", "s-", "C1"), ("classical local", "s--", "C1"),
                                       ("flood", "^-", "C2")):  # fmt: skip
-                ts = sorted({int(g["T"]) for g in gs if g["estimator"] == est},
+                # classical T = 2: no estimate yet (counted as 0, 100 % off): not drawn
+                ts = sorted({int(g["T"]) for g in gs if g["estimator"] == est
+                             and not (est.startswith("classical") and int(g["T"]) < 4)},
                             key=lambda t: t or 10**6)  # fmt: skip
                 xs, med, p90 = [], [], []
                 for t in ts:
@@ -241,9 +246,11 @@ def figures(graphs: list[dict], out: Path) -> None:
             ax.set_xlabel(name)
             ax.set_title(f"{n} robots, {graphs_n} graphs ({fams} families)")
             ax.grid(True, which="both", alpha=0.3)
-        np.atleast_1d(axes)[0].set_ylabel("agreed relative error per graph (median; band to p90)")
+        np.atleast_1d(axes)[0].set_ylabel("relative error per graph (median; band to p90)")
         np.atleast_1d(axes)[-1].legend(fontsize=8)
-        fig.suptitle("labels: model rounds T (flood: its cap); errors below 1e-6 drawn at 1e-6",
+        fig.suptitle("agreed: the team estimate; own: a graph's median robot, without the "
+                     "agreement; labels: model rounds T (flood: its cap); errors below 1e-6 "
+                     "drawn at 1e-6",
                      fontsize=9)  # fmt: skip
         fig.tight_layout()
         fig.savefig(out / f"who-wins-{axis}.png", dpi=110)
