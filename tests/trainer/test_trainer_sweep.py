@@ -46,7 +46,7 @@ def test_the_rounds_axis_runs_each_learned_model_at_its_own_t(tmp_path: Path) ->
     rows = sweep(_cfg(tmp_path, axis="rounds", rounds_grid=(4, 64)))
     rounds = {(r["estimator"], int(r["rounds"])) for r in rows}
     assert {("classical", 4), ("classical", 64), ("local-T2", 2), ("local-T8", 8)} <= rounds
-    assert ("general", 16) in rounds
+    assert {("general-T2", 2), ("general-T4", 4), ("general-T8", 8), ("general", 16)} <= rounds
     err = {
         (r["estimator"], int(r["rounds"])): r["median_rel"] for r in rows if r["kind"] == "local"
     }
