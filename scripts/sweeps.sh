@@ -18,7 +18,8 @@ done
 $PY -m trainer sweep --axis drop --size 50 --count "$COUNT" --out docs/sweeps/rgg50 \
   --classical-rounds 1000 "$@"
 # bytes per robot beside the errors (the rounds axis, the fault axes), and who wins where per
-# graph on the formations at 10, 50 and 100 robots (both resumable as well)
+# graph on the formations at 10, 50 and 100 robots (bytes_rounds and who_wins keep what they
+# have measured; bytes_faults measures again, the rgg50 drops about 20 min)
 $PY benchmarks/bytes_rounds.py docs/sweeps/rgg10 docs/sweeps/rgg50
 $PY benchmarks/bytes_faults.py docs/sweeps/rgg10
 $PY benchmarks/bytes_faults.py docs/sweeps/rgg50 --axes drop
