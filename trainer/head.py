@@ -157,25 +157,14 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
 
     from agent.weights import load_weights
     from trainer.data import GraphSpec, load_or_generate
-    from trainer.export import export_model, model_from_weights
-    from trainer.model import GatedGNN
+    from trainer.export import export_model
 
     if not cfg.out:
         raise SystemExit("error: --out is required (the weights file to write)")
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     base_w = load_weights(base_path)
-    bc = base_w.config
-    if bc.output != "log" or bc.readout != "local" or bc.random_inputs:
-        raise SystemExit(
-            f"error: {base_path}: the head needs a local, log-output base without random "
-            "inputs (a base with a hop readout keeps its GRU; its readouts are replaced)"
-        )
-    base = model_from_weights(base_path)
-    steps = cfg.steps or bc.steps
-    if not 1 <= steps <= bc.steps:
-        raise SystemExit(f"error: --steps must be 1..{bc.steps} (the base's T), not {cfg.steps}")
-    base.config = replace(bc, steps=steps)  # propagate and the hop profile read config.steps
+    base, steps = _base_model(base_path, base_w, cfg)
     prov = base_w.provenance
     t0 = time.time()
     family = {"family": cfg.family} if cfg.family else {}
@@ -187,23 +176,7 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     xv, yv, gv = inputs(base, val_set)
     print(f"inputs: {len(y)} training robots, {len(yv)} validation ({time.time() - t0:.0f}s)")
     fitted = {team: _fit(x, y, g, xv, yv, gv, cfg, team) for team in (False, True)}
-
-    config = replace(
-        bc, steps=steps, readout_hidden=cfg.hidden, readout_inputs=("hops",), team_readout=True
-    )
-    model = GatedGNN(config)
-    with torch.no_grad():
-        model.message_fn.load_state_dict(base.message_fn.state_dict())
-        model.gru.load_state_dict(base.gru.state_dict())
-        for team, (lin1, lin2) in (
-            (False, (model.readout_hidden, model.readout_out)),
-            (True, (model.team_hidden, model.team_out)),
-        ):
-            hidden, out, mu, sd, _ = fitted[team]
-            w = hidden.weight / sd  # fold the standardisation into the first layer
-            lin1.weight.copy_(w)
-            lin1.bias.copy_(hidden.bias - w @ mu)
-            lin2.load_state_dict(out.state_dict())
+    model = _with_readouts(base, steps, cfg, fitted)
     provenance = dict(prov)
     provenance["head"] = {
         "base": str(base_path),
@@ -217,6 +190,52 @@ def train_head(base_path: str | Path, cfg: HeadConfig) -> Path:
     path = export_model(model, cfg.out, provenance, envelope)
     print(f"exported {path}")
     return path
+
+
+def _base_model(base_path: str | Path, base_w: Any, cfg: HeadConfig) -> tuple[Any, int]:
+    """The base GRU as a torch model read after ``cfg.steps`` rounds (default: its own T),
+    and that step count; a base the head cannot use is refused (SystemExit, one line)."""
+    from trainer.export import model_from_weights
+
+    bc = base_w.config
+    if bc.output != "log" or bc.readout != "local" or bc.random_inputs:
+        raise SystemExit(
+            f"error: {base_path}: the head needs a local, log-output base without random "
+            "inputs (a base with a hop readout keeps its GRU; its readouts are replaced)"
+        )
+    base = model_from_weights(base_path)
+    steps = cfg.steps or bc.steps
+    if not 1 <= steps <= bc.steps:
+        raise SystemExit(f"error: --steps must be 1..{bc.steps} (the base's T), not {cfg.steps}")
+    base.config = replace(bc, steps=steps)  # propagate and the hop profile read config.steps
+    return base, steps
+
+
+def _with_readouts(base: Any, steps: int, cfg: HeadConfig, fitted: dict[bool, Any]) -> Any:
+    """A model of the base's message function and GRU, run ``steps`` rounds, with the two
+    fitted readouts (the standardisation folded into each first layer)."""
+    import torch
+
+    from trainer.model import GatedGNN
+
+    config = replace(
+        base.config, steps=steps, readout_hidden=cfg.hidden, readout_inputs=("hops",),
+        team_readout=True,
+    )  # fmt: skip
+    model = GatedGNN(config)
+    with torch.no_grad():
+        model.message_fn.load_state_dict(base.message_fn.state_dict())
+        model.gru.load_state_dict(base.gru.state_dict())
+        for team, (lin1, lin2) in (
+            (False, (model.readout_hidden, model.readout_out)),
+            (True, (model.team_hidden, model.team_out)),
+        ):
+            hidden, out, mu, sd, _ = fitted[team]
+            w = hidden.weight / sd  # fold the standardisation into the first layer
+            lin1.weight.copy_(w)
+            lin1.bias.copy_(hidden.bias - w @ mu)
+            lin2.load_state_dict(out.state_dict())
+    return model
 
 
 def _cmd(ns: argparse.Namespace) -> int:
