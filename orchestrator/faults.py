@@ -398,9 +398,25 @@ _FROM = "the first round affected (default 0)"
 _UNTIL = "the first round no longer affected (default: to the end)"
 
 
+class _SignalFault(FaultSpec):
+    """A signal to one robot at the start of a round or at a time (kill, stall): exactly one
+    of ``round`` and ``time``, a robot of the team, a round within the run."""
+
+    robot: str
+    round: int | None
+
+    @classmethod
+    def validate(cls, kw: dict[str, Any]) -> None:
+        _exactly_one(cls.kind, kw, "round", "time", "round=R or time=SECONDS")
+
+    def check(self, sched: FaultSchedule) -> None:
+        sched.check_robot(self.robot, self.kind)
+        sched.check_round(self.round, self.kind)
+
+
 @register
 @dataclass(frozen=True)
-class Kill(FaultSpec):
+class Kill(_SignalFault):
     """SIGKILL robot at the start of ``round`` or ``time`` seconds after the start signal."""
 
     kind: ClassVar[str] = "kill"
@@ -417,14 +433,6 @@ class Kill(FaultSpec):
         when = f"at round {self.round}" if self.round is not None else f"at t = {self.time} s"
         return f"kill robot {self.robot} {when} (SIGKILL)"
 
-    @classmethod
-    def validate(cls, kw: dict[str, Any]) -> None:
-        _exactly_one(cls.kind, kw, "round", "time", "round=R or time=SECONDS")
-
-    def check(self, sched: FaultSchedule) -> None:
-        sched.check_robot(self.robot, self.kind)
-        sched.check_round(self.round, self.kind)
-
     def apply(self, sched: FaultSchedule, k: int) -> str:
         if self.round is not None:
             if sched.hooks[self.robot].exit_at_round is not None:
@@ -440,7 +448,7 @@ class Kill(FaultSpec):
 
 @register
 @dataclass(frozen=True)
-class Stall(FaultSpec):
+class Stall(_SignalFault):
     """Freeze robot (SIGSTOP) at ``round`` or ``time`` for ``ms``, then SIGCONT."""
 
     kind: ClassVar[str] = "stall"
@@ -457,14 +465,6 @@ class Stall(FaultSpec):
     def describe(self) -> str:
         when = f"at round {self.round}" if self.round is not None else f"at t = {self.time} s"
         return f"stall robot {self.robot} {when} for {self.ms:g} ms (SIGSTOP, then SIGCONT)"
-
-    @classmethod
-    def validate(cls, kw: dict[str, Any]) -> None:
-        _exactly_one(cls.kind, kw, "round", "time", "round=R or time=SECONDS")
-
-    def check(self, sched: FaultSchedule) -> None:
-        sched.check_robot(self.robot, self.kind)
-        sched.check_round(self.round, self.kind)
 
     def apply(self, sched: FaultSchedule, k: int) -> str:
         if any(a.robot == self.robot and a.signal == "SIGSTOP" for a in sched.actions):
