@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -15,6 +16,17 @@ from orchestrator.testing import orchestrator_options, team  # noqa: F401  (regi
 REPO = Path(__file__).resolve().parents[2]
 CHILDREN = Path(__file__).resolve().parent / "children"
 WAIT_S = 90.0  # generous: a training job may be using both cores
+
+
+def cli(*args: str, cwd: Path = REPO, timeout: float = WAIT_S) -> subprocess.CompletedProcess[str]:
+    """``python -m orchestrator ARGS`` run to its end, output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture

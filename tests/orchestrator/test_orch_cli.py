@@ -8,20 +8,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import REPO, WAIT_S
+from conftest import REPO, WAIT_S, cli
 
 from orchestrator.formats import load_topology
 from orchestrator.generate import random_geometric
-
-
-def cli(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=WAIT_S,
-    )
 
 
 def test_help_lists_the_subcommands() -> None:

@@ -8,11 +8,10 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, WAIT_S
+from conftest import REPO, WAIT_S, cli
 
 from agent.files import FileError, read_regular_file
 from agent.security import MAX_CN, robot_cn
@@ -21,6 +20,7 @@ from orchestrator.envelope import resolve_weights, shipped_weights
 from orchestrator.formats import load_topology
 from orchestrator.generate import SHAPES, make, random_geometric
 from orchestrator.options import WEIGHTS_DIR
+from orchestrator.testing import poll_for
 from orchestrator.topology import (
     SHIPPED_DIR,
     Topology,
@@ -29,16 +29,6 @@ from orchestrator.topology import (
     resolve_topology,
     shipped_topologies,
 )
-
-
-def cli(*args: str, cwd: Path = REPO, timeout: float = WAIT_S) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
 
 
 def one_error(res: subprocess.CompletedProcess[str], *words: str) -> str:
@@ -360,9 +350,9 @@ def test_a_run_killed_mid_spawn_leaves_no_key_after_cleanup(tmp_path: Path) -> N
     )  # fmt: skip
     creds = credentials.RunCredentials(runs / "killed" / "credentials")
     try:
-        deadline = time.monotonic() + WAIT_S
-        while len(creds.keys()) < 11 and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.02)
+        poll_for(
+            lambda: len(creds.keys()) >= 11 or proc.poll() is not None, WAIT_S, 0.02, "the keys"
+        )
         assert len(creds.keys()) == 11  # the orchestrator's and the ten robots'
     finally:
         proc.send_signal(signal.SIGKILL)

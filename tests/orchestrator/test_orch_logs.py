@@ -6,21 +6,9 @@ from __future__ import annotations
 import csv
 import io
 import json
-import subprocess
-import sys
 from pathlib import Path
 
-from conftest import REPO, WAIT_S
-
-
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=WAIT_S,
-    )
+from conftest import cli
 
 
 def test_a_real_run_exports_one_row_per_robot_per_round(tmp_path: Path, weights4: Path) -> None:

@@ -178,7 +178,7 @@ def _attacked_run(
             assert window is not None
             deadline = t0 + 3 * window
             while time.monotonic() < deadline and not _went(run, topo.ids):
-                time.sleep(0.01)
+                time.sleep(0.01)  # deliberate: a fixed window in which nothing may happen
         early = _went(run, topo.ids)
         run.start()
         summary = run.wait()

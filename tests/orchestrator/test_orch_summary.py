@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import jsonschema
 import pytest
-from conftest import REPO, WAIT_S
+from conftest import REPO, cli
 from summary_check import SCHEMA_FILE, check_summary, validator
 
 from orchestrator.options import AUTO
@@ -31,16 +29,6 @@ from orchestrator.testing import TeamFactory
 
 SAMPLE = Path(__file__).resolve().parent / "fixtures" / "summary-line3-kill.json"
 DOC = REPO / "docs" / "orchestrator.md"
-
-
-def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=WAIT_S,
-    )
 
 
 def test_the_published_schema_is_the_records_schema_versioned_by_name_and_id() -> None:
