@@ -28,6 +28,19 @@ docs/trust.md measures. Header form::
                  "calibrated_on": {...}}
 
 Bin k of a feature holds the values x with edges[k-1] <= x < edges[k].
+
+An optional ``shape`` (absent in files calibrated before it: no shape check) counts the
+calibration graphs per cell of (team size by ``size_edges``, cycle rank per robot, leaf
+share)::
+
+    "shape": {"cycle_edges": [...], "leaf_edges": [...], "counts": [[[int]]],  # [size][cycle][leaf]
+              "min_count": 3}
+
+The cycle rank per robot is (links - n + 1) / n (0 for a tree), the leaf share the share of
+robots of degree 1; both come from the degrees the agreement gathers (links = the sum of the
+degrees / 2). A team whose cell holds fewer than ``min_count`` calibration graphs has a shape
+the calibration never saw (`Calibration.shape_reason`): its error bar is not calibrated for
+it, and it is outside the model's envelope (agent/weights.py `outside_reasons`).
 """
 
 from __future__ import annotations
@@ -54,6 +67,15 @@ def features(degrees: Iterable[int]) -> tuple[float, float]:
     var = math.fsum((x - mean) ** 2 for x in d) / len(d)
     cv = math.sqrt(var) / mean if mean > 0 else 0.0
     return cv, sum(1 for x in d if x <= 2) / len(d)
+
+
+def shape_features(degrees: Iterable[int]) -> tuple[float, float]:
+    """(cycle rank per robot, leaf share) of a team's degrees (module docstring)."""
+    d = [int(x) for x in degrees]
+    if not d:
+        return 0.0, 0.0
+    n = len(d)
+    return (sum(d) / 2 - n + 1) / n, sum(1 for x in d if x == 1) / n
 
 
 def _num(x: object) -> bool:
@@ -87,6 +109,41 @@ def _lists(t: Any) -> Any:
     return t if isinstance(t, float) else [_lists(r) for r in t]
 
 
+SHAPE_KEYS = ("cycle_edges", "leaf_edges", "counts", "min_count")
+
+
+@dataclass(frozen=True)
+class Shapes:
+    """A calibration's ``shape`` (module docstring), validated."""
+
+    cycle_edges: tuple[float, ...]
+    leaf_edges: tuple[float, ...]
+    counts: Any  # nested tuples of ints, [size][cycle][leaf]
+    min_count: int
+
+    @classmethod
+    def from_dict(cls, raw: Any, sizes: int) -> Shapes:
+        if not isinstance(raw, dict) or set(raw) != set(SHAPE_KEYS):
+            raise ValueError(f"interval shape must be an object with keys {list(SHAPE_KEYS)}")
+        cyc = _edges(raw["cycle_edges"], "cycle_edges")
+        leaf = _edges(raw["leaf_edges"], "leaf_edges")
+        counts = _table(raw["counts"], (sizes, len(cyc) + 1, len(leaf) + 1), "shape counts")
+        if any(c < 0 or c != int(c) for c in _flat(counts)):
+            raise ValueError("interval shape counts must be whole numbers >= 0")
+        m = raw["min_count"]
+        if not isinstance(m, int) or isinstance(m, bool) or m < 1:
+            raise ValueError("interval shape min_count must be an integer >= 1")
+        return cls(cyc, leaf, counts, m)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "cycle_edges": list(self.cycle_edges),
+            "leaf_edges": list(self.leaf_edges),
+            "counts": [[[int(c) for c in row] for row in size] for size in self.counts],
+            "min_count": self.min_count,
+        }
+
+
 @dataclass(frozen=True)
 class Calibration:
     """A weights file's ``interval`` (module docstring), validated."""
@@ -100,12 +157,13 @@ class Calibration:
     local_lo: Any
     local_hi: Any
     calibrated_on: Mapping[str, Any] = field(default_factory=dict)
+    shape: Shapes | None = None
 
     @classmethod
     def from_dict(cls, raw: Any) -> Calibration:
         """Check a header's ``interval``; ValueError naming the problem."""
-        if not isinstance(raw, dict) or set(raw) != set(KEYS):
-            raise ValueError(f"interval must be an object with keys {list(KEYS)}")
+        if not isinstance(raw, dict) or set(raw) - {"shape"} != set(KEYS):
+            raise ValueError(f"interval must be an object with keys {list(KEYS)} (and shape)")
         level = raw["level"]
         if not _num(level) or not 0.0 < level < 1.0:
             raise ValueError("interval level must be a number in (0, 1)")
@@ -120,7 +178,10 @@ class Calibration:
                 raise ValueError(f"interval {lo} above {hi}")
         if not isinstance(raw["calibrated_on"], dict):
             raise ValueError("interval calibrated_on must be an object")
-        return cls(float(level), **edges, **tables, calibrated_on=dict(raw["calibrated_on"]))
+        cells = raw.get("shape")
+        shapes = None if cells is None else Shapes.from_dict(cells, len(edges["size_edges"]) + 1)
+        return cls(float(level), **edges, **tables, calibrated_on=dict(raw["calibrated_on"]),
+                   shape=shapes)  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -133,6 +194,7 @@ class Calibration:
             "local_lo": _lists(self.local_lo),
             "local_hi": _lists(self.local_hi),
             "calibrated_on": dict(self.calibrated_on),
+            **({} if self.shape is None else {"shape": self.shape.to_dict()}),
         }
 
     def bins(self, n: int, degrees: Iterable[int]) -> tuple[int, int, int]:
@@ -142,6 +204,31 @@ class Calibration:
             bisect.bisect_right(self.size_edges, n),
             bisect.bisect_right(self.cv_edges, cv),
             bisect.bisect_right(self.low_edges, low),
+        )
+
+    def shape_reason(self, n: int, degrees: Iterable[int]) -> str | None:
+        """Why a team of n with these degrees has a shape the calibration never saw, or None
+        (inside, or no ``shape`` in the file)."""
+        if self.shape is None:
+            return None
+        deg = list(degrees)
+        cyc, leaf = shape_features(deg)
+        i = bisect.bisect_right(self.size_edges, n)
+        j = bisect.bisect_right(self.shape.cycle_edges, cyc)
+        k = bisect.bisect_right(self.shape.leaf_edges, leaf)
+        alike = int(self.shape.counts[i][j][k])
+        if alike >= self.shape.min_count:
+            return None
+        total = sum(int(c) for row in self.shape.counts[i] for c in row)
+        edges = self.size_edges
+        size = (
+            f"under {edges[0]:g}" if i == 0 else f"{edges[i - 1]:g} or more"
+            if i == len(edges) else f"{edges[i - 1]:g}-{edges[i] - 1:g}"
+        )  # fmt: skip
+        return (
+            f"its shape ({sum(deg) // 2} links: cycle rank {cyc:.2f} per robot, "
+            f"{100 * leaf:.0f} % leaves) is like {alike} of the {total} calibration graphs of "
+            f"{size} robots: its error bar is not calibrated for it"
         )
 
     def agreed(self, estimate: float, n: int, degrees: Iterable[int]) -> tuple[float, float]:

@@ -278,11 +278,17 @@ def range_reasons(adj: np.ndarray, env: dict[str, Any] | None) -> list[str]:
 
 def outside_reasons(adj: np.ndarray, weights: Weights) -> list[str]:
     """Why a team is outside what a model was trained on (empty: inside): its size or
-    degrees (`range_reasons`), or, for a model with no random input and no hop readout, a
-    regular team (an anonymous message-passing network gives every d-regular team one
-    answer: the 1-WL limit; the hop profile of agent/hops.py tells such teams apart)."""
+    degrees (`range_reasons`); its shape, when the calibration counts shapes and saw too
+    few like it (agent/interval.py `Calibration.shape_reason`); or, for a model with no
+    random input and no hop readout, a regular team (an anonymous message-passing network
+    gives every d-regular team one answer: the 1-WL limit; the hop profile of agent/hops.py
+    tells such teams apart)."""
     reasons = range_reasons(adj, weights.envelope)
     deg = np.asarray(adj).sum(axis=1)
+    if weights.interval is not None:
+        shape = weights.interval.shape_reason(len(deg), deg.astype(int).tolist())
+        if shape is not None:
+            reasons.append(shape)
     cfg = weights.config
     if len(deg) > 1 and np.all(deg == deg[0]) and not ("random" in cfg.features or cfg.uses_hops):
         reasons.append(

@@ -15,12 +15,16 @@ For every family of agent/formations.py and every size, ``--count`` fresh connec
   whether every robot is exact to 1e-9, the rounds until every robot is exact (the hop
   diameter D), the rounds until the last robot stops, and the bytes each robot sends
   (every message encoded as on the wire);
-* the run's ``interval`` warning (the agreed estimate's error bar is wider than +/- 25 %:
-  orchestrator/results/trust.py): on how many graphs it fires, how many graphs missed by over 25 %
-  without one ("silent"), and on how many of the graphs whose agreed estimate is within 10 %
-  one fired; and, for calibrated files (agent/interval.py), how often the agreed interval
-  holds lambda_2 (over graphs), how often a robot's own does (over robots), and the agreed
-  interval's median half-width relative to the estimate.
+* the run's warnings that say the answer may be off (orchestrator/results/trust.py): the
+  ``envelope`` warning of the model auto runs (size, degrees, or a shape its calibration
+  never saw: agent/interval.py), the ``interval`` warning (the agreed error bar is wider than
+  +/- 25 %) and the ``bound`` warning (the agreed estimate is over 10 % above the upper bound
+  the hop levels and degrees prove: agent/bounds.py): on how many graphs one fires (and the
+  shape and bound ones alone), how many graphs missed by over 25 % without one ("silent"),
+  and on how many of the graphs whose agreed estimate is within 10 % one fired; the proven
+  bound over lambda_2 (median); and, for calibrated files (agent/interval.py), how often the
+  agreed interval holds lambda_2 (over graphs), how often a robot's own does (over robots),
+  and the agreed interval's median half-width relative to the estimate.
 
 Printed per family and size: the median and 90th percentile over graphs of each error, the
 median hop diameter, the learned estimate's rounds (T + the agreement's eccentricity + 1,
@@ -36,10 +40,11 @@ from pathlib import Path
 import numpy as np
 
 from agent import flood, formations
+from agent.bounds import team_bound
 from agent.graphs import lambda2
 from agent.interval import relative_width
-from agent.weights import choose_auto, load_weights
-from orchestrator.results.trust import INTERVAL_BOUND
+from agent.weights import choose_auto, load_weights, outside_reasons
+from orchestrator.results.trust import BOUND_MARGIN, INTERVAL_BOUND
 from trainer.calibrate import eccentricities
 
 REPO = Path(__file__).resolve().parents[1]
@@ -90,11 +95,18 @@ def one_graph(
     exact = all(o.estimate is not None and abs(o.estimate - lam) <= 1e-9 for o in out.values())
     agreed_err = abs(agreed - lam) / lam
     wide_iv = agreed_iv is not None and relative_width(agreed_iv, agreed) > INTERVAL_BOUND
-    warned = float(wide_iv)
+    reasons = outside_reasons(adj, model.weights)
+    shape = any("shape" in r for r in reasons)
+    bound = team_bound(adj)
+    over = agreed > (1.0 + BOUND_MARGIN) * bound
+    warned = float(wide_iv or bool(reasons) or over)
     nan = float("nan")
     return {
         "agreed": agreed_err,
         "warned": warned,
+        "shape_warned": float(shape),
+        "bound_warned": float(over),
+        "bound_ratio": bound / lam,
         "silent_miss": float(agreed_err > 0.25 and not warned),
         "false_alarm": float(agreed_err <= 0.10 and warned),
         "good": float(agreed_err <= 0.10),
@@ -146,7 +158,8 @@ def main() -> None:
         f"{'family':>10} {'n':>4} {'graphs':>6}  {'agreed med':>10} {'p90':>6}  "
         f"{'local med':>9} {'p90':>6}  {'D':>4} {'learned rds':>11}  {'flood exact':>11} "
         f"{'rds exact':>9} {'rds stop':>8} {'bytes/robot':>11} {'msg max':>7}  "
-        f"{'warned':>6} {'silent >25%':>11} {'warned <=10%':>12}  {'agreed cover':>12} "
+        f"{'warned':>6} {'shape':>5} {'bound':>5} {'silent >25%':>11} {'warned <=10%':>12} "
+        f"{'bound/lam':>9}  {'agreed cover':>12} "
         f"{'local cover':>11} {'+/- median':>10}",
         flush=True,
     )
@@ -167,8 +180,10 @@ def main() -> None:
                 f"{q('learned_rounds'):11.0f}  {int(col['flood_exact'].sum()):>5}/{len(rows):<5} "
                 f"{q('flood_exact_rounds'):9.0f} {q('flood_rounds'):8.0f} "
                 f"{q('flood_bytes'):11.0f} {col['flood_msg_max'].max():7.0f}  "
-                f"{int(col['warned'].sum()):>6} {int(col['silent_miss'].sum()):>11} "
-                f"{int(col['false_alarm'].sum()):>5}/{int(col['good'].sum()):<6}  "
+                f"{int(col['warned'].sum()):>6} {int(col['shape_warned'].sum()):>5} "
+                f"{int(col['bound_warned'].sum()):>5} {int(col['silent_miss'].sum()):>11} "
+                f"{int(col['false_alarm'].sum()):>5}/{int(col['good'].sum()):<6} "
+                f"{q('bound_ratio'):9.2f}  "
                 f"{_pct(_mean(col['covered']), 12)} {_pct(_mean(col['local_covered']), 11)} "
                 f"{_pct(_mean(col['halfwidth'], median=True), 10)}",
                 flush=True,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent.model import NumpyGNN
-from agent.weights import FORMAT_VERSION, PAPER_DEGREES, load_weights
+from agent.weights import FORMAT_VERSION, PAPER_DEGREES, load_weights, outside_reasons
 from orchestrator import envelope
 from orchestrator.formats import load_topology
 from orchestrator.options import AUTO, DEFAULT_WEIGHTS
@@ -120,6 +120,24 @@ def test_the_general_model_records_its_envelope() -> None:
     # session 7: both readouts read the hop profile; the agreement pools the team readout
     assert w.config.readout_inputs == ("hops",) and w.config.team_readout
     assert w.provenance["head"]["history"] and w.provenance["head"]["team_history"]
+
+
+def test_the_general_model_says_when_a_team_has_a_shape_its_calibration_never_saw() -> None:
+    """Random trees of 25-100 (a held-out family: 20-30 % leaves more than a line, far fewer
+    than a star) are outside by shape; the trained formations of the same sizes are not
+    (docs/trust.md measures how often either way)."""
+    from agent import formations
+
+    w = load_weights(GENERAL)
+    assert w.interval is not None and w.interval.shape is not None
+    rng = np.random.default_rng(24)
+    for n in (25, 50, 100):
+        for _ in range(5):
+            tree = formations.draw("tree", n, rng)[0]
+            assert any("shape" in r for r in outside_reasons(tree, w)), n
+        for fam in ("lattice", "platoon", "line", "ring", "star"):
+            adj = formations.draw(fam, n, rng)[0]
+            assert not any("shape" in r for r in outside_reasons(adj, w)), (fam, n)
 
 
 def test_the_envelope_warning_fires_for_the_paper_model_not_the_general_one() -> None:

@@ -36,6 +36,11 @@ MIN_BUCKET = 40
 SIZE_EDGES = (8, 16, 32, 64)
 CV_QUANTILES = (0.25, 0.5, 0.75)  # the degree spread's edges, over the calibration graphs
 LOW_EDGES = (0.1, 0.5)  # the share of robots of degree 1 or 2
+#: the shape cells (agent/interval.py ``shape``): cycle rank per robot (the first bin holds
+#: the trees), leaf share; a cell with fewer than SHAPE_MIN calibration graphs is unseen
+CYCLE_EDGES = (0.005, 0.1, 0.25, 0.5, 1.0, 2.0)
+LEAF_EDGES = (0.05, 0.15, 0.3, 0.5, 0.7, 0.9)
+SHAPE_MIN = 3
 SEED = 3_000_017  # no training or validation set uses it
 
 
@@ -70,11 +75,12 @@ def eccentricities(adj: np.ndarray) -> np.ndarray:
 
 
 def residuals(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - arrays, below
-    """Per graph [n, degree spread, low-degree share, agreed residual] and per robot
-    [n, spread, share, wide, local residual] (agent/interval.py `features`)."""
+    """Per graph [n, degree spread, low-degree share, cycle rank per robot, leaf share, agreed
+    residual] and per robot [n, spread, share, wide, local residual] (agent/interval.py
+    `features`, `shape_features`)."""
     import torch
 
-    from agent.interval import TINY, features
+    from agent.interval import TINY, features, shape_features
     from agent.weights import load_weights, range_reasons
     from trainer.data import GraphSpec, load_or_generate
     from trainer.export import model_from_weights
@@ -105,8 +111,10 @@ def residuals(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - arrays,
             wide = np.zeros(local.shape, bool)
         ln_lam = np.log(lam)
         for g in range(len(adj)):
-            cv, low = features(adj[g].sum(axis=1))
-            graphs.append((n, cv, low, ln_lam[g] - np.log(max(agreed[g], TINY))))
+            deg = adj[g].sum(axis=1).astype(int)
+            cv, low = features(deg)
+            cyc, leaf = shape_features(deg)
+            graphs.append((n, cv, low, cyc, leaf, ln_lam[g] - np.log(max(agreed[g], TINY))))
             res = ln_lam[g] - np.log(np.maximum(local[g], TINY))
             robots += [(n, cv, low, float(wide[g, i]), res[i]) for i in range(n)]
     return np.array(graphs, dtype=np.float64), np.array(robots, dtype=np.float64), spec
@@ -134,6 +142,21 @@ def _quantiles(keys: np.ndarray, res: np.ndarray, shape: tuple[int, ...], level:
         else:
             out[(slice(None), *index)] = fallback[:, index[0]]
     return out
+
+
+def shape_counts(graphs: np.ndarray) -> dict:
+    """The ``shape`` cells of agent/interval.py: calibration graphs per (size, cycle rank per
+    robot, leaf share) cell; ``graphs`` as `residuals` returns them."""
+    keys = [np.searchsorted(e, graphs[:, c], side="right")
+            for c, e in ((0, SIZE_EDGES), (3, CYCLE_EDGES), (4, LEAF_EDGES))]  # fmt: skip
+    counts = np.zeros((len(SIZE_EDGES) + 1, len(CYCLE_EDGES) + 1, len(LEAF_EDGES) + 1), int)
+    np.add.at(counts, tuple(keys), 1)
+    return {
+        "cycle_edges": list(CYCLE_EDGES),
+        "leaf_edges": list(LEAF_EDGES),
+        "counts": counts.tolist(),
+        "min_count": SHAPE_MIN,
+    }
 
 
 def calibrate(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - a Calibration
@@ -168,6 +191,7 @@ def calibrate(path: str | Path, cfg: CalibrateConfig):  # noqa: ANN201 - a Calib
     local = _quantiles(r_full, robots[:, -1], (*shape, 2), cfg.level, r_by_size)
     cal = Calibration.from_dict(
         {
+            "shape": shape_counts(graphs),
             "level": cfg.level,
             "size_edges": list(SIZE_EDGES),
             "cv_edges": cv_edges,

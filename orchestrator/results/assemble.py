@@ -447,6 +447,7 @@ def _warnings(
     finals: dict[str, Any],
     intervals: dict[str, Any],
     missed: trust.Missed,
+    scored: list[trust.Group],
 ) -> tuple[sm.RunWarning, ...]:
     """The run's warnings (orchestrator/results/trust.py)."""
     env = plan.envelope
@@ -464,6 +465,7 @@ def _warnings(
         missed=missed,
         period=trust.period_check(plan.topology, plan.options.period_ms, plan.estimator),
         period_ms=plan.options.period_ms,
+        scored=scored,
     )
     return tuple(sm.RunWarning(w["kind"], w["message"], tuple(w["robots"])) for w in found)
 
@@ -485,7 +487,7 @@ def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
     finals = {rid: st.final or {} for rid, st in stats.items()}
     intervals = trust.intervals(robots, finals)
     missed = trust.missed(stats, plan.faults)
-    warnings = _warnings(plan, robots, stats, finals, intervals, missed)
+    warnings = _warnings(plan, robots, stats, finals, intervals, missed, scored)
     status = _status(plan, run, robots, missed)
     if plan.estimator == "flood":
         _closure(robots, finals)
@@ -572,7 +574,8 @@ def _closure(robots: dict[str, Any], finals: dict[str, Any]) -> None:
 
 def _scoring(scored: list[trust.Group], why: str | None) -> sm.Scoring:
     return sm.Scoring(
-        groups=tuple(sm.GroupInfo(tuple(g.robots), g.lambda2) for g in scored), why=why
+        groups=tuple(sm.GroupInfo(tuple(g.robots), g.lambda2, g.upper_bound) for g in scored),
+        why=why,
     )
 
 

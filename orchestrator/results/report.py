@@ -259,6 +259,9 @@ def _score_lines(summary: RunSummary, *, show_agreed: bool, by_group: bool) -> l
     """The truth and the errors, the agreed estimate, the error bars, the traffic."""
     scored, agree = summary.scored_against, summary.agreement
     line = f"true lambda_2 {summary.true_lambda2:.4f}"
+    bound = scored.groups[0].upper_bound if len(scored.groups) == 1 else None
+    if bound is not None and summary.estimator.name != "flood":
+        line += f" (proven upper bound from hop levels and degrees {bound:.4f})"
     if by_group:
         groups = scored.groups
         line += (

@@ -146,10 +146,12 @@ else:
 
 @dataclass(frozen=True)
 class GroupInfo(_Record):
-    """Robots that ended up connected to each other, and their lambda_2."""
+    """Robots that ended up connected to each other, their lambda_2, and the upper bound on
+    it that their hop levels and degrees prove (agent/bounds.py; null for a group of one)."""
 
     robots: tuple[str, ...]
     lambda2: float
+    upper_bound: float | None
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.bounds import team_bound
 from agent.graphs import laplacian_lambda2
 from agent.interval import relative_width
 from orchestrator.faults import Drop, Fault
@@ -31,6 +32,9 @@ from orchestrator.topology import Topology, _components
 
 #: an interval whose half-width, relative to its estimate, is above this is a warning
 INTERVAL_BOUND = 0.25
+#: an agreed estimate above (1 + BOUND_MARGIN) x its group's proven upper bound on lambda_2
+#: (agent/bounds.py) is a warning: it is then at least BOUND_MARGIN too high, for certain
+BOUND_MARGIN = 0.10
 #: agreed values further apart than this are a warning (the agreement is exact: bit for bit)
 AGREE_SPREAD = 1e-9
 #: states that arrived late (not dropped by a fault, not from a dead robot) above this share
@@ -85,10 +89,23 @@ def period_check(topology: Topology, period_ms: float, estimator: str = "gnn") -
 
 @dataclass(frozen=True)
 class Group:
-    """Robots that ended up connected to each other, and their lambda_2."""
+    """Robots that ended up connected to each other, their lambda_2, and the upper bound on
+    it that hop levels and degrees prove (agent/bounds.py; None for a group of one)."""
 
     robots: tuple[str, ...]
     lambda2: float
+    upper_bound: float | None = None
+
+
+def upper_bound(ids: Sequence[str], links: Sequence[tuple[str, str]]) -> float | None:
+    """agent/bounds.py `team_bound` of the connected graph on ``ids`` with these links (None
+    for fewer than two robots)."""
+    index = {r: k for k, r in enumerate(ids)}
+    adj = np.zeros((len(ids), len(ids)), dtype=bool)
+    for a, b in links:
+        adj[index[a], index[b]] = adj[index[b], index[a]] = True
+    bound = team_bound(adj)
+    return bound if np.isfinite(bound) else None
 
 
 def _cut_at_end(faults: Sequence[Fault], topology: Topology) -> set[frozenset[str]]:
@@ -104,14 +121,15 @@ def groups(
     gone = set(lost)
     cut = _cut_at_end(faults, topology)
     if not gone and not cut:
-        return [Group(topology.ids, topology.lambda2())], None
+        bound = upper_bound(topology.ids, topology.links)
+        return [Group(topology.ids, topology.lambda2(), bound)], None
     ids = tuple(r for r in topology.ids if r not in gone)
     links = [lk for lk in topology.links if not gone & set(lk) and frozenset(lk) not in cut]
     out = []
     for comp in _components(ids, links):
         members = set(comp)
         sub = [lk for lk in links if lk[0] in members]
-        out.append(Group(tuple(comp), laplacian_lambda2(comp, sub)))
+        out.append(Group(tuple(comp), laplacian_lambda2(comp, sub), upper_bound(comp, sub)))
     why = []
     if gone:
         why.append(f"robot(s) {', '.join(sorted(gone))} lost")
@@ -212,18 +230,21 @@ def warnings(
     missed: Missed | None = None,
     period: str | None = None,
     period_ms: float = 0.0,
+    scored: Sequence[Group] = (),
 ) -> list[dict[str, Any]]:
     """The run's warnings (module docstring), in this order: period, envelope, interval,
-    agreement, not-closed and split (the flood estimator), missed or else late.
+    bound, agreement, not-closed and split (the flood estimator), missed or else late.
     ``waited``: the states the robots waited for in all, ``late``: how many of them did not
     arrive in time; ``steps``: the model's T; ``missed``: the states no fault explains
     (`missed`); ``period``: `period_check`'s line; ``period_ms``: the run's --period-ms (0:
-    none)."""
+    none); ``scored``: the groups the robots are scored against (`groups`), with their
+    bounds."""
     kinds = sorted({f.kind for f in faults})
     found = [
         None if period is None else _warning("period", period),
         _envelope_warning(envelope_reasons),
         _interval_warning(intervals or {}),
+        None if estimator == "flood" else _bound_warning(robots, scored),
         _agreement_warning(robots, kinds),
     ]
     if estimator == "flood":
@@ -260,6 +281,30 @@ def _interval_warning(iv: Mapping[str, Any]) -> dict[str, Any] | None:
         f"the {which} error bar is wide: +/- {100 * width:.0f} % (the "
         f"bound is {100 * INTERVAL_BOUND:.0f} %): on teams like this the model was "
         "often far off (docs/trust.md)",
+    )
+
+
+def _bound_warning(
+    robots: Mapping[str, Mapping[str, Any]], scored: Sequence[Group]
+) -> dict[str, Any] | None:
+    """Agreed estimates above (1 + BOUND_MARGIN) x their group's proven upper bound: the
+    robots that hold them, and by how much at least they are too high."""
+    bound = {r: g.upper_bound for g in scored if g.upper_bound is not None for r in g.robots}
+    over = {
+        rid: (r["agreed"], bound[rid])
+        for rid, r in robots.items()
+        if rid in bound and r.get("agreed") is not None
+        and r["agreed"] > (1.0 + BOUND_MARGIN) * bound[rid]
+    }  # fmt: skip
+    if not over:
+        return None
+    est, ub = max(over.values(), key=lambda p: p[0] / p[1])
+    return _warning(
+        "bound",
+        f"the agreed estimate {est:.4g} of robot(s) {_short(sorted(over))} is above {ub:.4g}, "
+        f"an upper bound on lambda_2 that the team's hop levels and degrees prove "
+        f"(agent/bounds.py): it is at least {100 * (est / ub - 1):.0f} % too high",
+        sorted(over),
     )
 
 

@@ -148,6 +148,27 @@ def test_warnings_come_in_the_documented_order() -> None:
     assert [w["kind"] for w in _warn(**{**args, "estimator": "gnn"})][3:] == ["agreement", "late"]
 
 
+def test_an_agreed_estimate_above_its_proven_bound_is_a_warning() -> None:
+    """Above (1 + BOUND_MARGIN) x the group's upper bound: a `bound` warning naming the robots
+    and the least excess; at the margin, for the flood, or without a bound: none. Every
+    group's bound holds its lambda_2 (agent/bounds.py)."""
+    topo = line(6)
+    (group,), _ = trust.groups(topo, [], [])
+    assert group.upper_bound == pytest.approx(group.lambda2, rel=1e-9)  # exact on a path
+    ub = group.upper_bound
+    robots = {rid: {"agreed": 1.5 * ub} for rid in topo.ids}
+    robots["0"] = {"agreed": None}  # no agreed value: not named
+    (w,) = _warn(robots=robots, scored=[group])
+    assert w["kind"] == "bound" and w["robots"] == ["1", "2", "3", "4", "5"]
+    assert "at least 50 % too high" in w["message"]
+    at_margin = {rid: {"agreed": (1 + trust.BOUND_MARGIN) * ub} for rid in topo.ids}
+    assert _warn(robots=at_margin, scored=[group]) == []
+    assert _warn(robots=robots, scored=[group], estimator="flood") == []
+    assert _warn(robots=robots, scored=[trust.Group(group.robots, group.lambda2)]) == []
+    groups, _ = trust.groups(grid(3, 4), ["5"], [])
+    assert all(g.upper_bound is None or g.upper_bound >= g.lambda2 - 1e-9 for g in groups)
+
+
 def test_the_envelope_is_a_warning_of_its_own() -> None:
     (w,) = _warn(envelope_reasons=["50 robots, trained on 9-11"])
     assert w["kind"] == "envelope" and "50 robots" in w["message"]
@@ -189,6 +210,13 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
             "local_lo": [[[[3 * x, 3 * x] for x in r] for r in m] for m in lo],
             "local_hi": [[[[-3 * x, -3 * x] for x in r] for r in m] for m in lo],
             "calibrated_on": {"test": True},
+            # no calibration graph in any shape cell: every team's shape is unseen
+            "shape": {
+                "cycle_edges": [0.5],
+                "leaf_edges": [0.5],
+                "counts": [[[0, 0]] * 2] * 2,
+                "min_count": 1,
+            },  # fmt: skip
         }
     )
     path = write_weights(tmp_path / "cal.l2w", base.config, base.tensors, {}, None, cal)
@@ -216,6 +244,14 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     assert iv["local_rel_halfwidth_median"] == pytest.approx(math.sinh(3 * q), rel=1e-9)
     assert summary["agreement"]["interval"] == iv["agreed"]
     assert "interval" not in [w["kind"] for w in summary["warnings"]]  # +/- 4-8 %: narrow
+    # the shape check reaches the envelope warning; the group's proven bound the summary
+    (env,) = [w for w in summary["warnings"] if w["kind"] == "envelope"]
+    assert "is like 0 of the 0 calibration graphs of 8 or more robots" in env["message"]
+    (group,) = summary["scored_against"]["groups"]
+    from agent.bounds import team_bound
+
+    assert group["upper_bound"] == pytest.approx(team_bound(topo.adjacency()), rel=1e-12)
+    assert group["upper_bound"] >= group["lambda2"]
 
 
 def test_missed_states_are_counted_only_where_no_fault_explains_them() -> None:

@@ -489,6 +489,44 @@ def test_an_interval_is_written_read_back_and_applied(tmp_path: Path) -> None:
     assert load_weights(export_model(model, tmp_path / "n.l2w", {})).interval is None
 
 
+# size bins 3 (edges [10, 50]), cycle-rank bins 2 (edge [0.005]: trees first), leaf bins 3
+_SHAPE = {
+    "cycle_edges": [0.005],
+    "leaf_edges": [0.15, 0.6],
+    "counts": [[[5, 0, 5], [5, 5, 5]], [[5, 1, 5], [5, 5, 5]], [[5, 2, 5], [5, 5, 5]]],
+    "min_count": 2,
+}
+
+
+def test_a_shape_the_calibration_never_saw_is_named_and_old_files_have_no_check(
+    tmp_path: Path,
+) -> None:
+    """Teams in a cell with fewer than min_count calibration graphs get a reason; a line
+    (2 leaves) and a star (all leaves but the hub) do not, a bushy tree does; a calibration
+    without ``shape`` checks nothing. The shape is written and read back."""
+    import dataclasses
+
+    from agent.interval import Calibration, shape_features
+    from agent.weights import write_weights
+
+    cal = Calibration.from_dict({**_calibration().to_dict(), "shape": _SHAPE})
+    model = lively_model(2, "local")
+    tensors = {k: v.detach().numpy() for k, v in model.export_tensors().items()}
+    path = write_weights(tmp_path / "s.l2w", model.config, tensors, {}, None, cal)
+    cal = load_weights(path).interval
+    assert cal is not None and cal.shape is not None and cal.to_dict()["shape"] == _SHAPE
+    line = [1] + [2] * 18 + [1]  # 20 robots, a tree, 10 % leaves
+    star = [19] + [1] * 19
+    bushy = [3] * 9 + [1] * 11  # 20 robots, 19 links: a tree, 55 % leaves
+    assert shape_features(bushy) == (0.0, 0.55)
+    assert cal.shape_reason(20, line) is None and cal.shape_reason(20, star) is None
+    why = cal.shape_reason(20, bushy)
+    assert why is not None and "like 1 of the 26 calibration graphs of 10-49 robots" in why
+    assert "cycle rank 0.00 per robot, 55 % leaves" in why
+    assert cal.shape_reason(60, bushy + bushy + bushy) is None  # 2 alike at 50 or more
+    assert dataclasses.replace(cal, shape=None).shape_reason(20, bushy) is None
+
+
 @pytest.mark.parametrize(
     "change, words",
     [
@@ -497,6 +535,10 @@ def test_an_interval_is_written_read_back_and_applied(tmp_path: Path) -> None:
         ({"agreed_lo": [[[0.5, 0.5], [0.5, 0.5]]] * 3}, "above"),
         ({"local_hi": [[1, 1]]}, "shape"),
         ({"extra": 1}, "keys"),
+        ({"shape": {"cycle_edges": [0.1]}}, "shape must be an object"),
+        ({"shape": {**_SHAPE, "counts": [[[1, 2]]]}}, "shape counts"),
+        ({"shape": {**_SHAPE, "min_count": 0}}, "min_count"),
+        ({"shape": {**_SHAPE, "counts": [[[0.5, 0, 0]] * 2] * 3}}, "whole numbers"),
     ],
 )
 def test_a_bad_interval_is_refused_in_one_line(
