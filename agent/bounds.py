@@ -33,6 +33,14 @@ from __future__ import annotations
 import numpy as np
 
 
+def cut(interval: tuple[float, float], bound: float) -> tuple[float, float]:
+    """An interval for lambda_2 with its upper end cut at a proven ``bound`` (it loses no
+    coverage: lambda_2 is never above the bound); unchanged when it lies wholly above it
+    (then it cannot hold lambda_2, and cutting would leave nothing) or below it."""
+    lo, hi = interval
+    return (lo, min(hi, bound)) if lo < bound else (lo, hi)
+
+
 def hop_distances(adjacency: np.ndarray) -> np.ndarray:
     """[n, n] hop distance between every two robots (-1: not connected), breadth first."""
     a = np.asarray(adjacency) > 0

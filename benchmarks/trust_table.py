@@ -23,8 +23,9 @@ For every family of agent/formations.py and every size, ``--count`` fresh connec
   shape and bound ones alone), how many graphs missed by over 25 % without one ("silent"),
   and on how many of the graphs whose agreed estimate is within 10 % one fired; the proven
   bound over lambda_2 (median); and, for calibrated files (agent/interval.py), how often the
-  agreed interval holds lambda_2 (over graphs), how often a robot's own does (over robots),
-  and the agreed interval's median half-width relative to the estimate.
+  agreed interval (cut at the bound, as summary.json's) holds lambda_2 (over graphs), how
+  often a robot's own does (over robots), and the agreed interval's median half-width
+  relative to the estimate (after the cut).
 
 Printed per family and size: the median and 90th percentile over graphs of each error, the
 median hop diameter, the learned estimate's rounds (T + the agreement's eccentricity + 1,
@@ -40,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from agent import flood, formations
-from agent.bounds import team_bound
+from agent.bounds import cut, team_bound
 from agent.graphs import lambda2
 from agent.interval import relative_width
 from agent.weights import choose_auto, load_weights, outside_reasons
@@ -94,10 +95,13 @@ def one_graph(
     out = {} if no_flood else flood.simulate(ids, adj, 4 * n + 8, count_bytes=True)
     exact = all(o.estimate is not None and abs(o.estimate - lam) <= 1e-9 for o in out.values())
     agreed_err = abs(agreed - lam) / lam
+    bound = team_bound(adj)
+    # the interval warning reads the calibrated width; the summary's interval is cut at the bound
     wide_iv = agreed_iv is not None and relative_width(agreed_iv, agreed) > INTERVAL_BOUND
+    if agreed_iv is not None:
+        agreed_iv = cut(agreed_iv, bound)
     reasons = outside_reasons(adj, model.weights)
     shape = any("shape" in r for r in reasons)
-    bound = team_bound(adj)
     over = agreed > (1.0 + BOUND_MARGIN) * bound
     warned = float(wide_iv or bool(reasons) or over)
     nan = float("nan")

@@ -485,7 +485,8 @@ def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
     trust.score(robots, scored)
     mae = _mean_abs(robots, "error")
     finals = {rid: st.final or {} for rid, st in stats.items()}
-    intervals = trust.intervals(robots, finals)
+    bound = scored[0].upper_bound if len(scored) == 1 else None
+    intervals = trust.intervals(robots, finals, None if plan.estimator == "flood" else bound)
     missed = trust.missed(stats, plan.faults)
     warnings = _warnings(plan, robots, stats, finals, intervals, missed, scored)
     status = _status(plan, run, robots, missed)
@@ -582,6 +583,7 @@ def _scoring(scored: list[trust.Group], why: str | None) -> sm.Scoring:
 def _intervals(intervals: dict[str, Any]) -> sm.Intervals:
     return sm.Intervals(
         agreed=_interval(intervals["agreed"]),
+        cut_at_bound=intervals["cut_at_bound"],
         agreed_rel_halfwidth=intervals["agreed_rel_halfwidth"],
         local_rel_halfwidth_median=intervals["local_rel_halfwidth_median"],
         local_coverage=intervals["local_coverage"],

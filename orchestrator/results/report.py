@@ -289,6 +289,11 @@ def _score_lines(summary: RunSummary, *, show_agreed: bool, by_group: bool) -> l
             + ("" if agree.mae is None else f", MAE {agree.mae:.4f}")
             + ("" if arel is None else f", relative error median {100 * arel:.1f} %")
             + ("" if iv is None else f"; 90 % interval [{iv[0]:.4f}, {iv[1]:.4f}]")
+            + (
+                " (cut at the proven bound)"
+                if iv is not None and summary.interval.cut_at_bound
+                else ""
+            )  # fmt: skip
         )
     ivs = summary.interval
     if ivs.local_rel_halfwidth_median is not None:

@@ -182,9 +182,11 @@ class RunWarning(_Record):
 
 @dataclass(frozen=True)
 class Intervals(_Record):
-    """The error bars (agent/interval.py; nulls without a calibrated weights file)."""
+    """The error bars (agent/interval.py; nulls without a calibrated weights file); the agreed
+    one's upper end cut at the team's proven upper bound where it falls inside it."""
 
     agreed: Interval | None
+    cut_at_bound: bool
     agreed_rel_halfwidth: float | None
     local_rel_halfwidth_median: float | None
     local_coverage: float | None

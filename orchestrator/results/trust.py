@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.bounds import team_bound
+from agent.bounds import cut, team_bound
 from agent.graphs import laplacian_lambda2
 from agent.interval import relative_width
 from orchestrator.faults import Drop, Fault
@@ -176,12 +176,16 @@ def _is_num(x: object) -> bool:
 
 
 def intervals(
-    robots: Mapping[str, dict[str, Any]], finals: Mapping[str, Mapping[str, Any]]
+    robots: Mapping[str, dict[str, Any]],
+    finals: Mapping[str, Mapping[str, Any]],
+    bound: float | None = None,
 ) -> dict[str, Any]:
     """Fill each robot's ``interval`` and ``agreed_interval`` (its final record's; None without
     one) and ``covered`` / ``agreed_covered`` (whether the interval holds its ``truth``); the
-    run's ``level``, the agreed interval most robots hold (``agreed``), its relative
-    half-width, and the local intervals' median relative half-width and coverage."""
+    run's ``level``, the agreed interval most robots hold (``agreed``; its upper end cut at
+    ``bound``, the team's proven upper bound on lambda_2, where the bound falls inside it:
+    ``cut_at_bound``, agent/bounds.py `cut`), its relative half-width before the cut, and the
+    local intervals' median relative half-width and coverage."""
     widths, covers, agreed_all = [], [], []
     for rid, r in robots.items():
         f = finals.get(rid) or {}
@@ -202,13 +206,22 @@ def intervals(
         if r["agreed_interval"] is not None and r.get("agreed") is not None:
             agreed_all.append((tuple(r["agreed_interval"]), r["agreed"]))
     agreed = width = None
+    was_cut = False
     if agreed_all:
         values, counts = np.unique([a for a, _ in agreed_all], axis=0, return_counts=True)
         agreed = [float(x) for x in values[int(np.argmax(counts))]]
         est = next(e for a, e in agreed_all if list(a) == agreed)
+        # the width is the calibration's, before the cut: the interval warning measures how
+        # far off the model was on teams like this (the cut narrows overestimates' bars most,
+        # and with them the warning: docs/trust.md)
         width = relative_width((agreed[0], agreed[1]), est)
+        if bound is not None:
+            lo, hi = cut((agreed[0], agreed[1]), bound)
+            was_cut = hi != agreed[1]
+            agreed = [lo, hi]
     return {
         "agreed": agreed,
+        "cut_at_bound": was_cut,
         "agreed_rel_halfwidth": width,
         "local_rel_halfwidth_median": float(np.median(widths)) if widths else None,
         "local_coverage": float(np.mean(covers)) if covers else None,

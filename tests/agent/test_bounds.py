@@ -71,3 +71,9 @@ def test_no_bound_for_one_robot_or_a_disconnected_team() -> None:
     two = np.zeros((4, 4), dtype=bool)
     two[0, 1] = two[1, 0] = two[2, 3] = two[3, 2] = True
     assert bounds.team_bound(two) == float("inf")
+
+
+def test_an_interval_is_cut_at_the_bound_only_where_the_bound_falls_inside_it() -> None:
+    assert bounds.cut((0.1, 0.3), 0.2) == (0.1, 0.2)
+    assert bounds.cut((0.1, 0.3), 0.5) == (0.1, 0.3)
+    assert bounds.cut((0.3, 0.4), 0.2) == (0.3, 0.4)  # wholly above: nothing left to cut to

@@ -240,7 +240,14 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
         assert r["interval"] == pytest.approx(want, rel=1e-9), rid
         assert r["covered"] == (r["interval"][0] <= r["truth"] <= r["interval"][1])
     iv = summary["interval"]
-    assert iv["agreed"] == pytest.approx(want_agreed, rel=1e-9)
+    from agent.bounds import cut, team_bound
+
+    # the summary's agreed interval is the robots' with its upper end cut at the proven bound
+    bound = team_bound(topo.adjacency())
+    want_cut = list(cut((want_agreed[0], want_agreed[1]), bound))
+    assert iv["agreed"] == pytest.approx(want_cut, rel=1e-9)
+    assert iv["cut_at_bound"] == (want_agreed[0] < bound < want_agreed[1])
+    assert iv["agreed_rel_halfwidth"] == pytest.approx(math.sinh(q), rel=1e-9)  # before the cut
     assert iv["local_rel_halfwidth_median"] == pytest.approx(math.sinh(3 * q), rel=1e-9)
     assert summary["agreement"]["interval"] == iv["agreed"]
     assert "interval" not in [w["kind"] for w in summary["warnings"]]  # +/- 4-8 %: narrow
@@ -248,8 +255,6 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     (env,) = [w for w in summary["warnings"] if w["kind"] == "envelope"]
     assert "is like 0 of the 0 calibration graphs of 8 or more robots" in env["message"]
     (group,) = summary["scored_against"]["groups"]
-    from agent.bounds import team_bound
-
     assert group["upper_bound"] == pytest.approx(team_bound(topo.adjacency()), rel=1e-12)
     assert group["upper_bound"] >= group["lambda2"]
 
