@@ -8,7 +8,10 @@ and 90th percentile over graphs of the relative error |est - lambda_2| / lambda_
 MAE over robots, at sizes 4 .. 100 and per family, for the default model (its local and its
 agreed estimate), the paper's local-T8 (local and agreed) and the constant predictor (one
 value for every team: the median lambda_2 of the general model's training set). Then one
-row per shipped topology (run seed 0, as `orchestrator run` uses), and the figure
+row per shipped topology (run seed 0, as `orchestrator run` uses), the error bars' coverage
+per family and size for `--weights auto` (how often the agreed 90 % interval, cut at the
+proven bound as summary.json's, holds lambda_2, over graphs; how often a robot's own does,
+over robots; agent/interval.py), and the figure
 docs/figures/rel_vs_size.png (median relative error against team size, rgg, with the 90th
 percentile as a band). Prints markdown; ``--csv`` also writes the rows.
 """
@@ -72,6 +75,44 @@ def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
             + f" | {abs(constant - lam):.4f} |"
         )
     return lines
+
+
+def coverage_markdown(sets: dict, paper: Path, general: Path) -> list[str]:
+    """The coverage table: per family a row, per size a cell "agreed % / own %" for what
+    ``--weights auto`` runs (agent/weights.py `choose_auto`), fault-free."""
+    from agent.bounds import cut, team_bound
+    from agent.weights import choose_auto
+    from trainer.calibrate import eccentricities
+
+    files = {"paper": load_weights(paper), "general": load_weights(general)}
+    runs = {"paper": gnn_estimator(paper), "general": gnn_estimator(general)}
+    sizes = sorted({n for _, n in sets})
+    out = ["| family | " + " | ".join(str(n) for n in sizes) + " |",
+           "|---|" + "---:|" * len(sizes)]  # fmt: skip
+    for family in dict.fromkeys(f for f, _ in sets):
+        cells = []
+        for n in sizes:
+            adj, lam = sets[(family, n)].adj[n], sets[(family, n)].lam2[n]
+            seeds = np.arange(len(lam))
+            est = {k: fn(adj, seeds) for k, fn in runs.items()}
+            ecc = eccentricities(adj)
+            agreed_cover, own_cover = [], []
+            for g in range(len(lam)):
+                which = choose_auto(files["paper"], files["general"], adj[g])[0]
+                w, (local, agreed) = files[which], est[which]
+                if w.interval is None:
+                    continue
+                deg = adj[g].sum(axis=1).astype(int).tolist()
+                lo, hi = cut(w.interval.agreed(agreed[g], n, deg), team_bound(adj[g]))
+                agreed_cover.append(lo <= lam[g] <= hi)
+                wide = ecc[g] > w.config.steps if w.config.uses_hops else np.zeros(n, bool)
+                for i in range(n):
+                    a, b = w.interval.local(local[g, i], n, deg, bool(wide[i]))
+                    own_cover.append(a <= lam[g] <= b)
+            cells.append(f"{100 * np.mean(agreed_cover):.0f} / {100 * np.mean(own_cover):.0f}"
+                         if agreed_cover else "-")  # fmt: skip
+        out.append(f"| {family} | " + " | ".join(cells) + " |")
+    return out
 
 
 def markdown(rows: list[Row]) -> list[str]:
@@ -160,6 +201,11 @@ def main() -> None:
             )
         )
     )
+    print(
+        "\n90 % error bars of --weights auto: % of graphs whose agreed interval holds lambda_2 "
+        "/ % of robots whose own does\n"
+    )
+    print("\n".join(coverage_markdown(sets, ns.paper, ns.weights)))
     if ns.csv:
         write_csv(rows, ns.csv)
     figure(rows, ns.figure)
