@@ -208,7 +208,8 @@ class Calibration:
 
     def shape_reason(self, n: int, degrees: Iterable[int]) -> str | None:
         """Why a team of n with these degrees has a shape the calibration never saw, or None
-        (inside, or no ``shape`` in the file)."""
+        (inside; no ``shape`` in the file; or no calibration graph of its size at all, which
+        the envelope's size check reports)."""
         if self.shape is None:
             return None
         deg = list(degrees)
@@ -217,9 +218,9 @@ class Calibration:
         j = bisect.bisect_right(self.shape.cycle_edges, cyc)
         k = bisect.bisect_right(self.shape.leaf_edges, leaf)
         alike = int(self.shape.counts[i][j][k])
-        if alike >= self.shape.min_count:
-            return None
         total = sum(int(c) for row in self.shape.counts[i] for c in row)
+        if alike >= self.shape.min_count or not total:
+            return None  # no calibration graph of its size at all: the size check's to say
         edges = self.size_edges
         size = (
             f"under {edges[0]:g}" if i == 0 else f"{edges[i - 1]:g} or more"

@@ -253,7 +253,7 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     assert "interval" not in [w["kind"] for w in summary["warnings"]]  # +/- 4-8 %: narrow
     # the shape check reaches the envelope warning; the group's proven bound the summary
     (env,) = [w for w in summary["warnings"] if w["kind"] == "envelope"]
-    assert "is like 0 of the 0 calibration graphs of 8 or more robots" in env["message"]
+    assert "is like 1 of the 4 calibration graphs of 8 or more robots" in env["message"]
     (group,) = summary["scored_against"]["groups"]
     assert group["upper_bound"] == pytest.approx(team_bound(topo.adjacency()), rel=1e-12)
     assert group["upper_bound"] >= group["lambda2"]
