@@ -210,13 +210,13 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
             "local_lo": [[[[3 * x, 3 * x] for x in r] for r in m] for m in lo],
             "local_hi": [[[[-3 * x, -3 * x] for x in r] for r in m] for m in lo],
             "calibrated_on": {"test": True},
-            # no calibration graph in any shape cell: every team's shape is unseen
+            # one calibration graph in every shape cell, two needed: every shape is unseen
             "shape": {
                 "cycle_edges": [0.5],
                 "leaf_edges": [0.5],
-                "counts": [[[0, 0]] * 2] * 2,
-                "min_count": 1,
-            },  # fmt: skip
+                "counts": [[[1, 1]] * 2] * 2,
+                "min_count": 2,
+            },
         }
     )
     path = write_weights(tmp_path / "cal.l2w", base.config, base.tensors, {}, None, cal)
