@@ -127,6 +127,24 @@ def test_the_report_words_keys_and_explains_stale() -> None:
     assert "private keys kept)" in format_report(kept)
 
 
+def test_the_report_gives_the_proven_bound_and_says_when_the_interval_was_cut() -> None:
+    summary = load_summary(SAMPLE)
+    one = replace(summary.scored_against.groups[0], upper_bound=0.25)
+    bounded = replace(
+        summary,
+        scored_against=replace(summary.scored_against, groups=(one,), why=None),
+        agreement=replace(summary.agreement, robots=1, estimate=0.2, interval=(0.1, 0.25)),
+        interval=replace(summary.interval, agreed=(0.1, 0.25), cut_at_bound=True),
+    )
+    text = format_report(bounded)
+    assert "(proven upper bound from hop levels and degrees 0.2500)" in text
+    assert "90 % interval [0.1000, 0.2500] (cut at the proven bound)" in text
+    uncut = replace(bounded, interval=replace(bounded.interval, cut_at_bound=False))
+    assert "cut at the proven bound" not in format_report(uncut)
+    flood = replace(bounded, estimator=replace(summary.estimator, name="flood"))
+    assert "proven upper bound" not in format_report(flood)  # the flood is exact
+
+
 def test_a_quiet_report_has_no_robot_table_but_every_summary_line() -> None:
     summary = load_summary(SAMPLE)
     warned = replace(summary, warnings=(RunWarning("missed", "9 states were missed", ()),))
