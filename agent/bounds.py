@@ -18,9 +18,11 @@ k of s_k f_k = 0, the vector x (x_v = f_k for v in S_k) is orthogonal to the all
 
 (Courant-Fischer; links inside a level add nothing to x'Lx). The least right-hand side is the
 second-smallest eigenvalue of the weighted path with vertex weights s_k and link weights E_k:
-`level_bound`. It is a bound, not an estimate: exact on paths, within a few per cent on rings,
-1.1-2.7 times lambda_2 (median over graphs) on lattices, trees, clusters and unit-square teams
-(docs/trust.md). `team_bound` is the least over every robot's levels.
+`level_bound`. It is a bound, not an estimate: exact on paths, within a few per cent on rings
+and on stars of up to 50 robots, 1.2-2.9 times lambda_2 (median over graphs) on lattices,
+platoons, trees and unit-square teams, up to 4 on clusters joined by a link or two, where the
+bottleneck hides inside wide levels (docs/trust.md). `team_bound` is the least over every
+robot's levels.
 
 What a robot needs for its own: its levels and the team's degrees. A robot of a model with hop
 readouts learns its levels within T hops from the balls the states carry (agent/hops.py), and
