@@ -24,10 +24,12 @@ platoons, trees and unit-square teams, up to 4 on clusters joined by a link or t
 bottleneck hides inside wide levels (docs/trust.md). `team_bound` is the least over every
 robot's levels.
 
-What a robot needs for its own: its levels and the team's degrees. A robot of a model with hop
-readouts learns its levels within T hops from the balls the states carry (agent/hops.py), and
-the agreement gathers every robot's degree; the robots do not compute it today: the
-orchestrator computes `team_bound` from the topology (orchestrator/results/trust.py).
+What a robot needs for its own: its levels and the team's degrees. The agreement gives it
+both (agent/rounds.py `Agreement`: a pair first learnt in agreement round k is of a robot k
+hops away; every robot's degree comes with its pair), and every robot logs its bound in its
+final record (`upper_bound`, docs/protocol.md). The orchestrator computes `team_bound` from
+the topology for the summary and the `bound` warning (orchestrator/results/trust.py): the
+least of the robots' own bounds, in a fault-free run (tests/orchestrator/test_orch_trust.py).
 """
 
 from __future__ import annotations
@@ -64,12 +66,15 @@ def hop_distances(adjacency: np.ndarray) -> np.ndarray:
 
 def level_bound(dist: np.ndarray, degrees: np.ndarray) -> float:
     """The bound of the module docstring from one robot's hop distances ``dist`` [n] (to every
-    robot of its connected team) and the team's ``degrees`` [n]; inf for a team of one."""
+    robot of its connected team) and the team's ``degrees`` [n]; inf for a team of one or
+    distances that are no breadth-first levels (an empty level, not one robot at 0)."""
     d = np.asarray(dist, dtype=np.int64)
     if len(d) < 2 or (d < 0).any():
         return float("inf")
     levels = int(d.max()) + 1
     s = np.bincount(d, minlength=levels).astype(np.float64)
+    if not s.all() or s[0] != 1:
+        return float("inf")  # not the levels of a breadth-first search from one robot
     mass = np.bincount(d, weights=np.asarray(degrees, dtype=np.float64), minlength=levels)
     up = mass - np.append(s[1:], 0.0)  # level k's degrees less level k + 1's back-links
     down = mass - s  # level k's degrees less its own back-links (level 0 has none)

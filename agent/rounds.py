@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from agent import keys, wire
+from agent.bounds import level_bound
 from agent.config import AgentConfig
 
 #: ``finished(n, t)``: neighbour n is not waited for in round t (its final agreement message
@@ -236,7 +237,15 @@ class ModelRounds:
 class Agreement:
     """The agreement on the team estimate (agent/runtime.py module docstring): the (robot,
     readout) pairs I know, and their robots' degrees, flooded until a settled round in which
-    I learnt nothing; `agreed` is to_estimate(mean of the readouts known, in id order)."""
+    I learnt nothing; `agreed` is to_estimate(mean of the readouts known, in id order).
+
+    A pair first learnt in my k-th agreement round is of a robot k hops away (``hops``):
+    every robot puts every pair it knows each round, so in a round where every live
+    neighbour was heard in time the pairs travel one hop a round. From those hop levels and
+    the degrees gathered, `upper_bound` is a proven upper bound on lambda_2
+    (agent/bounds.py), given only when every round of mine was settled (``clean``): a round
+    that missed a neighbour anywhere reaches me as an unsettled message no later than the
+    pairs it held back."""
 
     def __init__(
         self, me: str, value: float, degree: int, to_estimate: Callable[[float], float]
@@ -247,6 +256,9 @@ class Agreement:
         self.settled = True  # what my next message says
         self.done = False  # my last round was quiet: the next message is my final one
         self._to_estimate = to_estimate
+        self.hops: dict[str, int] = {me: 0}
+        self.rounds = 0  # agreement rounds stepped
+        self.clean = True  # every round settled (module docstring): my hop levels stand
 
     def message(self, run: str, t: int) -> wire.Agree:
         """What I put in round t: every pair I know (marked final once I am done)."""
@@ -263,7 +275,20 @@ class Agreement:
         if fresh:
             self.known.update({robot: values[robot] for robot in fresh})
             self.degrees.update({r: int(degrees.get(r, 0)) for r in fresh})
+            self.hops.update(dict.fromkeys(fresh, self.rounds))
         return len(fresh)
+
+    def upper_bound(self, team_size: int | None) -> float | None:
+        """agent/bounds.py `level_bound` from my hop levels and the degrees gathered, or None:
+        an unclean agreement (its levels may be wrong), a team I do not wholly know (fewer
+        pairs than ``team_size``), or fewer than two robots."""
+        if not self.clean or not team_size or len(self.known) != team_size or team_size < 2:
+            return None
+        ids = sorted(self.known)
+        bound = level_bound(
+            np.array([self.hops[r] for r in ids]), np.array([self.degrees[r] for r in ids])
+        )
+        return bound if np.isfinite(bound) else None
 
     def step(
         self,
@@ -276,10 +301,14 @@ class Agreement:
         come last); ``any_late``: a live neighbour was not heard. Returns the agree record's
         known, agreed, settled and final."""
         before = len(self.known)
+        self.rounds += 1
         for sender in sorted(got):
             self.learn(got[sender].values, got[sender].degrees)
         self.learn(*late)
         self.settled = not any_late and all(m.settled for m in got.values())
+        # an unsettled round anywhere reaches me as an unsettled message, as fast as the
+        # pairs it may have held back: my levels stand only if I never saw one
+        self.clean = self.clean and self.settled and not late[0]
         self.done = self.settled and len(self.known) == before
         return {
             "known": len(self.known),
@@ -344,7 +373,8 @@ def final_fields(
 ) -> dict[str, Any]:
     """The final record's fields that come from the algorithm and the agreement: estimate,
     readout, agreed, agreed_over, state, hops, the algorithm's extras (once the rounds
-    began) and, when done, the intervals (agent/interval.py)."""
+    began) and, when done, the intervals (agent/interval.py) and the agreement's
+    `Agreement.upper_bound`."""
     done = status == "done"
     local = done and algo.readout == "local"
     agreed = agreement.agreed() if done and agreement is not None else None
@@ -365,4 +395,6 @@ def final_fields(
         band = None if agreed is None else algo.interval_agreed(agreed, degrees)
         out["interval"] = None if interval is None else list(interval)
         out["agreed_interval"] = None if band is None else list(band)
+        size = getattr(algo, "team_size", None)
+        out["upper_bound"] = None if agreement is None else agreement.upper_bound(size)
     return out

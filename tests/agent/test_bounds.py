@@ -66,6 +66,12 @@ def test_hop_distances_are_breadth_first() -> None:
     assert bounds.hop_distances(two)[0].tolist() == [0, 1, -1, -1]
 
 
+def test_no_bound_from_distances_that_are_no_levels() -> None:
+    deg = np.array([1, 2, 1])
+    assert bounds.level_bound(np.array([0, 1, 3]), deg) == float("inf")  # level 2 empty
+    assert bounds.level_bound(np.array([0, 0, 1]), deg) == float("inf")  # two at 0
+
+
 def test_no_bound_for_one_robot_or_a_disconnected_team() -> None:
     assert bounds.team_bound(np.zeros((1, 1), dtype=bool)) == float("inf")
     two = np.zeros((4, 4), dtype=bool)

@@ -194,6 +194,29 @@ def test_the_agreement_ends_with_the_mean_on_every_robot_bit_for_bit() -> None:
         assert not any(rec["final"] for rec in records[r][:-1])
 
 
+def test_the_agreement_learns_hop_levels_and_proves_the_bound_from_them() -> None:
+    """Fault-free, a pair first learnt in agreement round k is of a robot k hops away, so each
+    robot's `upper_bound` is agent/bounds.py's bound from its own levels, and the least over
+    the team is `team_bound`; without the team size, or with fewer pairs, there is none."""
+    from agent.bounds import hop_distances, level_bound, team_bound
+
+    adj, ids = graph(14, seed=4)
+    team = make_team(adj, ids, ["--estimator", "classical", "--rounds", "5"])
+    agrees, _ = agree_in_memory(team, {r: 1.0 for r in ids})
+    dist, deg = hop_distances(adj), adj.sum(axis=1)
+    order = sorted(range(len(ids)), key=lambda k: ids[k])  # the ids' sorted order
+    for k, r in enumerate(ids):
+        assert agrees[r].clean
+        assert [agrees[r].hops[ids[j]] for j in range(len(ids))] == dist[k].tolist()
+        assert agrees[r].upper_bound(len(ids)) == pytest.approx(
+            level_bound(dist[k][order], deg[order]), rel=1e-12
+        )
+    bounds = [agrees[r].upper_bound(len(ids)) for r in ids]
+    assert min(bounds) == pytest.approx(team_bound(adj), rel=1e-12)
+    assert agrees[ids[0]].upper_bound(None) is None
+    assert agrees[ids[0]].upper_bound(len(ids) + 1) is None  # a robot it never heard of
+
+
 def test_a_missing_agreement_message_is_late_unsettles_and_is_learnt_when_it_comes() -> None:
     adj = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]])  # a line a - b - c
     ids = ("a", "b", "c")
@@ -204,6 +227,8 @@ def test_a_missing_agreement_message_is_late_unsettles_and_is_learnt_when_it_com
     assert first["heard"] == ["a"] and first["missing"] == ["c"] and first["late"] == ["c"]
     assert first["settled"] is False and first["final"] is False
     assert {agrees[r].agreed() for r in ids} == {3.0}  # the mean, once c's value got through
+    assert not agrees["b"].clean and agrees["b"].upper_bound(3) is None  # its levels may lie
+    assert not agrees["a"].clean  # b's unsettled message reached a: a's level of c came late
 
 
 def test_a_silent_neighbour_is_late_dead_or_dropped_as_documented() -> None:

@@ -257,6 +257,15 @@ def test_a_calibrated_model_gives_every_robot_and_the_agreement_an_interval(
     (group,) = summary["scored_against"]["groups"]
     assert group["upper_bound"] == pytest.approx(team_bound(topo.adjacency()), rel=1e-12)
     assert group["upper_bound"] >= group["lambda2"]
+    # every robot proved its own bound from its agreement's hop levels: the least is the team's
+    import json
+
+    finals = [
+        json.loads(p.read_text().splitlines()[-1])
+        for p in sorted((summary.run_dir / "robots").glob("*.jsonl"))
+    ]
+    assert len(finals) == len(topo) and all(f["type"] == "final" for f in finals)
+    assert min(f["upper_bound"] for f in finals) == pytest.approx(group["upper_bound"], rel=1e-12)
 
 
 def test_missed_states_are_counted_only_where_no_fault_explains_them() -> None:
