@@ -9,6 +9,9 @@ Every key of a run lives under ``gnnl2/<run>``::
     gnnl2/<run>/start              token  the orchestrator's start signal
     gnnl2/<run>/progress/<robot>   put    round reached (wire.Progress)
     gnnl2/<run>/result/<robot>     put    final estimate and state (wire.Result)
+    gnnl2/<run>/host/<name>/alive  token  a host's worker has joined (orchestrator/worker.py)
+    gnnl2/<run>/host/<name>/req    put    the orchestrator's requests to that worker
+    gnnl2/<run>/host/<name>/event  put    the worker's reports (forks, exits, logs)
 
 Robot ids and run ids match ``ID_PATTERN`` so no id can contain a separator or a wildcard.
 """
@@ -101,6 +104,33 @@ def result(run: str, robot: str) -> str:
 def start(run: str) -> str:
     """The orchestrator's start liveliness token."""
     return f"{prefix(run)}/{START}"
+
+
+HOST_KINDS = ("alive", "req", "event")
+
+
+def host(run: str, name: str, kind: str) -> str:
+    """Host ``name``'s worker key of ``kind`` (``HOST_KINDS``): its token, its requests,
+    its reports. ``name`` follows the id rule."""
+    if kind not in HOST_KINDS:
+        raise ValueError(f"unknown host key kind {kind!r}; known: {HOST_KINDS}")
+    return f"{prefix(run)}/host/{check_id(name, 'host name')}/{kind}"
+
+
+def all_hosts(run: str, kind: str) -> str:
+    """Wildcard over every host's key of one kind, e.g. ``gnnl2/<run>/host/*/event``."""
+    if kind not in HOST_KINDS:
+        raise ValueError(f"unknown host key kind {kind!r}; known: {HOST_KINDS}")
+    return f"{prefix(run)}/host/*/{kind}"
+
+
+def parse_host(run: str, key: str) -> str | None:
+    """The host name of a host key of ``run`` (any kind), or None."""
+    head = prefix(run) + "/host/"
+    if not key.startswith(head):
+        return None
+    name, sep, kind = key[len(head) :].partition("/")
+    return name if sep and kind in HOST_KINDS and is_id(name) else None
 
 
 def all_of(run: str, kind: str) -> str:

@@ -38,6 +38,12 @@ DECLARES = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_q
 MAX_CN = 64
 
 
+def host_cn(name: str) -> str:
+    """The certificate common name of host ``name``'s worker (orchestrator/worker.py):
+    ``host-<name>`` (a host name follows the id rule; a longer one is hashed as robot_cn)."""
+    return robot_cn(name).replace("robot-", "host-", 1)
+
+
 def robot_cn(robot: str) -> str:
     """The certificate common name of robot ``robot``: ``robot-<id>`` when that fits in
     ``MAX_CN`` characters (ids of up to 58), else ``robot-<first 41 characters>~<16 hex of
@@ -132,11 +138,13 @@ def robot_acl(run: str, me: str, neighbors: Sequence[str]) -> dict[str, Any]:
     return _acl(rules, subjects, policies)
 
 
-def router_acl(run: str, robots: Iterable[str]) -> dict[str, Any]:
+def router_acl(run: str, robots: Iterable[str], hosts: Iterable[str] = ()) -> dict[str, Any]:
     """The orchestrator router's access_control: robot r may put only its own ``progress``
     and ``result`` and declare only its own ``alive|ready|done`` tokens; the router forwards
-    no put at all (states never cross it: they travel robot to robot) and passes on tokens
-    (its own ``start``, and the robots', which robots accept only from the robot itself)."""
+    no robot's put (states never cross it: they travel robot to robot) and passes on tokens
+    (its own ``start``, and the robots', which robots accept only from the robot itself).
+    Each host's worker (CN ``host-<name>``) may put only its own ``event`` and declare its
+    own ``alive`` token, and is sent the orchestrator's puts on its own ``req`` key only."""
     robots = sorted(robots)
     kinds = (keys.progress, keys.result, keys.alive, keys.ready, keys.done)
     rules, subjects, policies = _own_keys(run, robots, kinds)
@@ -147,6 +155,23 @@ def router_acl(run: str, robots: Iterable[str]) -> dict[str, Any]:
     ]
     subjects.append({"id": "fleet", "cert_common_names": [robot_cn(r) for r in robots]})
     policies.append({"id": "p-fleet", "rules": ["declare-in", "out"], "subjects": ["fleet"]})
+    hosts = sorted(hosts)
+    for k, h in enumerate(hosts):
+        mine = [keys.host(run, h, "event"), keys.host(run, h, "alive")]
+        rules += [
+            _rule(f"host-in-{k}", ["put", "liveliness_token"], "ingress", mine),
+            _rule(f"host-out-{k}", ["put"], "egress", [keys.host(run, h, "req")]),
+        ]
+        subjects.append({"id": f"host-{k}", "cert_common_names": [host_cn(h)]})
+        policies.append(
+            {
+                "id": f"p-host-{k}",
+                "rules": [f"host-in-{k}", f"host-out-{k}", "declare-in", "declare-out"],
+                "subjects": [f"host-{k}"],
+            }
+        )
+    if hosts:
+        rules.append(_rule("declare-out", DECLARES, "egress", [everything]))
     return _acl(rules, subjects, policies)
 
 

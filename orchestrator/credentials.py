@@ -9,6 +9,7 @@ Made with the `cryptography` library (no hand-written crypto) when a run starts,
                                    it lives in memory while the certificates are signed)
     orchestrator.pem, .key         CN "orchestrator" (the router)
     robots/<id>.pem, <id>.key      CN "robot-<id>" (agent/security.py robot_cn)
+    hosts/<name>.pem, <name>.key   CN "host-<name>": a host's worker (--hosts)
 
 Keys are EC P-256, PKCS#8 PEM, mode 0600 (written through os.open with that mode). Each
 certificate names what its holder is reached at (subjectAltName, an IP entry for an
@@ -38,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agent.security import ORCHESTRATOR_CN, robot_cn
+from agent.security import ORCHESTRATOR_CN, host_cn, robot_cn
 
 LOCAL_NAMES = ("localhost", "127.0.0.1")
 
@@ -66,6 +67,10 @@ class RunCredentials:
     def robot(self, rid: str) -> Credential:
         return Credential(self.root / "robots" / f"{rid}.pem", self.root / "robots" / f"{rid}.key")
 
+    def host(self, name: str) -> Credential:
+        """Host ``name``'s worker (orchestrator/worker.py: ``--hosts``)."""
+        return Credential(self.root / "hosts" / f"{name}.pem", self.root / "hosts" / f"{name}.key")
+
     @property
     def owner(self) -> Path:
         return self.root / "owner.json"
@@ -74,6 +79,7 @@ class RunCredentials:
         """The private keys present now, the copies in the run's robot bundles included
         (orchestrator/bundle.py)."""
         found = [self.orchestrator.key] + sorted((self.root / "robots").glob("*.key"))
+        found += sorted((self.root / "hosts").glob("*.key"))
         found += sorted(self.root.parent.glob("bundles/*/robot.key"))
         return [p for p in found if p.exists()]
 
@@ -145,11 +151,13 @@ def make(
     valid_s: float = 3600.0,
     router_hosts: Iterable[str] = (),
     keep: bool = False,
+    workers: Mapping[str, Iterable[str]] | None = None,
 ) -> RunCredentials:
     """Create the CA, the orchestrator's and every robot's certificate and key under
     ``root``; ``hosts[rid]``: extra names robot ``rid`` is reached at (another host, its
     --netns addresses), ``router_hosts``: the router's (its --netns hub address); ``keep``:
-    the keys outlive this process (--keep-credentials: `sweep_stale_keys` leaves them)."""
+    the keys outlive this process (--keep-credentials: `sweep_stale_keys` leaves them);
+    ``workers[name]``: the names host ``name``'s worker is reached at (``--hosts``)."""
     creds = RunCredentials(Path(root))
     (creds.root / "robots").mkdir(parents=True, exist_ok=True)
     _write_owner(creds, keep)  # before any key: a run killed while they are written is swept
@@ -159,6 +167,10 @@ def make(
     _issue(ca_key, ca_name, span, ORCHESTRATOR_CN, creds.orchestrator, router_hosts)
     for rid in robots:
         _issue(ca_key, ca_name, span, robot_cn(rid), creds.robot(rid), (hosts or {}).get(rid, ()))
+    if workers:
+        (creds.root / "hosts").mkdir(exist_ok=True)
+    for name, names in (workers or {}).items():
+        _issue(ca_key, ca_name, span, host_cn(name), creds.host(name), names)
     return creds
 
 

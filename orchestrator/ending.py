@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 from agent import wire
 from orchestrator import credentials
 from orchestrator.control import Control
+from orchestrator.hosts import HostRun
 from orchestrator.inject import Injector, NetInjector
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Network
@@ -26,6 +27,9 @@ from orchestrator.results.plot import draw
 from orchestrator.results.summary import Summary, write_summary
 from orchestrator.rundir import RunDir
 from orchestrator.supervisor import Supervisor
+
+#: the longest the workers of --hosts take to send their robots' logs back
+COLLECT_S = 60.0
 
 
 class Ended(NamedTuple):
@@ -48,9 +52,11 @@ class Ending:
         injector: Injector,
         net_injector: NetInjector | None = None,
         network: Network | None = None,
+        hosts: HostRun | None = None,
     ) -> None:
         self.plan, self.dir, self.sup, self.progress = plan, run_dir, sup, progress
         self.injector, self.net_injector, self.network = injector, net_injector, network
+        self.hosts = hosts
         self.keys_removed = 0
         self.network_removed: list[str] = []
 
@@ -69,6 +75,9 @@ class Ending:
         if self.net_injector is not None and t_start is not None:
             self.net_injector.close(time.monotonic() - t_start)
         stopped = self.stop()
+        if self.hosts is not None:  # their logs into robots/, then each worker ends
+            self.hosts.collect(COLLECT_S)
+            self.hosts.close(self.plan.options.term_timeout_s + 5.0)
         ready_seen: set[str] = set()
         results: dict[str, wire.Result] = {}
         if control is not None:

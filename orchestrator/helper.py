@@ -16,10 +16,12 @@ def start_helper(
     output: str | os.PathLike[str],
     env: Mapping[str, str] | None = None,
     die_with_parent: bool = True,
+    cwd: str | os.PathLike[str] | None = None,
 ) -> subprocess.Popen[bytes]:
     """``python -m MODULE`` as a helper of the run (the zygote, the link relay): requests on
     its stdin, answers on its stdout, its stderr in ``output``, its own session, and under
-    setpriv's parent-death signal (where setpriv exists) so it dies with the orchestrator."""
+    setpriv's parent-death signal (where setpriv exists) so it dies with the orchestrator
+    (or with the host's worker that starts it); in folder ``cwd`` if given."""
     cmd = [sys.executable, "-m", module]
     if die_with_parent and SETPRIV is not None:
         cmd = [str(SETPRIV), "--pdeathsig", "KILL", "--", *cmd]
@@ -30,6 +32,7 @@ def start_helper(
             stdout=subprocess.PIPE,
             stderr=err,
             env=dict(env) if env is not None else None,
+            cwd=cwd,
             start_new_session=True,
             close_fds=True,
         )

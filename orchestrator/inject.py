@@ -43,7 +43,6 @@ from typing import Any
 from agent.config import AgentConfig
 from agent.faults import DelayRule, DropRule
 from orchestrator.faults import Fault, FaultError, count
-from orchestrator.procstate import is_frozen
 from orchestrator.supervisor import Child
 from orchestrator.topology import Topology
 
@@ -384,7 +383,7 @@ class Injector:
                     self._record(action, why, now)["not_fired"] = True
                 continue
             if action.time is None:  # agent hook: resume once it is seen frozen
-                if is_frozen(child.pid):
+                if child.frozen:
                     seen = self.clock()  # after the check: never before it stopped
                     self._todo.remove(action)
                     self._record(action, "seen stopped", seen)

@@ -20,6 +20,7 @@ from pathlib import Path
 from agent.security import router_acl
 from orchestrator import bundle, credentials
 from orchestrator.control import Control
+from orchestrator.hosts import HostRun
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Network
 from orchestrator.options import AGENT_COMMAND
@@ -44,9 +45,11 @@ class Launcher:
         sup: Supervisor,
         progress: Progress,
         network: Network | None = None,
+        hosts: HostRun | None = None,
     ) -> None:
         self.plan, self.dir, self.sup, self.progress = plan, run_dir, sup, progress
-        self.network = network
+        self.network, self.hosts = network, hosts
+        self.why: dict[str, str] = {}  # robot -> why it was not started (its host failed)
         self.control: Control | None = None  # set before it opens: `finish` closes it
         self.endpoints: dict[str, str] = {}  # robot id -> the endpoint it listens on
         self.router_endpoint = ""
@@ -62,10 +65,12 @@ class Launcher:
             self._make_network(self.network)
         with PortPool() as pool:
             zygote = None
-            if self.plan.options.forks:
+            if self.plan.options.forks and len(self.plan.placement) < len(self.plan.topology):
                 zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self.env())
             self.router_endpoint = self._router_endpoint(pool)
             self._open_router()
+            if self.hosts is not None:
+                self._start_hosts(self.hosts)
             ports = self._local_ports(pool)
             self._spawn(pool, ports, zygote)
         t_spawned = time.monotonic()
@@ -111,7 +116,7 @@ class Launcher:
         for r in self.plan.topology.robots:
             if r.endpoint is not None:
                 self.endpoints[r.id] = r.endpoint
-            elif self.plan.layout is None:
+            elif self.plan.layout is None and r.id not in self.plan.placement:
                 ports[r.id] = pool.reserve()
                 self.endpoints[r.id] = self.plan.endpoint(f"127.0.0.1:{ports[r.id]}")
         return ports
@@ -120,8 +125,17 @@ class Launcher:
         """Write every robot's command; start each local one (as its own process, or forked
         from the zygote)."""
         forked: list[Forked] = []
+        hosted: dict[str, tuple[list[str], dict[str, str]]] = {}
         parent = os.getpid() if zygote is None else zygote  # what the robots watch
         for r in self.plan.topology.robots:
+            if r.id in self.plan.placement:  # forked by its host's worker
+                if r.id in self.endpoints:
+                    flags = self.plan.hosted_flags(
+                        r.id, endpoints=self.endpoints, router=self.router_endpoint
+                    )
+                    self.commands[r.id] = self.plan.command(r.id, flags)
+                    hosted[r.id] = (flags, self._hosted_files(r.id))
+                continue
             flags = self.agent_flags(r.id, parent)
             self.commands[r.id] = argv = self.plan.command(r.id, flags)
             if r.id in self.plan.remote:  # everything it needs in one folder, to copy
@@ -145,7 +159,39 @@ class Launcher:
                 continue
             ns = None if self.plan.layout is None else self.plan.layout.ns(r.id)
             forked.append((r.id, argv, flags, out, ns))
+        if self.hosts is not None and hosted:
+            deadline = time.monotonic() + self.plan.ready_timeout()
+            for rid, proc in self.hosts.spawn(hosted, deadline).items():
+                self.sup.adopt(rid, self.commands[rid], proc)
         self.sup.spawn_forked(forked)
+
+    def _start_hosts(self, hosts: HostRun) -> None:
+        """--hosts: start every host's worker, wait for them to join the router, and give
+        each hosted robot a port on its host; a host whose worker never joined has its
+        robots' reason in ``why`` (one line on stderr too) and none of them started."""
+        assert self.control is not None
+        hosts.attach(self.control.session)
+        hosts.start(self.router_endpoint)
+        deadline = time.monotonic() + self.plan.ready_timeout()
+        failed = hosts.wait_joined(deadline)
+        for name, why in failed.items():
+            print(f"orchestrator: host {name}: {why}", file=sys.stderr)
+            for rid in hosts.placed[name]:
+                self.why[rid] = f"not started: host {name}: {why}"
+        joined = {h for h in hosts.launchers if h not in failed}
+        for rid, port in hosts.reserve_ports(joined, deadline).items():
+            address = hosts.hosts[self.plan.placement[rid]].address
+            self.endpoints[rid] = self.plan.endpoint(f"{address}:{port}")
+        self.progress.milestone(f"{len(joined)} host(s) joined: {', '.join(sorted(joined))}")
+
+    def _hosted_files(self, rid: str) -> dict[str, str]:
+        """The files a hosted robot's worker writes before forking it: its certificate and
+        key (none with --insecure)."""
+        creds = self.plan.credentials
+        if creds is None:
+            return {}
+        c = creds.robot(rid)
+        return {f"keys/{rid}.pem": c.cert.read_text(), f"keys/{rid}.key": c.key.read_text()}
 
     def agent_flags(self, rid: str, parent_pid: int) -> list[str]:
         """The agent flags of robot ``rid``, watching ``parent_pid`` (the plan writes them)."""
@@ -182,9 +228,14 @@ class Launcher:
         if lay is not None:  # --netns: every address of every robot, and the router's
             hosts = {rid: lay.hosts(rid) for rid in topology.ids}
             router_hosts = [lay.router_addr]
+        workers: dict[str, list[str]] = {}
+        if plan.hostsfile is not None:  # --hosts: a robot is reached at its host's address
+            address = {h.name: h.address for h in plan.hostsfile.hosts}
+            hosts = {rid: [address[h]] for rid, h in plan.placement.items()}
+            workers = {name: [a] for name, a in address.items()}
         credentials.make(
             creds.root, topology.ids, hosts, plan.credentials_valid_s(), router_hosts,
-            keep=plan.options.keep_credentials,
+            keep=plan.options.keep_credentials, workers=workers,
         )  # fmt: skip
         self.credentials_s = time.monotonic() - t0
         self.progress.milestone(
@@ -192,7 +243,7 @@ class Launcher:
         )
         o = creds.orchestrator
         tls = (str(creds.ca), str(o.cert), str(o.key))
-        return tls, router_acl(plan.run_id, topology.ids)
+        return tls, router_acl(plan.run_id, topology.ids, workers)
 
     def _make_network(self, net: Network) -> None:
         """--netns: sweep what dead runs left, then make this run's network (timed)."""

@@ -189,6 +189,13 @@ class RunOptions:
         "exec ...) for you to run, as on another host",
         IDS, metavar="ID[,ID...]",
     )  # fmt: skip
+    hosts: Path | None = opt(
+        None,
+        "a hosts file: the machines the team runs on, each robot forked there by that "
+        "host's worker (started through the host's launch command: ssh, ip netns exec; "
+        "docs/orchestrator.md, Several hosts)",
+        PATH, metavar="FILE",
+    )  # fmt: skip
     # the Python API's own: test fixtures and benchmarks start other programs as agents
     agent_command: tuple[str, ...] = opt(AGENT_COMMAND, "how an agent is started", cli=False)
     agent_args: tuple[str, ...] = opt((), "extra flags passed to every agent", cli=False)
@@ -241,6 +248,14 @@ class RunOptions:
             raise ValueError("--router cannot be given with --netns (the router is on the hub)")
         if self.router is not None:
             check_router(self.router)
+        if self.hosts is not None:
+            if self.netns:
+                raise ValueError("--hosts cannot be given with --netns (one or the other)")
+            if not self.forks:
+                raise ValueError(
+                    "--hosts forks every robot from its host's zygote: drop --spawn exec "
+                    "(and a custom agent_command)"
+                )
         return self
 
     def scaled(self, robots: int) -> RunOptions:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
@@ -29,6 +29,8 @@ from agent.weights import Weights, load_weights
 from orchestrator import bundle, describe, envelope
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
+from orchestrator.hostsfile import HostsError, HostsFile
+from orchestrator.hostsfile import load as load_hosts
 from orchestrator.inject import FaultSchedule
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Layout
@@ -109,6 +111,9 @@ class Plan:
     agents: Mapping[str, AgentConfig]
     #: --netns: the names and addresses of the run's network (orchestrator/netns/network.py)
     layout: Layout | None = None
+    #: --hosts: the hosts file, and robot id -> the host it runs on (orchestrator/hosts.py)
+    hostsfile: HostsFile | None = None
+    placement: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def estimator(self) -> str:
@@ -205,6 +210,18 @@ class Plan:
         connect = tuple(self.endpoint(e) for e in connect)
         watch = None if rid in self.remote else parent_pid
         return replace(base, log=str(log), listen=listen, connect=connect, parent_pid=watch)
+
+    def hosted_flags(self, rid: str, *, endpoints: Mapping[str, str], router: str) -> list[str]:
+        """--hosts: robot ``rid``'s agent flags with the paths of its worker's folder (its
+        log ``robots/<id>.jsonl``, ``ca.pem``, ``keys/<id>.pem|.key``, ``weights/<file>``);
+        the worker adds ``--parent-pid`` (its zygote)."""
+        cfg = self.agent_config(rid, endpoints=endpoints, router=router, log=f"robots/{rid}.jsonl")
+        cfg = replace(cfg, weights=f"weights/{Path(cfg.weights).name}" if cfg.weights else "")
+        if cfg.secure:
+            cfg = replace(
+                cfg, tls_ca="ca.pem", tls_cert=f"keys/{rid}.pem", tls_key=f"keys/{rid}.key"
+            )
+        return [*replace(cfg, parent_pid=None).to_argv(), *self.options.agent_args]
 
     def exec_prefix(self, rid: str) -> list[str]:
         """What a robot's command starts with to run in its namespace ([] without --netns)."""
@@ -315,8 +332,9 @@ def make_plan(
     given = (options or RunOptions()).validate()
     options = given.scaled(len(topology))
     remote = remote_robots(topology, options)
+    options, hostsfile, placement = _hosts(topology, options)
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
-    check_memory(len(topology) - len(remote), per_robot)
+    check_memory(len(topology) - len(remote) - len(placement), per_robot)
     options, weights, why = _weights(topology, options)
     if weights is not None:
         steps = weights.config.steps
@@ -338,7 +356,41 @@ def make_plan(
         run_id=run_id,
         agents=MappingProxyType(_agents(topology, options, weights, schedule, run_id)),
         layout=layout,
+        hostsfile=hostsfile,
+        placement=MappingProxyType(placement),
     )
+
+
+def _hosts(
+    topology: Topology, options: RunOptions
+) -> tuple[RunOptions, HostsFile | None, dict[str, str]]:
+    """--hosts: the options with the hosts file's router, the file, and where each robot
+    runs (one-line ValueError: a malformed file, an unknown robot or host, no router)."""
+    if options.hosts is None:
+        return options, None, {}
+    from orchestrator.options import check_router
+
+    hostsfile = load_hosts(options.hosts)
+    placement = hostsfile.place(topology.ids)
+    placed = sorted(r.id for r in topology.robots if r.endpoint is not None)
+    if placed:
+        raise HostsError(
+            f"robot(s) {placed} have an 'endpoint': under --hosts each robot listens on its "
+            "host's address (drop the endpoints, or --hosts)"
+        )
+    if options.router is None:
+        if hostsfile.router is None:
+            raise HostsError(
+                f"hosts file {hostsfile.source}: the hosts must reach the router: give it an "
+                'address of this machine they reach (--router tcp/ADDR:PORT, or "router" '
+                "in the file)"
+            )
+        try:
+            check_router(hostsfile.router)
+        except ValueError as exc:
+            raise HostsError(f"hosts file {hostsfile.source}: 'router': {exc}") from None
+        options = replace(options, router=hostsfile.router)
+    return options, hostsfile, placement
 
 
 def _weights(

@@ -25,6 +25,7 @@ from orchestrator import reach
 from orchestrator.control import Control
 from orchestrator.ending import Ended, Ending
 from orchestrator.faults import fault_to_dict
+from orchestrator.hosts import HostRun
 from orchestrator.inject import Injector, NetInjector
 from orchestrator.launch import Launcher
 from orchestrator.netns.network import Network
@@ -132,11 +133,12 @@ class TeamRun:
                 plan.schedule, self.network, plan.options.period_ms / 1000.0
             )
         self.progress = Progress(plan.options.progress)
-        self.launcher = Launcher(plan, self.dir, self.sup, self.progress, self.network)
+        self.hosts = HostRun(plan, self.dir) if plan.hostsfile is not None else None
+        self.launcher = Launcher(plan, self.dir, self.sup, self.progress, self.network, self.hosts)
         self.watch = Watch(plan, self.sup, self.progress)
         self.ending = Ending(
             plan, self.dir, self.sup, self.progress, self.injector, self.net_injector,
-            self.network,
+            self.network, self.hosts,
         )  # fmt: skip
         self.why: dict[str, str] = {}  # robot -> why it never got ready (orchestrator/reach.py)
         self.summary: Summary | None = None
@@ -214,6 +216,9 @@ class TeamRun:
     def wait_ready(self) -> bool:
         """Wait until every robot's ready token is seen; False on deadline or an early death."""
         ctl = self._ctl()
+        if self.launcher.why:  # --hosts: a host's worker never joined, its robots not started
+            self.why = dict(self.launcher.why)
+            return False
         try:
             self.t_ready = self.watch.ready(ctl, self.t_spawned or time.monotonic())
             if self.t_ready is None:  # TLS probes while the router is open: a line per robot

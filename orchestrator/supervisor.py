@@ -66,10 +66,20 @@ class Child:
         return rc
 
     @property
+    def remote(self) -> bool:
+        """Forked by a host's worker (orchestrator/hosts.py): signalled and watched by it."""
+        return bool(getattr(self.popen, "remote", False))
+
+    @property
+    def frozen(self) -> bool:
+        """Stopped (SIGSTOP): from /proc, or as a remote robot's worker reports it."""
+        return self.popen.frozen() if self.remote else is_frozen(self.pid)
+
+    @property
     def state(self) -> ProcState:
         rc = self.poll()
         if rc is None:
-            return ProcState.FROZEN if is_frozen(self.pid) else ProcState.RUNNING
+            return ProcState.FROZEN if self.frozen else ProcState.RUNNING
         return ProcState.SIGNALLED if rc < 0 else ProcState.EXITED
 
     @property
@@ -88,18 +98,25 @@ class Child:
             return f"signal {-rc}"
 
     def send(self, sig: signal.Signals) -> bool:
-        """Signal this child by PID if it is still ours and running; True if sent."""
+        """Signal this child by PID if it is still ours and running (a remote one through its
+        worker); True if sent."""
         if self.poll() is not None:
             return False
-        try:
-            os.kill(self.pid, sig)
-        except ProcessLookupError:
-            return False
+        if self.remote:
+            if not self.popen.signal(sig):
+                return False
+        else:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                return False
         self.signals_sent.append(sig.name)
         return True
 
     def rss(self) -> int | None:
-        return rss_bytes(self.pid) if self.running else None
+        if not self.running:
+            return None
+        return self.popen.rss() if self.remote else rss_bytes(self.pid)
 
 
 @contextlib.contextmanager
@@ -222,6 +239,16 @@ class Supervisor:
                 out.append(child)
         return out
 
+    def adopt(self, name: str, argv: Sequence[str], popen: Any) -> Child:
+        """Record child ``name`` started elsewhere (a host's worker forked it: ``popen`` is
+        its orchestrator.hosts.RemoteProcess); it is stopped and waited for as the others."""
+        if name in self.children:
+            raise ValueError(f"child {name!r} already spawned")
+        child = Child(name, list(argv), popen, time.monotonic(), None)
+        with self._lock:
+            self.children[name] = child
+        return child
+
     def start_zygote(self, output: Path, env: Mapping[str, str] | None = None) -> int:
         """Start the zygote (orchestrator/zygote.py) now, with ``env`` (its robots inherit
         it); its pid (the robots' parent)."""
@@ -273,11 +300,11 @@ class Supervisor:
             live = self.running()
             if not live:
                 break
-            for c in live:
-                if is_frozen(c.pid) and sig != signal.SIGKILL:
+            for c in live:  # a remote robot's worker resumes a stopped one itself
+                if not c.remote and is_frozen(c.pid) and sig != signal.SIGKILL:
                     c.send(signal.SIGCONT)
                 this = sig
-                if sig == signal.SIGINT and ignores(c.pid, signal.SIGINT):
+                if sig == signal.SIGINT and not c.remote and ignores(c.pid, signal.SIGINT):
                     this = signal.SIGTERM  # still starting (`spawn`'s quiet_start), or deaf
                 if c.send(this):
                     how[c.name] = this.name
@@ -292,7 +319,7 @@ class Supervisor:
         return [
             c.pid
             for c in self.children.values()
-            if c.poll() is None and is_alive(c.pid, c.start_ticks)
+            if c.poll() is None and (c.remote or is_alive(c.pid, c.start_ticks))
         ]
 
     def kill_all_now(self) -> None:

@@ -169,14 +169,18 @@ class Zygote:
     `wait_for` sleeps until a report instead of polling)."""
 
     def __init__(
-        self, env: dict[str, str], output: str | os.PathLike[str], die_with_parent: bool = True
+        self,
+        env: dict[str, str],
+        output: str | os.PathLike[str],
+        die_with_parent: bool = True,
+        cwd: str | os.PathLike[str] | None = None,
     ):
         import queue
         import threading
 
         from orchestrator.helper import start_helper
 
-        self.popen = start_helper("orchestrator.zygote", output, env, die_with_parent)
+        self.popen = start_helper("orchestrator.zygote", output, env, die_with_parent, cwd)
         self.pids: dict[str, int] = {}
         self.codes: dict[int, int] = {}
         self._forked: queue.SimpleQueue[str] = queue.SimpleQueue()

@@ -1,0 +1,298 @@
+"""The orchestrator's side of ``--hosts``: one worker per host (orchestrator/worker.py),
+started through the host's ``launch`` command and driven over the router session.
+
+    hosts = HostRun(plan, run_dir)
+    hosts.attach(control.session)            # its subscribers on the router
+    hosts.start(router_endpoint)             # every worker, its configuration on stdin
+    failed = hosts.wait_joined(deadline)     # host -> why its worker never joined
+    ports = hosts.reserve_ports(deadline)    # robot -> a free port on its host
+    procs = hosts.spawn(robots, deadline)    # robot -> RemoteProcess (pid, poll, signal)
+    ...
+    hosts.collect(timeout)                   # every log and output into runs/<id>/robots/
+    hosts.close(timeout)                     # each worker ends, removing its folder
+
+Each remote robot is a `RemoteProcess`: the part of `subprocess.Popen` the supervisor uses,
+its signals sent by its worker (by PID, on that host), its exit status, stops and RSS
+reported by it. A worker that is gone (its token vanished, its launcher exited) took its
+robots along (its zygote and robots die with it).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
+
+from agent import keys
+from orchestrator.helper import SETPRIV
+from orchestrator.hostsfile import Host
+from orchestrator.plan import Plan
+from orchestrator.rundir import RunDir
+
+
+class RemoteProcess:
+    """A robot forked by a host's worker (see the module docstring)."""
+
+    remote = True
+
+    def __init__(self, hosts: HostRun, host: str, name: str, pid: int) -> None:
+        self.hosts, self.host, self.name, self.pid = hosts, host, name, pid
+        self.returncode: int | None = None
+        self._watching = False
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            rc = self.hosts.codes.get((self.host, self.pid))
+            if rc is None and not self.hosts.worker_alive(self.host):
+                rc = -signal.SIGKILL  # its worker is gone, and its robots with it
+            self.returncode = rc
+        return self.returncode
+
+    def signal(self, sig: signal.Signals) -> bool:
+        """Ask its worker to send ``sig``; True if the request went out."""
+        if self.poll() is not None:
+            return False
+        self.hosts.request(self.host, {"op": "signal", "pid": self.pid, "signal": sig.name})
+        return True
+
+    def frozen(self) -> bool:
+        """Stopped, as its worker last reported (the first call asks it to watch)."""
+        if not self._watching:
+            self._watching = True
+            self.hosts.request(self.host, {"op": "watch", "pid": self.pid})
+        return self.hosts.frozen.get((self.host, self.pid), False)
+
+    def rss(self) -> int | None:
+        return self.hosts.rss.get((self.host, self.pid))
+
+
+class HostRun:
+    """The workers of one run (module docstring). Zenoh's threads store what the workers
+    report (dicts keyed by host, or by (host, pid): PIDs of different hosts may be equal);
+    the caller's thread reads them while it waits, polling, every wait bounded."""
+
+    def __init__(self, plan: Plan, run_dir: RunDir) -> None:
+        assert plan.hostsfile is not None
+        self.plan, self.dir = plan, run_dir
+        # what every process of the run carries (launch.Launcher.env); the rest is the host's
+        self.env = {"GNNL2_RUN": plan.run_id, "GNNL2_ORCHESTRATOR": str(os.getpid())}
+        self.env.update({var: "1" for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")})
+        self.hosts: dict[str, Host] = {h.name: h for h in plan.hostsfile.hosts}
+        self.placed: dict[str, list[str]] = {h: [] for h in self.hosts}
+        for rid in plan.topology.ids:
+            self.placed[plan.placement[rid]].append(rid)
+        self.launchers: dict[str, subprocess.Popen[bytes]] = {}
+        self.joined: set[str] = set()
+        self.gone: set[str] = set()
+        self.ports: dict[str, int] = {}
+        self.pids: dict[str, int] = {}
+        self.codes: dict[tuple[str, int], int] = {}
+        self.frozen: dict[tuple[str, int], bool] = {}
+        self.rss: dict[tuple[str, int], int] = {}
+        self.collected: set[str] = set()
+        self.files = 0
+        self._session: Any = None
+        self._handles: list[Any] = []
+
+    def output(self, host: str) -> Path:
+        """Where the host's worker's stderr (through its launcher) goes."""
+        return self.dir.root / "hosts" / f"{host}.out"
+
+    def attach(self, session: Any) -> None:
+        """Subscribe, on the router session, to the workers' tokens and reports."""
+        run = self.plan.run_id
+        self._session = session
+        live = session.liveliness()
+        self._handles += [
+            live.declare_subscriber(keys.all_hosts(run, "alive"), self._on_token, history=True),
+            session.declare_subscriber(keys.all_hosts(run, "event"), self._on_event),
+        ]
+
+    def _on_token(self, sample: Any) -> None:
+        import zenoh
+
+        host = keys.parse_host(self.plan.run_id, str(sample.key_expr))
+        if host in self.hosts:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.joined.add(host)
+            else:
+                self.gone.add(host)
+
+    def _on_event(self, sample: Any) -> None:
+        host = keys.parse_host(self.plan.run_id, str(sample.key_expr))
+        if host not in self.hosts:
+            return
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+            self._apply(host, msg)
+        except (ValueError, KeyError, TypeError, OSError):
+            return  # a malformed report is dropped (the ACL lets only that host's worker put)
+
+    def _apply(self, host: str, msg: dict[str, Any]) -> None:
+        event = msg["event"]
+        if event == "ports":
+            self.ports.update({rid: int(p) for rid, p in msg["ports"].items()})
+        elif event == "spawned":
+            self.pids[str(msg["id"])] = int(msg["pid"])
+        elif event == "exit":
+            self.codes[(host, int(msg["pid"]))] = int(msg["returncode"])
+        elif event == "state":
+            self.frozen[(host, int(msg["pid"]))] = bool(msg["frozen"])
+        elif event == "rss":
+            for pid, rss in msg["rss"].items():
+                if rss is not None:
+                    self.rss[(host, int(pid))] = int(rss)
+        elif event == "file":
+            name = Path(str(msg["path"])).name
+            if str(msg["path"]) == f"robots/{name}" and name.split(".")[0] in self.placed[host]:
+                (self.dir.root / "robots" / name).write_bytes(base64.b64decode(msg["data"]))
+                self.files += 1
+        elif event == "collected":
+            self.collected.add(host)
+
+    def _config(self, host: Host, router: str) -> dict[str, Any]:
+        """A worker's configuration line: the run, its credentials, the weights."""
+        plan = self.plan
+        tls = None
+        creds = plan.credentials
+        if creds is not None:
+            c = creds.host(host.name)
+            tls = {"ca": creds.ca.read_text(), "cert": c.cert.read_text(), "key": c.key.read_text()}
+        files = {}
+        if plan.weights is not None:
+            w = Path(plan.options.weights)
+            files[f"weights/{w.name}"] = base64.b64encode(w.read_bytes()).decode()
+        return {
+            "run": plan.run_id, "name": host.name, "address": host.address, "router": router,
+            "lease_ms": int(plan.options.lease_ms or 0), "tls": tls, "files": files,
+            "env": self.env, "dir": host.dir,
+        }  # fmt: skip
+
+    def start(self, router: str) -> None:
+        """Start every host's worker through its launcher, its configuration on stdin (the
+        pipe stays open: the worker ends when it closes)."""
+        for name, host in self.hosts.items():
+            if not self.placed[name]:
+                continue
+            cmd = host.worker_command()
+            if SETPRIV is not None and self.plan.options.die_with_parent:
+                cmd = [SETPRIV, "--pdeathsig", "KILL", "--", *cmd]
+            out = self.output(name)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            with open(out, "wb") as err:
+                proc = subprocess.Popen(
+                    cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err,
+                    start_new_session=True, close_fds=True,
+                )  # fmt: skip
+            self.launchers[name] = proc
+            line = json.dumps(self._config(host, router)) + "\n"
+            try:
+                assert proc.stdin is not None
+                proc.stdin.write(line.encode())
+                proc.stdin.flush()
+            except OSError:
+                pass  # the launcher is gone already: wait_joined says why
+
+    def worker_alive(self, host: str) -> bool:
+        proc = self.launchers.get(host)
+        return proc is not None and proc.poll() is None and host not in self.gone
+
+    def _last_line(self, host: str) -> str:
+        try:
+            lines = self.output(host).read_text(errors="replace").strip().splitlines()
+        except OSError:
+            lines = []
+        return lines[-1] if lines else "no output"
+
+    def wait_joined(self, deadline: float) -> dict[str, str]:
+        """Until every started worker's token is seen; host -> why it never joined."""
+        todo = set(self.launchers)
+        while todo - self.joined and time.monotonic() < deadline:
+            if any(self.launchers[h].poll() is not None for h in todo - self.joined):
+                break
+            time.sleep(0.01)
+        why = {}
+        for h in sorted(todo - self.joined):
+            rc = self.launchers[h].poll()
+            how = "did not join" if rc is None else f"exited with status {rc}"
+            why[h] = (
+                f"its worker ({' '.join(self.hosts[h].worker_command())}) {how} the router "
+                f"at {self.plan.options.router or 'the router'}: {self._last_line(h)} "
+                f"(its output: {self.output(h)})"
+            )
+        return why
+
+    def request(self, host: str, msg: dict[str, Any]) -> None:
+        if self._session is not None:
+            self._session.put(keys.host(self.plan.run_id, host, "req"), json.dumps(msg).encode())
+
+    def _wait(self, done: Any, deadline: float) -> bool:
+        while not done():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def reserve_ports(self, hosts: set[str], deadline: float) -> dict[str, int]:
+        """Robot -> a free port on its host, held by its worker until the robot's fork."""
+        want = [rid for h in sorted(hosts) for rid in self.placed[h]]
+        for h in sorted(hosts):
+            self.request(h, {"op": "ports", "ids": self.placed[h]})
+        self._wait(lambda: all(rid in self.ports for rid in want), deadline)
+        return {rid: self.ports[rid] for rid in want if rid in self.ports}
+
+    def spawn(
+        self, robots: Mapping[str, tuple[list[str], dict[str, str]]], deadline: float
+    ) -> dict[str, RemoteProcess]:
+        """Fork each robot (agent flags, its files) on its host; robot -> its process, for
+        every robot its worker forked by ``deadline``."""
+        by_host: dict[str, list[dict[str, Any]]] = {}
+        for rid, (argv, files) in robots.items():
+            entry = {"id": rid, "argv": argv, "files": files}
+            by_host.setdefault(self.plan.placement[rid], []).append(entry)
+        for h, entries in by_host.items():
+            self.request(h, {"op": "spawn", "robots": entries})
+        self._wait(lambda: all(rid in self.pids for rid in robots), deadline)
+        return {
+            rid: RemoteProcess(self, self.plan.placement[rid], rid, self.pids[rid])
+            for rid in robots
+            if rid in self.pids
+        }
+
+    def collect(self, timeout: float) -> bool:
+        """Every worker's robots' logs and outputs into the run directory; True if all came."""
+        live = {h for h in self.joined if self.worker_alive(h)}
+        for h in sorted(live):
+            self.request(h, {"op": "collect"})
+        return self._wait(lambda: live <= self.collected, time.monotonic() + timeout)
+
+    def close(self, timeout: float) -> None:
+        """End every worker (``close``, then its stdin, then SIGKILL of its launcher by PID)."""
+        for h in sorted(self.joined):
+            self.request(h, {"op": "close"})
+        for h in list(self._handles):
+            try:
+                h.undeclare()
+            except Exception:  # noqa: BLE001 - best effort: the router session closes next
+                pass
+        self._handles = []
+        for proc in self.launchers.values():
+            stdin: IO[bytes] | None = proc.stdin
+            try:
+                if stdin is not None:
+                    stdin.close()
+            except OSError:
+                pass
+        end = time.monotonic() + timeout
+        for proc in self.launchers.values():
+            try:
+                proc.wait(max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait(timeout)

@@ -1,0 +1,279 @@
+"""A host's worker: joins a run over Zenoh with its own certificate and forks that host's
+robots on the orchestrator's request (``orchestrator run --hosts FILE``).
+
+    python3 -m orchestrator.worker      (started by the orchestrator through the host's
+                                         ``launch`` command: ssh -T HOST, ip netns exec NS)
+
+It reads one JSON line on stdin, its configuration: ``{"run", "name", "address",
+"router", "lease_ms", "tls": {"ca", "cert", "key"} (PEM texts) or null, "files": {relative
+path: base64}, "env": {...}, "dir": folder or null}``. It makes its own folder under
+``dir`` (mode 0700) and writes the files there (its credentials, the weights), starts a
+zygote (orchestrator/zygote.py: the pre-imported parent that forks robots, with no zenoh
+session: a session does not survive a fork) in that folder, and only then opens its own
+session, a client of the router, as ``host-<name>``. It subscribes to
+``host/<name>/req``, waits until the router hears its ``host/<name>/event`` publisher, and
+declares its ``host/<name>/alive`` token. Requests (JSON), and what it answers on
+``event``:
+
+* ``{"op": "ports", "ids": [...]}``: a free port on ``address`` for each robot, held until
+  its fork -> ``{"event": "ports", "ports": {id: port}}``;
+* ``{"op": "spawn", "robots": [{"id", "argv", "files": {path: text}}]}``: writes each
+  robot's files (its key mode 0600), forks it with ``argv`` and ``--parent-pid`` (the
+  zygote) -> ``{"event": "spawned", "id", "pid"}``, and when it ends ``{"event": "exit",
+  "id", "pid", "returncode"}``;
+* ``{"op": "signal", "pid", "signal"}``: signals one of its robots by PID (SIGCONT first
+  when it is stopped and the signal is SIGINT or SIGTERM);
+* ``{"op": "watch", "pid"}``: reports ``{"event": "state", "pid", "frozen"}`` whenever
+  that robot stops or resumes (a stall at a round: the agent SIGSTOPs itself);
+* ``{"op": "collect"}``: every file of its ``robots/`` folder (logs, outputs) ->
+  ``{"event": "file", "path", "data"}`` each (base64), then ``{"event": "collected",
+  "files": N}``;
+* ``{"op": "close"}``: ends (below).
+
+Every second it reports its robots' RSS (``{"event": "rss", "rss": {pid: bytes}}``). It
+ends on ``close``, when its stdin closes (the launcher is gone: the orchestrator died) or
+its zygote dies: it kills what is left of its robots by PID, closes its session and
+removes its folder (keys included).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import queue
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+#: the longest a worker waits for the router to hear its publisher after its session opens
+JOIN_S = 60.0
+RSS_EVERY_S = 1.0
+
+
+def session_config(cfg: dict[str, Any], folder: Path) -> Any:
+    """The worker's zenoh config: a client of the router, TLS with its own certificate."""
+    import zenoh
+
+    from agent.security import tls_settings
+    from agent.transport import KEEP_ALIVE, SHARED_MEMORY
+
+    conf = zenoh.Config()
+    settings: list[tuple[str, object]] = [
+        ("mode", "client"),
+        ("connect/endpoints", [cfg["router"]]),
+        ("scouting/multicast/enabled", False),
+        ("transport/link/tx/lease", int(cfg["lease_ms"])),
+        ("transport/link/tx/keep_alive", KEEP_ALIVE),
+        ("transport/shared_memory/enabled", SHARED_MEMORY),
+    ]
+    if cfg.get("tls") is not None:
+        settings += tls_settings(*(str(folder / n) for n in ("ca.pem", "host.pem", "host.key")))
+    for key, value in settings:
+        conf.insert_json5(key, json.dumps(value))
+    return conf
+
+
+def _write(folder: Path, rel: str, data: bytes, private: bool = False) -> None:
+    path = (folder / rel).resolve()
+    if folder.resolve() not in path.parents:
+        raise ValueError(f"file {rel!r} is outside the worker's folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600 if private else 0o644)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+
+
+def prepare(cfg: dict[str, Any]) -> Path:
+    """The worker's own folder (mode 0700) with its credentials and the run's files."""
+    folder = Path(tempfile.mkdtemp(prefix=f"gnnl2-{cfg['run']}-{cfg['name']}-", dir=cfg["dir"]))
+    (folder / "robots").mkdir()
+    tls = cfg.get("tls")
+    if tls is not None:
+        for name, text in (("ca.pem", tls["ca"]), ("host.pem", tls["cert"])):
+            _write(folder, name, text.encode())
+        _write(folder, "host.key", tls["key"].encode(), private=True)
+    for rel, data in cfg.get("files", {}).items():
+        _write(folder, rel, base64.b64decode(data))
+    return folder
+
+
+class Worker:
+    """One host's worker (module docstring): the session, the zygote, the requests."""
+
+    def __init__(self, cfg: dict[str, Any]) -> None:
+        from orchestrator.ports import PortPool
+        from orchestrator.zygote import Zygote
+
+        self.cfg, self.name, self.run = cfg, str(cfg["name"]), str(cfg["run"])
+        self.folder = prepare(cfg)
+        env = {**os.environ, **cfg.get("env", {})}
+        self.zygote = Zygote(env, self.folder / "zygote.out", cwd=self.folder)
+        self.pool = PortPool(host=str(cfg["address"]))
+        self.ports: dict[str, int] = {}
+        self.requests: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.watched: dict[int, bool] = {}  # pid -> stopped, as last reported
+        self.reported: set[int] = set()
+        self.closing = False
+        self.session: Any = None
+        self.publisher: Any = None
+        self.subscriber: Any = None
+        self.token: Any = None  # kept: a token that is garbage-collected is undeclared
+
+    def join(self) -> None:
+        """Open the session, subscribe, wait for the router to hear us, declare the token."""
+        import zenoh
+
+        from agent import keys
+
+        self.session = zenoh.open(session_config(self.cfg, self.folder))
+        self.subscriber = self.session.declare_subscriber(
+            keys.host(self.run, self.name, "req"),
+            lambda s: self.requests.put(s.payload.to_bytes()),
+        )
+        self.publisher = self.session.declare_publisher(keys.host(self.run, self.name, "event"))
+        deadline = time.monotonic() + JOIN_S
+        while not self.publisher.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the router at {self.cfg['router']} never heard this worker")
+            time.sleep(0.01)
+        self.token = self.session.liveliness().declare_token(
+            keys.host(self.run, self.name, "alive")
+        )
+
+    def send(self, msg: dict[str, Any]) -> None:
+        self.publisher.put(json.dumps(msg).encode())
+
+    def handle(self, req: dict[str, Any]) -> None:
+        op = req.get("op")
+        if op == "ports":
+            ports = {rid: self.pool.reserve() for rid in req["ids"]}
+            self.ports.update(ports)
+            self.send({"event": "ports", "ports": ports})
+        elif op == "spawn":
+            self._spawn(req["robots"])
+        elif op == "signal":
+            self._signal(int(req["pid"]), signal.Signals[req["signal"]])
+        elif op == "watch":
+            self.watched.setdefault(int(req["pid"]), False)
+        elif op == "collect":
+            self._collect()
+        elif op == "close":
+            self.closing = True
+
+    def _spawn(self, robots: list[dict[str, Any]]) -> None:
+        parent = ["--parent-pid", str(self.zygote.pid)]
+        for r in robots:
+            for rel, text in r.get("files", {}).items():
+                _write(self.folder, rel, text.encode(), private=rel.endswith(".key"))
+            port = self.ports.pop(r["id"], None)
+            if port is not None:
+                self.pool.release(port)
+            out = self.folder / "robots" / f"{r['id']}.out"
+            self.zygote.request(r["id"], [*r["argv"], *parent], str(out))
+
+    def _signal(self, pid: int, sig: signal.Signals) -> None:
+        from orchestrator.procstate import is_frozen
+
+        if pid not in self.zygote.codes and pid in self.zygote.pids.values():
+            try:
+                if sig in (signal.SIGINT, signal.SIGTERM) and is_frozen(pid):
+                    os.kill(pid, signal.SIGCONT)
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def _collect(self) -> None:
+        files = sorted(p for p in (self.folder / "robots").iterdir() if p.is_file())
+        for p in files:
+            data = base64.b64encode(p.read_bytes()).decode()
+            self.send({"event": "file", "path": f"robots/{p.name}", "data": data})
+        self.send({"event": "collected", "files": len(files)})
+
+    def report(self) -> None:
+        """Forward the zygote's forks and exits, and watched robots' stops and resumes."""
+        from orchestrator.procstate import is_frozen
+
+        for rid, pid in list(self.zygote.pids.items()):
+            if pid not in self.reported:
+                self.reported.add(pid)
+                self.send({"event": "spawned", "id": rid, "pid": pid})
+        for pid, rc in list(self.zygote.codes.items()):
+            if pid in self.reported:
+                self.reported.discard(pid)
+                self.watched.pop(pid, None)
+                self.send({"event": "exit", "pid": pid, "returncode": rc})
+        for pid, was in list(self.watched.items()):
+            now = is_frozen(pid)
+            if now != was:
+                self.watched[pid] = now
+                self.send({"event": "state", "pid": pid, "frozen": now})
+
+    def rss(self) -> None:
+        from orchestrator.procstate import rss_bytes
+
+        live = [pid for pid in self.zygote.pids.values() if pid not in self.zygote.codes]
+        self.send({"event": "rss", "rss": {str(p): rss_bytes(p) for p in live}})
+
+    def serve(self, stdin_closed: threading.Event) -> None:
+        """Requests, reports and RSS until ``close``, stdin's end or the zygote's death."""
+        next_rss = time.monotonic() + RSS_EVERY_S
+        while not (self.closing or stdin_closed.is_set() or not self.zygote.alive()):
+            try:
+                self.handle(json.loads(self.requests.get(timeout=0.002 if self.watched else 0.01)))
+            except queue.Empty:
+                pass
+            self.report()
+            if time.monotonic() >= next_rss:
+                next_rss += RSS_EVERY_S
+                self.rss()
+        self.report()
+
+    def close(self) -> None:
+        """Kill what is left of the robots, end the zygote, close the session, remove the
+        folder (its keys included)."""
+        for pid in self.zygote.pids.values():
+            if pid not in self.zygote.codes:
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+        self.zygote.close()
+        self.pool.close()
+        if self.session is not None:
+            self.session.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _watch_stdin(closed: threading.Event) -> None:
+    while sys.stdin.buffer.read(65536):
+        pass
+    closed.set()
+
+
+def main() -> int:
+    line = sys.stdin.buffer.readline()
+    if not line.strip():
+        print("orchestrator.worker: no configuration on stdin", file=sys.stderr)
+        return 2
+    closed = threading.Event()
+    threading.Thread(target=_watch_stdin, args=(closed,), daemon=True).start()
+    worker = Worker(json.loads(line))
+    try:
+        worker.join()
+        worker.serve(closed)
+    except Exception as exc:  # noqa: BLE001 - one line for the orchestrator's host file
+        print(f"orchestrator.worker: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        worker.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
