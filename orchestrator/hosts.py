@@ -188,7 +188,7 @@ class HostRun:
             with open(out, "wb") as err:
                 proc = subprocess.Popen(
                     cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=err,
-                    start_new_session=True, close_fds=True,
+                    env={**os.environ, **self.env}, start_new_session=True, close_fds=True,
                 )  # fmt: skip
             self.launchers[name] = proc
             line = json.dumps(self._config(host, router)) + "\n"
@@ -213,18 +213,18 @@ class HostRun:
     def wait_joined(self, deadline: float) -> dict[str, str]:
         """Until every started worker's token is seen; host -> why it never joined."""
         todo = set(self.launchers)
-        while todo - self.joined and time.monotonic() < deadline:
-            if any(self.launchers[h].poll() is not None for h in todo - self.joined):
-                break
+        while time.monotonic() < deadline:
+            if all(self.launchers[h].poll() is not None for h in todo - self.joined):
+                break  # every worker joined, or exited (it never will)
             time.sleep(0.01)
         why = {}
         for h in sorted(todo - self.joined):
             rc = self.launchers[h].poll()
-            how = "did not join" if rc is None else f"exited with status {rc}"
+            router = self.plan.options.router
+            how = f"exited with status {rc} before it joined" if rc is not None else "never joined"
             why[h] = (
-                f"its worker ({' '.join(self.hosts[h].worker_command())}) {how} the router "
-                f"at {self.plan.options.router or 'the router'}: {self._last_line(h)} "
-                f"(its output: {self.output(h)})"
+                f"its worker ({' '.join(self.hosts[h].worker_command())}) {how} the router at "
+                f"{router}: {self._last_line(h)} (its output: {self.output(h)})"
             )
         return why
 

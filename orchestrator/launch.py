@@ -176,9 +176,15 @@ class Launcher:
         failed = hosts.wait_joined(deadline)
         for name, why in failed.items():
             print(f"orchestrator: host {name}: {why}", file=sys.stderr)
-            for rid in hosts.placed[name]:
-                self.why[rid] = f"not started: host {name}: {why}"
-        joined = {h for h in hosts.launchers if h not in failed}
+        if failed:  # the team cannot get ready: no robot is started
+            for rid, name in self.plan.placement.items():
+                self.why[rid] = (
+                    f"not started: host {name}: {failed[name]}"
+                    if (name in failed)
+                    else f"not started: host(s) {', '.join(sorted(failed))} never joined"
+                )
+            return
+        joined = set(hosts.launchers)
         for rid, port in hosts.reserve_ports(joined, deadline).items():
             address = hosts.hosts[self.plan.placement[rid]].address
             self.endpoints[rid] = self.plan.endpoint(f"{address}:{port}")
