@@ -3,7 +3,8 @@ started through the host's ``launch`` command and driven over the router session
 
     hosts = HostRun(plan, run_dir)
     hosts.attach(control.session)            # its subscribers on the router
-    hosts.start(router_endpoint)             # every worker, its configuration on stdin
+    hosts.start()                            # every worker, first thing in the run
+    hosts.configure(router_endpoint)         # its configuration on stdin, once the router is
     failed = hosts.wait_joined(deadline)     # host -> why its worker never joined
     ports = hosts.reserve_ports(deadline)    # robot -> a free port on its host
     procs = hosts.spawn(robots, deadline)    # robot -> RemoteProcess (pid, poll, signal)
@@ -80,7 +81,8 @@ class HostRun:
     def __init__(self, plan: Plan, run_dir: RunDir) -> None:
         assert plan.hostsfile is not None
         self.plan, self.dir = plan, run_dir
-        # what every process of the run carries (launch.Launcher.env); the rest is the host's
+        # what every process of the run carries (launch.Launcher.env): the launchers get it
+        # (a worker on this machine passes it on; one on another host sets GNNL2_RUN itself)
         self.env = {"GNNL2_RUN": plan.run_id, "GNNL2_ORCHESTRATOR": str(os.getpid())}
         self.env.update({var: "1" for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")})
         self.hosts: dict[str, Host] = {h.name: h for h in plan.hostsfile.hosts}
@@ -169,18 +171,19 @@ class HostRun:
             w = Path(plan.options.weights)
             files[f"weights/{w.name}"] = base64.b64encode(w.read_bytes()).decode()
         return {
-            "run": plan.run_id, "name": host.name, "address": host.address, "router": router,
-            "lease_ms": int(plan.options.lease_ms or 0), "tls": tls, "files": files,
-            "env": self.env, "dir": host.dir,
+            "address": host.address, "router": router, "lease_ms": int(plan.options.lease_ms or 0),
+            "tls": tls, "files": files,
         }  # fmt: skip
 
-    def start(self, router: str) -> None:
-        """Start every host's worker through its launcher, its configuration on stdin (the
-        pipe stays open: the worker ends when it closes)."""
+    def start(self) -> None:
+        """Start every host's worker through its launcher (first thing in a run: its
+        imports and its zygote's overlap the credentials and the router's open)."""
         for name, host in self.hosts.items():
             if not self.placed[name]:
                 continue
-            cmd = host.worker_command()
+            cmd = [*host.worker_command(), "--run", self.plan.run_id, "--name", name]
+            if host.dir is not None:
+                cmd += ["--dir", host.dir]
             if SETPRIV is not None and self.plan.options.die_with_parent:
                 cmd = [SETPRIV, "--pdeathsig", "KILL", "--", *cmd]
             out = self.output(name)
@@ -191,7 +194,12 @@ class HostRun:
                     env={**os.environ, **self.env}, start_new_session=True, close_fds=True,
                 )  # fmt: skip
             self.launchers[name] = proc
-            line = json.dumps(self._config(host, router)) + "\n"
+
+    def configure(self, router: str) -> None:
+        """Send each worker its configuration line on stdin (the pipe stays open: the
+        worker ends when it closes)."""
+        for name, proc in self.launchers.items():
+            line = json.dumps(self._config(self.hosts[name], router)) + "\n"
             try:
                 assert proc.stdin is not None
                 proc.stdin.write(line.encode())
@@ -229,8 +237,11 @@ class HostRun:
         return why
 
     def request(self, host: str, msg: dict[str, Any]) -> None:
-        if self._session is not None:
-            self._session.put(keys.host(self.plan.run_id, host, "req"), json.dumps(msg).encode())
+        import zenoh
+
+        if self._session is not None:  # blocking, not dropped when the link is busy
+            key, block = keys.host(self.plan.run_id, host, "req"), zenoh.CongestionControl.BLOCK
+            self._session.put(key, json.dumps(msg).encode(), congestion_control=block)
 
     def _wait(self, done: Any, deadline: float) -> bool:
         while not done():

@@ -64,6 +64,8 @@ class Launcher:
         if self.network is not None:
             self._make_network(self.network)
         with PortPool() as pool:
+            if self.hosts is not None:  # their imports overlap the credentials and router
+                self.hosts.start()
             zygote = None
             if self.plan.options.forks and len(self.plan.placement) < len(self.plan.topology):
                 zygote = self.sup.start_zygote(self.dir.root / "zygote.out", self.env())
@@ -171,7 +173,7 @@ class Launcher:
         robots' reason in ``why`` (one line on stderr too) and none of them started."""
         assert self.control is not None
         hosts.attach(self.control.session)
-        hosts.start(self.router_endpoint)
+        hosts.configure(self.router_endpoint)
         deadline = time.monotonic() + self.plan.ready_timeout()
         failed = hosts.wait_joined(deadline)
         for name, why in failed.items():

@@ -1,16 +1,17 @@
 """A host's worker: joins a run over Zenoh with its own certificate and forks that host's
 robots on the orchestrator's request (``orchestrator run --hosts FILE``).
 
-    python3 -m orchestrator.worker      (started by the orchestrator through the host's
-                                         ``launch`` command: ssh -T HOST, ip netns exec NS)
+    python3 -m orchestrator.worker --run RUN --name NAME [--dir DIR]
+        (started by the orchestrator through the host's ``launch`` command: ssh -T HOST,
+        ip netns exec NS)
 
-It reads one JSON line on stdin, its configuration: ``{"run", "name", "address",
-"router", "lease_ms", "tls": {"ca", "cert", "key"} (PEM texts) or null, "files": {relative
-path: base64}, "env": {...}, "dir": folder or null}``. It makes its own folder under
-``dir`` (mode 0700) and writes the files there (its credentials, the weights), starts a
-zygote (orchestrator/zygote.py: the pre-imported parent that forks robots, with no zenoh
-session: a session does not survive a fork) in that folder, and only then opens its own
-session, a client of the router, as ``host-<name>``. It subscribes to
+It makes its own folder under ``DIR`` (default the temporary folder; mode 0700) and starts
+a zygote there (orchestrator/zygote.py: the pre-imported parent that forks robots, with
+no zenoh session: a session does not survive a fork), whose imports overlap what follows.
+Then it reads one JSON line on stdin, its configuration: ``{"address", "router",
+"lease_ms", "tls": {"ca", "cert", "key"} (PEM texts) or null, "files": {relative path:
+base64}}``, writes the files (its credentials, the weights) and only then
+opens its own session, a client of the router, as ``host-<name>``. It subscribes to
 ``host/<name>/req``, waits until the router hears its ``host/<name>/event`` publisher, and
 declares its ``host/<name>/alive`` token. Requests (JSON), and what it answers on
 ``event``:
@@ -89,10 +90,8 @@ def _write(folder: Path, rel: str, data: bytes, private: bool = False) -> None:
         fh.write(data)
 
 
-def prepare(cfg: dict[str, Any]) -> Path:
-    """The worker's own folder (mode 0700) with its credentials and the run's files."""
-    folder = Path(tempfile.mkdtemp(prefix=f"gnnl2-{cfg['run']}-{cfg['name']}-", dir=cfg["dir"]))
-    (folder / "robots").mkdir()
+def prepare(folder: Path, cfg: dict[str, Any]) -> None:
+    """The worker's credentials and the run's files, in its folder."""
     tls = cfg.get("tls")
     if tls is not None:
         for name, text in (("ca.pem", tls["ca"]), ("host.pem", tls["cert"])):
@@ -100,21 +99,22 @@ def prepare(cfg: dict[str, Any]) -> Path:
         _write(folder, "host.key", tls["key"].encode(), private=True)
     for rel, data in cfg.get("files", {}).items():
         _write(folder, rel, base64.b64decode(data))
-    return folder
 
 
 class Worker:
     """One host's worker (module docstring): the session, the zygote, the requests."""
 
-    def __init__(self, cfg: dict[str, Any]) -> None:
-        from orchestrator.ports import PortPool
+    def __init__(self, run: str, name: str, where: str | None) -> None:
         from orchestrator.zygote import Zygote
 
-        self.cfg, self.name, self.run = cfg, str(cfg["name"]), str(cfg["run"])
-        self.folder = prepare(cfg)
-        env = {**os.environ, **cfg.get("env", {})}
+        self.name, self.run = name, run
+        self.folder = Path(tempfile.mkdtemp(prefix=f"gnnl2-{run}-{name}-", dir=where))
+        (self.folder / "robots").mkdir()
+        env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", **os.environ}
+        env["GNNL2_RUN"] = run  # every process of a run carries it (launch.Launcher.env)
         self.zygote = Zygote(env, self.folder / "zygote.out", cwd=self.folder)
-        self.pool = PortPool(host=str(cfg["address"]))
+        self.cfg: dict[str, Any] = {}
+        self.pool: Any = None
         self.ports: dict[str, int] = {}
         self.requests: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self.watched: dict[int, bool] = {}  # pid -> stopped, as last reported
@@ -124,6 +124,14 @@ class Worker:
         self.publisher: Any = None
         self.subscriber: Any = None
         self.token: Any = None  # kept: a token that is garbage-collected is undeclared
+
+    def configure(self, cfg: dict[str, Any]) -> None:
+        """Take the configuration line: the files, the port pool on the host's address."""
+        from orchestrator.ports import PortPool
+
+        self.cfg = cfg
+        prepare(self.folder, cfg)
+        self.pool = PortPool(host=str(cfg["address"]))
 
     def join(self) -> None:
         """Open the session, subscribe, wait for the router to hear us, declare the token."""
@@ -136,7 +144,11 @@ class Worker:
             keys.host(self.run, self.name, "req"),
             lambda s: self.requests.put(s.payload.to_bytes()),
         )
-        self.publisher = self.session.declare_publisher(keys.host(self.run, self.name, "event"))
+        # reports must not be dropped when the link is busy (zenoh's default for a put)
+        self.publisher = self.session.declare_publisher(
+            keys.host(self.run, self.name, "event"),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         deadline = time.monotonic() + JOIN_S
         while not self.publisher.matching_status.matching:
             if time.monotonic() > deadline:
@@ -244,7 +256,8 @@ class Worker:
                 except ProcessLookupError:
                     pass
         self.zygote.close()
-        self.pool.close()
+        if self.pool is not None:
+            self.pool.close()
         if self.session is not None:
             self.session.close()
         shutil.rmtree(self.folder, ignore_errors=True)
@@ -256,15 +269,25 @@ def _watch_stdin(closed: threading.Event) -> None:
     closed.set()
 
 
-def main() -> int:
-    line = sys.stdin.buffer.readline()
-    if not line.strip():
-        print("orchestrator.worker: no configuration on stdin", file=sys.stderr)
-        return 2
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m orchestrator.worker", description=__doc__)
+    ap.add_argument("--run", required=True, help="the run id")
+    ap.add_argument("--name", required=True, help="this host's name in the hosts file")
+    ap.add_argument("--dir", help="where its folder goes (default: the temporary folder)")
+    args = ap.parse_args(argv)
+    worker = Worker(args.run, args.name, args.dir)  # the zygote's imports start now
     closed = threading.Event()
-    threading.Thread(target=_watch_stdin, args=(closed,), daemon=True).start()
-    worker = Worker(json.loads(line))
+    signal.signal(signal.SIGTERM, lambda *_: closed.set())
     try:
+        import zenoh  # noqa: F401 - imported while the orchestrator makes the credentials
+
+        line = sys.stdin.buffer.readline()
+        if not line.strip():
+            raise RuntimeError("no configuration on stdin (the orchestrator is gone)")
+        threading.Thread(target=_watch_stdin, args=(closed,), daemon=True).start()
+        worker.configure(json.loads(line))
         worker.join()
         worker.serve(closed)
     except Exception as exc:  # noqa: BLE001 - one line for the orchestrator's host file
