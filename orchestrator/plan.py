@@ -276,7 +276,12 @@ class Plan:
             "also gets --parent-pid: the pid of the orchestrator, or of the zygote it is "
             "forked from):",
         ]
-        endpoints = {r.id: r.endpoint or f"tcp/127.0.0.1:<port-{r.id}>" for r in topo.robots}
+        address = {h.name: h.address for h in self.hostsfile.hosts} if self.hostsfile else {}
+        endpoints = {
+            r.id: r.endpoint
+            or f"tcp/{address.get(self.placement.get(r.id, ''), '127.0.0.1')}:<port-{r.id}>"
+            for r in topo.robots
+        }
         router = o.router or "tcp/127.0.0.1:<router-port>"
         if self.layout is not None:
             lines[-1:-1] = [self.network_text()]
@@ -295,6 +300,9 @@ class Plan:
                     f"  {rid} (remote): by hand, in its bundle {where}: {' '.join(start)}; "
                     f"robot.json holds (with the bundle's own paths) {shown}"
                 )
+            elif rid in self.placement:  # what its host's worker forks, in its own folder
+                hosted = self.hosted_flags(rid, endpoints=endpoints, router=router)
+                lines.append(f"  {rid} (host {self.placement[rid]}): {' '.join(hosted)}")
             else:
                 lines.append(f"  {rid}: {shown}")
         return "\n".join(lines)

@@ -136,6 +136,8 @@ def test_robots_are_placed_round_robin_unless_the_file_names_their_host(tmp_path
     assert "--log robots/1.jsonl" in text and "--tls-key keys/1.key" in text
     assert "--weights weights/" in text and "--parent-pid" not in text  # the worker adds it
     assert not any(os.path.isabs(f) for f in flags)  # paths of the worker's own folder
+    dry = plan.dry_run_text().splitlines()
+    assert any(x.startswith("  1 (host h1): --id 1 ") and "--log robots/1.jsonl" in x for x in dry)
 
 
 def test_robots_on_two_hosts_of_this_machine_give_the_one_host_estimates(tmp_path: Path) -> None:
