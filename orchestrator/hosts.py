@@ -185,7 +185,8 @@ class HostRun:
             if host.dir is not None:
                 cmd += ["--dir", host.dir]
             if SETPRIV is not None and self.plan.options.die_with_parent:
-                cmd = [SETPRIV, "--pdeathsig", "KILL", "--", *cmd]
+                # TERM, not KILL: the worker then ends as on close (its robots, its folder)
+                cmd = [SETPRIV, "--pdeathsig", "TERM", "--", *cmd]
             out = self.output(name)
             out.parent.mkdir(parents=True, exist_ok=True)
             with open(out, "wb") as err:

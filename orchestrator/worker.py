@@ -54,6 +54,9 @@ from typing import Any
 
 #: the longest a worker waits for the router to hear its publisher after its session opens
 JOIN_S = 60.0
+#: once told to end (stdin closed, SIGTERM), the longest its main thread may take before a
+#: watchdog thread kills its robots and zygote by PID and removes its folder itself
+GRACE_S = 10.0
 RSS_EVERY_S = 1.0
 
 
@@ -246,6 +249,15 @@ class Worker:
                 self.rss()
         self.report()
 
+    def hard_stop(self) -> None:
+        """The watchdog's end: SIGKILL the robots and the zygote by PID, remove the folder."""
+        for pid in [*self.zygote.pids.values(), self.zygote.pid]:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        shutil.rmtree(self.folder, ignore_errors=True)
+
     def close(self) -> None:
         """Kill what is left of the robots, end the zygote, close the session, remove the
         folder (its keys included)."""
@@ -269,6 +281,21 @@ def _watch_stdin(closed: threading.Event) -> None:
     closed.set()
 
 
+def _watch_term(closed: threading.Event) -> None:
+    """SIGTERM (blocked in every thread, taken here): the launcher's parent-death signal."""
+    signal.sigwait({signal.SIGTERM})
+    closed.set()
+
+
+def _watchdog(worker: Worker, closed: threading.Event, finished: threading.Event) -> None:
+    """Once told to end, give the main thread GRACE_S to close; then end it all by PID (a
+    main thread stuck in a zenoh call must not leave robots or keys behind)."""
+    closed.wait()
+    if not finished.wait(GRACE_S):
+        worker.hard_stop()
+        os._exit(1)
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
@@ -277,9 +304,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--name", required=True, help="this host's name in the hosts file")
     ap.add_argument("--dir", help="where its folder goes (default: the temporary folder)")
     args = ap.parse_args(argv)
+    # SIGTERM is blocked in every thread (each inherits the mask of the thread that starts
+    # it: block it first) and taken by one of its own, so it ends the worker whatever its
+    # main thread is doing; the zygote unblocks it for itself and its robots
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
     worker = Worker(args.run, args.name, args.dir)  # the zygote's imports start now
-    closed = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: closed.set())
+    closed, finished = threading.Event(), threading.Event()
+    threading.Thread(target=_watch_term, args=(closed,), daemon=True).start()
+    threading.Thread(target=_watchdog, args=(worker, closed, finished), daemon=True).start()
     try:
         import zenoh  # noqa: F401 - imported while the orchestrator makes the credentials
 
@@ -295,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         worker.close()
+        finished.set()
     return 0
 
 

@@ -88,6 +88,8 @@ def _send(msg: dict[str, Any]) -> None:
 
 def serve() -> int:
     """The zygote's loop: fork on request, report exits, end when stdin closes."""
+    # a host's worker starts it with SIGTERM blocked (orchestrator/worker.py): not its robots
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     import agent.__main__  # noqa: F401 - pre-import: the point of the zygote
     import agent.runtime  # noqa: F401
 

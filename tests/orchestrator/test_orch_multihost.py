@@ -176,6 +176,28 @@ def test_a_worker_that_never_joins_is_one_line_and_its_robots_are_not_started(
     _nothing_left(runs, "bad", tmp_path / "hostdirs")
 
 
+def test_a_sigkilled_orchestrator_leaves_nothing_on_any_host(tmp_path: Path) -> None:
+    from orchestrator.testing import poll_for
+
+    runs, topo = tmp_path / "runs", tmp_path / "ring6.json"
+    ring(6).write(topo)
+    hosts = _write(tmp_path / "hosts.json", _loopback_hosts(tmp_path, 2))
+    argv = [sys.executable, "-m", "orchestrator", "run", str(topo), "--runs-dir", str(runs),
+            "--run-id", "killed", *COMMON, "--hosts", str(hosts), "--period-ms", "300"]  # fmt: skip
+    proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:  # six robots, two zygotes, two workers
+        poll_for(lambda: len(pids_with("killed")) >= 10, WAIT_S, what="the run's processes")
+    finally:
+        proc.kill()
+        proc.wait(timeout=WAIT_S)
+    try:
+        poll_for(lambda: pids_with("killed") == [], WAIT_S, what="no process of the run")
+        poll_for(lambda: not any((tmp_path / "hostdirs").iterdir()), WAIT_S, what="no folder")
+    finally:  # on failure: what is left, by PID
+        for pid in pids_with("killed"):
+            os.kill(pid, 9)
+
+
 # -- namespaces as hosts ------------------------------------------------------------------
 
 
