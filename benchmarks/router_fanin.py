@@ -75,9 +75,13 @@ def one_size(n: int, puts: int, work: Path) -> dict:
         sub = a.liveliness().declare_subscriber(
             keys.everything(RUN), lambda s: seen.append(str(s.key_expr)), history=True
         )
-        tokens = [b.liveliness().declare_token(k(RUN, "1")) for k in (keys.alive, keys.ready, keys.done)]
+        tokens = [
+            b.liveliness().declare_token(k(RUN, "1")) for k in (keys.alive, keys.ready, keys.done)
+        ]
         time.sleep(1.0)  # what the router forwards arrives within milliseconds
-        pub = a.declare_publisher(keys.progress(RUN, "0"), congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = a.declare_publisher(
+            keys.progress(RUN, "0"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         deadline = time.monotonic() + 10
         while "0" not in ctl.snapshot().progress and time.monotonic() < deadline:
             pub.put(wire.encode(wire.Progress(RUN, "0", 0)))
