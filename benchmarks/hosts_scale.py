@@ -102,6 +102,7 @@ def main() -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[250, 1000])
     ap.add_argument("--hosts", type=int, default=4)
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--skip-one-host", action="store_true", help="the hosts' rows alone")
     ap.add_argument(
         "--exec-row", action="store_true",
         help="also one host with --spawn exec: a fresh interpreter per robot, the least a "
@@ -124,8 +125,10 @@ def main() -> None:
             for n in args.sizes:
                 topo = work / f"team{n}.json"
                 team_topology(n, args.seed).write(topo)
-                one = run_once(topo, work / "runs", f"one-{n}", [], None)
-                print(row("one host", one), flush=True)
+                one = None
+                if not args.skip_one_host:
+                    one = run_once(topo, work / "runs", f"one-{n}", [], None)
+                    print(row("one host", one), flush=True)
                 if args.exec_row:
                     ex = run_once(topo, work / "runs", f"exec-{n}", ["--spawn", "exec"], None)
                     print(row("exec", ex), flush=True)
@@ -133,8 +136,10 @@ def main() -> None:
                     topo, work / "runs", f"hosts-{n}", ["--hosts", str(hosts)], lab.orch
                 )
                 print(row(f"{args.hosts} hosts", over), flush=True)
-                print(f"  |estimate difference| max {diff(one, over, 'estimate'):.1e}, |agreed "
-                      f"difference| max {diff(one, over, 'agreed'):.1e}", flush=True)  # fmt: skip
+                if one is not None:
+                    print(f"  |estimate difference| max {diff(one, over, 'estimate'):.1e}, "
+                          f"|agreed difference| max {diff(one, over, 'agreed'):.1e}",
+                          flush=True)  # fmt: skip
         finally:
             lab.remove()
     print(f"namespaces left: {lab.left()}")

@@ -101,6 +101,8 @@ class HostRun:
         self.files = 0
         self._session: Any = None
         self._handles: list[Any] = []
+        self._polled: dict[str, float] = {}  # host -> when its launcher was last polled
+        self._running: dict[str, bool] = {}
 
     def output(self, host: str) -> Path:
         """Where the host's worker's stderr (through its launcher) goes."""
@@ -209,8 +211,15 @@ class HostRun:
                 pass  # the launcher is gone already: wait_joined says why
 
     def worker_alive(self, host: str) -> bool:
-        proc = self.launchers.get(host)
-        return proc is not None and proc.poll() is None and host not in self.gone
+        """Its launcher runs and its token is up; the launcher is polled at most every 0.2 s
+        (the run's waits ask for every robot, and a busy main thread holds the GIL that the
+        router's callbacks need)."""
+        now = time.monotonic()
+        if now - self._polled.get(host, -1.0) >= 0.2:
+            proc = self.launchers.get(host)
+            self._polled[host] = now
+            self._running[host] = proc is not None and proc.poll() is None
+        return self._running[host] and host not in self.gone
 
     def _last_line(self, host: str) -> str:
         try:
@@ -248,7 +257,7 @@ class HostRun:
         while not done():
             if time.monotonic() >= deadline:
                 return False
-            time.sleep(0.005)
+            time.sleep(0.02)
         return True
 
     def reserve_ports(self, hosts: set[str], deadline: float) -> dict[str, int]:
