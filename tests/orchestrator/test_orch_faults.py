@@ -294,26 +294,22 @@ def test_counts_read_as_english() -> None:
                           "to the end: --drop on 2 receiving ends"]  # fmt: skip
 
 
-def test_a_self_stopped_robot_is_seen_stopped_no_earlier_than_it_stopped(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+def test_a_self_stopped_robot_is_seen_stopped_no_earlier_than_it_stopped() -> None:
     """Issue 25: the orchestrator "saw" a robot stopped before it stopped (the time of a
     pass, taken before the check). The clock is read after the check says frozen."""
-    import orchestrator.inject as inject
-
     clock = [100.0]
-
-    def frozen_now(pid: int) -> bool:  # the robot stops while the injector looks
-        clock[0] = 105.0
-        return True
 
     class Alive:
         running, pid = True, 1
 
+        @property
+        def frozen(self) -> bool:  # the robot stops while the injector looks
+            clock[0] = 105.0
+            return True
+
         def send(self, sig: object) -> bool:
             return True
 
-    monkeypatch.setattr(inject, "is_frozen", frozen_now)
     plan = FaultPlan((Stall("1", 100.0, round=1),), line(2), 4)
     inj = Injector(plan, {"1": Alive()}, clock=lambda: clock[0])  # type: ignore[dict-item]
     inj.start(100.0, thread=False)
