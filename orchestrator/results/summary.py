@@ -115,17 +115,29 @@ def _json_type(tp: Any) -> Any:
     return tp
 
 
+#: run options added within version 4 after its schema was published: a summary written
+#: before them lacks their key, and reads with the option's default (not required)
+OPTIONS_ADDED = ("hosts",)
+
+
 def _options_record() -> type:
     """The options record: one field per RunOptions field (orchestrator/options.py declares
-    each option once; the summary records every one), ``router`` the endpoint the run used."""
+    each option once; the summary records every one), ``router`` the endpoint the run used;
+    the `OPTIONS_ADDED` have their default."""
     from orchestrator.options import RunOptions
 
     hints = typing.get_type_hints(RunOptions)
     return dataclasses.make_dataclass(
         "OptionsInfo",
-        [(f.name, _json_type(hints[f.name])) for f in dataclasses.fields(RunOptions)],
+        [
+            (f.name, _json_type(hints[f.name]))
+            if f.name not in OPTIONS_ADDED
+            else (f.name, _json_type(hints[f.name]), dataclasses.field(default=f.default))
+            for f in dataclasses.fields(RunOptions)
+        ],
         bases=(_Record,),
         frozen=True,
+        kw_only=True,
         namespace={
             "__doc__": "Every run option as the run took it (RunOptions, defaults "
             "filled in); ``router``: the endpoint the run used."
@@ -513,10 +525,21 @@ def _record_from_json(tp: Any, value: Any, where: str) -> Any:
     extra = sorted(set(value) - set(fields))
     if extra:
         raise _bad(where, f"unknown key(s) {', '.join(extra)}")
-    missing = [k for k in fields if k not in value]
+    missing = [k for k in _required(tp) if k not in value]
     if missing:
         raise _bad(where, f"missing key(s) {', '.join(missing)}")
-    return tp(**{k: _from_json(t, value[k], f"{where}.{k}") for k, t in fields.items()})
+    return tp(
+        **{k: _from_json(t, value[k], f"{where}.{k}") for k, t in fields.items() if k in value}
+    )
+
+
+def _required(tp: Any) -> list[str]:
+    """A record's keys that must be there: all but those with a default (`OPTIONS_ADDED`)."""
+    return [
+        f.name
+        for f in dataclasses.fields(tp)
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
 
 
 def _tuple_from_json(tp: Any, value: Any, where: str) -> tuple[Any, ...]:
@@ -592,7 +615,7 @@ def _schema(tp: Any, where: str = "") -> dict[str, Any]:
             "type": "object",
             "description": doc,
             "additionalProperties": False,
-            "required": list(fields),
+            "required": _required(tp),
             "properties": {k: _schema(t, k) for k, t in fields.items()},
         }
     if origin is tuple:

@@ -140,3 +140,13 @@ def test_a_quiet_report_has_no_robot_table_but_every_summary_line() -> None:
 def test_run_ids_are_valid_and_distinct() -> None:
     ids = {new_run_id("a name with spaces/and slashes" * 3) for _ in range(20)}
     assert len(ids) == 20 and all(ID_PATTERN.fullmatch(i) for i in ids)
+
+
+def test_a_summary_written_before_the_hosts_option_still_reads() -> None:
+    import json
+
+    data = json.loads(SAMPLE.read_text())
+    del data["options"]["hosts"]  # as every summary before --hosts
+    from orchestrator.results.summary import from_dict
+
+    assert from_dict(data).options.hosts is None
