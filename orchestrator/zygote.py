@@ -88,6 +88,8 @@ def _send(msg: dict[str, Any]) -> None:
 
 def serve() -> int:
     """The zygote's loop: fork on request, report exits, end when stdin closes."""
+    # a host's worker starts it with SIGTERM blocked (orchestrator/worker.py): not its robots
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})
     import agent.__main__  # noqa: F401 - pre-import: the point of the zygote
     import agent.runtime  # noqa: F401
 
@@ -169,14 +171,18 @@ class Zygote:
     `wait_for` sleeps until a report instead of polling)."""
 
     def __init__(
-        self, env: dict[str, str], output: str | os.PathLike[str], die_with_parent: bool = True
+        self,
+        env: dict[str, str],
+        output: str | os.PathLike[str],
+        die_with_parent: bool = True,
+        cwd: str | os.PathLike[str] | None = None,
     ):
         import queue
         import threading
 
         from orchestrator.helper import start_helper
 
-        self.popen = start_helper("orchestrator.zygote", output, env, die_with_parent)
+        self.popen = start_helper("orchestrator.zygote", output, env, die_with_parent, cwd)
         self.pids: dict[str, int] = {}
         self.codes: dict[int, int] = {}
         self._forked: queue.SimpleQueue[str] = queue.SimpleQueue()
