@@ -163,7 +163,7 @@ class GroupInfo(_Record):
 
     robots: tuple[str, ...]
     lambda2: float
-    upper_bound: float | None
+    upper_bound: float | None = None  # absent in summaries written before it
 
 
 @dataclass(frozen=True)
@@ -198,10 +198,10 @@ class Intervals(_Record):
     one's upper end cut at the team's proven upper bound where it falls inside it."""
 
     agreed: Interval | None
-    cut_at_bound: bool
     agreed_rel_halfwidth: float | None
     local_rel_halfwidth_median: float | None
     local_coverage: float | None
+    cut_at_bound: bool = False  # absent in summaries written before it: not cut
 
 
 @dataclass(frozen=True)

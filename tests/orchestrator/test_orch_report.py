@@ -145,6 +145,20 @@ def test_the_report_gives_the_proven_bound_and_says_when_the_interval_was_cut() 
     assert "proven upper bound" not in format_report(flood)  # the flood is exact
 
 
+def test_a_summary_written_before_the_bound_and_the_cut_still_reads(tmp_path: Path) -> None:
+    import json
+
+    raw = json.loads(SAMPLE.read_text())
+    del raw["interval"]["cut_at_bound"]
+    for group in raw["scored_against"]["groups"]:
+        del group["upper_bound"]
+    old = tmp_path / "old-summary.json"  # not summary.json: written by no run of this version
+    old.write_text(json.dumps(raw))
+    summary = load_summary(old)
+    assert summary.interval.cut_at_bound is False
+    assert summary.scored_against.groups[0].upper_bound is None
+
+
 def test_a_quiet_report_has_no_robot_table_but_every_summary_line() -> None:
     summary = load_summary(SAMPLE)
     warned = replace(summary, warnings=(RunWarning("missed", "9 states were missed", ()),))
