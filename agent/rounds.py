@@ -369,12 +369,17 @@ def envelope_record(envelope: Mapping[str, Any] | None, degree: int) -> dict[str
 
 
 def final_fields(
-    algo: Any, h: np.ndarray, status: str, agreement: Agreement | None, going: bool
+    algo: Any,
+    h: np.ndarray,
+    status: str,
+    agreement: Agreement | None,
+    going: bool,
+    team_size: int | None = None,
 ) -> dict[str, Any]:
     """The final record's fields that come from the algorithm and the agreement: estimate,
     readout, agreed, agreed_over, state, hops, the algorithm's extras (once the rounds
     began) and, when done, the intervals (agent/interval.py) and the agreement's
-    `Agreement.upper_bound`."""
+    `Agreement.upper_bound` (``team_size``: the robot's --team-size)."""
     done = status == "done"
     local = done and algo.readout == "local"
     agreed = agreement.agreed() if done and agreement is not None else None
@@ -395,6 +400,5 @@ def final_fields(
         band = None if agreed is None else algo.interval_agreed(agreed, degrees)
         out["interval"] = None if interval is None else list(interval)
         out["agreed_interval"] = None if band is None else list(band)
-        size = getattr(algo, "team_size", None)
-        out["upper_bound"] = None if agreement is None else agreement.upper_bound(size)
+        out["upper_bound"] = None if agreement is None else agreement.upper_bound(team_size)
     return out

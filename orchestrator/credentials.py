@@ -130,6 +130,15 @@ def _san(hosts: Iterable[str]):
     return x509.SubjectAlternativeName(names)
 
 
+def write_file(path: str | Path, data: bytes, mode: int = 0o600) -> None:
+    """Write ``data`` to ``path`` created with ``mode`` (0o600 by default: a private key's),
+    and set that mode also when the file existed."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.chmod(path, mode)
+
+
 def _write_key(path: Path, key) -> None:
     from cryptography.hazmat.primitives import serialization
 
@@ -138,10 +147,7 @@ def _write_key(path: Path, key) -> None:
         serialization.PrivateFormat.PKCS8,
         serialization.NoEncryption(),
     )
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "wb") as f:
-        f.write(data)
-    os.chmod(path, 0o600)  # also when the file existed
+    write_file(path, data)
 
 
 def make(

@@ -84,13 +84,13 @@ def session_config(cfg: dict[str, Any], folder: Path) -> Any:
 
 
 def _write(folder: Path, rel: str, data: bytes, private: bool = False) -> None:
+    from orchestrator.credentials import write_file
+
     path = (folder / rel).resolve()
     if folder.resolve() not in path.parents:
         raise ValueError(f"file {rel!r} is outside the worker's folder")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600 if private else 0o644)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
+    write_file(path, data, 0o600 if private else 0o644)
 
 
 def prepare(folder: Path, cfg: dict[str, Any]) -> None:

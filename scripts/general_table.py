@@ -29,6 +29,7 @@ from agent.weights import load_weights
 from orchestrator.formats import load_topology
 from trainer.sizes import (
     SIZES,
+    Estimate,
     Row,
     SizeConfig,
     auto_estimator,
@@ -77,15 +78,30 @@ def topology_rows(paths: dict[str, Path], constant: float) -> list[str]:
     return lines
 
 
-def coverage_markdown(sets: dict, paper: Path, general: Path) -> list[str]:
+def once(fn: Estimate) -> Estimate:
+    """``fn`` run once per batch of graphs: the auto estimator, the model's own columns and
+    the coverage table read the same outputs."""
+    seen: dict[int, tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]] = {}
+
+    def run(adj: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if id(adj) not in seen:  # the batch is kept with its outputs: its id stays its own
+            seen[id(adj)] = (adj, fn(adj, seeds))
+        return seen[id(adj)][1]
+
+    return run
+
+
+def coverage_markdown(
+    sets: dict, paper: Path, general: Path, runs: dict[str, Estimate]
+) -> list[str]:
     """The coverage table: per family a row, per size a cell "agreed % / own %" for what
-    ``--weights auto`` runs (agent/weights.py `choose_auto`), fault-free."""
+    ``--weights auto`` runs (agent/weights.py `choose_auto`), fault-free; ``runs``: the
+    "paper" and "general" estimators (`once`: their outputs are the size tables')."""
     from agent.bounds import cut, team_bound
     from agent.weights import choose_auto
     from trainer.calibrate import eccentricities
 
     files = {"paper": load_weights(paper), "general": load_weights(general)}
-    runs = {"paper": gnn_estimator(paper), "general": gnn_estimator(general)}
     sizes = sorted({n for _, n in sets})
     out = ["| family | " + " | ".join(str(n) for n in sizes) + " |",
            "|---|" + "---:|" * len(sizes)]  # fmt: skip
@@ -179,7 +195,10 @@ def main() -> None:
     constant = training_median(ns.weights, ns.cache_dir)
     cfg = SizeConfig(sizes=SIZES, count_per_size=ns.count, family=tuple(ns.families))
     sets = fresh_sets(cfg)
-    models = {ns.weights.stem: gnn_estimator(ns.weights), ns.paper.stem: gnn_estimator(ns.paper)}
+    models = {
+        ns.weights.stem: once(gnn_estimator(ns.weights)),
+        ns.paper.stem: once(gnn_estimator(ns.paper)),
+    }
     estimators = {
         "auto": auto_estimator(
             [(ns.paper, models[ns.paper.stem])], models[ns.weights.stem], ns.weights
@@ -205,7 +224,8 @@ def main() -> None:
         "\n90 % error bars of --weights auto: % of graphs whose agreed interval holds lambda_2 "
         "/ % of robots whose own does\n"
     )
-    print("\n".join(coverage_markdown(sets, ns.paper, ns.weights)))
+    runs = {"paper": models[ns.paper.stem], "general": models[ns.weights.stem]}
+    print("\n".join(coverage_markdown(sets, ns.paper, ns.weights, runs)))
     if ns.csv:
         write_csv(rows, ns.csv)
     figure(rows, ns.figure)
