@@ -376,9 +376,7 @@ class Robot:
 
     def _fields(self) -> dict[str, Any]:
         h, going = self.model.h, self.tokens.going
-        return final_fields(
-            self.algo, h, self.status, self.agreement, going, self.cfg.team_size
-        )  # fmt: skip
+        return final_fields(self.algo, h, self.status, self.agreement, going, self.cfg.team_size)
 
     def _final(self, code: int, error: str | None) -> None:
         record: dict[str, Any] = {
