@@ -1,20 +1,23 @@
 #!/usr/bin/env bash
-# Candidate B of issue 24 point 4: the general model's GRU fine-tuned on mixf (the mix and the
-# robot formations, tree and clusters held out), from weights/general.l2w's GRU, then its
-# readouts (trainer head) and error bars (trainer calibrate) into runs/cand/ft-cal.l2w, for
-# comparison (benchmarks/trust_table.py --general runs/cand/ft-cal.l2w --no-flood;
-# benchmarks/general_goal.py --weights runs/cand/ft-cal.l2w; docs/trust.md). Measured on
-# 2026-12-17 at EPOCHS=2 (20,000 graphs, 9 minutes, then 20 for the head): better than the
-# shipped readout refit on the formations (trust_table: 15 cells better, 9 worse, 53 goals
-# unmet against 60) and worse on the mix (general_goal: 16 cells better, 47 worse); not
-# shipped. Resumable (runs/ft-mixf/checkpoint.pt; commit it if a run spans sessions).
-#   EPOCHS=10 COUNT=50000 scripts/finetune_general.sh
+# The general model's GRU fine-tuned on mixf (the mix and the robot formations, tree and
+# clusters held out), then its readouts (trainer head) and error bars (trainer calibrate) into
+# runs/cand/ft-cal.l2w. The shipped weights/general.l2w is this script at EPOCHS=10
+# COUNT=40000 from the epoch-57 GRU of scripts/train_general_full.sh, which is
+# weights/general.l2w of commit 365cc65 (docs/general-model.md):
+#   git show 365cc65:weights/general.l2w > runs/general-e57.l2w
+#   INIT=runs/general-e57.l2w EPOCHS=10 COUNT=40000 scripts/finetune_general.sh
+# (about 4.5 minutes an epoch on one idle thread, then 20 for the head). Without INIT it
+# fine-tunes the shipped GRU further. Resumable: runs/ft-mixf-$COUNT/checkpoint.pt (the
+# shipped run's is checkpoints/ft-mixf-40000/checkpoint.pt; copy it there to go on with
+# EPOCHS above 10). Compare a candidate with benchmarks/trust_table.py --general F --no-flood
+# and benchmarks/general_goal.py --weights F.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPOCHS=${EPOCHS:-2}
 COUNT=${COUNT:-20000}
+INIT=${INIT:-weights/general.l2w}
 mkdir -p runs/cand
-.venv/bin/python -m trainer train --name "ft-mixf-$COUNT" --init weights/general.l2w \
+.venv/bin/python -m trainer train --name "ft-mixf-$COUNT" --init "$INIT" \
   --family mixf --size-range 4 100 --degree 0 14 --aspect 4 \
   --train-count "$COUNT" --val-count 1000 --batch-nodes 1280 --epochs "$EPOCHS" --lr 0.0003 \
   --output log --aggregation mean --features one degree log_degree log_size --steps 16 \

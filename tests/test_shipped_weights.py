@@ -110,7 +110,9 @@ def test_the_general_model_records_its_envelope() -> None:
     env = w.envelope
     assert env is not None and env["sizes"] == [4, 100]
     assert env["families"][:3] == ["rgg", "er", "ws"] and env["mean_degree"][1] >= 14.0
-    assert w.provenance["train_data"]["family"] == "mix"  # the GRU's
+    # the GRU: the epoch-57 GRU of the mix, fine-tuned on the mix and the formations
+    assert w.provenance["train_data"]["family"] == "mixf"
+    assert w.provenance["training"]["init"] == "weights/general.l2w"
     # the readouts were fitted on the mix and the formations, held-out families not among them
     assert w.provenance["head"]["train_data"]["family"] == "mixf"
     assert {"lattice", "line", "ring", "star"} <= set(env["families"])

@@ -132,7 +132,9 @@ def auto_estimator(
 #: predictor's value, stored so that no command regenerates a training set to get it (the
 #: general model's, 100,000 graphs of 4-100 robots, is 373 MB cached; its median is the
 #: one weights/README.md quotes, of the whole set)
-TRAINING_MEDIANS = {"142befdada2c458f": 1.2838}  # weights/general.l2w's train_data
+#: the median lambda_2 of training sets, by GraphSpec key: weights/general.l2w's GRU's set
+#: (mixf, 40,000 graphs of 4-100 robots) and the epoch-57 GRU's (mix, 100,000)
+TRAINING_MEDIANS = {"89953d527546aafb": 0.2703, "142befdada2c458f": 1.2838}
 #: graphs drawn (in memory, never cached) for the median of a training set not listed above
 MEDIAN_SAMPLE = 2_000
 

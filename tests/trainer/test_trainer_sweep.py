@@ -76,7 +76,7 @@ def test_the_constant_comes_without_a_training_set_cache(
     real_generate = data.generate
     monkeypatch.setattr(data, "generate", lambda spec, *a: drawn.append(spec.count) or
                         real_generate(spec, *a))  # fmt: skip
-    assert training_constant(SweepConfig()) == sizes.TRAINING_MEDIANS["142befdada2c458f"]
+    assert training_constant(SweepConfig()) == sizes.TRAINING_MEDIANS["89953d527546aafb"]
     assert drawn == [] and not (tmp_path / "cache").exists()
     # a training set of its own (5,000 graphs of 4-5 robots): a 2,000-graph sample
     spec = data.GraphSpec(sizes=(4, 5), count=5_000, seed=3)
