@@ -14,6 +14,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any, cast
 
 from agent import keys
@@ -96,6 +97,7 @@ IDS = Kind("ids", _id_list, (list, str), text=",".join)
 ENDPOINTS = Kind("endpoints", str, (list,), repeat=True)
 DELAY = Kind("delay", _delay, (int, float, str))
 DROPS = Kind("drops", _drop, (list,), repeat=True)
+PATH = Kind("path", Path)
 
 
 def opt(

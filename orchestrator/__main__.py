@@ -1,4 +1,4 @@
-"""The orchestrator CLI: ``python -m orchestrator {run,validate,random} --help``.
+"""The orchestrator CLI: ``python -m orchestrator {run,validate,random,make,motion,...} --help``.
 
     orchestrator run topologies/ring10.json                       # fault-free, local T=8
     orchestrator run topologies/rgg10.json --kill robot=3,round=2 --drop robot=*,p=20%
@@ -7,6 +7,8 @@
     orchestrator validate topologies/*.json
     orchestrator random --robots 20 --range 0.4 --seed 7 -o topologies/rgg20.json
     orchestrator make grid 3x4 -o grid3x4.json     # line N, ring N, star N, platoon 2xK, ...
+    orchestrator make grid 3x4 --range 1.2 -o g.json   # positions and a range, no link list
+    orchestrator motion g.json --motion rigid --velocity 0.1,0 --turn-rate 0.05 --out prev/
 
 Exit status of ``run``: 0 ok, 1 a robot failed, 2 bad topology / faults / weights (nothing
 spawned), 3 the team never became ready, 4 timeout, 5 degraded (robots missed states no fault
@@ -19,18 +21,19 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TextIO
 
 from agent.cliparse import StrictParser
 from orchestrator import faults
 from orchestrator.faults import FaultError
 from orchestrator.formats import MAX_ROBOTS
 from orchestrator.generate import SHAPES
-from orchestrator.options import add_run_options, run_values
-from orchestrator.topology import Topology, TopologyError
+from orchestrator.options import add_motion_options, add_run_options, motion_values, run_values
+from orchestrator.topology import Topology, TopologyError, TopologyWarning
 
 if TYPE_CHECKING:
     from orchestrator.plan import Plan
@@ -56,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_cleanup_parser,
         _add_make_parser,
         _add_random_parser,
+        _add_motion_parser,
         _add_logs_parser,
         _add_bundle_parser,
     ):
@@ -124,7 +128,12 @@ def _add_make_parser(sub: argparse._SubParsersAction) -> None:
     mk.add_argument("shape", choices=tuple(SHAPES), help="the formation")
     mk.add_argument("size", help="RxC for grid, 2xK for platoon, N (robots) for the others")
     mk.add_argument("--seed", type=int, default=0, help="random seed: tree, random (default 0)")
-    mk.add_argument("--range", type=float, help="random: radio range (default 0.45)")
+    mk.add_argument(
+        "--range", type=float,
+        help="radio range: the links are the pairs of robots closer than it, written as "
+        "'range' with the positions instead of a link list (random: default 0.45; other "
+        "shapes: default none, their own links listed)",
+    )  # fmt: skip
     mk.add_argument("--side", type=float, help="random: side of the square (default 1)")
     mk.add_argument("--name", help="topology name (default: the shape and size, e.g. grid3x4)")
     mk.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
@@ -132,7 +141,8 @@ def _add_make_parser(sub: argparse._SubParsersAction) -> None:
 
 def _add_random_parser(sub: argparse._SubParsersAction) -> None:
     rnd = sub.add_parser(
-        "random", help="write a random geometric team (connected; as make random N)"
+        "random",
+        help="write a random geometric team: positions and a range (connected; as make random N)",
     )
     rnd.add_argument("--robots", type=int, required=True, help="number of robots")
     rnd.add_argument("--range", type=float, default=0.45, help="radio range (default 0.45)")
@@ -140,6 +150,52 @@ def _add_random_parser(sub: argparse._SubParsersAction) -> None:
     rnd.add_argument("--side", type=float, default=1.0, help="side of the square (default 1)")
     rnd.add_argument("--name", help="topology name (default rgg<N>)")
     rnd.add_argument("-o", "--output", type=Path, help="file to write (default: stdout)")
+
+
+def _add_motion_parser(sub: argparse._SubParsersAction) -> None:
+    """``orchestrator motion TEAM --motion MODEL [...]`` (orchestrator/preview.py)."""
+    from orchestrator.preview import add_preview_options
+
+    mo = sub.add_parser(
+        "motion",
+        help="preview a motion: the team's links and true lambda_2 round by round (no robots run)",
+        description="Move a team (positions and a range) as --motion says, round r at t = r "
+        "x period, and print its link changes, time disconnected and true lambda_2; --out "
+        "DIR writes timeline.csv, positions.csv and timeline.png (docs/orchestrator.md).",
+    )
+    mo.add_argument(
+        "topology", type=Path,
+        help="a team with positions and a 'range' (orchestrator random, make SHAPE SIZE "
+        "--range R)",
+    )  # fmt: skip
+    add_motion_options(mo)  # every MotionOptions field (agent/world.py)
+    add_preview_options(mo)  # the period, rounds, seed and folder (orchestrator/preview.py)
+    _add_max_robots(mo)
+
+
+def cmd_motion(args: argparse.Namespace) -> int:
+    """Compute the team's timeline under the motion; the report on stdout, files in --out."""
+    from orchestrator.formats import load_topology
+    from orchestrator.preview import preview, preview_values, report, write
+
+    try:
+        motion = motion_values(args)
+        options = preview_values(args)
+        topo = load_topology(args.topology, max_robots=args.max_robots)
+        tl = preview(topo, motion, options)
+    except (TopologyError, ValueError) as exc:
+        return _error(str(exc))
+    for line in report(topo, motion, tl):
+        print(line, flush=True)
+    if options.out is not None:
+        try:
+            written = write(tl, f"{topo.name}: {motion.motion}", options.out)
+        except OSError as exc:
+            return _error(f"{options.out}: cannot write ({exc.strerror or exc})")
+        if len(written) < 3:
+            print("timeline.png not written: matplotlib is not installed", file=sys.stderr)
+        print("wrote " + ", ".join(str(p) for p in written), flush=True)
+    return 0
 
 
 def _add_bundle_parser(sub: argparse._SubParsersAction) -> None:
@@ -331,13 +387,11 @@ def cmd_cleanup(args: argparse.Namespace) -> int:
 def cmd_make(args: argparse.Namespace) -> int:
     from orchestrator.generate import make
 
-    given = [f"--{k}" for k in ("range", "side") if getattr(args, k) is not None]
-    if given and args.shape != "random":
-        return _error(f"{' and '.join(given)}: for make random, not make {args.shape}")
-    radius = 0.45 if args.range is None else args.range
+    if args.side is not None and args.shape != "random":
+        return _error(f"--side: for make random, not make {args.shape}")
     side = 1.0 if args.side is None else args.side
     try:
-        topo = make(args.shape, args.size, seed=args.seed, radius=radius, side=side)
+        topo = make(args.shape, args.size, seed=args.seed, radius=args.range, side=side)
     except TopologyError as exc:
         return _error(str(exc))
     return _write_team(topo, args)
@@ -399,6 +453,20 @@ def cmd_logs(args: argparse.Namespace) -> int:
     return 0
 
 
+_SHOW_WARNING = warnings.showwarning
+
+
+def _show_warning(
+    message: Warning | str, category: type[Warning], filename: str, lineno: int,
+    file: TextIO | None = None, line: str | None = None,
+) -> None:  # fmt: skip
+    """A TopologyWarning as ``orchestrator: warning: ...`` (one line); others as Python does."""
+    if issubclass(category, TopologyWarning):
+        print(f"orchestrator: warning: {message}", file=sys.stderr, flush=True)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     command = {
@@ -406,13 +474,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         "validate": cmd_validate,
         "make": cmd_make,
         "random": cmd_random,
+        "motion": cmd_motion,
         "credentials": cmd_credentials,
         "cleanup": cmd_cleanup,
         "logs": cmd_logs,
         "bundle": cmd_bundle,
     }[args.command]
     try:
-        return command(args)
+        with warnings.catch_warnings():  # a TopologyWarning is one line on stderr
+            warnings.simplefilter("always", TopologyWarning)
+            warnings.showwarning = _show_warning
+            return command(args)
     except BrokenPipeError:  # `orchestrator ... | head`: the reader has what it wanted
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -18,10 +18,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agent.files import MAX_DEPTH, parse_json, read_regular_file
-from agent.graphs import geometric_links
+from agent.radio import LossCurve
 from orchestrator.topology import (
     FORMAT,
     FORMAT_VERSION,
@@ -34,7 +32,7 @@ from orchestrator.topology import (
 
 MAX_FILE_BYTES = 64 << 20
 MAX_ROBOTS = 1000
-_OURS_KEYS = {"format", "version", "name", "robots", "links", "range", "meta"}
+_OURS_KEYS = {"format", "version", "name", "robots", "links", "range", "loss", "meta"}
 _ROBOT_KEYS = {"id", "pos", "endpoint"}
 _NODE_LINK_KEYS = {"directed", "multigraph", "graph", "nodes", "links", "edges"}
 _NODE_LINK_EDGE_KEYS = {"source", "target"}
@@ -115,17 +113,21 @@ def _from_ours(data: dict[str, Any], source: str, default_name: str, max_robots:
         raise TopologyError(f"{source}: 'robots' must be a list")
     _check_count(len(robots_raw), source, max_robots)
     robots = [_robot(entry, source) for entry in robots_raw]
+    for key in ("range", "loss"):
+        if key in data and version < 2:
+            raise TopologyError(f"{source}: {key!r} needs version 2 (this file says {version})")
     if "range" in data:
-        if version < 2:
-            raise TopologyError(f"{source}: 'range' needs version 2 (this file says {version})")
         if "links" in data:
             raise TopologyError(
                 f"{source}: give 'links' or 'range', not both (with 'range' the links are "
                 "the pairs of robots closer than it)"
             )
-        links_raw: Any = _range_links(robots, data["range"], source)
-    else:
-        links_raw = data.get("links")
+        return Topology.from_range(
+            robots, data["range"], _loss(data, source), name=name, source=source, meta=meta
+        )
+    if "loss" in data:
+        raise TopologyError(f"{source}: 'loss' needs a 'range' (it is a function of distance)")
+    links_raw = data.get("links")
     if not isinstance(links_raw, list):
         raise TopologyError(
             f"{source}: missing or bad 'links' (a list of [id, id] pairs), or give 'range'"
@@ -136,30 +138,14 @@ def _from_ours(data: dict[str, Any], source: str, default_name: str, max_robots:
     return Topology.build(robots, links_raw, name=name, source=source, meta=meta)
 
 
-def _range_links(robots: list[Robot], radius: Any, source: str) -> list[list[str]]:
-    """The links of a radio range: every pair of robots whose distance is below ``radius``
-    (agent/graphs.py geometric_links, the rule of the generators), in robot order."""
-    if (
-        isinstance(radius, bool)
-        or not isinstance(radius, (int, float))
-        or not math.isfinite(radius)
-        or radius <= 0
-    ):
-        raise TopologyError(f"{source}: 'range' must be a finite number > 0, not {radius!r}")
-    missing = [r.id for r in robots if r.pos is None]
-    if missing:
-        raise TopologyError(
-            f"{source}: with 'range' every robot needs a 'pos'; robot {missing[0]!r} has none"
-        )
-    dims = {len(r.pos or ()) for r in robots}
-    if len(dims) > 1:
-        raise TopologyError(f"{source}: with 'range' every pos must have the same dimension")
-    if not robots:
-        return []
-    adj = geometric_links(np.array([r.pos for r in robots], dtype=np.float64), float(radius))
-    ids = [r.id for r in robots]
-    rows, cols = np.nonzero(np.triu(adj, 1))
-    return [[ids[i], ids[j]] for i, j in zip(rows.tolist(), cols.tolist(), strict=True)]
+def _loss(data: dict[str, Any], source: str) -> LossCurve | None:
+    """The ``loss`` curve of a range file (agent/radio.py), or None."""
+    if "loss" not in data:
+        return None
+    try:
+        return LossCurve.from_dict(data["loss"])
+    except ValueError as exc:
+        raise TopologyError(f"{source}: {exc}") from None
 
 
 def _robot(entry: Any, source: str, what: str = "robot") -> Robot:

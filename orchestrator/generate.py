@@ -1,15 +1,19 @@
 """Topology generators, each with positions: ring, line, grid, star, platoon, a random tree
-and the random geometric team (radio range); `make(shape, size)` is ``orchestrator make``."""
+and the random geometric team (radio range); `make(shape, size)` is ``orchestrator make``.
+
+The random geometric team is written with its positions and ``range`` (its links computed on
+load); `with_range` turns any shape into such a team (``make SHAPE SIZE --range R``)."""
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
 from agent import formations
 from agent.graphs import geometric_links
-from orchestrator.topology import Robot, Topology, TopologyError
+from orchestrator.topology import Robot, Topology, TopologyError, TopologyWarning
 
 
 def ring(n: int) -> Topology:
@@ -61,8 +65,8 @@ def random_geometric(
     rng = np.random.default_rng(seed)
     for tries in range(1, max_tries + 1):
         pos = np.round(rng.uniform(0.0, side, size=(n, 2)), 4)
-        adj = geometric_links(pos, radius)  # the one link rule (agent/graphs.py)
-        links = [(str(i), str(j)) for i in range(n) for j in range(i + 1, n) if adj[i, j]]
+        if not formations.connected(geometric_links(pos, radius)):  # the one link rule
+            continue
         robots = [Robot(str(i), (float(pos[i, 0]), float(pos[i, 1]))) for i in range(n)]
         meta = {
             "generator": "rgg",
@@ -72,10 +76,7 @@ def random_geometric(
             "seed": seed,
             "draw": tries,
         }
-        try:
-            return Topology.build(robots, links, name=f"rgg{n}", source="<random>", meta=meta)
-        except TopologyError:
-            continue
+        return Topology.from_range(robots, radius, name=f"rgg{n}", source="<random>", meta=meta)
     raise TopologyError(
         f"<random>: no connected team of {n} robots with range {radius} in {max_tries} draws; "
         "raise --range"
@@ -127,6 +128,26 @@ def tree(n: int, seed: int = 0) -> Topology:
     return Topology.build(robots, links, name=f"tree{n}", meta=meta)
 
 
+def with_range(topo: Topology, radius: float) -> Topology:
+    """``topo``'s robots at their positions with a radio range in place of its links: the
+    links are the pairs closer than ``radius`` (written as ``range``). A range that leaves
+    the team disconnected is a one-line `TopologyError`."""
+    if not math.isfinite(radius) or radius <= 0:
+        raise TopologyError(f"<{topo.name}>: --range must be a finite number > 0, not {radius}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TopologyWarning)
+        out = Topology.from_range(
+            topo.robots, radius, name=topo.name, source=f"<{topo.name}>", meta=topo.meta
+        )
+    comps = out.components()
+    if len(comps) > 1:
+        raise TopologyError(
+            f"<{topo.name}>: range {radius:g} leaves the team disconnected ({len(comps)} "
+            "components); raise --range"
+        )
+    return out
+
+
 #: ``orchestrator make SHAPE SIZE``: the shapes and the size each takes
 SHAPES = {
     "grid": "RxC",
@@ -137,6 +158,8 @@ SHAPES = {
     "tree": "N",
     "random": "N",
 }
+#: the range of ``make random`` (and ``orchestrator random``) when none is given
+RANDOM_RANGE = 0.45
 #: the largest team `make` writes (the topology reader's limit, orchestrator/formats.py)
 MAX_MAKE_ROBOTS = 1000
 
@@ -169,21 +192,27 @@ def _size(shape: str, size: str) -> tuple[int, ...]:
     return nums
 
 
-def make(shape: str, size: str, seed: int = 0, radius: float = 0.45, side: float = 1.0) -> Topology:
+def make(
+    shape: str, size: str, seed: int = 0, radius: float | None = None, side: float = 1.0
+) -> Topology:
     """The team ``orchestrator make SHAPE SIZE`` writes (``SHAPES``); ``seed`` for tree and
-    random, ``radius`` and ``side`` for random. Raises a one-line `TopologyError`."""
+    random, ``side`` for random; ``radius`` the range of random (default 0.45) and, given for
+    another shape, its links from its positions (`with_range`). Raises a one-line
+    `TopologyError`."""
     if shape not in SHAPES:
         raise TopologyError(f"make: unknown shape {shape!r}; one of {', '.join(SHAPES)}")
     nums = _size(shape, size)
-    if shape == "grid":
-        return grid(nums[0], nums[1])
-    if shape == "platoon":
-        return platoon(nums[0])
-    n = nums[0]
-    if shape == "tree":
-        return tree(n, seed)
     if shape == "random":
+        radius = RANDOM_RANGE if radius is None else radius
         if not (math.isfinite(radius) and math.isfinite(side)):
             raise TopologyError("<random>: range and side must be finite")
-        return random_geometric(n, radius, seed=seed, side=side)
-    return {"line": line, "ring": ring, "star": star}[shape](n)
+        return random_geometric(nums[0], radius, seed=seed, side=side)
+    if shape == "grid":
+        topo = grid(nums[0], nums[1])
+    elif shape == "platoon":
+        topo = platoon(nums[0])
+    elif shape == "tree":
+        topo = tree(nums[0], seed)
+    else:
+        topo = {"line": line, "ring": ring, "star": star}[shape](nums[0])
+    return topo if radius is None else with_range(topo, radius)

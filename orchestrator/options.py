@@ -10,7 +10,7 @@ import argparse
 import re
 import socket
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,10 +29,10 @@ from agent.config import (
     MAX_LEASE_MS,
     MAX_PROGRESS_EVERY,
     MIN_LEASE_MS,
+    PATH,
     ROUND_TIMEOUT_MS,
     SWITCH,
     TIMEOUT,
-    Kind,
     add_options,
     check_durations,
     check_estimator,
@@ -40,6 +40,7 @@ from agent.config import (
     opt,
     values_from,
 )
+from agent.world import MotionOptions
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 #: the general model (issue 10): trained on teams of 4-100 robots of three families
@@ -63,7 +64,6 @@ AGENT_COMMAND = (sys.executable, "-m", "agent")
 DEFAULT_WEIGHTS = AUTO
 
 
-PATH = Kind("path", Path)
 _DAY = " (at most a day)"
 
 
@@ -262,8 +262,6 @@ class RunOptions:
         """These options with the lease, round timeout and progress interval a team of
         ``robots`` gets when they were not given: max(1000 ms, 40 ms per robot), max(2000 ms,
         20 ms per robot), every ceil(robots / 50) rounds."""
-        from dataclasses import replace
-
         lease = self.lease_ms or max(LEASE_MS, LEASE_PER_ROBOT_MS * robots)
         timeout = self.round_timeout_ms or float(
             max(ROUND_TIMEOUT_MS, ROUND_TIMEOUT_PER_ROBOT_MS * robots)
@@ -339,6 +337,19 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The ``orchestrator run`` flags of every `RunOptions` field (agent/config.py
     add_options); a flag not given is absent from the parsed namespace."""
     add_options(parser, RunOptions)
+
+
+def add_motion_options(parser: argparse.ArgumentParser) -> None:
+    """The motion flags, one per agent/world.py `MotionOptions` field (``orchestrator
+    motion``; declared there once, for every command that moves a team)."""
+    add_options(parser, MotionOptions)
+
+
+def motion_values(ns: argparse.Namespace | dict[str, Any]) -> MotionOptions:
+    """The `MotionOptions` of a namespace parsed by `add_motion_options`, checked: a flag
+    given for another model than ``--motion``'s is a one-line MotionError."""
+    given = values_from(ns, MotionOptions)
+    return replace(MotionOptions(), **given).validate(given)
 
 
 def run_values(ns: argparse.Namespace | dict[str, Any], **defaults: Any) -> dict[str, Any]:

@@ -36,7 +36,7 @@ from orchestrator.netns import network as netns
 from orchestrator.netns.network import Layout
 from orchestrator.options import RunOptions
 from orchestrator.rundir import RunDir, new_run_id
-from orchestrator.topology import Topology
+from orchestrator.topology import Topology, TopologyError
 
 #: proportional memory (PSS) of one `python -m agent` process, measured on this machine kind
 #: (issue 15: about 34 MB each at 100 robots; RSS 42-46 MB, of it 18 MB private), and of one
@@ -328,6 +328,24 @@ def run_credentials(options: RunOptions, run_id: str) -> RunCredentials | None:
     return RunCredentials(RunDir(Path(options.runs_dir) / run_id).credentials)
 
 
+def check_static(topology: Topology) -> None:
+    """A run keeps its robots where the file puts them: its team must be connected (a range
+    file may not be: `orchestrator motion` takes it), and a run applies no loss curve (use
+    a drop fault). One-line TopologyError."""
+    comps = topology.components()
+    if len(comps) > 1:
+        raise TopologyError(
+            f"{topology.source}: the team is disconnected at its positions ({len(comps)} "
+            "components); a run needs a connected team (orchestrator motion previews a "
+            "moving one)"
+        )
+    if topology.loss is not None:
+        raise TopologyError(
+            f"{topology.source}: orchestrator run does not apply a 'loss' curve (orchestrator "
+            "motion does); remove it, or give --drop link=A:B,p=P per link"
+        )
+
+
 def make_plan(
     topology: Topology,
     faults: Sequence[Fault] = (),
@@ -338,6 +356,7 @@ def make_plan(
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file)."""
     given = (options or RunOptions()).validate()
+    check_static(topology)
     options = given.scaled(len(topology))
     remote = remote_robots(topology, options)
     options, hostsfile, placement = _hosts(topology, options)

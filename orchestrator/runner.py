@@ -147,7 +147,7 @@ class TeamRun:
         self.t0_epoch = time.time()
         self.start_epoch: float | None = None
         self.interrupted = self.timed_out = False
-        self.dir.write_json(self.dir.topology, plan.topology.to_dict())
+        self.dir.write_json(self.dir.topology, plan.topology.to_dict(listed=True))
         self.dir.write_json(
             self.dir.faults,
             {"faults": [fault_to_dict(f) for f in plan.faults], "plan": plan.lines},

@@ -1,16 +1,21 @@
 """A team topology: robots (ids, optional positions and endpoints), undirected links, lambda_2.
 
-`Topology.build` is the one validating constructor (unknown ids, self-loops, duplicate
-links, an empty or disconnected team are `TopologyError`s, one line naming the file and
-the problem). `Topology.without` gives the topology that survived a fault, which may be
-disconnected. The file formats are read in orchestrator/formats.py; see docs/topology.md.
+`Topology.build` is the one validating constructor of listed links (unknown ids, self-loops,
+duplicate links, an empty or disconnected team are `TopologyError`s, one line naming the file
+and the problem); `Topology.from_range` computes the links of positions and a radio range
+(agent/radio.py, with an optional loss curve), where a disconnected team is valid with a
+`TopologyWarning` (a moving team may disconnect for a while). `Topology.without` gives the
+topology that survived a fault, which may be disconnected. The file formats are read in
+orchestrator/formats.py; see docs/topology.md.
 `resolve_topology` turns a bare name (``rgg10``) into the shipped file ``topologies/rgg10.json``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,12 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from agent.graphs import lambda2  # one place for the graph math
+from agent.graphs import geometric_links, lambda2  # one place for the graph math
 from agent.keys import is_id  # one id rule
+from agent.radio import LossCurve
 
 ENDPOINT_PATTERN = re.compile(r"^[a-z0-9]+/\S+:\d{1,5}$")
 FORMAT = "gnnl2-topology"
-#: version 2 adds ``range`` (links from positions); version-1 files stay valid
+#: version 2 adds ``range`` (links from positions) and ``loss``; version-1 files stay valid
 FORMAT_VERSION = 2
 #: the shipped teams, named by file stem (`resolve_topology`)
 SHIPPED_DIR = Path(__file__).resolve().parents[1] / "topologies"
@@ -31,6 +37,11 @@ SHIPPED_DIR = Path(__file__).resolve().parents[1] / "topologies"
 
 class TopologyError(ValueError):
     """A topology that cannot be used; the message is one line naming the file and problem."""
+
+
+class TopologyWarning(UserWarning):
+    """A valid topology a user should know about (a range file whose team is disconnected);
+    the message is one line naming the file."""
 
 
 @dataclass(frozen=True)
@@ -59,13 +70,17 @@ class Robot:
 
 @dataclass(frozen=True)
 class Topology:
-    """Robots and undirected links; links are stored once, ordered as in the file."""
+    """Robots and undirected links; links are stored once, ordered as in the file. A team
+    with a radio ``range`` has the links of its positions under it (`from_range`), and may
+    have a ``loss`` curve."""
 
     robots: tuple[Robot, ...]
     links: tuple[tuple[str, str], ...]
     name: str = ""
     source: str = ""
     meta: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    range: float | None = None
+    loss: LossCurve | None = None
 
     @classmethod
     def build(
@@ -79,6 +94,31 @@ class Topology:
         """Validate and build; raises `TopologyError` naming ``source`` and the problem."""
         topo = _assemble(robots, links, name, source, meta, check_connected=True)
         return topo
+
+    @classmethod
+    def from_range(
+        cls,
+        robots: Sequence[Robot],
+        radius: Any,
+        loss: LossCurve | None = None,
+        name: str = "",
+        source: str = "<memory>",
+        meta: Mapping[str, Any] | None = None,
+    ) -> Topology:
+        """The team of robots at their positions whose links are the pairs closer than
+        ``radius`` (agent/graphs.py geometric_links), in robot order. Raises `TopologyError`
+        as `build` does, and for a bad range or positions; a disconnected team is valid and
+        warns (`TopologyWarning`, one line)."""
+        links = _range_links(robots, radius, source)
+        topo = _assemble(robots, links, name, source, meta, check_connected=False)
+        comps = topo.components()
+        if len(comps) > 1:
+            warnings.warn(
+                TopologyWarning(_disconnected(source, comps) + ": lambda_2 is 0 until links "
+                                "join it (valid with a range: a moving team may disconnect)"),
+                stacklevel=2,
+            )  # fmt: skip
+        return Topology(topo.robots, topo.links, name, source, topo.meta, float(radius), loss)
 
     # -- queries ---------------------------------------------------------------------------
     @property
@@ -134,11 +174,15 @@ class Topology:
             name=self.name,
             source=self.source,
             meta=dict(self.meta),
+            range=self.range,
+            loss=self.loss,
         )
 
     # -- writing ---------------------------------------------------------------------------
-    def to_dict(self) -> dict[str, Any]:
-        """The documented JSON form (docs/topology.md)."""
+    def to_dict(self, listed: bool = False) -> dict[str, Any]:
+        """The documented JSON form (docs/topology.md): a team with a range as its positions
+        and ``range`` (and ``loss``), unless ``listed``: then, as every other team, with its
+        links listed (the run directory's topology.json, the graph as run)."""
         robots: list[dict[str, Any]] = []
         for r in self.robots:
             entry: dict[str, Any] = {"id": r.id}
@@ -150,8 +194,14 @@ class Topology:
         out: dict[str, Any] = {"format": FORMAT, "version": FORMAT_VERSION}
         if self.name:
             out["name"] = self.name
+        ranged = self.range is not None and not listed
+        if ranged:
+            out["range"] = self.range
+            if self.loss is not None:
+                out["loss"] = self.loss.to_dict()
         out["robots"] = robots
-        out["links"] = [list(lk) for lk in self.links]
+        if not ranged:
+            out["links"] = [list(lk) for lk in self.links]
         if self.meta:
             out["meta"] = dict(self.meta)
         return out
@@ -307,8 +357,38 @@ def _assemble(
     if check_connected:
         comps = topo.components()
         if len(comps) > 1:
-            raise TopologyError(
-                f"{source}: the team is disconnected ({len(comps)} components: "
-                f"{_short(comps[0])} cannot reach {_short(comps[1])})"
-            )
+            raise TopologyError(_disconnected(source, comps))
     return topo
+
+
+def _disconnected(source: str, comps: Sequence[Sequence[str]]) -> str:
+    return (
+        f"{source}: the team is disconnected ({len(comps)} components: "
+        f"{_short(comps[0])} cannot reach {_short(comps[1])})"
+    )
+
+
+def _range_links(robots: Sequence[Robot], radius: Any, source: str) -> list[tuple[str, str]]:
+    """The links of a radio range: every pair of robots whose distance is below ``radius``
+    (agent/graphs.py geometric_links, the rule of the generators), in robot order."""
+    if (
+        isinstance(radius, bool)
+        or not isinstance(radius, (int, float))
+        or not math.isfinite(radius)
+        or radius <= 0
+    ):
+        raise TopologyError(f"{source}: 'range' must be a finite number > 0, not {radius!r}")
+    missing = [r.id for r in robots if r.pos is None]
+    if missing:
+        raise TopologyError(
+            f"{source}: with 'range' every robot needs a 'pos'; robot {missing[0]!r} has none"
+        )
+    dims = {len(r.pos or ()) for r in robots}
+    if len(dims) > 1:
+        raise TopologyError(f"{source}: with 'range' every pos must have the same dimension")
+    if not robots:
+        return []
+    adj = geometric_links(np.array([r.pos for r in robots], dtype=np.float64), float(radius))
+    ids = [r.id for r in robots]
+    rows, cols = np.nonzero(np.triu(adj, 1))
+    return [(ids[i], ids[j]) for i, j in zip(rows.tolist(), cols.tolist(), strict=True)]

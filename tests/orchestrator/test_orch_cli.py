@@ -138,7 +138,7 @@ def test_random_writes_a_connected_team_that_validates(tmp_path: Path) -> None:
     assert topo.links == want.links and topo.meta["seed"] == 3 and topo.is_connected()
     assert cli("validate", str(out)).returncode == 0
     stdout = cli("random", "--robots", "15", "--range", "0.4", "--seed", "3").stdout
-    assert json.loads(stdout)["links"] == json.loads(out.read_text())["links"]
+    assert json.loads(stdout) == json.loads(out.read_text())
     res = cli("random", "--robots", "30", "--range", "0.01")
     assert res.returncode == 2 and "raise --range" in res.stderr
 

@@ -160,7 +160,7 @@ def test_make_random_is_orchestrator_random() -> None:
         (("line", "9" * 5000), "is not N"),
         (("random", "30", "--range", "0.01"), "raise --range"),
         (("random", "30", "--range", "nan"), "must be finite"),
-        (("grid", "3x3", "--range", "2"), "--range: for make random"),
+        (("grid", "3x3", "--side", "2"), "--side: for make random"),
     ],
 )
 def test_make_refuses_bad_sizes_in_one_line(args: tuple[str, ...], problem: str) -> None:
@@ -214,10 +214,6 @@ def test_version_1_files_stay_valid_and_v2_is_written(tmp_path: Path) -> None:
             "same dimension",
         ),
         ({"version": 3, "robots": [], "links": []}, "knows 1..2"),
-        (
-            {"range": 0.5, "robots": [{"id": "a", "pos": [0, 0]}, {"id": "b", "pos": [1, 0]}]},
-            "disconnected",
-        ),
     ],
 )
 def test_bad_range_files_are_one_line(tmp_path: Path, doc: dict, problem: str) -> None:
