@@ -6,7 +6,9 @@ paths (agent/motion.py) put them at that time, and the graph of round r is the u
 those positions (agent/radio.py: the pairs closer than the range). Links change only between
 rounds. `MotionOptions` declares the motion flags once (agent/config.py `opt`): the
 ``orchestrator motion`` preview takes them, and a moving ``orchestrator run`` can. `timeline`
-gives rounds 0..N-1; the same options, seed, team and period give the same timeline.
+gives rounds 0..N-1 of a team's paths (the same options, seed, team and period give the same
+timeline); `graphs_of` the same from positions however they came (robots that report where
+they are).
 """
 
 from __future__ import annotations
@@ -172,16 +174,26 @@ def timeline(
     rounds: int, loss: LossCurve | None = None,
 ) -> Timeline:  # fmt: skip
     """Rounds 0..``rounds`` - 1 of the team on ``paths``: positions at t = r x ``period_s``,
-    the links under ``radius``, their changes and the true lambda_2 (agent/graphs.py)."""
+    then `graphs_of` them."""
     if not (math.isfinite(period_s) and period_s > 0):
         raise MotionError(f"the period must be a finite number > 0, not {period_s!r}")
     if rounds < 1:
         raise MotionError(f"the rounds must be at least 1, not {rounds}")
     pos = np.stack([positions(paths, r * period_s) for r in range(rounds)])
+    return graphs_of(ids, pos, radius, period_s, loss)
+
+
+def graphs_of(
+    ids: Sequence[str], pos: np.ndarray, radius: float, period_s: float,
+    loss: LossCurve | None = None,
+) -> Timeline:  # fmt: skip
+    """The timeline of positions [rounds, n, d] however they came (a motion model, or the
+    positions robots report): each round's links under ``radius``, their changes and the
+    true lambda_2 (agent/graphs.py), and with ``loss`` the links' mean drop probability."""
     index = {rid: k for k, rid in enumerate(ids)}
     links, gained, lost, lam, drop = [], [], [], [], []
     before: set[Link] = set()
-    for r in range(rounds):
+    for r in range(len(pos)):
         adj = geometric_links(pos[r], radius)
         now = round_links(ids, adj)
         here = set(now)
@@ -195,7 +207,7 @@ def timeline(
             ps = [float(loss.drop(lengths[index[a], index[b]], radius)) for a, b in now]
             drop.append(float(np.mean(ps)) if ps else 0.0)
     return Timeline(
-        ids=tuple(ids), period_s=period_s, positions=pos, links=tuple(links),
+        ids=tuple(ids), period_s=period_s, positions=np.asarray(pos), links=tuple(links),
         gained=tuple(gained), lost=tuple(lost), lambda2=np.array(lam),
         drop=np.array(drop) if loss is not None else None,
     )  # fmt: skip

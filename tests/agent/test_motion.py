@@ -14,7 +14,7 @@ import scipy.linalg
 from agent.motion import Arena, MotionError, WaypointPath, rigid_paths, waypoint_paths
 from agent.radio import LossCurve
 from agent.trajectory import parse_trajectory, read_trajectory
-from agent.world import MotionOptions, timeline
+from agent.world import MotionOptions, graphs_of, timeline
 
 ARENA = Arena((0.0, 0.0), (2.0, 1.0))
 
@@ -221,6 +221,18 @@ def test_the_links_per_round_and_their_changes_match_brute_force() -> None:
         assert all(i < j for i, j in order) and order == sorted(order)  # robot order
     assert tl.changes == sum(len(g) + len(lo) for _, g, lo, _ in want)
     assert tl.disconnected == sum(1 for *_, lam in want if lam == 0.0)
+
+
+def test_a_hand_made_motion_gains_and_loses_the_links_it_should() -> None:
+    # b walks from a to c: a-b, then a-b-c (a path: lambda_2 = 1), then b-c alone
+    pos = np.array([[[0, 0], [0.5, 0], [2, 0]], [[0, 0], [1, 0], [2, 0]],
+                    [[0, 0], [1.5, 0], [2, 0]]], dtype=float)  # fmt: skip
+    tl = graphs_of(["a", "b", "c"], pos, 1.1, 2.0, LossCurve(start=0.0))
+    assert tl.links == ((("a", "b"),), (("a", "b"), ("b", "c")), (("b", "c"),))
+    assert tl.gained == ((), (("b", "c"),), ()) and tl.lost == ((), (), (("a", "b"),))
+    assert tl.lambda2.tolist() == [0.0, pytest.approx(1.0), 0.0] and tl.disconnected == 2
+    assert tl.changes == 2 and tl.time(2) == 4.0
+    assert tl.drop is not None and tl.drop[0] == pytest.approx(LossCurve(start=0.0).drop(0.5, 1.1))
 
 
 def test_the_same_seed_gives_the_same_timeline() -> None:

@@ -17,6 +17,7 @@ from agent.radio import LossCurve
 from orchestrator.__main__ import main
 from orchestrator.formats import load_topology
 from orchestrator.generate import grid, make, random_geometric, with_range
+from orchestrator.options import RunOptions
 from orchestrator.plan import make_plan
 from orchestrator.topology import Robot, Topology, TopologyError, TopologyWarning
 
@@ -104,6 +105,8 @@ def test_validate_prints_the_warning_and_run_refuses_it(tmp_path: Path) -> None:
     lossy = Topology.from_range(grid(2, 2).robots, 1.2, LossCurve(), source="lossy.json")
     with pytest.raises(TopologyError, match="does not apply a 'loss' curve"):
         make_plan(lossy)
+    connected = random_geometric(6, 0.6, seed=1)  # a connected range team runs as it stands
+    assert make_plan(connected, options=RunOptions(estimator="flood")).topology == connected
 
 
 def test_generators_write_positions_and_a_range(tmp_path: Path) -> None:
