@@ -163,6 +163,11 @@ class Control:
         self._apply()
         return Snapshot(set(self.alive), set(self.ready), dict(self.progress), dict(self.results))
 
+    def seen_alive(self) -> set[str]:
+        """Robots whose alive token is up (their link to the router is)."""
+        self._apply()
+        return set(self.alive)
+
     def seen_ready(self) -> set[str]:
         """Robots whose ready token was ever seen."""
         self._apply()

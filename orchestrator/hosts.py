@@ -7,7 +7,8 @@ started through the host's ``launch`` command and driven over the router session
     hosts.configure(router_endpoint)         # its configuration on stdin, once the router is
     failed = hosts.wait_joined(deadline)     # host -> why its worker never joined
     ports = hosts.reserve_ports(deadline)    # robot -> a free port on its host
-    procs = hosts.spawn(robots, deadline)    # robot -> RemoteProcess (pid, poll, signal)
+    procs = hosts.spawn(robots, deadline, alive)  # robot -> RemoteProcess; at most
+                                             # START_WINDOW forked and not yet alive
     ...
     hosts.collect(timeout)                   # every log and output into runs/<id>/robots/
     hosts.close(timeout)                     # each worker ends, removing its folder
@@ -26,7 +27,7 @@ import os
 import signal
 import subprocess
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -35,6 +36,16 @@ from orchestrator.helper import SETPRIV
 from orchestrator.hostsfile import Host
 from orchestrator.plan import Plan
 from orchestrator.rundir import RunDir
+
+#: robots forked on the hosts whose router link is not up yet, at most. The router's TLS
+#: listener (zenoh 1.10) runs 64 handshakes at once and pauses 100 ms after each failed one;
+#: a robot that waits longer than its open timeout (10 s) for the router closes its dial and
+#: dials again, and each closed dial costs that pause later. With every host's robots
+#: forked at once, 1,000 robots over 4 hosts never got ready (docs/scale.md, "Several hosts")
+START_WINDOW = 64
+#: a robot holds its place in the window until its alive token is seen, it exits, or this
+#: long after its fork was asked for (a robot that never reaches the router)
+SLOT_S = 10.0
 
 
 class RemoteProcess:
@@ -269,22 +280,49 @@ class HostRun:
         return {rid: self.ports[rid] for rid in want if rid in self.ports}
 
     def spawn(
-        self, robots: Mapping[str, tuple[list[str], dict[str, str]]], deadline: float
+        self,
+        robots: Mapping[str, tuple[list[str], dict[str, str]]],
+        deadline: float,
+        alive: Callable[[], set[str]] = set,
     ) -> dict[str, RemoteProcess]:
-        """Fork each robot (agent flags, its files) on its host; robot -> its process, for
-        every robot its worker forked by ``deadline``."""
+        """Fork each robot (agent flags, its files) on its host, in the order given (the
+        topology file's), at most START_WINDOW at a time whose router link is not up yet
+        (``alive``: the robots whose alive token the router has seen); robot -> its
+        process, for every robot its worker forked by ``deadline``."""
+        order, todo = list(robots), 0
+        waiting: dict[str, float] = {}  # robot -> when its fork was asked for
+        while todo < len(order) or not all(rid in self.pids for rid in robots):
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            seen = alive()
+            for rid in [r for r, t in waiting.items() if r in seen or now - t > SLOT_S]:
+                del waiting[rid]
+            for rid in [r for r in waiting if self._exited(r)]:
+                del waiting[rid]
+            batch = order[todo : todo + START_WINDOW - len(waiting)]
+            if batch:
+                todo += len(batch)
+                waiting.update(dict.fromkeys(batch, now))
+                self._request_spawn({rid: robots[rid] for rid in batch})
+            time.sleep(0.02)
+        return {
+            rid: RemoteProcess(self, self.plan.placement[rid], rid, self.pids[rid])
+            for rid in robots
+            if rid in self.pids
+        }
+
+    def _exited(self, rid: str) -> bool:
+        pid = self.pids.get(rid)
+        return pid is not None and (self.plan.placement[rid], pid) in self.codes
+
+    def _request_spawn(self, robots: Mapping[str, tuple[list[str], dict[str, str]]]) -> None:
         by_host: dict[str, list[dict[str, Any]]] = {}
         for rid, (argv, files) in robots.items():
             entry = {"id": rid, "argv": argv, "files": files}
             by_host.setdefault(self.plan.placement[rid], []).append(entry)
         for h, entries in by_host.items():
             self.request(h, {"op": "spawn", "robots": entries})
-        self._wait(lambda: all(rid in self.pids for rid in robots), deadline)
-        return {
-            rid: RemoteProcess(self, self.plan.placement[rid], rid, self.pids[rid])
-            for rid in robots
-            if rid in self.pids
-        }
 
     def collect(self, timeout: float) -> bool:
         """Every worker's robots' logs and outputs into the run directory; True if all came."""

@@ -163,7 +163,8 @@ class Launcher:
             forked.append((r.id, argv, flags, out, ns))
         if self.hosts is not None and hosted:
             deadline = time.monotonic() + self.plan.ready_timeout()
-            for rid, proc in self.hosts.spawn(hosted, deadline).items():
+            alive = self.control.seen_alive if self.control is not None else set
+            for rid, proc in self.hosts.spawn(hosted, deadline, alive).items():
                 self.sup.adopt(rid, self.commands[rid], proc)
         self.sup.spawn_forked(forked)
 
