@@ -96,9 +96,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             weights = None
             default = CLASSICAL_ROUNDS if cfg.estimator == "classical" else FLOOD_ROUNDS
             cfg.check_steps(cfg.rounds or default)
+        schedule = None
+        if cfg.links is not None:  # a moving team (agent/moving.py)
+            from agent.schedule import ScheduleError, load
+
+            try:
+                schedule = load(cfg.links, cfg.id)
+            except ScheduleError as exc:
+                raise ConfigError(str(exc)) from None
+            if not schedule.union <= set(cfg.neighbors):
+                extra = sorted(schedule.union - set(cfg.neighbors))
+                raise ConfigError(f"--links: {extra} are linked to me but not --neighbors")
         from agent.transport import zenoh_config
 
-        zconf = zenoh_config(cfg)
+        zconf = zenoh_config(cfg, None if schedule is None else schedule.team)
         signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)  # held until the log is open
         try:
             log = JsonLog(cfg.log)
@@ -108,6 +119,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, WeightsError, LogError) as exc:
         print(f"gnn-agent: error: {exc}", file=sys.stderr)
         return 2
+    if schedule is not None:
+        from agent.moving import MovingRobot
+
+        return MovingRobot(cfg, weights, log, zconf, schedule).run()
     from agent.runtime import Robot
 
     return Robot(cfg, weights, log, zconf).run()

@@ -222,6 +222,8 @@ class FloodAlgorithm(_Algorithm):
         self.links: flood.LinkState | None = None
         #: the neighbours whose ``done`` token is up (the runtime's set, kept current)
         self.finished: set[str] = set()
+        #: a moving team (agent/moving.py): never quiet, the graph may change again
+        self.moving = False
 
     def start(self, cfg: AgentConfig) -> np.ndarray:
         self.links = flood.LinkState(cfg.id, cfg.neighbors)
@@ -247,7 +249,11 @@ class FloodAlgorithm(_Algorithm):
         return db.state()
 
     def quiet(self) -> bool:
-        return self._db().quiet()
+        return not self.moving and self._db().quiet()
+
+    def relink(self, t: int, neighbors: frozenset[str]) -> None:
+        """A moving team's neighbours of round t (agent/flood.py `LinkState.relink`)."""
+        self._db().relink(t, neighbors)
 
     def round_extra(self) -> dict[str, Any]:
         db = self._db()

@@ -278,6 +278,13 @@ class AgentConfig:
         "that spawned me died), SIGTERM myself: the run ends with status terminated",
         INT, group="rounds", metavar="PID",
     )  # fmt: skip
+    links: str | None = opt(
+        None,
+        "a moving team: the team's links of every round (agent/schedule.py; the "
+        "orchestrator writes it); my --neighbors are then every robot I am ever linked to, "
+        "and round r waits for and hears only round r's",
+        group="rounds", metavar="FILE",
+    )  # fmt: skip
     exit_at_round: int | None = opt(
         None, "fault: log, then SIGKILL itself at the start of round R", INT,
         group="fault hooks", metavar="R",
@@ -360,9 +367,9 @@ class AgentConfig:
             raise ConfigError("tls/ endpoints need --tls-ca, --tls-cert and --tls-key")
 
     def check_files(self) -> None:
-        """The credential files exist (checked when the robot starts, not when an
-        orchestrator plans it: it makes them when the run starts)."""
-        for name in ("tls_ca", "tls_cert", "tls_key"):
+        """The credential files and the links file exist (checked when the robot starts, not
+        when an orchestrator plans it: it makes them when the run starts)."""
+        for name in ("tls_ca", "tls_cert", "tls_key", "links"):
             path = getattr(self, name)
             if path is not None and not os.path.isfile(path):
                 raise ConfigError(f"--{name.replace('_', '-')} {path}: no such file")

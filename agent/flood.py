@@ -29,7 +29,9 @@ stall) is cut then; either way the robot originates a new record (sequence + 1) 
 A dead robot's own last record still lists its neighbours, but no survivor lists it back, so
 none of its links is confirmed: the survivors' component, closed, is the surviving team, or
 after a partition each robot's own group. A cut neighbour heard again is linked again (a new
-record). A neighbour that sent its final message is finished, not cut.
+record). A neighbour that sent its final message is finished, not cut. On a moving team the
+world says which neighbours a round links (agent/moving.py): `LinkState.relink` takes the new
+set before the round's message, links and cuts at once, and originates a new record.
 
 **When a robot stops.** After a round in which its component was closed, it learnt nothing,
 sent nothing, and every linked, unfinished neighbour was heard and acked its whole log, it
@@ -232,6 +234,25 @@ class LinkState:
             self.exact_round = None
         self.component, self.closed = comp, closed
         self.links_held = len(links)
+
+    def relink(self, t: int, neighbors: Iterable[str]) -> bool:
+        """A moving team's neighbours from round ``t`` on (agent/moving.py): a gained one
+        starts afresh (nothing held of its log, nothing of mine acked: go-back-N sends it my
+        whole log), a lost one is cut; a change originates my record anew (sequence + 1).
+        True when the set changed."""
+        new = frozenset(neighbors)
+        if new == self.neighbors:
+            return False
+        for n in new - self.neighbors:
+            self.silent[n] = self.got[n] = self.acked[n] = 0
+            self._rewound.pop(n, None)
+            self.finished.discard(n)
+        self.neighbors = new
+        self.linked = set(new)  # the world links them: cut only by silence or a kill
+        self._originate()
+        self.learnt = True
+        self._update(t - 1)
+        return True
 
     def quiet(self) -> bool:
         """Whether I may stop: closed, nothing learnt or sent last round, nothing left to

@@ -18,6 +18,11 @@ certificate of the run's CA cannot connect at all) and applies this ACL (zenoh
 * anyone else (another robot of the run that is not my neighbour, any other certificate):
   nothing, so it can neither read my states nor feed me its own.
 
+A robot of a moving team (agent/moving.py) is given the whole team as its "neighbours" here
+(agent/transport.py `zenoh_config`: every robot of its links file but itself), so any robot
+of the team may become its neighbour and nobody else can; which of them carry states in a
+round is the inbox's gate (``off_link``).
+
 The router's ACL is `router_acl` (used by orchestrator/control.py). What zenoh's ACL cannot
 express is checked in the agent (agent/wire.py Inbox): that the ``from`` of a message names
 the key's robot (``forged``), that its run and round are this robot's, and the dimension.

@@ -8,6 +8,7 @@ autoconnects only to routers, so peers never mesh: a robot's links are its radio
 from __future__ import annotations
 
 import json
+from collections.abc import Collection
 
 import zenoh
 
@@ -32,8 +33,10 @@ def one_line(exc: BaseException) -> str:
     return text[0] if text else exc.__class__.__name__
 
 
-def zenoh_config(cfg: AgentConfig) -> zenoh.Config:
-    """Build the session config: the -c file if any, with the flags applied over it."""
+def zenoh_config(cfg: AgentConfig, team: Collection[str] | None = None) -> zenoh.Config:
+    """Build the session config: the -c file if any, with the flags applied over it.
+    ``team``: a moving team's robots but me (agent/schedule.py), whom the access control
+    admits (a static robot's admits its neighbours)."""
     try:
         conf = zenoh.Config.from_file(cfg.config) if cfg.config else zenoh.Config()
         settings: list[tuple[str, object]] = [
@@ -53,7 +56,8 @@ def zenoh_config(cfg: AgentConfig) -> zenoh.Config:
         if cfg.secure:  # mutual TLS on every link, and who may say what (agent/security.py)
             assert cfg.tls_ca is not None and cfg.tls_cert is not None and cfg.tls_key is not None
             settings += tls_settings(cfg.tls_ca, cfg.tls_cert, cfg.tls_key)
-            settings.append(("access_control", robot_acl(cfg.run_id, cfg.id, cfg.neighbors)))
+            admitted = sorted(team or cfg.neighbors)
+            settings.append(("access_control", robot_acl(cfg.run_id, cfg.id, admitted)))
         if cfg.listen:
             settings.append(("listen/endpoints", list(cfg.listen)))
         if cfg.connect:

@@ -49,7 +49,8 @@ most ``MAX_MESSAGE_BYTES`` long and is put on the key ``key_of(message)`` (agent
 ``reason`` is one of ``REASONS``. `Inbox` is the receiving robot's side: it decodes states,
 drops (and counts) what is malformed, oversized, of another version or run, forged (``from`` is
 not the key's robot), not from a neighbour, from a neighbour declared dead, of the wrong
-dimension, non-finite, for a round outside its phase (a state outside 0..T-1, an agree outside
+dimension, non-finite, from a neighbour not linked in the message's round (``off_link``: a
+moving team, `Inbox.gate`), for a round outside its phase (a state outside 0..T-1, an agree outside
 T..T+K-1), stale (a state for an earlier round than the robot's), a duplicate, too far
 ahead (``ahead``: MAX_AHEAD rounds or more past the robot's, so what one neighbour can make it
 hold is bounded), or dropped by an injected fault (``injected``), and buffers the rest by
@@ -95,6 +96,7 @@ REASONS = (
     "duplicate",
     "ahead",
     "injected",
+    "off_link",
 )
 
 _FIELDS = {
@@ -486,6 +488,9 @@ class Inbox:
         self.hops = hops
         self._balls: dict[int, dict[str, tuple[str, ...]]] = {}
         self.dead: set[str] = set()
+        #: a moving team (agent/moving.py): round -> the neighbours linked in that round;
+        #: a message from another neighbour is dropped (``off_link``)
+        self.gate: Callable[[int], frozenset[str]] | None = None
         self.hidden_size, self.steps, self.agree_rounds = hidden_size, steps, agree_rounds
         self._drop = drop
         self.round = 0
@@ -522,10 +527,7 @@ class Inbox:
                 raise WireError("malformed", f"a {type(msg).__name__} on a state key")
             if isinstance(msg, State | Flood) and isinstance(msg, Flood) != self.flood:
                 raise WireError("malformed", f"a {type(msg).__name__.lower()} in this run")
-            if msg.sender not in self.neighbors:
-                raise WireError("not_neighbor", f"{msg.sender!r} is not a neighbour")
-            if msg.sender in self.dead:
-                raise WireError("dead", f"{msg.sender!r} was declared dead")
+            self._check_sender(msg.sender, msg.round)
             if isinstance(msg, State | Flood) and msg.round >= self.steps:
                 raise WireError("bad_round", f"state for round {msg.round} >= T = {self.steps}")
             if isinstance(msg, State) and (msg.ids is not None) != self.hops:
@@ -567,6 +569,15 @@ class Inbox:
         if isinstance(msg, Agree | Flood) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
+
+    def _check_sender(self, sender: str, round_: int) -> None:
+        """A neighbour, not declared dead, and (a moving team) linked in ``round_``."""
+        if sender not in self.neighbors:
+            raise WireError("not_neighbor", f"{sender!r} is not a neighbour")
+        if sender in self.dead:
+            raise WireError("dead", f"{sender!r} was declared dead")
+        if self.gate is not None and sender not in self.gate(round_):
+            raise WireError("off_link", f"{sender!r} is not linked to me in round {round_}")
 
     def discarded(self, round_: int) -> set[str]:
         """The senders whose state for ``round_`` arrived and an injected fault dropped (a

@@ -79,6 +79,7 @@ def _add_run_parser(sub: argparse._SubParsersAction) -> None:
     run = sub.add_parser("run", help="run a team (see docs/topology.md, docs/protocol.md)")
     run.add_argument("topology", type=Path, help="topology file (JSON, node-link or edge list)")
     add_run_options(run)  # every RunOptions field (orchestrator/options.py)
+    add_motion_options(run)  # --motion: a moving team (orchestrator/moving.py)
     faults.add_arguments(run)  # --scenario and one flag per fault kind (orchestrator/faults.py)
     _add_max_robots(run)
     run.add_argument("--dry-run", action="store_true", help="print the plan; spawn nothing")
@@ -288,7 +289,7 @@ def _plan(args: argparse.Namespace) -> Plan | str:
         given = {"progress": sys.stderr.isatty(), "period_ms": scenario_period or 0.0}
         options = run_values(args, **given)
         team = Team.from_file(args.topology, max_robots=args.max_robots, **options).add(*fault_list)
-        return team.plan()
+        return team.move(motion_values(args)).plan()
     except (TopologyError, FaultError, WeightsError, ValueError) as exc:
         return str(exc)
 

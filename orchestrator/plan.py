@@ -26,7 +26,8 @@ from typing import Any
 from agent import keys
 from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, MAX_DURATION_S, AgentConfig
 from agent.weights import Weights, load_weights
-from orchestrator import bundle, describe, envelope
+from agent.world import MotionOptions, Timeline
+from orchestrator import bundle, describe, envelope, moving
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.hostsfile import HostsError, HostsFile
@@ -114,6 +115,9 @@ class Plan:
     #: --hosts: the hosts file, and robot id -> the host it runs on (orchestrator/hosts.py)
     hostsfile: HostsFile | None = None
     placement: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    #: --motion: the team's graph of every round (orchestrator/moving.py); ``topology`` is
+    #: then the last round's
+    timeline: Timeline | None = None
 
     @property
     def estimator(self) -> str:
@@ -350,13 +354,18 @@ def make_plan(
     topology: Topology,
     faults: Sequence[Fault] = (),
     options: RunOptions | None = None,
+    motion: MotionOptions | None = None,
 ) -> Plan:
     """Check every input and freeze the run's plan (nothing is spawned or written).
 
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file)."""
     given = (options or RunOptions()).validate()
-    check_static(topology)
+    moves = motion is not None and motion.motion is not None
+    if moves:
+        moving.check(topology, given, faults)
+    else:
+        check_static(topology)
     options = given.scaled(len(topology))
     remote = remote_robots(topology, options)
     options, hostsfile, placement = _hosts(topology, options)
@@ -373,6 +382,15 @@ def make_plan(
         options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
     layout = _layout(topology, options, schedule) if options.netns else None
     run_id = _run_id(topology, options)
+    agents = _agents(topology, options, weights, schedule, run_id)
+    tl = None
+    if moves:
+        assert motion is not None
+        rounds = steps + (options.agree_rounds if options.estimator != "flood" else 0)
+        tl = moving.world(topology, motion, options, rounds)
+        links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
+        agents = moving.moving_agents(agents, tl, str(links))
+        topology = moving.final_topology(topology, tl)
     return Plan(
         topology=topology,
         options=options,
@@ -381,10 +399,11 @@ def make_plan(
         faults=tuple(faults),
         schedule=schedule,
         run_id=run_id,
-        agents=MappingProxyType(_agents(topology, options, weights, schedule, run_id)),
+        agents=MappingProxyType(agents),
         layout=layout,
         hostsfile=hostsfile,
         placement=MappingProxyType(placement),
+        timeline=tl,
     )
 
 

@@ -55,6 +55,16 @@ class RunDir:
         return self.root / "topology.json"
 
     @property
+    def links(self) -> Path:
+        """A moving run's links per round (agent/schedule.py), read by every robot."""
+        return self.root / "links.json"
+
+    @property
+    def timeline(self) -> Path:
+        """A moving run's graph per round (orchestrator/preview.py `write_timeline_csv`)."""
+        return self.root / "timeline.csv"
+
+    @property
     def faults(self) -> Path:
         return self.root / "faults.json"
 

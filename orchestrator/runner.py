@@ -21,6 +21,7 @@ from __future__ import annotations
 import signal
 import time
 
+from agent import schedule
 from orchestrator import reach
 from orchestrator.control import Control
 from orchestrator.ending import Ended, Ending
@@ -30,6 +31,7 @@ from orchestrator.inject import Injector, NetInjector
 from orchestrator.launch import Launcher
 from orchestrator.netns.network import Network
 from orchestrator.plan import Plan
+from orchestrator.preview import write_timeline_csv
 from orchestrator.progress import Progress
 from orchestrator.results.assemble import ProcessRecord, RunRecord
 from orchestrator.results.summary import Summary
@@ -148,6 +150,10 @@ class TeamRun:
         self.start_epoch: float | None = None
         self.interrupted = self.timed_out = False
         self.dir.write_json(self.dir.topology, plan.topology.to_dict(listed=True))
+        if plan.timeline is not None:  # a moving team: every robot reads its rounds' links
+            tl = plan.timeline
+            schedule.write(self.dir.links, tl.ids, tl.links, plan.options.period_ms)
+            write_timeline_csv(tl, self.dir.timeline)
         self.dir.write_json(
             self.dir.faults,
             {"faults": [fault_to_dict(f) for f in plan.faults], "plan": plan.lines},

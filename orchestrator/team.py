@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agent.world import MotionOptions
 from orchestrator import faults
 from orchestrator.faults import Fault, Scenario, load_scenario
 from orchestrator.formats import load_topology
@@ -38,6 +39,7 @@ class Team:
         self.topology = topology
         self.options = RunOptions(**options)
         self.faults: list[Fault] = []
+        self.motion: MotionOptions | None = None  # a moving team (orchestrator/moving.py)
         self.runs: list[TeamRun] = []  # every run started, for the pytest fixture
 
     @classmethod
@@ -59,6 +61,14 @@ class Team:
 
     def weights(self, path: str | Path) -> Team:
         return self.configure(weights=Path(path))
+
+    def move(self, spec: MotionOptions | None = None, **fields: Any) -> Team:
+        """Move the team (agent/world.py `MotionOptions`, or its fields as keywords:
+        ``team.move(motion="trajectory", trajectory=path)``); needs a period."""
+        if spec is None:
+            spec = dataclasses.replace(MotionOptions(), **fields).validate(fields)
+        self.motion = spec
+        return self
 
     # -- faults ---------------------------------------------------------------------------
     def add(self, *faults: Fault) -> Team:
@@ -100,7 +110,7 @@ class Team:
         """Check everything and freeze what would happen (orchestrator/plan.py): the loaded
         weights, the fault schedule (`plan.lines`: one line per fault, with its mechanism)
         and every agent's configuration. Raises a one-line error; spawns nothing."""
-        return make_plan(self.topology, self.faults, self.options)
+        return make_plan(self.topology, self.faults, self.options, self.motion)
 
     def start(self) -> TeamRun:
         """A live run, launched (agents spawning); use it as a context manager."""

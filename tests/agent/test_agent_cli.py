@@ -244,6 +244,7 @@ def test_every_option_round_trips_through_to_argv() -> None:
         tls_ca="ca.pem",
         tls_cert="a.pem",
         tls_key="a.key",
+        links="links.json",
     )
     default = AgentConfig()
     changed = [

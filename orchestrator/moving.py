@@ -1,0 +1,77 @@
+"""``orchestrator run TEAM --motion MODEL``: the world of a moving team, planned up front.
+
+The orchestrator is the world: it moves the team as ``--motion`` says (agent/world.py
+`timeline`: round r at t = r x ``--period-ms``, the unit disk of the positions then) for
+every round the robots will run, and writes the team's links per round to the run's
+``links.json`` (agent/schedule.py) before any robot starts. Each robot reads its own
+neighbours of every round from it (agent/moving.py) and dials, when its session opens,
+every robot it is linked to in some round; the plan's topology is the final round's graph
+(the summary's true lambda_2), the timeline is written as ``timeline.csv``
+(orchestrator/preview.py). What a moving run does not take yet is refused here, one line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from agent.config import AgentConfig
+from agent.world import MotionOptions, Timeline, timeline
+from orchestrator.options import RunOptions
+from orchestrator.topology import Topology, TopologyError
+
+
+def check(topology: Topology, options: RunOptions, faults: Sequence[object]) -> None:
+    """What a moving run needs (positions, a range, a period) and does not take yet (faults,
+    --netns, --hosts, robots started by hand, a loss curve); one-line ValueError."""
+    if topology.range is None or any(r.pos is None for r in topology.robots):
+        raise TopologyError(
+            f"{topology.source}: --motion needs positions and a 'range' (orchestrator random, "
+            "or make SHAPE SIZE --range R)"
+        )
+    if not options.period_ms > 0:
+        raise ValueError("--motion needs --period-ms P > 0: round r happens at t = r x P")
+    refused = {
+        "faults": bool(faults),
+        "--netns": bool(options.netns),
+        "--hosts": options.hosts is not None,
+        "--by-hand": bool(options.by_hand),
+        "a 'loss' curve": topology.loss is not None,
+        "robots with an endpoint": any(r.endpoint is not None for r in topology.robots),
+    }
+    for what, given in refused.items():
+        if given:
+            raise ValueError(f"--motion does not take {what} yet (docs/orchestrator.md)")
+
+
+def world(topology: Topology, motion: MotionOptions, options: RunOptions, rounds: int) -> Timeline:
+    """The team's graph in rounds 0..``rounds`` - 1 under ``motion``."""
+    assert topology.range is not None
+    starts = np.array([r.pos for r in topology.robots], dtype=np.float64)
+    seed = options.seed if options.seed is not None else 0
+    paths = motion.paths(topology.ids, starts, seed)
+    return timeline(paths, topology.ids, topology.range, options.period_ms / 1e3, rounds)
+
+
+def final_topology(topology: Topology, tl: Timeline) -> Topology:
+    """The team with the last round's links (it may be disconnected: lambda_2 is then 0)."""
+    return replace(topology, links=tl.links[-1])
+
+
+def union_neighbors(tl: Timeline, rid: str) -> tuple[str, ...]:
+    """Every robot ``rid`` is linked to in some round, in team order."""
+    linked = {b if a == rid else a for links in tl.links for a, b in links if rid in (a, b)}
+    return tuple(r for r in tl.ids if r in linked)
+
+
+def moving_agents(
+    agents: dict[str, AgentConfig], tl: Timeline, links_file: str
+) -> dict[str, AgentConfig]:
+    """Every robot's configuration for the moving run: its neighbours are every robot it is
+    ever linked to, and it reads its rounds' links from ``links_file``."""
+    return {
+        rid: replace(cfg, neighbors=union_neighbors(tl, rid), links=links_file).validate()
+        for rid, cfg in agents.items()
+    }

@@ -1,0 +1,165 @@
+"""A moving team over real processes (orchestrator/moving.py, agent/moving.py): robot a of
+tests/orchestrator/fixtures/pass5.json follows pass5.csv along the line b-c-d-e, gains
+neighbours it never had (c, d, e) and loses its first one (b); every robot's round records
+show the world's neighbours of every round (agent/world.py `timeline`, computed here from
+the same files), every one of them heard; the flood is exact (1e-9) on the final graph
+within D + 1 rounds of the last change; the classical estimator runs to its end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+from conftest import REPO, cli
+
+from agent.trajectory import read_trajectory
+from agent.world import Timeline, timeline
+from orchestrator.formats import load_topology
+from orchestrator.options import AUTO
+from orchestrator.testing import TeamFactory
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+TEAM, TRAJECTORY = FIXTURES / "pass5.json", FIXTURES / "pass5.csv"
+PERIOD_MS, ROUNDS = 200.0, 20
+
+
+def world(rounds: int) -> Timeline:
+    topo = load_topology(TEAM)
+    assert topo.range is not None
+    paths = read_trajectory(TRAJECTORY, topo.ids)
+    return timeline(paths, topo.ids, topo.range, PERIOD_MS / 1e3, rounds)
+
+
+def exact(ids: tuple[str, ...], links: tuple[tuple[str, str], ...]) -> float:
+    k = {r: i for i, r in enumerate(ids)}
+    a = np.zeros((len(ids), len(ids)))
+    for u, v in links:
+        a[k[u], k[v]] = a[k[v], k[u]] = 1.0
+    return float(np.sort(scipy.linalg.eigvalsh(np.diag(a.sum(1)) - a))[1])
+
+
+def diameter(ids: tuple[str, ...], links: tuple[tuple[str, str], ...]) -> int:
+    nbrs: dict[str, set[str]] = {r: set() for r in ids}
+    for u, v in links:
+        nbrs[u].add(v)
+        nbrs[v].add(u)
+    far = 0
+    for s in ids:
+        dist, todo = {s: 0}, [s]
+        while todo:
+            u = todo.pop(0)
+            for w in nbrs[u] - dist.keys():
+                dist[w] = dist[u] + 1
+                todo.append(w)
+        far = max(far, *dist.values())
+    return far
+
+
+def rounds_of(summary: dict) -> dict[str, list[dict]]:
+    out = {}
+    for rid, r in summary["robots"].items():
+        lines = Path(r["log"]).read_text().splitlines()
+        out[rid] = [json.loads(ln) for ln in lines if json.loads(ln)["type"] == "round"]
+    return out
+
+
+def neighbours(tl: Timeline, rid: str, r: int) -> list[str]:
+    return sorted(b if a == rid else a for a, b in tl.links[r] if rid in (a, b))
+
+
+def test_the_fixture_gains_and_loses_links_for_robot_a() -> None:
+    tl = world(ROUNDS)
+    first, ever = set(neighbours(tl, "a", 0)), set()
+    for r in range(ROUNDS):
+        ever |= set(neighbours(tl, "a", r))
+    assert first == {"b"} and ever - first == {"c", "d", "e"}
+    assert "b" not in neighbours(tl, "a", ROUNDS - 1)
+    assert exact(tl.ids, tl.links[-1]) != pytest.approx(exact(tl.ids, tl.links[0]))
+
+
+@pytest.mark.parametrize("estimator", ["flood", "classical", "gnn"])
+def test_a_moving_team_hears_the_worlds_neighbours_each_round(
+    team: TeamFactory, estimator: str
+) -> None:
+    # the gnn: the test weights' T = 4 rounds (a:c comes in round 3), no agreement
+    rounds = 4 if estimator == "gnn" else ROUNDS
+    options = {} if estimator == "gnn" else {"weights": AUTO, "rounds": rounds}
+    tl = world(rounds)
+    summary = (
+        team(TEAM, estimator=estimator, period_ms=PERIOD_MS, **options)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .run()
+    )
+    assert summary.status == "ok", summary.to_dict()
+    logs = rounds_of(summary.to_dict())
+    for rid, records in logs.items():
+        assert [r["round"] for r in records] == list(range(rounds)), rid
+        for rec in records:
+            want = neighbours(tl, rid, rec["round"])
+            assert rec["neighbors"] == want, (rid, rec["round"])
+            assert rec["heard"] == want and rec["late"] == [], (rid, rec)
+    if estimator != "flood":
+        return
+    changed = [r for r in range(ROUNDS) if tl.gained[r] or tl.lost[r]]
+    settle = changed[-1] + diameter(tl.ids, tl.links[-1])  # D + 1 rounds: last .. last + D
+    truth = exact(tl.ids, tl.links[-1])
+    assert settle < ROUNDS - 1
+    for rid, records in logs.items():
+        for rec in records[settle:]:
+            assert rec["estimate"] == pytest.approx(truth, abs=1e-9), (rid, rec["round"])
+    assert summary.to_dict()["true_lambda2"] == pytest.approx(truth, abs=1e-12)
+
+
+def test_a_moving_plan_dials_every_robot_ever_linked_and_scores_the_last_graph(
+    team: TeamFactory,
+) -> None:
+    tl = world(ROUNDS)
+    plan = (
+        team(TEAM, estimator="flood", weights=AUTO, rounds=ROUNDS, period_ms=PERIOD_MS)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .plan()
+    )
+    assert plan.timeline is not None and plan.timeline.links == tl.links
+    assert plan.agents["a"].neighbors == ("b", "c", "d", "e")
+    assert plan.agents["b"].neighbors == ("a", "c")
+    assert all(Path(c.links or "").name == "links.json" for c in plan.agents.values())
+    assert plan.topology.links == tl.links[-1]
+    static = team(TEAM, estimator="flood", weights=AUTO, rounds=ROUNDS).plan()
+    assert static.timeline is None and static.agents["a"].links is None
+    assert static.agents["a"].neighbors == ("b",)
+
+
+@pytest.mark.parametrize(
+    ("options", "topology", "message"),
+    [
+        ({}, TEAM, "--motion needs --period-ms"),
+        ({"period_ms": PERIOD_MS, "netns": True}, TEAM, "--motion does not take --netns"),
+        ({"period_ms": PERIOD_MS}, Path("topologies/ring10.json"), "positions and a 'range'"),
+    ],
+)
+def test_what_a_moving_run_does_not_take_is_one_line(
+    team: TeamFactory, options: dict, topology: Path, message: str
+) -> None:
+    moving = team(REPO / topology, estimator="flood", weights=AUTO, **options)
+    moving.move(motion="trajectory", trajectory=TRAJECTORY)
+    with pytest.raises(ValueError, match=message) as err:
+        moving.plan()
+    assert "\n" not in str(err.value)
+
+
+def test_a_moving_run_refuses_faults(team: TeamFactory) -> None:
+    moving = team(TEAM, estimator="flood", weights=AUTO, period_ms=PERIOD_MS).kill("b", at_round=2)
+    with pytest.raises(ValueError, match="--motion does not take faults"):
+        moving.move(motion="trajectory", trajectory=TRAJECTORY).plan()
+
+
+def test_the_cli_runs_a_moving_team_dry() -> None:
+    args = ["run", str(TEAM), "--estimator", "flood", "--rounds", "20", "--period-ms", "200",
+            "--motion", "trajectory", "--trajectory", str(TRAJECTORY), "--dry-run"]  # fmt: skip
+    done = cli(*args)
+    assert done.returncode == 0, done.stderr
+    wrong = cli(*args[:-1], "--speed", "0.1")
+    assert wrong.returncode == 2 and "--speed is for --motion waypoint" in wrong.stderr
