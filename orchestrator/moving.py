@@ -75,3 +75,16 @@ def moving_agents(
         rid: replace(cfg, neighbors=union_neighbors(tl, rid), links=links_file).validate()
         for rid, cfg in agents.items()
     }
+
+
+def describe(tl: Timeline | None, motion: MotionOptions | None) -> list[str]:
+    """The ``--dry-run`` line of a moving run (none for a static one)."""
+    if tl is None or motion is None:
+        return []
+    gained, lost = sum(map(len, tl.gained)), sum(map(len, tl.lost))
+    return [
+        f"moving ({motion.motion}): {tl.rounds} rounds of {tl.period_s * 1e3:g} ms, "
+        f"{tl.changes} link changes ({gained} gained, {lost} lost), {tl.disconnected} rounds "
+        "disconnected; the topology above is the last round's graph; links.json and "
+        "timeline.csv are written when the run starts"
+    ]

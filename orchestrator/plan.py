@@ -118,6 +118,7 @@ class Plan:
     #: --motion: the team's graph of every round (orchestrator/moving.py); ``topology`` is
     #: then the last round's
     timeline: Timeline | None = None
+    motion: MotionOptions | None = None  # --motion: how the team moves
 
     @property
     def estimator(self) -> str:
@@ -272,6 +273,7 @@ class Plan:
             f"links, true lambda_2 {topo.lambda2():.4f}",
             f"{self.model_text}; period {o.period_ms:g} ms, round timeout "
             f"{o.round_timeout_ms:g} ms",
+            *moving.describe(self.timeline, self.motion),
             "options: " + json.dumps(o.record()),
             self.security_text(),
             f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
@@ -404,6 +406,7 @@ def make_plan(
         hostsfile=hostsfile,
         placement=MappingProxyType(placement),
         timeline=tl,
+        motion=motion if moves else None,
     )
 
 

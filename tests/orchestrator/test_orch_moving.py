@@ -161,5 +161,9 @@ def test_the_cli_runs_a_moving_team_dry() -> None:
             "--motion", "trajectory", "--trajectory", str(TRAJECTORY), "--dry-run"]  # fmt: skip
     done = cli(*args)
     assert done.returncode == 0, done.stderr
+    assert (
+        "moving (trajectory): 20 rounds of 200 ms, 9 link changes (5 gained, 4 lost)" in done.stdout
+    )
+    assert "links.json" in done.stdout and "--links" in done.stdout
     wrong = cli(*args[:-1], "--speed", "0.1")
     assert wrong.returncode == 2 and "--speed is for --motion waypoint" in wrong.stderr
