@@ -22,7 +22,10 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from agent.config import AgentConfig
     from agent.log import JsonLog
+    from agent.schedule import LinkSchedule
+    from agent.weights import Weights
 
 # until the robot has a log (then `_final_on_signal`, then Robot.run's own handlers), a SIGINT
 # or SIGTERM ends the process at once and quietly: no KeyboardInterrupt traceback from inside
@@ -80,6 +83,24 @@ def _final_on_signal(log: JsonLog) -> None:
         signal.signal(sig, end)
 
 
+def _schedule(cfg: AgentConfig, weights: Weights | None) -> LinkSchedule:
+    """A moving team's links file (agent/moving.py), checked against my options; ConfigError."""
+    from agent.config import ConfigError
+    from agent.schedule import ScheduleError, check_windows, load
+
+    assert cfg.links is not None
+    try:
+        schedule = load(cfg.links, cfg.id)
+        if weights is not None and cfg.rounds is not None:  # a GNN in windows of T
+            check_windows(cfg.rounds, weights.config)
+    except (ScheduleError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+    if not schedule.union <= set(cfg.neighbors):
+        extra = sorted(schedule.union - set(cfg.neighbors))
+        raise ConfigError(f"--links: {extra} are linked to me but not --neighbors")
+    return schedule
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse flags, load and check everything, then run the robot; returns the exit status."""
     from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, ConfigError, parse_args
@@ -96,17 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             weights = None
             default = CLASSICAL_ROUNDS if cfg.estimator == "classical" else FLOOD_ROUNDS
             cfg.check_steps(cfg.rounds or default)
-        schedule = None
-        if cfg.links is not None:  # a moving team (agent/moving.py)
-            from agent.schedule import ScheduleError, load
-
-            try:
-                schedule = load(cfg.links, cfg.id)
-            except ScheduleError as exc:
-                raise ConfigError(str(exc)) from None
-            if not schedule.union <= set(cfg.neighbors):
-                extra = sorted(schedule.union - set(cfg.neighbors))
-                raise ConfigError(f"--links: {extra} are linked to me but not --neighbors")
+        schedule = None if cfg.links is None else _schedule(cfg, weights)
         from agent.transport import zenoh_config
 
         zconf = zenoh_config(cfg, None if schedule is None else schedule.team)

@@ -159,15 +159,19 @@ def check_int(name: str, value: Any, lo: int, hi: int, why: str = "") -> None:
         raise ConfigError(f"{flag(name)} must be an integer in {lo}..{hi}{why}, not {value!r}")
 
 
-def check_estimator(estimator: str, weights: bool, rounds: Any) -> None:
-    """The estimator, its weights file (gnn only) and its --rounds (classical, flood only)."""
+def check_estimator(estimator: str, weights: bool, rounds: Any, moving: bool = False) -> None:
+    """The estimator, its weights file (gnn only) and its --rounds (classical, flood, and a
+    GNN on a moving team: its rounds in all, in windows of T, agent/moving.py)."""
     if estimator not in ESTIMATORS:
         raise ConfigError(f"--estimator must be one of {ESTIMATORS}, not {estimator!r}")
     if estimator == "gnn":
-        if rounds is not None:
+        if rounds is not None and not moving:
             raise ConfigError(
-                "--rounds is for --estimator classical or flood (a GNN's T is in its weights file)"
+                "--rounds is for --estimator classical or flood, or a moving team (a GNN's T "
+                "is in its weights file)"
             )
+        if rounds is not None:
+            check_int("rounds", rounds, 1, MAX_ROUNDS)
         return
     if weights:
         raise ConfigError(f"--weights is for --estimator gnn ({estimator} needs none)")
@@ -204,7 +208,8 @@ class AgentConfig:
         None,
         f"--estimator classical: communication rounds in all (default {CLASSICAL_ROUNDS}; at "
         f"least {CLASSICAL_MIN_ROUNDS}); --estimator flood: the most rounds (default "
-        f"{FLOOD_ROUNDS}; it stops by itself once exact); a GNN's T is in its weights file",
+        f"{FLOOD_ROUNDS}; it stops by itself once exact); a GNN's T is in its weights file "
+        "(with --links: N rounds, a multiple of T, in windows of T, agent/moving.py)",
         INT, metavar="N",
     )  # fmt: skip
     run_id: str = opt("", "run id; namespaces every key (required)")
@@ -321,7 +326,7 @@ class AgentConfig:
                 keys.check_id(n, "neighbour id")
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-        check_estimator(self.estimator, bool(self.weights), self.rounds)
+        check_estimator(self.estimator, bool(self.weights), self.rounds, self.links is not None)
         if self.estimator == "gnn" and not self.weights:
             raise ConfigError("--weights is required")
         if self.id in self.neighbors:

@@ -16,6 +16,9 @@ for at the barrier; from round 0 on a gate decides which links carry states:
   re-converges on the changed graph; the classical and learned steps use the neighbours
   heard, so they need nothing more); h(0) is made from round 0's neighbours (a GNN's degree
   input), the classical estimator's degree bound from all it will ever have (an upper bound);
+* a learned model given ``--rounds N`` (a multiple of its T) runs in windows of T
+  (`Windowed`): h restarts from round t's neighbours at every t % T == 0, and the round
+  records carry ``window``;
 * the flood never stops early (the graph may change again: it runs every round), so a
   neighbour's ``done`` token ends no wait;
 * every round and agree record carries ``neighbors``, the set of that round; the final
@@ -26,9 +29,11 @@ Both ends of a link read the same file, so a link comes and goes at the same rou
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from agent.config import AgentConfig
@@ -39,17 +44,51 @@ from agent.schedule import LinkSchedule
 from agent.weights import Weights
 
 
+class Windowed:
+    """A learned model run in windows of its T rounds (``--rounds N``, N a multiple of T):
+    round t is its round t % T, and `MovingRounds` restarts h at every window's first round.
+    Everything else is the model's."""
+
+    def __init__(self, inner: Any, rounds: int) -> None:
+        self.inner, self.window, self.steps = inner, int(inner.steps), int(rounds)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def step(
+        self, h: np.ndarray, heard: Any, absent: Any = (), gone: Any = (), t: int = 0
+    ) -> np.ndarray:
+        return self.inner.step(h, heard, absent, gone, t % self.window)  # type: ignore[no-any-return]
+
+    def round_estimate(self, t: int, h: np.ndarray) -> float | None:
+        return self.inner.round_estimate(t % self.window, h)  # type: ignore[no-any-return]
+
+
 class MovingRounds(ModelRounds):
     """`ModelRounds` whose round-t message is made after the robot has moved to round t's
-    neighbours (``relink(t)``)."""
+    neighbours (``relink(t)``); for a `Windowed` model, h restarts from ``start_cfg(t)``
+    (my neighbours of round t) at every window's first round."""
 
-    def __init__(self, algo: Any, cfg: AgentConfig, relink: Any) -> None:
-        super().__init__(algo, cfg)
-        self._relink = relink
+    def __init__(
+        self, algo: Any, cfg: AgentConfig, relink: Any, start_cfg: Callable[[int], AgentConfig]
+    ) -> None:
+        super().__init__(algo, start_cfg(0) if algo.name != "classical" else cfg)
+        self._relink, self._start_cfg = relink, start_cfg
+        self.window = algo.window if isinstance(algo, Windowed) else 0
 
     def message(self, t: int, final: bool = False) -> Any:
         self._relink(t)
+        if self.window and t and t % self.window == 0:
+            self.h = self.algo.start(self._start_cfg(t))
         return super().message(t, final)
+
+    def fields(self, t: int) -> dict[str, Any]:
+        out = super().fields(t)
+        if self.window:
+            out["window"] = t // self.window
+            if "partial" in out:
+                out["partial"] = t % self.window < self.window - 1
+        return out
 
 
 class MovingRobot(Robot):
@@ -71,15 +110,17 @@ class MovingRobot(Robot):
         #: nobody stops early, so a ``done`` token only says a neighbour's last round is
         #: over: its last state may still be on the way, and is waited for
         self._done_ends = False
+        if self.algo.name == "gnn" and cfg.rounds is not None:  # windows of T rounds
+            self.algo = Windowed(self.algo, cfg.rounds)
+            self.steps = self.inbox.steps = cfg.rounds
         # h(0) from round 0's neighbours (a GNN's degree input, the flood's first record);
         # the classical estimator's degree bound starts from all of them (an upper bound)
-        first = (
-            cfg
-            if self.algo.name == "classical"
-            else replace(cfg, neighbors=tuple(sorted(schedule.at(0))))
-        )
-        self.model = MovingRounds(self.algo, first, self._relink)
+        self.model = MovingRounds(self.algo, cfg, self._relink, self._start_cfg)
         self._linked_round: int | None = None
+
+    def _start_cfg(self, t: int) -> AgentConfig:
+        """My configuration with round t's neighbours: what h restarts from."""
+        return replace(self.cfg, neighbors=tuple(sorted(self.schedule.at(t))))
 
     def _relink(self, t: int) -> None:
         """Round t's neighbours: the ones waited for, heard and stepped with."""

@@ -20,6 +20,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 FORMAT, VERSION = "gnn-lambda2-links", 1
 
@@ -117,3 +118,13 @@ def _parse(body: object, me: str) -> LinkSchedule:
             raise ValueError(f"round {r}: a link is listed twice")
         out.append([(str(a), str(b)) for a, b in pairs])
     return LinkSchedule.of_links(me, robots, out, float(body.get("period_ms", 0.0)))
+
+
+def check_windows(rounds: int, config: Any) -> None:
+    """A learned model on a moving team runs ``rounds`` rounds in windows of its T
+    (agent/moving.py `Windowed`): a multiple of T, and not a hop model (its ball spans one
+    window's graph only in a static team). ValueError, one line."""
+    if rounds % config.steps:
+        raise ValueError(f"--rounds {rounds} must be a multiple of the model's T = {config.steps}")
+    if config.uses_hops:
+        raise ValueError("a model that reads hop profiles cannot run in windows (--rounds)")

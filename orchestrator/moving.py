@@ -18,6 +18,8 @@ from dataclasses import replace
 import numpy as np
 
 from agent.config import AgentConfig
+from agent.schedule import check_windows
+from agent.weights import Weights
 from agent.world import MotionOptions, Timeline, timeline
 from orchestrator.options import RunOptions
 from orchestrator.topology import Topology, TopologyError
@@ -67,14 +69,35 @@ def union_neighbors(tl: Timeline, rid: str) -> tuple[str, ...]:
 
 
 def moving_agents(
-    agents: dict[str, AgentConfig], tl: Timeline, links_file: str
+    agents: dict[str, AgentConfig], tl: Timeline, links_file: str, rounds: int | None
 ) -> dict[str, AgentConfig]:
     """Every robot's configuration for the moving run: its neighbours are every robot it is
-    ever linked to, and it reads its rounds' links from ``links_file``."""
+    ever linked to, it reads its rounds' links from ``links_file``, and it runs ``rounds``
+    (a GNN: in windows of T; None: its T)."""
     return {
-        rid: replace(cfg, neighbors=union_neighbors(tl, rid), links=links_file).validate()
+        rid: replace(
+            cfg, neighbors=union_neighbors(tl, rid), links=links_file, rounds=rounds
+        ).validate()
         for rid, cfg in agents.items()
     }
+
+
+def validated(options: RunOptions, moves: bool) -> RunOptions:
+    """``options.validate()``; a moving GNN's --rounds (its windows) is checked in `steps`."""
+    if not (moves and options.estimator == "gnn" and options.rounds is not None):
+        return options.validate()
+    return replace(replace(options, rounds=None).validate(), rounds=options.rounds)
+
+
+def steps(options: RunOptions, weights: Weights | None, default: int) -> int:
+    """The rounds a moving team runs: --rounds (flood, classical: ``default`` without it; a
+    GNN: a multiple of its T, run in windows of T, agent/moving.py) or a GNN's T."""
+    if weights is None:
+        return options.rounds or default
+    if options.rounds is None:
+        return int(weights.config.steps)
+    check_windows(options.rounds, weights.config)
+    return options.rounds
 
 
 def describe(tl: Timeline | None, motion: MotionOptions | None) -> list[str]:

@@ -88,7 +88,8 @@ class RunOptions:
         None,
         f"--estimator classical: its rounds in all (default {CLASSICAL_ROUNDS}); --estimator "
         f"flood: its most rounds (default {FLOOD_ROUNDS}: it stops by itself once exact); a "
-        "GNN's T is in its weights file",
+        "GNN's T is in its weights file (with --motion: N rounds, a multiple of T, in windows "
+        "of T)",
         INT, metavar="N",
     )  # fmt: skip
     runs_dir: Path = opt(Path("runs"), "where runs/<run-id>/ goes", PATH, metavar="DIR")

@@ -130,6 +130,8 @@ class Plan:
         most rounds."""
         if self.weights is None:
             return self.options.rounds or default_rounds(self.options.estimator)
+        if self.timeline is not None and self.options.rounds is not None:
+            return self.options.rounds  # a GNN on a moving team: windows of T
         return self.weights.config.steps
 
     @property
@@ -362,8 +364,8 @@ def make_plan(
 
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file)."""
-    given = (options or RunOptions()).validate()
     moves = motion is not None and motion.motion is not None
+    given = moving.validated(options or RunOptions(), moves)
     if moves:
         moving.check(topology, given, faults)
     else:
@@ -374,7 +376,9 @@ def make_plan(
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
     check_memory(len(topology) - len(remote) - len(placement), per_robot)
     options, weights, why = _weights(topology, options)
-    if weights is not None:
+    if moves:  # a GNN's --rounds: windows of T
+        steps = moving.steps(options, weights, default_rounds(options.estimator))
+    elif weights is not None:
         steps = weights.config.steps
     else:
         steps = options.rounds or default_rounds(options.estimator)
@@ -391,7 +395,7 @@ def make_plan(
         rounds = steps + (options.agree_rounds if options.estimator != "flood" else 0)
         tl = moving.world(topology, motion, options, rounds)
         links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
-        agents = moving.moving_agents(agents, tl, str(links))
+        agents = moving.moving_agents(agents, tl, str(links), options.rounds)
         topology = moving.final_topology(topology, tl)
     return Plan(
         topology=topology,

@@ -8,6 +8,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -135,3 +136,11 @@ def test_the_agent_refuses_a_links_file_it_cannot_follow(tmp_path: Path) -> None
     (tmp_path / "bad.json").write_text("{}")
     done = _agent("--neighbors", "b,c", "--links", str(tmp_path / "bad.json"))
     assert done.returncode == 2 and "links file" in done.stderr and "bad.json" in done.stderr
+
+
+def test_a_learned_model_runs_whole_windows_and_no_hop_profiles() -> None:
+    schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=False))
+    with pytest.raises(ValueError, match="--rounds 6 must be a multiple of the model's T = 4"):
+        schedule.check_windows(6, SimpleNamespace(steps=4, uses_hops=False))
+    with pytest.raises(ValueError, match="hop profiles cannot run in windows"):
+        schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=True))

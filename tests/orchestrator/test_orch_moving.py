@@ -167,3 +167,35 @@ def test_the_cli_runs_a_moving_team_dry() -> None:
     assert "links.json" in done.stdout and "--links" in done.stdout
     wrong = cli(*args[:-1], "--speed", "0.1")
     assert wrong.returncode == 2 and "--speed is for --motion waypoint" in wrong.stderr
+
+
+def test_a_learned_model_runs_in_windows_of_t_restarted_on_the_graph_of_the_day(
+    team: TeamFactory,
+) -> None:
+    """The test weights' T = 4: --rounds 20 is five windows; windows 3 and 4 (rounds 12-19)
+    lie after the last change (round 10), so their estimates are the same, bit for bit."""
+    tl = world(ROUNDS)
+    summary = (
+        team(TEAM, rounds=ROUNDS, period_ms=PERIOD_MS)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .run()
+    )
+    assert summary.status == "ok", summary.to_dict()
+    for rid, records in rounds_of(summary.to_dict()).items():
+        assert [r["round"] for r in records] == list(range(ROUNDS)), rid
+        assert [r["window"] for r in records] == [t // 4 for t in range(ROUNDS)]
+        assert [r["partial"] for r in records] == [t % 4 < 3 for t in range(ROUNDS)]
+        assert all(r["neighbors"] == neighbours(tl, rid, r["round"]) for r in records)
+        est = [r["estimate"] for r in records]
+        assert est[12:16] == est[16:20], rid
+        assert est[8:12] != est[12:16], rid  # a different graph in window 2 (round 10 changes)
+
+
+def test_a_learned_models_rounds_must_be_whole_windows(team: TeamFactory) -> None:
+    moving = team(TEAM, rounds=6, period_ms=PERIOD_MS)
+    moving.move(motion="trajectory", trajectory=TRAJECTORY)
+    with pytest.raises(ValueError, match="--rounds 6 must be a multiple of the model's T = 4"):
+        moving.plan()
+    static = team(TEAM, rounds=8, period_ms=PERIOD_MS)
+    with pytest.raises(ValueError, match="--rounds is for --estimator classical or flood"):
+        static.plan()
