@@ -26,7 +26,8 @@ from typing import Any
 from agent import keys
 from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, MAX_DURATION_S, AgentConfig
 from agent.weights import Weights, load_weights
-from orchestrator import bundle, describe, envelope
+from agent.world import MotionOptions, Timeline
+from orchestrator import bundle, describe, envelope, moving
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.hostsfile import HostsError, HostsFile
@@ -114,6 +115,10 @@ class Plan:
     #: --hosts: the hosts file, and robot id -> the host it runs on (orchestrator/hosts.py)
     hostsfile: HostsFile | None = None
     placement: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    #: --motion: the team's graph of every round (orchestrator/moving.py); ``topology`` is
+    #: then the last round's
+    timeline: Timeline | None = None
+    motion: MotionOptions | None = None  # --motion: how the team moves
 
     @property
     def estimator(self) -> str:
@@ -125,6 +130,8 @@ class Plan:
         most rounds."""
         if self.weights is None:
             return self.options.rounds or default_rounds(self.options.estimator)
+        if self.timeline is not None and self.options.rounds is not None:
+            return self.options.rounds  # a GNN on a moving team: windows of T
         return self.weights.config.steps
 
     @property
@@ -268,6 +275,7 @@ class Plan:
             f"links, true lambda_2 {topo.lambda2():.4f}",
             f"{self.model_text}; period {o.period_ms:g} ms, round timeout "
             f"{o.round_timeout_ms:g} ms",
+            *moving.describe(self.timeline, self.motion),
             "options: " + json.dumps(o.record()),
             self.security_text(),
             f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
@@ -350,20 +358,27 @@ def make_plan(
     topology: Topology,
     faults: Sequence[Fault] = (),
     options: RunOptions | None = None,
+    motion: MotionOptions | None = None,
 ) -> Plan:
     """Check every input and freeze the run's plan (nothing is spawned or written).
 
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file)."""
-    given = (options or RunOptions()).validate()
-    check_static(topology)
+    moves = motion is not None and motion.motion is not None
+    given = moving.validated(options or RunOptions(), moves)
+    if moves:
+        moving.check(topology, given, faults)
+    else:
+        check_static(topology)
     options = given.scaled(len(topology))
     remote = remote_robots(topology, options)
     options, hostsfile, placement = _hosts(topology, options)
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
     check_memory(len(topology) - len(remote) - len(placement), per_robot)
     options, weights, why = _weights(topology, options)
-    if weights is not None:
+    if moves:  # a GNN's --rounds: windows of T
+        steps = moving.steps(options, weights, default_rounds(options.estimator))
+    elif weights is not None:
         steps = weights.config.steps
     else:
         steps = options.rounds or default_rounds(options.estimator)
@@ -373,6 +388,15 @@ def make_plan(
         options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
     layout = _layout(topology, options, schedule) if options.netns else None
     run_id = _run_id(topology, options)
+    agents = _agents(topology, options, weights, schedule, run_id)
+    tl = None
+    if moves:
+        assert motion is not None
+        rounds = steps + (options.agree_rounds if options.estimator != "flood" else 0)
+        tl = moving.world(topology, motion, options, rounds)
+        links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
+        agents = moving.moving_agents(agents, tl, str(links), options.rounds)
+        topology = moving.final_topology(topology, tl)
     return Plan(
         topology=topology,
         options=options,
@@ -381,10 +405,12 @@ def make_plan(
         faults=tuple(faults),
         schedule=schedule,
         run_id=run_id,
-        agents=MappingProxyType(_agents(topology, options, weights, schedule, run_id)),
+        agents=MappingProxyType(agents),
         layout=layout,
         hostsfile=hostsfile,
         placement=MappingProxyType(placement),
+        timeline=tl,
+        motion=motion if moves else None,
     )
 
 
