@@ -15,8 +15,11 @@ started through the host's ``launch`` command and driven over the router session
 
 Each remote robot is a `RemoteProcess`: the part of `subprocess.Popen` the supervisor uses,
 its signals sent by its worker (by PID, on that host), its exit status, stops and RSS
-reported by it. A worker that is gone (its token vanished, its launcher exited) took its
-robots along (its zygote and robots die with it).
+reported by it. A worker whose launcher exited took its robots along (its zygote and
+robots die with it). A worker whose token vanished while its launcher runs has lost its link
+to the router, not its robots: they are waited for as before (their own links and results),
+the worker reports every fork and exit again once it is back, and the run's report says so
+in one line per host (orchestrator/outages.py; ``hosts.lines(t0)``).
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from typing import IO, Any
 from agent import keys
 from orchestrator.helper import SETPRIV
 from orchestrator.hostsfile import Host
+from orchestrator.outages import Outages
 from orchestrator.plan import Plan
 from orchestrator.rundir import RunDir
 
@@ -102,7 +106,9 @@ class HostRun:
             self.placed[plan.placement[rid]].append(rid)
         self.launchers: dict[str, subprocess.Popen[bytes]] = {}
         self.joined: set[str] = set()
-        self.gone: set[str] = set()
+        self.gone: set[str] = set()  # hosts whose token is down now
+        self.outages = Outages()
+        self.closing = False  # from `close` on, a token's end or a launcher's is no news
         self.ports: dict[str, int] = {}
         self.pids: dict[str, int] = {}
         self.codes: dict[tuple[str, int], int] = {}
@@ -136,8 +142,12 @@ class HostRun:
         if host in self.hosts:
             if sample.kind == zenoh.SampleKind.PUT:
                 self.joined.add(host)
-            else:
+                if host in self.gone:
+                    self.gone.discard(host)
+                    self.outages.back(host, time.monotonic())
+            elif host not in self.gone and not self.closing:
                 self.gone.add(host)
+                self.outages.lost(host, time.monotonic())
 
     def _on_event(self, sample: Any) -> None:
         host = keys.parse_host(self.plan.run_id, str(sample.key_expr))
@@ -222,15 +232,23 @@ class HostRun:
                 pass  # the launcher is gone already: wait_joined says why
 
     def worker_alive(self, host: str) -> bool:
-        """Its launcher runs and its token is up; the launcher is polled at most every 0.2 s
-        (the run's waits ask for every robot, and a busy main thread holds the GIL that the
-        router's callbacks need)."""
+        """Its launcher runs (its token may be down: a lost link to the router, module
+        docstring); the launcher is polled at most every 0.2 s (the run's waits ask for
+        every robot, and a busy main thread holds the GIL that the router's callbacks need)."""
         now = time.monotonic()
         if now - self._polled.get(host, -1.0) >= 0.2:
             proc = self.launchers.get(host)
             self._polled[host] = now
-            self._running[host] = proc is not None and proc.poll() is None
-        return self._running[host] and host not in self.gone
+            rc = None if proc is None else proc.poll()
+            self._running[host] = proc is not None and rc is None
+            if rc is not None and host in self.joined and not self.closing:
+                self.outages.exited(host, rc, now, self._last_line(host))
+        return self._running[host]
+
+    def lines(self, t0: float) -> dict[str, tuple[str, tuple[str, ...]]]:
+        """Host -> one line on its worker's lost links and exit, and the robots it counts
+        killed (orchestrator/outages.py)."""
+        return self.outages.lines(t0, self.placed)
 
     def _last_line(self, host: str) -> str:
         try:
@@ -325,14 +343,19 @@ class HostRun:
             self.request(h, {"op": "spawn", "robots": entries})
 
     def collect(self, timeout: float) -> bool:
-        """Every worker's robots' logs and outputs into the run directory; True if all came."""
+        """Every worker's robots' logs and outputs into the run directory; True if all came.
+        A worker whose link to the router is down is given half the time to come back."""
+        end = time.monotonic() + timeout
         live = {h for h in self.joined if self.worker_alive(h)}
+        self._wait(lambda: not live & self.gone, time.monotonic() + timeout / 2)
+        live -= self.gone
         for h in sorted(live):
             self.request(h, {"op": "collect"})
-        return self._wait(lambda: live <= self.collected, time.monotonic() + timeout)
+        return self._wait(lambda: live <= self.collected, end)
 
     def close(self, timeout: float) -> None:
         """End every worker (``close``, then its stdin, then SIGKILL of its launcher by PID)."""
+        self.closing = True
         for h in sorted(self.joined):
             self.request(h, {"op": "close"})
         for h in list(self._handles):

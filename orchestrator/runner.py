@@ -318,6 +318,7 @@ class TeamRun:
             credentials_s=self.credentials_s,
             keys_removed=self.keys_removed,
             why=dict(self.why),
+            hosts={} if self.hosts is None else self.hosts.lines(self.t_start or self.t_created),
         )
 
     def __enter__(self) -> TeamRun:

@@ -31,8 +31,12 @@ declares its ``host/<name>/alive`` token. Requests (JSON), and what it answers o
   "files": N}``;
 * ``{"op": "close"}``: ends (below).
 
-Every second it reports its robots' RSS (``{"event": "rss", "rss": {pid: bytes}}``). It
-ends on ``close``, when its stdin closes (the launcher is gone: the orchestrator died) or
+Each fork and each exit is reported once; when the router hears its ``event`` publisher
+again after losing it (its link to the router went and zenoh dialled it again), it reports
+every fork and exit anew, since what it sent meanwhile was lost. Every second it reports
+its robots' RSS (``{"event": "rss", "rss": {pid: bytes}}``).
+
+It ends on ``close``, when its stdin closes (the launcher is gone: the orchestrator died) or
 its zygote dies: it kills what is left of its robots by PID, closes its session and
 removes its folder (keys included).
 """
@@ -104,6 +108,28 @@ def prepare(folder: Path, cfg: dict[str, Any]) -> None:
         _write(folder, rel, base64.b64decode(data))
 
 
+class Reports:
+    """The forks and exits a worker has reported: `due` gives each one once."""
+
+    def __init__(self) -> None:
+        self.forked: set[int] = set()
+        self.ended: set[int] = set()
+
+    def due(self, pids: dict[str, int], codes: dict[int, int]) -> list[dict[str, Any]]:
+        """The reports not sent yet for the zygote's ``pids`` (robot -> pid) and exit
+        ``codes`` (pid -> status): each fork, then each exit of a reported fork."""
+        out: list[dict[str, Any]] = []
+        for rid, pid in pids.items():
+            if pid not in self.forked:
+                self.forked.add(pid)
+                out.append({"event": "spawned", "id": rid, "pid": pid})
+        for pid, rc in codes.items():
+            if pid in self.forked and pid not in self.ended:
+                self.ended.add(pid)
+                out.append({"event": "exit", "pid": pid, "returncode": rc})
+        return out
+
+
 class Worker:
     """One host's worker (module docstring): the session, the zygote, the requests."""
 
@@ -121,10 +147,12 @@ class Worker:
         self.ports: dict[str, int] = {}
         self.requests: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self.watched: dict[int, bool] = {}  # pid -> stopped, as last reported
-        self.reported: set[int] = set()
+        self.reports = Reports()
+        self.rejoined = threading.Event()  # the router hears the publisher again: resend
         self.closing = False
         self.session: Any = None
         self.publisher: Any = None
+        self.matching: Any = None
         self.subscriber: Any = None
         self.token: Any = None  # kept: a token that is garbage-collected is undeclared
 
@@ -160,6 +188,12 @@ class Worker:
         self.token = self.session.liveliness().declare_token(
             keys.host(self.run, self.name, "alive")
         )
+        self.matching = self.publisher.declare_matching_listener(self._on_matching)
+
+    def _on_matching(self, status: Any) -> None:
+        """Zenoh's thread: the router hears the publisher again (after losing it)."""
+        if status.matching:
+            self.rejoined.set()
 
     def send(self, msg: dict[str, Any]) -> None:
         self.publisher.put(json.dumps(msg).encode())
@@ -211,18 +245,17 @@ class Worker:
         self.send({"event": "collected", "files": len(files)})
 
     def report(self) -> None:
-        """Forward the zygote's forks and exits, and watched robots' stops and resumes."""
+        """Forward the zygote's forks and exits (each once; all of them again after the
+        router lost this worker), and watched robots' stops and resumes."""
         from orchestrator.procstate import is_frozen
 
-        for rid, pid in list(self.zygote.pids.items()):
-            if pid not in self.reported:
-                self.reported.add(pid)
-                self.send({"event": "spawned", "id": rid, "pid": pid})
-        for pid, rc in list(self.zygote.codes.items()):
-            if pid in self.reported:
-                self.reported.discard(pid)
-                self.watched.pop(pid, None)
-                self.send({"event": "exit", "pid": pid, "returncode": rc})
+        if self.rejoined.is_set():
+            self.rejoined.clear()
+            self.reports = Reports()
+        for msg in self.reports.due(dict(self.zygote.pids), dict(self.zygote.codes)):
+            if msg["event"] == "exit":
+                self.watched.pop(msg["pid"], None)
+            self.send(msg)
         for pid, was in list(self.watched.items()):
             now = is_frozen(pid)
             if now != was:

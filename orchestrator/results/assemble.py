@@ -63,6 +63,9 @@ class RunRecord:
     keys_removed: int = 0  # private keys deleted when the run ended
     network: dict[str, Any] | None = None  # --netns: layout, cost, relay counters
     why: Mapping[str, str] = dataclasses.field(default_factory=dict)  # orchestrator/reach.py
+    #: --hosts: host -> its worker's lost links and exit in one line, and the robots that
+    #: counts killed (orchestrator/outages.py)
+    hosts: Mapping[str, tuple[str, tuple[str, ...]]] = dataclasses.field(default_factory=dict)
 
 
 def _rel(t: Any, origin: float | None) -> float | None:
@@ -470,6 +473,11 @@ def _warnings(
     return tuple(sm.RunWarning(w["kind"], w["message"], tuple(w["robots"])) for w in found)
 
 
+def _host_warnings(run: RunRecord) -> tuple[sm.RunWarning, ...]:
+    """--hosts: one warning per host whose worker lost its router link or ended."""
+    return tuple(sm.RunWarning("host", line, robots) for line, robots in run.hosts.values())
+
+
 def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
     """The whole run record (orchestrator/results/summary.py has its fields; ``picture`` null: the
     runner draws it from this record and records it): the robots' entries filled step by step
@@ -488,7 +496,9 @@ def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
     bound = scored[0].upper_bound if len(scored) == 1 else None
     intervals = trust.intervals(robots, finals, None if plan.estimator == "flood" else bound)
     missed = trust.missed(stats, plan.faults)
-    warnings = _warnings(plan, robots, stats, finals, intervals, missed, scored)
+    warnings = _host_warnings(run) + _warnings(
+        plan, robots, stats, finals, intervals, missed, scored
+    )
     status = _status(plan, run, robots, missed)
     if plan.estimator == "flood":
         _closure(robots, finals)

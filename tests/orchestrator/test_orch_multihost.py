@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -196,6 +198,103 @@ def test_a_sigkilled_orchestrator_leaves_nothing_on_any_host(tmp_path: Path) -> 
     finally:  # on failure: what is left, by PID
         for pid in pids_with("killed"):
             os.kill(pid, 9)
+
+
+def test_a_worker_reports_each_fork_and_exit_once() -> None:
+    from orchestrator.worker import Reports
+
+    reports = Reports()
+    first = reports.due({"a": 11, "b": 12}, {11: 0})
+    assert first == [{"event": "spawned", "id": "a", "pid": 11},
+                     {"event": "spawned", "id": "b", "pid": 12},
+                     {"event": "exit", "pid": 11, "returncode": 0}]  # fmt: skip
+    assert reports.due({"a": 11, "b": 12}, {11: 0}) == []  # nothing new: nothing sent
+    assert reports.due({"a": 11, "b": 12}, {11: 0, 12: -9}) == [
+        {"event": "exit", "pid": 12, "returncode": -9}
+    ]
+    assert Reports().due({"a": 11}, {11: 0}) == first[:1] + first[2:]  # a rejoined worker's
+
+
+def _worker_pid(run_id: str, host: str) -> int | None:
+    """The PID of host ``host``'s worker in run ``run_id`` (its command line names it)."""
+    for pid in pids_with(run_id):
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"orchestrator.worker" in argv and host.encode() in argv:
+            return pid
+    return None
+
+
+def _robot_went(folders: Path, run_id: str, host: str) -> bool:
+    """A robot of ``host`` logged the start signal (its worker's folder holds the logs)."""
+    logs = folders.glob(f"gnnl2-{run_id}-{host}-*/robots/*.jsonl")
+    return any('"type":"go"' in p.read_text() for p in logs)
+
+
+def _run_with_worker_fault(tmp_path: Path, run_id: str, fault: Any) -> dict:
+    """Six robots over two hosts of this machine, rounds of 400 ms; once a robot of h1
+    logged the start signal, ``fault(pid)`` on h1's worker; the run's summary and stderr."""
+    from orchestrator.testing import poll_for
+
+    runs, topo = tmp_path / "runs", tmp_path / "ring6.json"
+    ring(6).write(topo)
+    hosts = _write(tmp_path / "hosts.json", _loopback_hosts(tmp_path, 2))
+    argv = [sys.executable, "-m", "orchestrator", "run", str(topo), "--runs-dir", str(runs),
+            "--run-id", run_id, *COMMON, "--hosts", str(hosts), "--period-ms", "400",
+            "--lease-ms", "1000"]  # fmt: skip
+    proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        folders = tmp_path / "hostdirs"
+        poll_for(lambda: _robot_went(folders, run_id, "h1"), WAIT_S, what="the rounds on h1")
+        pid = _worker_pid(run_id, "h1")
+        assert pid is not None
+        fault(pid)
+        out, err = proc.communicate(timeout=3 * WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=WAIT_S)
+    assert out, err[-3000:]
+    return {"summary": json.loads(out), "rc": proc.returncode, "err": err}
+
+
+def _stop_for_three_leases(pid: int) -> None:
+    os.kill(pid, signal.SIGSTOP)
+    try:  # the fault's duration
+        time.sleep(3.0)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+def test_a_worker_that_loses_its_router_link_for_a_while_loses_no_robot(tmp_path: Path) -> None:
+    """Its worker stopped (SIGSTOP) for three leases: the router drops its link and its
+    token goes, its robots run on; resumed, it dials the router again and reports anew.
+    The run ends ok, every robot done, and one line names the host and the outage."""
+    got = _run_with_worker_fault(tmp_path, "cut", _stop_for_three_leases)
+    assert got["rc"] == 0, got["err"][-3000:]
+    s = got["summary"]
+    assert s["status"] == "ok" and all(r["status"] == "done" for r in s["robots"].values())
+    lines = [w["message"] for w in s["warnings"] if w["kind"] == "host"]
+    assert len(lines) == 1, s["warnings"]
+    assert lines[0].startswith("host h1: its worker's link to the router was lost at ")
+    assert " and back " in lines[0] and "not back" not in lines[0], lines[0]
+    _nothing_left(tmp_path / "runs", "cut", tmp_path / "hostdirs")
+
+
+def test_a_worker_killed_during_the_rounds_is_one_line_naming_its_robots(tmp_path: Path) -> None:
+    """A SIGKILLed worker takes its robots along (its zygote's parent-death signal): they
+    are counted killed, and one line says which host, when and why."""
+    got = _run_with_worker_fault(tmp_path, "gone", lambda pid: os.kill(pid, signal.SIGKILL))
+    s = got["summary"]
+    host = [w for w in s["warnings"] if w["kind"] == "host"]
+    assert len(host) == 1, s["warnings"]
+    assert host[0]["message"].startswith("host h1: its worker exited with status -9 at ")
+    assert host[0]["message"].endswith("its 3 robot(s) counted killed"), host[0]["message"]
+    assert sorted(host[0]["robots"]) == ["1", "3", "5"]
+    assert all(s["robots"][r]["status"] != "done" for r in "135"), s["robots"]
+    assert pids_with("gone") == []
 
 
 # -- namespaces as hosts ------------------------------------------------------------------
