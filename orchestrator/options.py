@@ -55,6 +55,10 @@ SPAWNS = ("fork", "exec")
 #: measured by benchmarks/idle_cpu.py: about 4-5 ms/s per robot at a 1 s lease, 1.5-1.7 at
 #: 10 s, so 250 robots at 1 s idle at 60 % of this machine's two cores
 LEASE_PER_ROBOT_MS = 40
+#: ... and over --hosts: measured, 1,000 robots over 4 namespace hosts on two cores lost
+#: their links to the router at 40 ms per robot (the router sent nothing for a lease) and
+#: kept them all at 120 (docs/scale.md, "Several hosts")
+HOSTS_LEASE_PER_ROBOT_MS = 120
 #: a team of more robots than this puts its progress every ceil(n / PROGRESS_ROBOTS) rounds
 PROGRESS_ROBOTS = 50
 ROUND_TIMEOUT_PER_ROBOT_MS = 20
@@ -133,7 +137,8 @@ class RunOptions:
         None,
         f"zenoh lease of every process, router included: a frozen process is noticed after "
         f"about this long (default {LEASE_MS}, or {LEASE_PER_ROBOT_MS} ms per robot for big "
-        f"teams: idle links cost CPU; {MIN_LEASE_MS}..{MAX_LEASE_MS})",
+        f"teams, {HOSTS_LEASE_PER_ROBOT_MS} with --hosts: idle links cost CPU; "
+        f"{MIN_LEASE_MS}..{MAX_LEASE_MS})",
         INT, metavar="MS",
     )  # fmt: skip
     seed: int | None = opt(
@@ -260,11 +265,12 @@ class RunOptions:
 
     def scaled(self, robots: int) -> RunOptions:
         """These options with the lease, round timeout and progress interval a team of
-        ``robots`` gets when they were not given: max(1000 ms, 40 ms per robot), max(2000 ms,
-        20 ms per robot), every ceil(robots / 50) rounds."""
+        ``robots`` gets when they were not given: max(1000 ms, 40 ms per robot; 120 with
+        --hosts), max(2000 ms, 20 ms per robot), every ceil(robots / 50) rounds."""
         from dataclasses import replace
 
-        lease = self.lease_ms or max(LEASE_MS, LEASE_PER_ROBOT_MS * robots)
+        per_robot = HOSTS_LEASE_PER_ROBOT_MS if self.hosts is not None else LEASE_PER_ROBOT_MS
+        lease = self.lease_ms or max(LEASE_MS, per_robot * robots)
         timeout = self.round_timeout_ms or float(
             max(ROUND_TIMEOUT_MS, ROUND_TIMEOUT_PER_ROBOT_MS * robots)
         )

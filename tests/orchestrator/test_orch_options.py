@@ -182,6 +182,15 @@ def test_a_lease_too_short_to_work_is_refused(
     assert "--lease-ms" in err and "100.." in err and "expires" in err
 
 
+def test_a_big_team_s_lease_grows_with_it_three_times_as_fast_over_hosts() -> None:
+    from orchestrator.options import RunOptions
+
+    assert RunOptions().scaled(1000).lease_ms == 40_000
+    assert RunOptions(hosts=Path("hosts.json")).scaled(1000).lease_ms == 120_000
+    assert RunOptions(hosts=Path("hosts.json")).scaled(5).lease_ms == 1000
+    assert RunOptions(hosts=Path("hosts.json"), lease_ms=500).scaled(1000).lease_ms == 500
+
+
 @pytest.mark.parametrize(
     ("endpoint", "why"),
     [
