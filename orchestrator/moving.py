@@ -62,10 +62,13 @@ def final_topology(topology: Topology, tl: Timeline) -> Topology:
     return replace(topology, links=tl.links[-1])
 
 
-def union_neighbors(tl: Timeline, rid: str) -> tuple[str, ...]:
-    """Every robot ``rid`` is linked to in some round, in team order."""
-    linked = {b if a == rid else a for links in tl.links for a, b in links if rid in (a, b)}
-    return tuple(r for r in tl.ids if r in linked)
+def union_neighbors(tl: Timeline) -> dict[str, tuple[str, ...]]:
+    """Every robot's neighbours in some round, in team order (one pass over the rounds)."""
+    linked: dict[str, set[str]] = {rid: set() for rid in tl.ids}
+    for a, b in {lk for links in tl.links for lk in links}:
+        linked[a].add(b)
+        linked[b].add(a)
+    return {rid: tuple(r for r in tl.ids if r in linked[rid]) for rid in tl.ids}
 
 
 def moving_agents(
@@ -74,10 +77,9 @@ def moving_agents(
     """Every robot's configuration for the moving run: its neighbours are every robot it is
     ever linked to, it reads its rounds' links from ``links_file``, and it runs ``rounds``
     (a GNN: in windows of T; None: its T)."""
+    union = union_neighbors(tl)
     return {
-        rid: replace(
-            cfg, neighbors=union_neighbors(tl, rid), links=links_file, rounds=rounds
-        ).validate()
+        rid: replace(cfg, neighbors=union[rid], links=links_file, rounds=rounds).validate()
         for rid, cfg in agents.items()
     }
 

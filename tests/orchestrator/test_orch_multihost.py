@@ -262,8 +262,8 @@ def _run_with_worker_fault(tmp_path: Path, run_id: str, fault: Any) -> dict:
 
 def _stop_for_three_leases(pid: int) -> None:
     os.kill(pid, signal.SIGSTOP)
-    try:  # the fault's duration
-        time.sleep(3.0)
+    try:
+        time.sleep(3.0)  # deliberate: the fault's duration (three leases of this run)
     finally:
         os.kill(pid, signal.SIGCONT)
 
