@@ -224,9 +224,11 @@ class FloodAlgorithm(_Algorithm):
         self.finished: set[str] = set()
         #: a moving team (agent/moving.py): never quiet, the graph may change again
         self.moving = False
+        #: a moving team's robots: a closed component short of them estimates 0
+        self.team: frozenset[str] | None = None
 
     def start(self, cfg: AgentConfig) -> np.ndarray:
-        self.links = flood.LinkState(cfg.id, cfg.neighbors)
+        self.links = flood.LinkState(cfg.id, cfg.neighbors, team=self.team)
         return self.links.state()
 
     def _db(self) -> flood.LinkState:

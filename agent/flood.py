@@ -31,7 +31,11 @@ none of its links is confirmed: the survivors' component, closed, is the survivi
 after a partition each robot's own group. A cut neighbour heard again is linked again (a new
 record). A neighbour that sent its final message is finished, not cut. On a moving team the
 world says which neighbours a round links (agent/moving.py): `LinkState.relink` takes the new
-set before the round's message, links and cuts at once, and originates a new record.
+set before the round's message, links and cuts at once, and originates a new record. A
+moving robot knows its team (the links file's robots): once its component is closed and is
+not the whole live team, the team is disconnected and it estimates 0. A robot whose token
+vanished is buried: a neighbour originates a tombstone for it (no links, its sequence + 1),
+which floods like any record, so the survivors of a kill do not count it (`_bury`).
 
 **When a robot stops.** After a round in which its component was closed, it learnt nothing,
 sent nothing, and every linked, unfinished neighbour was heard and acked its whole log, it
@@ -84,9 +88,15 @@ class LinkState:
     """One robot's link-state database, its forwarding log and its estimate."""
 
     def __init__(
-        self, me: str, neighbors: Iterable[str], expire_rounds: int = EXPIRE_ROUNDS
+        self,
+        me: str,
+        neighbors: Iterable[str],
+        expire_rounds: int = EXPIRE_ROUNDS,
+        team: Iterable[str] | None = None,
     ) -> None:
         self.me = me
+        #: a moving team's robots (agent/moving.py), else None: see `_team_estimate`
+        self.team = None if team is None else frozenset(team)
         self.neighbors = frozenset(neighbors)
         self.expire_rounds = expire_rounds
         self.linked: set[str] = set(self.neighbors)
@@ -123,6 +133,12 @@ class LinkState:
 
     def _accept(self, rec: Record) -> bool:
         if rec.origin == self.me:  # I am the authority on my own links
+            mine = self.db[self.me]
+            if rec.seq > mine.seq or (rec.seq == mine.seq and rec.neighbors != mine.neighbors):
+                # a tombstone of me (a moving team thought me dead): outnumber it
+                self.seq = rec.seq
+                self._originate()
+                return True
             return False
         old = self.db.get(rec.origin)
         if old is not None and old.seq >= rec.seq:
@@ -184,6 +200,8 @@ class LinkState:
                     links.discard(n)
             if n in gone:
                 links.discard(n)
+        if self.team is not None:
+            learnt |= self._bury(gone)
         if links != self.linked:
             self.linked = links
             self._originate()
@@ -222,7 +240,10 @@ class LinkState:
         links = tuple(
             sorted((u, v) for u in comp for v in db[u].neighbors if u < v and confirmed(u, v))
         )
-        if closed or len(comp) <= PARTIAL_SOLVE_MAX:
+        cut_off = self._team_estimate(comp, closed)
+        if cut_off is not None:
+            self.estimate, self._solved = cut_off, None
+        elif closed or len(comp) <= PARTIAL_SOLVE_MAX:
             if self._solved != (comp, links):
                 self.estimate = laplacian_lambda2(comp, links)
                 self._solved = (comp, links)
@@ -234,6 +255,31 @@ class LinkState:
             self.exact_round = None
         self.component, self.closed = comp, closed
         self.links_held = len(links)
+
+    def _bury(self, gone: Iterable[str]) -> bool:
+        """A moving team: originate a tombstone (no links, the dead robot's sequence + 1) for
+        each robot whose liveliness token vanished, so the whole team learns it is gone and
+        does not count it (`_team_estimate`). A robot out of reach keeps its last record
+        (a lone robot's own empty record can reach no one: an empty record is a tombstone);
+        one thought dead that is heard again outnumbers its tombstone (`_accept`)."""
+        buried = False
+        for n in sorted(gone):
+            rec = self.db.get(n)
+            if n != self.me and rec is not None and rec.neighbors:
+                tomb = Record(n, rec.seq + 1, frozenset())
+                self.db[n] = tomb
+                self.log.append(tomb)
+                buried = True
+        return buried
+
+    def _team_estimate(self, comp: tuple[str, ...], closed: bool) -> float | None:
+        """A moving team's estimate once my component is closed: 0 when it is not the whole
+        live team (some robot of the team is out of my reach: the team is disconnected and
+        its lambda_2 is 0), else the component's. None: no override (not closed, static)."""
+        if self.team is None or not closed:
+            return None
+        dead = {r for r, rec in self.db.items() if r != self.me and not rec.neighbors}
+        return None if set(comp) == self.team - dead else 0.0
 
     def relink(self, t: int, neighbors: Iterable[str]) -> bool:
         """A moving team's neighbours from round ``t`` on (agent/moving.py): a gained one

@@ -107,6 +107,7 @@ class MovingRobot(Robot):
         self.inbox.gate = schedule.at
         if hasattr(self.algo, "moving"):
             self.algo.moving = True  # the flood: no early stop
+            self.algo.team = frozenset(schedule.robots)  # and 0 when the team is split
         #: nobody stops early, so a ``done`` token only says a neighbour's last round is
         #: over: its last state may still be on the way, and is waited for
         self._done_ends = False

@@ -93,19 +93,26 @@ def test_a_moving_robots_access_control_admits_the_whole_team_and_no_one_else() 
     assert sorted(fleet) == sorted([robot_cn("b"), "orchestrator"])
 
 
-def lockstep(links: list[tuple[tuple[str, str], ...]]) -> dict[str, list[float | None]]:
+def lockstep(
+    links: list[tuple[tuple[str, str], ...]], killed: dict[str, int] | None = None
+) -> dict[str, list[float | None]]:
     """Every robot's flood, relinked to round t's neighbours before its message of round t
-    (as agent/moving.py does), each hearing exactly its neighbours of the round."""
+    (as agent/moving.py does), each hearing exactly its neighbours of the round; a robot in
+    ``killed`` sends nothing from that round on and its neighbours see its token go."""
+    killed = killed or {}
     sched = {r: schedule.LinkSchedule.of_links(r, IDS, links) for r in IDS}
     union = {r: sched[r].union for r in IDS}
-    robots = {r: LinkState(r, union[r]) for r in IDS}
+    robots = {r: LinkState(r, union[r], team=IDS) for r in IDS}
     out: dict[str, list[float | None]] = {r: [] for r in IDS}
     for t in range(len(links)):
-        for r in IDS:
+        live = [r for r in IDS if killed.get(r, len(links)) > t]
+        dead = set(IDS) - set(live)
+        for r in live:
             robots[r].relink(t, sched[r].at(t))
-        msgs = {r: robots[r].message(RUN, t) for r in IDS}
-        for r in IDS:
-            robots[r].step(t, {s: msgs[s] for s in sched[r].at(t)})
+        msgs = {r: robots[r].message(RUN, t) for r in live}
+        for r in live:
+            heard = {s: msgs[s] for s in sched[r].at(t) if s in msgs}
+            robots[r].step(t, heard, gone=dead & union[r])
             out[r].append(robots[r].estimate)
     return out
 
@@ -144,3 +151,25 @@ def test_a_learned_model_runs_whole_windows_and_no_hop_profiles() -> None:
         schedule.check_windows(6, SimpleNamespace(steps=4, uses_hops=False))
     with pytest.raises(ValueError, match="hop profiles cannot run in windows"):
         schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=True))
+
+
+def test_a_moving_flood_estimates_0_while_the_team_is_split_and_exact_once_rejoined() -> None:
+    line = (("b", "c"), ("c", "d"), ("d", "e"))
+    links = [ROUNDS[0]] * 6 + [line] * 8 + [ROUNDS[1]] * 8  # a drifts away, then comes back
+    estimates = lockstep(links)
+    for r in IDS:
+        assert estimates[r][5] == pytest.approx(laplacian_lambda2(IDS, ROUNDS[0]), abs=1e-9)
+        for t in range(6 + 5, 14):  # D + 1 = 4 rounds on the line (its own round included)
+            assert estimates[r][t] == 0.0, (r, t)
+        for t in range(14 + 5, 22):
+            assert estimates[r][t] == pytest.approx(laplacian_lambda2(IDS, ROUNDS[1]), abs=1e-9)
+
+
+def test_a_killed_robot_is_buried_so_the_survivors_estimate_their_own_team() -> None:
+    links = [ROUNDS[0]] * 16  # the line a-b-c-d-e; e dies at round 6
+    estimates = lockstep(links, killed={"e": 6})
+    survivors = ("a", "b", "c", "d")
+    truth = laplacian_lambda2(survivors, ROUNDS[0][:3])
+    for r in survivors:
+        for t in range(6 + 5, 16):
+            assert estimates[r][t] == pytest.approx(truth, abs=1e-9), (r, t)
