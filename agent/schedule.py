@@ -122,9 +122,7 @@ def _parse(body: object, me: str) -> LinkSchedule:
 
 def check_windows(rounds: int, config: Any) -> None:
     """A learned model on a moving team runs ``rounds`` rounds in windows of its T
-    (agent/moving.py `Windowed`): a multiple of T, and not a hop model (its ball spans one
-    window's graph only in a static team). ValueError, one line."""
+    (agent/moving.py `Windowed`): a multiple of T. ValueError, one line. (A model that reads
+    hop profiles restarts its ball with h at every window, from that round's neighbours.)"""
     if rounds % config.steps:
         raise ValueError(f"--rounds {rounds} must be a multiple of the model's T = {config.steps}")
-    if config.uses_hops:
-        raise ValueError("a model that reads hop profiles cannot run in windows (--rounds)")

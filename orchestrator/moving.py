@@ -12,12 +12,13 @@ every robot it is linked to in some round; the plan's topology is the final roun
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
 
-from agent.config import AgentConfig
+from agent.config import MAX_ROUNDS, ROUND_ESTIMATORS, AgentConfig
 from agent.schedule import check_windows
 from agent.weights import Weights
 from agent.world import MotionOptions, Timeline, timeline
@@ -85,21 +86,43 @@ def moving_agents(
 
 
 def validated(options: RunOptions, moves: bool) -> RunOptions:
-    """``options.validate()``; a moving GNN's --rounds (its windows) is checked in `steps`."""
+    """``options.validate()``; a moving GNN's --rounds (its windows) is checked in `steps`;
+    --duration-s is for a moving team only."""
+    if not moves and options.duration_s is not None:
+        raise ValueError("--duration-s is for a moving team: give --motion MODEL")
     if not (moves and options.estimator == "gnn" and options.rounds is not None):
         return options.validate()
     return replace(replace(options, rounds=None).validate(), rounds=options.rounds)
 
 
 def steps(options: RunOptions, weights: Weights | None, default: int) -> int:
-    """The rounds a moving team runs: --rounds (flood, classical: ``default`` without it; a
+    """The rounds a moving team runs: --duration-s S (S / --period-ms rounds, rounded up; a
+    GNN's to a multiple of its T), --rounds (flood, classical: ``default`` without either; a
     GNN: a multiple of its T, run in windows of T, agent/moving.py) or a GNN's T."""
+    if options.duration_s is not None:
+        n = max(1, math.ceil(options.duration_s * 1e3 / options.period_ms - 1e-9))
+        if weights is not None:
+            t = int(weights.config.steps)
+            n = t * math.ceil(n / t)
+            check_windows(n, weights.config)
+        if not ROUND_ESTIMATORS.get(options.estimator, 1) <= n <= MAX_ROUNDS:
+            raise ValueError(
+                f"--duration-s {options.duration_s:g} at --period-ms {options.period_ms:g} is "
+                f"{n} rounds: {options.estimator} needs "
+                f"{ROUND_ESTIMATORS.get(options.estimator, 1)}..{MAX_ROUNDS}"
+            )
+        return n
     if weights is None:
         return options.rounds or default
     if options.rounds is None:
         return int(weights.config.steps)
     check_windows(options.rounds, weights.config)
     return options.rounds
+
+
+def with_rounds(options: RunOptions, steps: int) -> RunOptions:
+    """--duration-s resolved: the options with its rounds (a GNN then runs in windows)."""
+    return options if options.duration_s is None else replace(options, rounds=steps)
 
 
 def describe(tl: Timeline | None, motion: MotionOptions | None) -> list[str]:

@@ -96,6 +96,12 @@ class RunOptions:
         "of T)",
         INT, metavar="N",
     )  # fmt: skip
+    duration_s: float | None = opt(
+        None,
+        "with --motion, instead of --rounds: run S seconds of the world's time, S / "
+        "--period-ms rounds rounded up (a GNN's up to a multiple of its T, in windows of T)",
+        TIMEOUT, metavar="S",
+    )  # fmt: skip
     runs_dir: Path = opt(Path("runs"), "where runs/<run-id>/ goes", PATH, metavar="DIR")
     run_id: str | None = opt(None, "run id (default: generated)")
     period_ms: float = opt(
@@ -237,6 +243,8 @@ class RunOptions:
         if self.progress_every is not None:
             check_int("progress_every", self.progress_every, 0, MAX_PROGRESS_EVERY)
         check_estimator(self.estimator, Path(self.weights) != AUTO, self.rounds)
+        if self.duration_s is not None and self.rounds is not None:
+            raise ValueError("give --rounds N or --duration-s S, not both")
         if self.seed is not None and (
             isinstance(self.seed, bool) or not isinstance(self.seed, int)
         ):

@@ -376,8 +376,9 @@ def make_plan(
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
     check_memory(len(topology) - len(remote) - len(placement), per_robot)
     options, weights, why = _weights(topology, options)
-    if moves:  # a GNN's --rounds: windows of T
+    if moves:  # a GNN's --rounds: windows of T; --duration-s: its rounds
         steps = moving.steps(options, weights, default_rounds(options.estimator))
+        options = moving.with_rounds(options, steps)
     elif weights is not None:
         steps = weights.config.steps
     else:

@@ -21,7 +21,7 @@ from agent import wire
 from agent.model import NumpyGNN
 from orchestrator.faults import count, fault_to_dict
 from orchestrator.plan import Plan
-from orchestrator.results import report, trust
+from orchestrator.results import report, tracking, trust
 from orchestrator.results import summary as sm
 from orchestrator.rundir import RunDir
 from orchestrator.topology import Topology
@@ -479,9 +479,8 @@ def _host_warnings(run: RunRecord) -> tuple[sm.RunWarning, ...]:
 
 
 def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
-    """The whole run record (orchestrator/results/summary.py has its fields; ``picture`` null: the
-    runner draws it from this record and records it): the robots' entries filled step by step
-    (estimates, agreement, scores, intervals, flood closure), then each field in file order."""
+    """The whole run record (summary.py; ``picture`` null: the runner draws it, then records
+    it): the robots' entries filled step by step, then each field in file order."""
     topo = plan.topology
     robots, stats = _robots(plan, run)
     team_estimate = _estimates(plan, run, robots, stats)
@@ -537,7 +536,29 @@ def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
         leftover_pids=tuple(run.leftover),
         picture=None,
         robots={rid: _robot_record(r) for rid, r in robots.items()},
+        **_moving(plan, robots, stats, intervals["agreed"]),
     )
+
+
+def _moving(
+    plan: Plan, robots: dict[str, Any], stats: dict[str, Any], interval: Any
+) -> dict[str, Any]:
+    """A moving run's ``motion``, ``timeline`` and ``tracking`` (orchestrator/results/
+    tracking.py); nothing for a static run. A robot not done left the graph from the first
+    round it did not complete."""
+    if plan.timeline is None or plan.motion is None:
+        return {}
+    gone = {rid: stats[rid].rounds_completed for rid, r in robots.items() if r["status"] != "done"}
+    rows = tracking.timeline(plan.timeline, stats, gone, _interval(interval))
+    return {
+        "motion": sm.MotionInfo(**_motion_json(plan.motion)),
+        "timeline": rows,
+        "tracking": tracking.tracking(plan.timeline, rows),
+    }
+
+
+def _motion_json(motion: Any) -> dict[str, Any]:
+    return {f.name: sm.to_json(getattr(motion, f.name)) for f in dataclasses.fields(motion)}
 
 
 def _surviving(topo: Topology, lost: list[str], robots: dict[str, Any]) -> sm.Surviving:

@@ -25,6 +25,7 @@ DROP_REASONS = {
     "duplicate": "a second copy of a state already heard",
     "ahead": "too many rounds ahead of the robot",
     "overflow": "the robot's receive queue was full",
+    "off_link": "from a robot not linked to the receiver in that round (a moving team)",
 }
 
 
@@ -65,6 +66,8 @@ class LogStats:
     #: (sender, round, end of the round (Unix s), its duration (s)) of every state not heard
     unheard: list[tuple[str, int, float, float]] = field(default_factory=list)
     estimates: dict[int, float] = field(default_factory=dict)  # round -> the round's estimate
+    partial: set[int] = field(default_factory=set)  # rounds whose estimate is ``partial``
+    agreed: dict[int, float] = field(default_factory=dict)  # agreement round -> agreed so far
     final: dict[str, Any] | None = None
     last_time: float | None = None
 
@@ -102,6 +105,11 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
             est = rec.get("estimate")
             if kind == "round" and isinstance(est, (int, float)) and not isinstance(est, bool):
                 s.estimates[int(rec.get("round", -1))] = float(est)
+                if rec.get("partial") is True:
+                    s.partial.add(int(rec.get("round", -1)))
+            agreed = rec.get("agreed")
+            if kind == "agree" and isinstance(agreed, int | float) and not isinstance(agreed, bool):
+                s.agreed[int(rec.get("round", -1))] = float(agreed)
             for entry in rec.get("injected") or []:  # [sender, round, rules]
                 if isinstance(entry, list) and len(entry) in (2, 3) and isinstance(entry[1], int):
                     rules = entry[2] if len(entry) == 3 and isinstance(entry[2], list) else None
@@ -201,6 +209,13 @@ def _num(x: float | None, width: int, digits: int = 4, signed: bool = False) -> 
     return f"{x:+.{digits}f}".rjust(width) if signed else f"{x:.{digits}f}".rjust(width)
 
 
+def tracking_lines(summary: RunSummary) -> list[str]:
+    """A moving run's lines (orchestrator/results/tracking.py; none for a static run)."""
+    from orchestrator.results.tracking import report_lines
+
+    return report_lines(summary)
+
+
 def format_report(summary: RunSummary, quiet: bool = False) -> str:
     """The human report: the header, the per-robot table (robot, estimate, error, rounds,
     missing, status; left out with ``quiet``, for big teams), then the totals, warnings and
@@ -223,10 +238,11 @@ def format_report(summary: RunSummary, quiet: bool = False) -> str:
     lines += _score_lines(summary, show_agreed=show_agreed, by_group=by_group)
     lines += _security_lines(summary)
     rows = summary.by_round
-    if len(rows.round) > 1:  # an estimate every round: show its convergence
+    if len(rows.round) > 1 and summary.timeline is None:  # its convergence (moving: tracking)
         pairs = list(zip(rows.round, rows.mae, strict=True))
         shown = [p for p in pairs if p[0] & (p[0] - 1) == 0 or p is pairs[-1]]
         lines.append("MAE by round: " + ", ".join(f"{t}: {m:.2g}" for t, m in shown))
+    lines += tracking_lines(summary)
     for warning in summary.warnings:
         lines.append(f"warning: {warning.message}")
     for f in summary.faults:

@@ -117,7 +117,7 @@ def _json_type(tp: Any) -> Any:
 
 #: run options added within version 4 after its schema was published: a summary written
 #: before them lacks their key, and reads with the option's default (not required)
-OPTIONS_ADDED = ("hosts",)
+OPTIONS_ADDED = ("hosts", "duration_s")
 
 
 def _options_record() -> type:
@@ -272,6 +272,79 @@ class ByRound(_Record):
     robots: tuple[int, ...]
 
 
+def _motion_record() -> type:
+    """The motion record: one field per agent/world.py `MotionOptions` field, as the run took
+    it (its defaults filled in)."""
+    from agent.world import MotionOptions
+
+    hints = typing.get_type_hints(MotionOptions)
+    return dataclasses.make_dataclass(
+        "MotionInfo",
+        [(f.name, _json_type(hints[f.name])) for f in dataclasses.fields(MotionOptions)],
+        bases=(_Record,),
+        frozen=True,
+        kw_only=True,
+        namespace={"__doc__": "How a moving team moved: every motion option as the run took it."},
+    )
+
+
+if typing.TYPE_CHECKING:
+
+    class MotionInfo(_Record):
+        """Every MotionOptions field (built from MotionOptions at import)."""
+
+        motion: str | None
+
+        def __init__(self, **values: Any) -> None: ...
+
+else:
+    MotionInfo = _motion_record()
+
+
+@dataclass(frozen=True)
+class TimelineInfo(_Record):
+    """A moving run, round by round (parallel lists, one entry per round the world planned):
+    its time, links and true lambda_2 (0 when disconnected), whether its graph had stayed the
+    same for D + 1 rounds (``settled``, D its hop diameter), how many robots held an estimate,
+    their median, the value they all held when they held the same one (``agreed``), the
+    interval where the run gives one, and the median's error (relative; absolute when the
+    team is disconnected)."""
+
+    round: tuple[int, ...]
+    t_s: tuple[float, ...]
+    links: tuple[int, ...]
+    lambda2: tuple[float, ...]
+    connected: tuple[bool, ...]
+    settled: tuple[bool, ...]
+    robots: tuple[int, ...]
+    median: tuple[float | None, ...]
+    agreed: tuple[float | None, ...]
+    lo: tuple[float | None, ...]
+    hi: tuple[float | None, ...]
+    error: tuple[float | None, ...]
+
+
+@dataclass(frozen=True)
+class Tracking(_Record):
+    """How the robots' median estimate tracked the true lambda_2 over a moving run's rounds:
+    the rounds, link changes and rounds disconnected; the relative error over the connected
+    rounds with an estimate (all, and those whose graph had settled), the absolute error over
+    the disconnected ones, the agreed value's relative error, and the share of connected
+    rounds within 10 %."""
+
+    rounds: int
+    changes: int
+    connected_rounds: int
+    disconnected_rounds: int
+    scored_rounds: int
+    rel_error: Spread
+    settled_rounds: int
+    settled_rel_error: Spread
+    disconnected_abs_error: Spread
+    agreed_rel_error: Spread
+    within_10pct: float | None
+
+
 @dataclass(frozen=True)
 class Security(_Record):
     """TLS and ACL (false with --insecure), the credentials and what was kept of them."""
@@ -383,6 +456,11 @@ class RunSummary(_Record):
     leftover_pids: tuple[int, ...]
     picture: str | None
     robots: dict[str, RobotSummary]
+    #: a moving run (--motion): the motion, every round's graph and estimates, the tracking
+    #: error; null for a static run (and absent in summaries written before them)
+    motion: MotionInfo | None = None
+    timeline: TimelineInfo | None = None
+    tracking: Tracking | None = None
 
     # -- the Python API's accessors ----------------------------------------------------------
     @property

@@ -145,12 +145,10 @@ def test_the_agent_refuses_a_links_file_it_cannot_follow(tmp_path: Path) -> None
     assert done.returncode == 2 and "links file" in done.stderr and "bad.json" in done.stderr
 
 
-def test_a_learned_model_runs_whole_windows_and_no_hop_profiles() -> None:
-    schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=False))
+def test_a_learned_model_runs_whole_windows() -> None:
+    schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=True))
     with pytest.raises(ValueError, match="--rounds 6 must be a multiple of the model's T = 4"):
         schedule.check_windows(6, SimpleNamespace(steps=4, uses_hops=False))
-    with pytest.raises(ValueError, match="hop profiles cannot run in windows"):
-        schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=True))
 
 
 def test_a_moving_flood_estimates_0_while_the_team_is_split_and_exact_once_rejoined() -> None:

@@ -19,6 +19,7 @@ from agent.trajectory import read_trajectory
 from agent.world import Timeline, timeline
 from orchestrator.formats import load_topology
 from orchestrator.options import AUTO
+from orchestrator.results.report import format_report as summary_report
 from orchestrator.testing import TeamFactory
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -111,6 +112,18 @@ def test_a_moving_team_hears_the_worlds_neighbours_each_round(
         for rec in records[settle:]:
             assert rec["estimate"] == pytest.approx(truth, abs=1e-9), (rid, rec["round"])
     assert summary.to_dict()["true_lambda2"] == pytest.approx(truth, abs=1e-12)
+    rows, track = summary.timeline, summary.tracking
+    assert rows is not None and track is not None and summary.motion is not None
+    assert summary.motion.motion == "trajectory" and rows.round == tuple(range(ROUNDS))
+    assert rows.links == tuple(len(links) for links in tl.links)
+    assert rows.lambda2 == pytest.approx([exact(tl.ids, links) for links in tl.links], abs=1e-9)
+    assert rows.settled[settle] and rows.robots[settle] == len(tl.ids)
+    for r in range(ROUNDS):  # once settled, every robot holds the round's exact value
+        if rows.settled[r]:
+            assert rows.agreed[r] == pytest.approx(rows.lambda2[r], abs=1e-9), r
+    assert track.settled_rounds > 0 and track.settled_rel_error.max < 1e-9
+    assert track.changes == tl.changes and track.disconnected_rounds == 0
+    assert "tracking (the robots' median estimate per round" in summary_report(summary)
 
 
 def test_a_moving_plan_dials_every_robot_ever_linked_and_scores_the_last_graph(
@@ -169,14 +182,17 @@ def test_the_cli_runs_a_moving_team_dry() -> None:
     assert wrong.returncode == 2 and "--speed is for --motion waypoint" in wrong.stderr
 
 
+@pytest.mark.parametrize("weights", [None, "weights/general-T4.l2w"])
 def test_a_learned_model_runs_in_windows_of_t_restarted_on_the_graph_of_the_day(
-    team: TeamFactory,
+    team: TeamFactory, weights: str | None
 ) -> None:
-    """The test weights' T = 4: --rounds 20 is five windows; windows 3 and 4 (rounds 12-19)
-    lie after the last change (round 10), so their estimates are the same, bit for bit."""
+    """The test weights' T = 4, and a model that reads hop profiles (its ball restarts with
+    h): --rounds 20 is five windows; windows 3 and 4 (rounds 12-19) lie after the last change
+    (round 10), so their estimates are the same, bit for bit."""
     tl = world(ROUNDS)
+    given = {} if weights is None else {"weights": REPO / weights}
     summary = (
-        team(TEAM, rounds=ROUNDS, period_ms=PERIOD_MS)
+        team(TEAM, rounds=ROUNDS, period_ms=PERIOD_MS, **given)
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .run()
     )
