@@ -54,7 +54,7 @@ def held(stats: LogStats, rounds: int) -> list[float | None]:
     return out
 
 
-def _adjacency(tl: Timeline, r: int) -> np.ndarray:
+def adjacency(tl: Timeline, r: int) -> np.ndarray:
     index = {rid: k for k, rid in enumerate(tl.ids)}
     adj = np.zeros((len(tl.ids), len(tl.ids)))
     for a, b in tl.links[r]:
@@ -78,7 +78,7 @@ def truths(tl: Timeline, gone_from: Mapping[str, int]) -> np.ndarray:
     out = np.empty(tl.rounds)
     for r in range(tl.rounds):
         keep = [k for k, rid in enumerate(tl.ids) if gone_from.get(rid, tl.rounds) > r]
-        adj = _adjacency(tl, r)[np.ix_(keep, keep)]
+        adj = adjacency(tl, r)[np.ix_(keep, keep)]
         out[r] = lambda2(adj) if len(keep) > 1 else 0.0
     return out
 
@@ -88,7 +88,7 @@ def settled(tl: Timeline) -> list[bool]:
     out, since, d = [], 0, 0
     for r in range(tl.rounds):
         if r == 0 or tl.gained[r] or tl.lost[r]:
-            since, d = r, diameter(_adjacency(tl, r))
+            since, d = r, diameter(adjacency(tl, r))
         out.append(r - since + 1 >= d + 1)
     return out
 

@@ -215,3 +215,41 @@ def test_a_learned_models_rounds_must_be_whole_windows(team: TeamFactory) -> Non
     static = team(TEAM, rounds=8, period_ms=PERIOD_MS)
     with pytest.raises(ValueError, match="--rounds is for --estimator classical or flood"):
         static.plan()
+
+
+@pytest.mark.parametrize(
+    ("estimator", "duration_s", "rounds"),
+    [("flood", 3.9, 20), ("flood", 4.0, 20), ("flood", 4.01, 21), ("gnn", 3.0, 16)],
+)
+def test_duration_s_is_the_worlds_time_in_rounds(
+    team: TeamFactory, estimator: str, duration_s: float, rounds: int
+) -> None:
+    """S / period rounds rounded up (4.0 s of 200 ms rounds: 20); a GNN's (the test weights'
+    T = 4) up to whole windows; the world plans every one of them."""
+    given = {"weights": AUTO} if estimator == "flood" else {"agree_rounds": 0}
+    plan = (
+        team(TEAM, estimator=estimator, period_ms=PERIOD_MS, duration_s=duration_s, **given)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .plan()
+    )
+    assert plan.options.rounds == rounds and plan.steps == rounds
+    assert plan.timeline is not None and plan.timeline.rounds == rounds
+    assert all(c.rounds == rounds for c in plan.agents.values())
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"duration_s": 4.0, "rounds": 20}, "give --rounds N or --duration-s S, not both"),
+        ({"duration_s": 0.0}, "--duration-s must be"),
+        ({"duration_s": 1e6}, "--duration-s must be"),
+    ],
+)
+def test_a_bad_duration_is_one_line(team: TeamFactory, options: dict, message: str) -> None:
+    moving = team(TEAM, estimator="flood", weights=AUTO, period_ms=PERIOD_MS, **options)
+    with pytest.raises(ValueError, match=message) as err:
+        moving.move(motion="trajectory", trajectory=TRAJECTORY).plan()
+    assert "\n" not in str(err.value)
+    static = team(TEAM, estimator="flood", weights=AUTO, period_ms=PERIOD_MS, duration_s=4.0)
+    with pytest.raises(ValueError, match="--duration-s is for a moving team"):
+        static.plan()
