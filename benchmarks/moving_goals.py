@@ -44,6 +44,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
@@ -132,6 +134,33 @@ def flood_exact(tl: Timeline, summary: Any, logs: dict[str, list[dict]]) -> dict
             "worst": max((a or 10**9) - b for a, b in lags) if lags else None}  # fmt: skip
 
 
+def static_floor(tl: Timeline, weights_file: str, seed: int) -> tuple[float, float]:
+    """The model's own error on each round's graph, as if that graph stood still (the batch
+    form, agent/simulate.py: T rounds on it): the median over rounds of the robots' median
+    local estimate's error, and of the agreed (team readout) estimate's error."""
+    from agent.inputs import random_inputs
+    from agent.model import NumpyGNN
+    from agent.simulate import Heard, gnn_readouts
+    from agent.weights import load_weights
+
+    w = load_weights(weights_file)
+    model, k = NumpyGNN(w), w.config.random_inputs
+    rand = random_inputs(seed, tl.ids, k) if k else None
+    local_err, team_err, seen = [], [], {}
+    for r in range(tl.rounds):
+        key = tl.links[r]
+        if key not in seen:
+            heard = Heard(tl.ids, adjacency(tl, r), seed=seed)
+            local, agree = gnn_readouts(model, heard, w.config.steps, rand)
+            team = float(model.to_estimate(float(np.mean(agree))))
+            seen[key] = (float(np.median(np.asarray(model.to_estimate(local)))), team)
+        med, team = seen[key]
+        truth = float(tl.lambda2[r])
+        local_err.append(abs(med - truth) / truth if truth > 0 else abs(med))
+        team_err.append(abs(team - truth) / truth if truth > 0 else abs(team))
+    return float(statistics.median(local_err)), float(statistics.median(team_err))
+
+
 def goals(seed: int, duration_s: float, learned: list[str]) -> None:
     topo = random_geometric(20, GOAL_RANGE, seed=seed)
     motion = dict(motion="waypoint", speed=GOAL_SPEED, pause_s=GOAL_PAUSE_S)
@@ -164,6 +193,12 @@ def goals(seed: int, duration_s: float, learned: list[str]) -> None:
                 f"{100 * (track.rel_error.p90 or 0):.1f} %; disconnected |error| median "
                 f"{track.disconnected_abs_error.median})"
             )
+            if s.weights is not None:
+                local, team_floor = static_floor(tl, str(s.options["weights"]), seed)
+                line += (
+                    f"; the model on each round's graph standing still: local median error "
+                    f"{100 * local:.1f} %, agreed {100 * team_floor:.1f} %"
+                )
             if estimator == "flood":
                 f = flood_exact(tl, s, logs)
                 line += (
