@@ -251,9 +251,10 @@ class FloodAlgorithm(_Algorithm):
     def quiet(self) -> bool:
         return not self.moving and self._db().quiet()
 
-    def relink(self, t: int, neighbors: frozenset[str]) -> None:
-        """A moving team's neighbours of round t (agent/flood.py `LinkState.relink`)."""
-        self._db().relink(t, neighbors)
+    def relink(self, t: int, neighbors: frozenset[str], gone: frozenset[str]) -> None:
+        """A moving team's neighbours of round t, those dead among them not linked
+        (agent/flood.py `LinkState.relink`)."""
+        self._db().relink(t, neighbors, gone)
 
     def round_extra(self) -> dict[str, Any]:
         db = self._db()

@@ -235,11 +235,12 @@ class LinkState:
         self.component, self.closed = comp, closed
         self.links_held = len(links)
 
-    def relink(self, t: int, neighbors: Iterable[str]) -> bool:
+    def relink(self, t: int, neighbors: Iterable[str], gone: Iterable[str] = ()) -> bool:
         """A moving team's neighbours from round ``t`` on (agent/moving.py): a gained one
         starts afresh (nothing held of its log, nothing of mine acked: go-back-N sends it my
-        whole log), a lost one is cut; a change originates my record anew (sequence + 1).
-        True when the set changed."""
+        whole log), a lost one is cut, and one in ``gone`` (its liveliness token vanished:
+        killed) is not linked; a change originates my record anew (sequence + 1). True when
+        the set changed."""
         new = frozenset(neighbors)
         if new == self.neighbors:
             return False
@@ -248,7 +249,7 @@ class LinkState:
             self._rewound.pop(n, None)
             self.finished.discard(n)
         self.neighbors = new
-        self.linked = set(new)  # the world links them: cut only by silence or a kill
+        self.linked = set(new) - set(gone)  # the world links them: cut by silence or a kill
         self._originate()
         self.learnt = True
         self._update(t - 1)

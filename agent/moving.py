@@ -130,8 +130,8 @@ class MovingRobot(Robot):
         now = self.schedule.at(t)
         self.neighbors = self.records.neighbors = self.model.neighbors = now
         relink = getattr(self.algo, "relink", None)
-        if relink is not None:
-            relink(t, now)
+        if relink is not None:  # a dead neighbour (its token gone) is not linked again
+            relink(t, now, frozenset(self.inbox.dead & now))
 
     def _exchange(self, t: int, payload: bytes) -> tuple[dict[str, Any], float]:
         self._relink(t)  # an agreement round (a model round's message relinked already)

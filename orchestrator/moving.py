@@ -7,12 +7,15 @@ every round the robots will run, and writes the team's links per round to the ru
 neighbours of every round from it (agent/moving.py) and dials, when its session opens,
 every robot it is linked to in some round; the plan's topology is the final round's graph
 (the summary's true lambda_2), the timeline is written as ``timeline.csv``
-(orchestrator/preview.py). What a moving run does not take yet is refused here, one line.
+(orchestrator/preview.py). Faults and ``--netns`` are planned on the union graph (every
+link of some round, `union_topology`): a fault that names a link or a robot's neighbours
+covers every link it ever has, and the network has one link per pair ever linked; a state
+on a link that is not in its round's graph is dropped by the receiver's gate (``off_link``)
+before any fault sees it. What a moving run does not take is refused here, one line.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -25,9 +28,10 @@ from orchestrator.options import RunOptions
 from orchestrator.topology import Topology, TopologyError
 
 
-def check(topology: Topology, options: RunOptions, faults: Sequence[object]) -> None:
-    """What a moving run needs (positions, a range, a period) and does not take yet (faults,
-    --netns, --hosts, robots started by hand, a loss curve); one-line ValueError."""
+def check(topology: Topology, options: RunOptions) -> None:
+    """What a moving run needs (positions, a range, a period) and does not take (--hosts,
+    robots started by hand or elsewhere: they would need the links file where they run; a
+    loss curve, which no run applies); one-line ValueError."""
     if topology.range is None or any(r.pos is None for r in topology.robots):
         raise TopologyError(
             f"{topology.source}: --motion needs positions and a 'range' (orchestrator random, "
@@ -36,8 +40,6 @@ def check(topology: Topology, options: RunOptions, faults: Sequence[object]) -> 
     if not options.period_ms > 0:
         raise ValueError("--motion needs --period-ms P > 0: round r happens at t = r x P")
     refused = {
-        "faults": bool(faults),
-        "--netns": bool(options.netns),
         "--hosts": options.hosts is not None,
         "--by-hand": bool(options.by_hand),
         "a 'loss' curve": topology.loss is not None,
@@ -45,7 +47,7 @@ def check(topology: Topology, options: RunOptions, faults: Sequence[object]) -> 
     }
     for what, given in refused.items():
         if given:
-            raise ValueError(f"--motion does not take {what} yet (docs/orchestrator.md)")
+            raise ValueError(f"--motion does not take {what} (docs/orchestrator.md, Moving runs)")
 
 
 def world(topology: Topology, motion: MotionOptions, options: RunOptions, rounds: int) -> Timeline:
@@ -60,6 +62,14 @@ def world(topology: Topology, motion: MotionOptions, options: RunOptions, rounds
 def final_topology(topology: Topology, tl: Timeline) -> Topology:
     """The team with the last round's links (it may be disconnected: lambda_2 is then 0)."""
     return replace(topology, links=tl.links[-1])
+
+
+def union_topology(topology: Topology, tl: Timeline) -> Topology:
+    """The team with every link of some round (in robot order): what the faults and the
+    ``--netns`` network are planned on."""
+    index = {rid: k for k, rid in enumerate(tl.ids)}
+    ever = {lk for links in tl.links for lk in links}
+    return replace(topology, links=tuple(sorted(ever, key=lambda x: (index[x[0]], index[x[1]]))))
 
 
 def union_neighbors(tl: Timeline) -> dict[str, tuple[str, ...]]:

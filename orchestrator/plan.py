@@ -367,7 +367,7 @@ def make_plan(
     moves = motion is not None and motion.motion is not None
     given = moving.validated(options or RunOptions(), moves)
     if moves:
-        moving.check(topology, given, faults)
+        moving.check(topology, given)
     else:
         check_static(topology)
     options = given.scaled(len(topology))
@@ -382,18 +382,20 @@ def make_plan(
         steps = weights.config.steps
     else:
         steps = options.rounds or default_rounds(options.estimator)
-    schedule = FaultSchedule(tuple(faults), topology, steps)
-    schedule.check_network(options.netns, options.period_ms)
-    if schedule.net and given.lease_ms is None:  # measured: docs/netns.md, the lease
-        options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
-    layout = _layout(topology, options, schedule) if options.netns else None
-    run_id = _run_id(topology, options)
-    agents = _agents(topology, options, weights, schedule, run_id)
-    tl = None
+    tl, linked = None, topology  # a moving team: faults and the network on every link ever
     if moves:
         assert motion is not None
         rounds = steps + (options.agree_rounds if options.estimator != "flood" else 0)
         tl = moving.world(topology, motion, options, rounds)
+        linked = moving.union_topology(topology, tl)
+    schedule = FaultSchedule(tuple(faults), linked, steps)
+    schedule.check_network(options.netns, options.period_ms)
+    if schedule.net and given.lease_ms is None:  # measured: docs/netns.md, the lease
+        options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
+    layout = _layout(linked, options, schedule) if options.netns else None
+    run_id = _run_id(topology, options)
+    agents = _agents(linked, options, weights, schedule, run_id)
+    if tl is not None:
         links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
         agents = moving.moving_agents(agents, tl, str(links), options.rounds)
         topology = moving.final_topology(topology, tl)

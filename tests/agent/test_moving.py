@@ -144,3 +144,18 @@ def test_a_learned_model_runs_whole_windows_and_no_hop_profiles() -> None:
         schedule.check_windows(6, SimpleNamespace(steps=4, uses_hops=False))
     with pytest.raises(ValueError, match="hop profiles cannot run in windows"):
         schedule.check_windows(8, SimpleNamespace(steps=4, uses_hops=True))
+
+
+def test_a_dead_neighbour_gained_later_is_not_linked_and_a_revived_one_is() -> None:
+    """Robot e died (its token is gone) before a ever meets it: relinking a to {d, e} must
+    not list e in a's record (no survivor would confirm that link, and a's team would not
+    close), and e is heard again if its token comes back."""
+    a = LinkState("a", {"b", "d", "e"})
+    a.relink(0, {"b"})
+    assert a.db["a"].neighbors == {"b"}
+    a.relink(6, {"d", "e"}, gone={"e"})
+    assert a.db["a"].neighbors == {"d"} and a.neighbors == {"d", "e"}
+    e = LinkState("e", {"a", "d"})
+    e.relink(6, {"a", "d"})
+    a.step(6, {"e": e.message(RUN, 6)})
+    assert "e" in a.db["a"].neighbors  # heard: linked again (a revived token)

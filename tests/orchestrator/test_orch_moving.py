@@ -1,7 +1,8 @@
 """A moving team over real processes (orchestrator/moving.py, agent/moving.py): robot a of
 tests/orchestrator/fixtures/pass5.json follows pass5.csv along the line b-c-d-e, gains
-neighbours it never had (c, d, e) and loses its first one (b); every robot's round records
-show the world's neighbours of every round (agent/world.py `timeline`, computed here from
+neighbours it never had (c, d, e), loses its first one (b) and regains two it lost (c, d);
+every robot's round records show the world's neighbours of every round, at both ends of
+every link in the same round (agent/world.py `timeline`, computed here from
 the same files), every one of them heard; the flood is exact (1e-9) on the final graph
 within D + 1 rounds of the last change; the classical estimator runs to its end."""
 
@@ -70,13 +71,39 @@ def neighbours(tl: Timeline, rid: str, r: int) -> list[str]:
     return sorted(b if a == rid else a for a, b in tl.links[r] if rid in (a, b))
 
 
-def test_the_fixture_gains_and_loses_links_for_robot_a() -> None:
+def spans(rounds: list[int]) -> list[tuple[int, int]]:
+    """Rounds as runs of consecutive ones, (first, last + 1)."""
+    out: list[tuple[int, int]] = []
+    for r in rounds:
+        if out and out[-1][1] == r:
+            out[-1] = (out[-1][0], r + 1)
+        else:
+            out.append((r, r + 1))
+    return out
+
+
+def both_ends_follow_the_world(tl: Timeline, logs: dict[str, list[dict]]) -> None:
+    """Every link of some round is in both ends' ``neighbors`` and ``heard`` in exactly the
+    rounds the world has it: gained, lost and regained in the very round, at both ends."""
+    rounds = len(next(iter(logs.values())))
+    for a, b in {lk for links in tl.links[:rounds] for lk in links}:
+        world_rounds = [r for r in range(rounds) if (a, b) in tl.links[r]]
+        for me, other in ((a, b), (b, a)):
+            listed = [rec["round"] for rec in logs[me] if other in rec["neighbors"]]
+            heard = [rec["round"] for rec in logs[me] if other in rec["heard"]]
+            assert listed == heard == world_rounds, (me, other, spans(listed), spans(heard))
+
+
+def test_the_fixture_gains_loses_and_regains_links_for_robot_a() -> None:
     tl = world(ROUNDS)
     first, ever = set(neighbours(tl, "a", 0)), set()
     for r in range(ROUNDS):
         ever |= set(neighbours(tl, "a", r))
     assert first == {"b"} and ever - first == {"c", "d", "e"}
     assert "b" not in neighbours(tl, "a", ROUNDS - 1)
+    linked = {x: [r for r in range(ROUNDS) if x in neighbours(tl, "a", r)] for x in "cd"}
+    assert spans(linked["c"]) == [(3, 6), (10, ROUNDS)]  # lost at 6, regained at 10
+    assert spans(linked["d"]) == [(4, 7), (8, ROUNDS)]  # lost at 7, regained at 8
     assert exact(tl.ids, tl.links[-1]) != pytest.approx(exact(tl.ids, tl.links[0]))
 
 
@@ -101,6 +128,7 @@ def test_a_moving_team_hears_the_worlds_neighbours_each_round(
             want = neighbours(tl, rid, rec["round"])
             assert rec["neighbors"] == want, (rid, rec["round"])
             assert rec["heard"] == want and rec["late"] == [], (rid, rec)
+    both_ends_follow_the_world(tl, logs)
     if estimator != "flood":
         return
     changed = [r for r in range(ROUNDS) if tl.gained[r] or tl.lost[r]]
@@ -136,7 +164,12 @@ def test_a_moving_plan_dials_every_robot_ever_linked_and_scores_the_last_graph(
     ("options", "topology", "message"),
     [
         ({}, TEAM, "--motion needs --period-ms"),
-        ({"period_ms": PERIOD_MS, "netns": True}, TEAM, "--motion does not take --netns"),
+        ({"period_ms": PERIOD_MS, "hosts": "hosts.json"}, TEAM, "--motion does not take --hosts"),
+        (
+            {"period_ms": PERIOD_MS, "netns": True, "by_hand": ("b",)},
+            TEAM,
+            "--motion does not take --by-hand",
+        ),
         ({"period_ms": PERIOD_MS}, Path("topologies/ring10.json"), "positions and a 'range'"),
     ],
 )
@@ -148,12 +181,6 @@ def test_what_a_moving_run_does_not_take_is_one_line(
     with pytest.raises(ValueError, match=message) as err:
         moving.plan()
     assert "\n" not in str(err.value)
-
-
-def test_a_moving_run_refuses_faults(team: TeamFactory) -> None:
-    moving = team(TEAM, estimator="flood", weights=AUTO, period_ms=PERIOD_MS).kill("b", at_round=2)
-    with pytest.raises(ValueError, match="--motion does not take faults"):
-        moving.move(motion="trajectory", trajectory=TRAJECTORY).plan()
 
 
 def test_the_cli_runs_a_moving_team_dry() -> None:
