@@ -18,12 +18,17 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO, WAIT_S
+from test_orch_moving import TEAM, exact, neighbours, rounds_of
 
+from agent.trajectory import read_trajectory
+from agent.world import timeline
 from orchestrator.faults import FaultError, parse_flag
+from orchestrator.formats import load_topology
 from orchestrator.generate import random_geometric, ring
 from orchestrator.inject import FaultSchedule, NetInjector
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Layout
+from orchestrator.options import AUTO
 from orchestrator.plan import NETWORK_FAULT_LEASE_MS
 from orchestrator.team import Team
 from orchestrator.testing import TeamFactory, poll_for
@@ -582,3 +587,53 @@ def test_the_probe_names_the_step_that_fails_here(monkeypatch: pytest.MonkeyPatc
     )
     assert calls[-1][:3] == ["ip", "netns", "del"]  # the probe namespace is removed
     assert not any("bridge" in c for c in calls)  # it stops at the first failure
+
+
+@needs_netns
+def test_a_moving_team_runs_on_its_union_links_and_a_link_down_acts_where_it_is_linked(
+    team: TeamFactory,
+) -> None:
+    """pass5 moving (tests/orchestrator/fixtures/pass5-slow.csv) in namespaces: the network
+    has one link per pair linked in some round, every robot's neighbours of every round are
+    the world's and heard, but where a link-down is on a link of that round (a-e): there
+    both ends miss each other in exactly those rounds; a link-down on a link of no round
+    then (a-b) costs nothing; the flood ends exact on the last graph."""
+    period, rounds = 600.0, 16
+    slow = Path(__file__).resolve().parent / "fixtures" / "pass5-slow.csv"
+    topo = load_topology(TEAM)
+    assert topo.range is not None
+    tl = timeline(read_trajectory(slow, topo.ids), topo.ids, topo.range, period / 1e3, rounds)
+    a_e = [t for t in range(rounds) if "e" in neighbours(tl, "a", t)]
+    assert 5 in a_e and 6 in a_e and not any("b" in neighbours(tl, "a", t) for t in (5, 6, 7))
+    s = (
+        team(
+            TEAM,
+            picture=False,
+            netns=True,
+            estimator="flood",
+            weights=AUTO,
+            rounds=rounds,
+            period_ms=period,
+            round_timeout_ms=400,
+        )  # fmt: skip
+        .add(parse_flag("link-down", "link=a:e,from=5,until=7"))
+        .add(parse_flag("link-down", "link=a:b,from=5,until=8"))
+        .move(motion="trajectory", trajectory=slow)
+        .run()
+    )
+    assert s.status == "ok", s.to_dict()
+    net = s["network"]
+    union = {frozenset(lk) for links in tl.links for lk in links}
+    assert {frozenset(x["ends"]) for x in net["links"]} == union and len(union) == 7
+    down = {("a", "e", t) for t in (5, 6)} | {("e", "a", t) for t in (5, 6)}
+    for rid, records in rounds_of(s.to_dict()).items():
+        for rec in records:
+            t, want = rec["round"], neighbours(tl, rid, rec["round"])
+            assert rec["neighbors"] == want, (rid, rec)
+            unheard = {(rid, n, t) for n in want if n not in rec["heard"]}
+            assert unheard == {x for x in down if x[0] == rid and x[2] == t}, (rid, rec)
+    credits = [[e for e in f["fired"] if "unheard" in e][0]["unheard"] for f in s["faults"]]
+    assert credits == [4, 0]
+    truth = exact(tl.ids, tl.links[-1])
+    assert all(s.robots[r]["estimate"] == pytest.approx(truth, abs=1e-9) for r in tl.ids)
+    assert_clean(net["tag"])
