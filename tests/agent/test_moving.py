@@ -159,3 +159,28 @@ def test_a_dead_neighbour_gained_later_is_not_linked_and_a_revived_one_is() -> N
     e.relink(6, {"a", "d"})
     a.step(6, {"e": e.message(RUN, 6)})
     assert "e" in a.db["a"].neighbors  # heard: linked again (a revived token)
+
+
+def test_a_moving_robot_neither_waits_for_nor_links_a_neighbour_that_died_before_they_met(
+    tmp_path: Path,
+) -> None:
+    """agent/moving.py `MovingRobot` (no session opened): e's token went before round 6,
+    the first round a is linked to it; a's round 6 waits for d alone and its flood record
+    lists d alone, while its logged neighbours are the world's, d and e."""
+    from agent.log import JsonLog
+    from agent.moving import MovingRobot
+
+    path = schedule.write(tmp_path / "links.json", IDS, per_round(), 200.0)
+    sched = schedule.load(path, "a")
+    cfg = AgentConfig(id="a", neighbors=tuple(sorted(sched.union)), estimator="flood",
+                      rounds=len(per_round()), run_id=RUN, links=str(path))  # fmt: skip
+    robot = MovingRobot(cfg, None, JsonLog(tmp_path / "a.jsonl"), zenoh_config(cfg), sched)
+    robot.alive.update({"b", "c", "d", "e"})
+    robot.tokens.go()
+    robot.tokens.seen(f"gnnl2/{RUN}/alive/e", False)  # e is killed
+    assert "e" in robot.inbox.dead
+    robot.model.message(7)  # round 7: a's neighbours are d and e
+    assert robot.neighbors == {"d", "e"} and robot.algo.links.db["a"].neighbors == {"d"}
+    robot.inbox.advance(7)
+    assert robot._heard_all({"d": object()})()
+    assert not robot._heard_all({})()
