@@ -401,10 +401,11 @@ class AgentConfig:
                 argv += [flag, kind.text(value)]
         return argv
 
-    def check_model(self, config: Any) -> None:
+    def check_model(self, config: Any, steps: int | None = None) -> None:
         """What this robot's options must give the model (a weights.ModelConfig): the fault
-        rounds inside its rounds, and the team size if it takes one."""
-        self.check_steps(config.steps)
+        rounds inside its rounds (``steps``; default its ``--rounds``, a moving team's
+        windows, or the model's T), and the team size if it takes one."""
+        self.check_steps(steps or (config.steps if self.rounds is None else self.rounds))
         if "log_size" in config.features:
             if self.team_size is None:
                 raise ConfigError("this model takes the team size: give --team-size N")

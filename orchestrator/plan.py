@@ -512,8 +512,8 @@ def _agents(
                 tls_key=str(c.key.resolve()),
             )
         agents[rid] = schedule.hooks[rid].apply(base).validate()
-        if weights is not None:
-            agents[rid].check_model(weights.config)
+        if weights is not None:  # a moving GNN's fault rounds: its windows' rounds
+            agents[rid].check_model(weights.config, schedule.steps)
         else:
             agents[rid].check_steps(schedule.steps)
     return agents

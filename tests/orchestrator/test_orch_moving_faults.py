@@ -176,3 +176,19 @@ def test_drops_and_a_cut_count_only_states_on_links_of_their_round(team: TeamFac
 def test_a_moving_runs_link_faults_need_netns_as_a_static_ones_do(team: TeamFactory) -> None:
     with pytest.raises(FaultError, match="link-down changes the network itself: it needs --netns"):
         moving(team, ("link-down", "link=a:e,from=6,until=8")).plan()
+
+
+def test_a_learned_model_in_windows_takes_a_kill_past_its_t(team: TeamFactory) -> None:
+    """The test weights' T = 4, run in two windows (--rounds 8): a kill at round 5 lies in
+    the second window, and c, linked to b in every round, finds it dead from then on."""
+    s = (
+        team(TEAM, picture=False, rounds=8, period_ms=PERIOD_MS)
+        .kill("b", at_round=5)
+        .move(motion="trajectory", trajectory=SLOWED)
+        .run()
+    )
+    assert s.status == "ok" and s.lost == ["b"], s.to_dict()
+    logs = rounds_of(s.to_dict())
+    assert [r["round"] for r in logs["c"]] == list(range(8))
+    assert [r["window"] for r in logs["c"]] == [0] * 4 + [1] * 4
+    assert all("b" in r["dead"] and "b" not in r["late"] for r in logs["c"][5:])
