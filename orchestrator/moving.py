@@ -130,9 +130,11 @@ def steps(options: RunOptions, weights: Weights | None, default: int) -> int:
     return options.rounds
 
 
-def with_rounds(options: RunOptions, steps: int) -> RunOptions:
-    """--duration-s resolved: the options with its rounds (a GNN then runs in windows)."""
-    return options if options.duration_s is None else replace(options, rounds=steps)
+def rounds_of(options: RunOptions, weights: Weights | None, default: int) -> tuple[RunOptions, int]:
+    """(the options with --duration-s resolved to its rounds: a GNN then runs in windows,
+    the rounds: `steps`)."""
+    n = steps(options, weights, default)
+    return (options if options.duration_s is None else replace(options, rounds=n)), n
 
 
 def describe(tl: Timeline | None, motion: MotionOptions | None) -> list[str]:

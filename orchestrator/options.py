@@ -47,6 +47,9 @@ WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 GENERAL_WEIGHTS = WEIGHTS_DIR / "general.l2w"
 #: the paper's local T = 8 model: the most accurate inside its envelope (rgg, 9-11 robots)
 PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
+#: what ``--weights auto`` runs a moving team with: the general model whose windows tracked
+#: lambda_2 best (benchmarks/moving_goals.py, docs/orchestrator.md "Moving runs")
+MOVING_WEIGHTS = WEIGHTS_DIR / "general-T4.l2w"
 #: ``--weights auto`` (the default): the paper's local-T8 inside its training envelope (where
 #: it measured best), the general model everywhere else (orchestrator/envelope.py resolve;
 #: weights/README.md, `scripts/general_table.py` measures it)

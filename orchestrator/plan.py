@@ -35,7 +35,7 @@ from orchestrator.hostsfile import load as load_hosts
 from orchestrator.inject import FaultSchedule
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Layout
-from orchestrator.options import RunOptions
+from orchestrator.options import AUTO, MOVING_WEIGHTS, RunOptions
 from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology, TopologyError
 
@@ -142,6 +142,10 @@ class Plan:
     def model_text(self) -> str:
         """What the robots run, for the report and --dry-run."""
         weights = None if self.weights is None else self.options.weights
+        if self.weights is not None and self.steps != self.weights.config.steps:  # windows
+            t = self.weights.config.steps
+            text = describe.model_text(self.estimator, t, weights, self.readout)
+            return f"{text}, {self.steps} rounds in windows of {t}"
         return describe.model_text(self.estimator, self.steps, weights, self.readout)
 
     @property
@@ -375,10 +379,9 @@ def make_plan(
     options, hostsfile, placement = _hosts(topology, options)
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
     check_memory(len(topology) - len(remote) - len(placement), per_robot)
-    options, weights, why = _weights(topology, options)
+    options, weights, why = _weights(topology, options, moves)
     if moves:  # a GNN's --rounds: windows of T; --duration-s: its rounds
-        steps = moving.steps(options, weights, default_rounds(options.estimator))
-        options = moving.with_rounds(options, steps)
+        options, steps = moving.rounds_of(options, weights, default_rounds(options.estimator))
     elif weights is not None:
         steps = weights.config.steps
     else:
@@ -450,13 +453,19 @@ def _hosts(
 
 
 def _weights(
-    topology: Topology, options: RunOptions
+    topology: Topology, options: RunOptions, moves: bool = False
 ) -> tuple[RunOptions, Weights | None, str | None]:
     """--estimator gnn: the options with ``weights`` resolved to a file (``auto`` chooses by
-    the team), the weights loaded once, and why ``auto`` chose them (None: given). Other
-    estimators: the options, None, None."""
+    the team; a moving team's is `MOVING_WEIGHTS`), the weights loaded once, and why
+    ``auto`` chose them (None: given). Other estimators: the options, None, None."""
     if options.estimator != "gnn":
         return options, None, None
+    if moves and Path(options.weights) == AUTO:
+        note = (
+            f"a moving team: {MOVING_WEIGHTS.name}, whose windows of 4 rounds tracked "
+            'lambda_2 best of the general models (docs/orchestrator.md, "Moving runs")'
+        )
+        return replace(options, weights=MOVING_WEIGHTS), load_weights(MOVING_WEIGHTS), note
     chosen, why, loaded = envelope.resolve(options.weights, topology)
     options = replace(options, weights=Path(chosen).resolve())
     return options, loaded if loaded is not None else load_weights(options.weights), why

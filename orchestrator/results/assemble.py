@@ -416,7 +416,7 @@ def _weights(plan: Plan) -> sm.WeightsInfo | None:
     return sm.WeightsInfo(
         file=str(plan.options.weights),
         readout=plan.readout,
-        steps=plan.steps,
+        steps=plan.weights.config.steps,  # the file's T (a moving run's windows)
         auto=plan.weights_choice,  # why --weights auto chose this file (or null)
     )
 

@@ -280,3 +280,18 @@ def test_a_bad_duration_is_one_line(team: TeamFactory, options: dict, message: s
     static = team(TEAM, estimator="flood", weights=AUTO, period_ms=PERIOD_MS, duration_s=4.0)
     with pytest.raises(ValueError, match="--duration-s is for a moving team"):
         static.plan()
+
+
+def test_auto_runs_a_moving_team_with_the_general_model_of_short_windows(
+    team: TeamFactory,
+) -> None:
+    plan = (
+        team(TEAM, weights=AUTO, period_ms=PERIOD_MS, duration_s=4.0, agree_rounds=0)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .plan()
+    )
+    assert Path(plan.options.weights).name == "general-T4.l2w" and plan.steps == 20
+    assert plan.weights_choice is not None and "a moving team" in plan.weights_choice
+    assert "(local, T = 4), 20 rounds in windows of 4" in plan.model_text
+    static = team(TEAM, weights=AUTO).plan()
+    assert Path(static.options.weights).name != "general-T4.l2w"
