@@ -161,8 +161,8 @@ def static_floor(tl: Timeline, weights_file: str, seed: int) -> tuple[float, flo
     return float(statistics.median(local_err)), float(statistics.median(team_err))
 
 
-def goals(seed: int, duration_s: float, learned: list[str]) -> None:
-    topo = random_geometric(20, GOAL_RANGE, seed=seed)
+def goals(seed: int, duration_s: float, learned: list[str], radius: float = GOAL_RANGE) -> None:
+    topo = random_geometric(20, radius, seed=seed)
     motion = dict(motion="waypoint", speed=GOAL_SPEED, pause_s=GOAL_PAUSE_S)
     for estimator in ("flood", *learned):
         weights = AUTO if estimator in ("flood", "auto") else estimator
@@ -183,7 +183,8 @@ def goals(seed: int, duration_s: float, learned: list[str]) -> None:
             errors = [e for e in rows.error if e is not None]
             name = Path(s.options["weights"]).name if s.weights else "flood"
             line = (
-                f"seed {seed} {name}: status {s.status}, {tl.rounds} rounds in {wall:.1f} s, "
+                f"range {radius:g} seed {seed} {name}: status {s.status}, {tl.rounds} rounds "
+                f"in {wall:.1f} s, "
                 f"{tl.changes} link changes, {tl.disconnected} rounds disconnected; "
                 f"neighbours off the world's {wrong} of {checked} robot-rounds, linked states "
                 f"not heard {unheard}; logs incomplete {logs_complete(logs, tl.rounds)}; "
@@ -230,7 +231,8 @@ def rate(sizes: list[int], rounds: int, repeats: int) -> None:
                     assert s.timings.rounds_s, s.status
                     figures[name].append(rounds / s.timings.rounds_s)
                     if s.status != "ok":
-                        print(f"  {n} {name}: status {s.status}", flush=True)
+                        kinds = sorted({w.kind for w in s.warnings})
+                        print(f"  {n} {name}: status {s.status} ({', '.join(kinds)})", flush=True)
         st, mv = statistics.median(figures["static"]), statistics.median(figures["moving"])
         print(
             f"rate {n} robots (range {radius:.3f}, {len(topo.links)} links at the start): "
@@ -246,6 +248,7 @@ def main() -> None:
     p.add_argument("--part", choices=("goals", "rate", "both"), default="both")
     p.add_argument("--seeds", type=int, nargs="+", default=[1])
     p.add_argument("--duration-s", type=float, default=60.0)
+    p.add_argument("--range", type=float, default=GOAL_RANGE, help="the goals team's range")
     p.add_argument(
         "--learned",
         nargs="+",
@@ -258,7 +261,7 @@ def main() -> None:
     ns = p.parse_args()
     if ns.part in ("goals", "both"):
         for seed in ns.seeds:
-            goals(seed, ns.duration_s, ns.learned)
+            goals(seed, ns.duration_s, ns.learned, ns.range)
     if ns.part in ("rate", "both"):
         rate(ns.sizes, ns.rate_rounds, ns.repeats)
 
