@@ -162,7 +162,8 @@ def _add_motion_parser(sub: argparse._SubParsersAction) -> None:
         help="preview a motion: the team's links and true lambda_2 round by round (no robots run)",
         description="Move a team (positions and a range) as --motion says, round r at t = r "
         "x period, and print its link changes, time disconnected and true lambda_2; --out "
-        "DIR writes timeline.csv, positions.csv and timeline.png (docs/orchestrator.md).",
+        "DIR writes timeline.csv, positions.csv, timeline.png and snapshots.png "
+        "(docs/orchestrator.md).",
     )
     mo.add_argument(
         "topology", type=Path,
@@ -193,8 +194,11 @@ def cmd_motion(args: argparse.Namespace) -> int:
             written = write(tl, f"{topo.name}: {motion.motion}", options.out)
         except OSError as exc:
             return _error(f"{options.out}: cannot write ({exc.strerror or exc})")
-        if len(written) < 3:
-            print("timeline.png not written: matplotlib is not installed", file=sys.stderr)
+        if len(written) < 4:
+            print(
+                "timeline.png and snapshots.png not written: matplotlib is not installed",
+                file=sys.stderr,
+            )
         print("wrote " + ", ".join(str(p) for p in written), flush=True)
     return 0
 

@@ -1,6 +1,7 @@
 """The end of a run (a part of runner.TeamRun): stop the fault injectors and the team, close
 the router and the network, delete the private keys; then the summary, built from the run's
-record, drawn (topology.png) and written once.
+record, drawn (topology.png; a moving run's tracking.png and snapshots.png too) and written
+once.
 
     ending = Ending(plan, run_dir, supervisor, progress, injector, net_injector, network)
     ended = ending.tear_down(control, t_start)     # what the router saw, how each robot ended
@@ -22,8 +23,9 @@ from orchestrator.netns import network as netns
 from orchestrator.netns.network import Network
 from orchestrator.plan import Plan
 from orchestrator.progress import Progress
+from orchestrator.results import report, tracking
 from orchestrator.results.assemble import RunRecord, build_summary
-from orchestrator.results.plot import draw
+from orchestrator.results.plot import draw, draw_snapshots, draw_tracking
 from orchestrator.results.summary import Summary, write_summary
 from orchestrator.rundir import RunDir
 from orchestrator.supervisor import Supervisor
@@ -127,4 +129,29 @@ class Ending:
         if s.mae is not None:
             title += f", MAE = {s.mae:.3f}"
         path = draw(topology, s.estimates, s.statuses(), title, self.dir.picture)
-        return s if path is None else dataclasses.replace(s, picture=str(path))
+        if path is None:
+            return s
+        return self._draw_moving(dataclasses.replace(s, picture=str(path)))
+
+    def _draw_moving(self, s: Summary) -> Summary:
+        """A moving run's tracking.png (each robot's held estimate from its log:
+        results/tracking.py `held`) and snapshots.png; the summary that records them."""
+        tl, rows = self.plan.timeline, s.timeline
+        if tl is None or rows is None:
+            return s
+        n = len(rows.round)
+        held = {
+            rid: tracking.held(report.log_stats(report.read_log(self.dir.robot_log(rid))), n)
+            for rid in tl.ids
+        }
+        name, motion = self.plan.topology.name, s.motion.motion if s.motion else "moving"
+        track = draw_tracking(
+            rows, held, f"{name} ({motion}, {s.estimator.name}): the estimates against the "
+            "true lambda_2 per round", self.dir.tracking_picture,
+        )  # fmt: skip
+        strip = draw_snapshots(tl, f"{name}: {motion}", self.dir.snapshots_picture)
+        return dataclasses.replace(
+            s,
+            tracking_picture=None if track is None else str(track),
+            snapshots_picture=None if strip is None else str(strip),
+        )

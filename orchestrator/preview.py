@@ -6,7 +6,8 @@ agent/motion.py says, and round r is at t = r x period (agent/world.py `timeline
 of each round is the unit disk of its positions under the team's range). `preview` gives the
 timeline, `report` its lines (link changes, time disconnected, the true lambda_2), `write`
 the files: ``timeline.csv`` (one row per round), ``positions.csv`` (every robot at every
-round, itself a trajectory file) and ``timeline.png`` (when matplotlib imports).
+round, itself a trajectory file), ``timeline.png`` and ``snapshots.png`` (the team's positions
+and links at a few rounds; both when matplotlib imports).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from agent.config import (
     values_from,
 )
 from agent.world import MotionOptions, Timeline, timeline
-from orchestrator.results.plot import draw_timeline
+from orchestrator.results.plot import draw_snapshots, draw_timeline
 from orchestrator.topology import Topology, TopologyError
 
 #: the most rounds a preview computes (each is an eigenvalue solve of the team's Laplacian)
@@ -48,7 +49,8 @@ class PreviewOptions:
     rounds: int = opt(120, f"rounds to compute, 1..{MAX_PREVIEW_ROUNDS}", INT, metavar="N")
     seed: int = opt(0, "run seed, as orchestrator run --seed (the waypoints derive from it)", INT)
     out: Path | None = opt(
-        None, "write timeline.csv, positions.csv and timeline.png to this folder", PATH,
+        None, "write timeline.csv, positions.csv, timeline.png and snapshots.png to this "
+        "folder", PATH,
         metavar="DIR",
     )  # fmt: skip
 
@@ -141,10 +143,13 @@ def write_positions_csv(tl: Timeline, path: Path) -> None:
 
 def write(tl: Timeline, title: str, folder: Path) -> list[Path]:
     """The preview's files in ``folder`` (made if missing): the CSVs and, with matplotlib,
-    the plot. OSError when it cannot be written."""
+    the pictures. OSError when it cannot be written."""
     folder.mkdir(parents=True, exist_ok=True)
     write_timeline_csv(tl, folder / "timeline.csv")
     write_positions_csv(tl, folder / "positions.csv")
     written = [folder / "timeline.csv", folder / "positions.csv"]
-    png = draw_timeline(tl, title, folder / "timeline.png")
-    return written + ([png] if png is not None else [])
+    pngs = [
+        draw_timeline(tl, title, folder / "timeline.png"),
+        draw_snapshots(tl, title, folder / "snapshots.png"),
+    ]
+    return written + [p for p in pngs if p is not None]

@@ -6,6 +6,8 @@ runs/<run-id>/robots/<id>.jsonl each robot's JSON-lines log (written by the agen
 runs/<run-id>/robots/<id>.out   each robot's stdout and stderr
 runs/<run-id>/summary.json      machine-readable summary (orchestrator/results/report.py)
 runs/<run-id>/topology.png      the topology with each robot's estimate (if matplotlib)
+runs/<run-id>/tracking.png      a moving run: true lambda_2 and the estimates over time
+runs/<run-id>/snapshots.png     a moving run: the team's positions and links at a few rounds
 runs/<run-id>/credentials/      the run's CA certificate, certificates and keys
                                 (orchestrator/credentials.py; keys deleted when it ends)
 
@@ -79,6 +81,16 @@ class RunDir:
     @property
     def picture(self) -> Path:
         return self.root / "topology.png"
+
+    @property
+    def tracking_picture(self) -> Path:
+        """A moving run's true lambda_2 and estimates over time (results/plot.py)."""
+        return self.root / "tracking.png"
+
+    @property
+    def snapshots_picture(self) -> Path:
+        """A moving run's positions and links at a few rounds (results/plot.py)."""
+        return self.root / "snapshots.png"
 
     def robot_log(self, robot: str) -> Path:
         return self.root / "robots" / f"{robot}.jsonl"

@@ -461,6 +461,10 @@ class RunSummary(_Record):
     motion: MotionInfo | None = None
     timeline: TimelineInfo | None = None
     tracking: Tracking | None = None
+    #: a moving run's pictures (the paths of tracking.png and snapshots.png), null when not
+    #: drawn (a static run, no matplotlib, ``picture`` off)
+    tracking_picture: str | None = None
+    snapshots_picture: str | None = None
 
     # -- the Python API's accessors ----------------------------------------------------------
     @property

@@ -145,6 +145,8 @@ def test_the_preview_prints_the_changes_and_writes_its_files(tmp_path: Path) -> 
     assert lines[1].startswith(f"link changes: {changes} (") and changes > 0
     assert float(rows[0]["lambda2"]) == pytest.approx(load_topology(team).lambda2(), abs=1e-5)
     assert (tmp_path / "a" / "timeline.png").stat().st_size > 1000
+    assert (tmp_path / "a" / "snapshots.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "snapshots.png" in lines[-1]
     # the positions it wrote are a trajectory file that replays the same timeline
     replay = cli("motion", str(team), "--motion", "trajectory", "--trajectory",
                  str(tmp_path / "a" / "positions.csv"), "--period-ms", "250", "--rounds", "40",

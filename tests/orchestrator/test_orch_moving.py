@@ -215,3 +215,27 @@ def test_a_learned_models_rounds_must_be_whole_windows(team: TeamFactory) -> Non
     static = team(TEAM, rounds=8, period_ms=PERIOD_MS)
     with pytest.raises(ValueError, match="--rounds is for --estimator classical or flood"):
         static.plan()
+
+
+def test_a_moving_run_draws_its_tracking_and_snapshots_and_the_summary_names_them(
+    team: TeamFactory,
+) -> None:
+    """The test weights (T = 4) in two windows: tracking.png and snapshots.png beside
+    topology.png, named by summary.json; a static run draws neither."""
+    pytest.importorskip("matplotlib")
+    summary = (
+        team(TEAM, rounds=8, period_ms=PERIOD_MS)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .run()
+    )
+    assert summary.status == "ok", summary.to_dict()
+    run_dir = Path(summary.run_dir)
+    on_disk = json.loads((run_dir / "summary.json").read_text())
+    for field, name in [("picture", "topology.png"), ("tracking_picture", "tracking.png"),
+                        ("snapshots_picture", "snapshots.png")]:  # fmt: skip
+        assert getattr(summary, field) == on_disk[field] == str(run_dir / name), field
+        assert (run_dir / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    static = team(TEAM, estimator="flood", weights=AUTO, rounds=4).run()
+    assert static.picture is not None and Path(static.picture).exists()
+    assert static.tracking_picture is None and static.snapshots_picture is None
+    assert not (Path(static.run_dir) / "tracking.png").exists()
