@@ -186,6 +186,7 @@ class PowerIteration:
         history: bool = False,
         heard: Callable[[int], np.ndarray] | None = None,
         dead_at: Mapping[int, int] | None = None,
+        links_at: Callable[[int], np.ndarray] | None = None,
     ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """All robots of one graph at once: the final per-robot estimates [n], and with
         ``history`` also every round's [T, n] (NaN before a robot has one).
@@ -193,7 +194,10 @@ class PowerIteration:
         ``starts``: x(0) in row order (`start_value` of each robot's id). ``heard(t)``: the
         [n, n] 0/1 matrix of who hears whom in round t (rows: receivers; default: every
         link); ``dead_at``: row -> the round a robot dies at (its state stays as it was; its
-        estimate is NaN). agent/simulate.py builds both from a fault description."""
+        estimate is NaN). ``links_at(t)``: a moving team's links of round t [n, n] (a live
+        neighbour not heard counts with its last x and m only while linked; default: every
+        round ``adjacency``'s, whose degrees are the degree bound's start in any case).
+        agent/simulate.py builds them from a fault description."""
         a = np.asarray(adjacency, dtype=np.float64)
         n = a.shape[0]
         deg = (a > 0).sum(axis=1).astype(np.float64)
@@ -214,7 +218,8 @@ class PowerIteration:
             last_m = np.where(got, m[None, :], last_m)
             known |= got
             # a live neighbour not heard counts with its last x and m (never a dead one)
-            use = got | (known & (links > 0) & live[None, :])
+            now = links if links_at is None else links_at(t)
+            use = got | (known & (now > 0) & live[None, :])
             g, new_x = self._power_step(x, m, last_x, last_m, use)
             heard_m = np.where(got, m[None, :], -np.inf).max(axis=1, initial=-np.inf)
             new_m = np.maximum(m, heard_m)

@@ -22,6 +22,18 @@ keeps the last ball it heard from each neighbour (`ball_sizes`), as agent/hops.p
 The agreement (flooding the readouts after the model rounds) is exact within each connected
 group of the surviving robots, so the agreed estimate of a robot is ``to_estimate`` of the mean
 readout over its group.
+
+**A moving team** (agent/moving.py): `Heard.moving` takes the graph of every round; its
+``adjacency`` is their union (every robot ever linked: a robot's ``--neighbors``, the
+classical estimator's degree bound) and round t's mask starts from round t's links only (the
+gate: a state from a robot not linked in that round is dropped). `gnn_moving` runs a model in
+windows of its T rounds as `Windowed` does: h restarts at every window's first round from that
+round's degree (a hop model's ball too, from that round's neighbours: agent/hops.py `Ball`
+hears only them for the rest of the window) and every round gives a readout, the window's
+last one the answer. `flood_moving` is every robot's `LinkState` in lockstep, relinked to
+round t's neighbours before its message of round t, never stopping early, knowing its team;
+`classical_run` of a moving `Heard` counts a neighbour not heard only while it is linked.
+tests/orchestrator/test_orch_moving_batch.py checks all three against real processes.
 """
 
 from __future__ import annotations
@@ -47,10 +59,27 @@ class Heard:
     drop_pairs: Mapping[tuple[str, str], float] = field(default_factory=dict)
     killed: Mapping[str, int] = field(default_factory=dict)  # robot -> round it dies at
     late: Mapping[str, tuple[int, int]] = field(default_factory=dict)  # robot -> rounds
+    #: a moving team: the adjacency [n, n] of every round (``adjacency``: their union); a
+    #: round past the last has the last one's links
+    rounds: tuple[np.ndarray, ...] | None = None
+
+    @classmethod
+    def moving(cls, ids: Sequence[str], rounds: Sequence[np.ndarray], **faults: object) -> Heard:
+        """A moving team of ``ids`` whose round t has the links of ``rounds[t]`` (module
+        docstring); ``faults``: the other fields."""
+        per = tuple((np.asarray(a) > 0).astype(np.float64) for a in rounds)
+        union = np.maximum.reduce(per) if per else np.zeros((len(ids), len(ids)))
+        return cls(tuple(ids), union, rounds=per, **faults)  # type: ignore[arg-type]
+
+    def links(self, t: int) -> np.ndarray:
+        """[n, n] float: the links of round t (every round the same for a static team)."""
+        if self.rounds is None:
+            return (np.asarray(self.adjacency) > 0).astype(np.float64)
+        return self.rounds[min(max(t, 0), len(self.rounds) - 1)].copy()
 
     def mask(self, t: int) -> np.ndarray:
         """[n, n] float: 1 where receiver i hears sender j in round t."""
-        a = (np.asarray(self.adjacency) > 0).astype(np.float64)
+        a = self.links(t)
         ids = self.ids
         index = {r: k for k, r in enumerate(ids)}
         for robot, r in self.killed.items():
@@ -169,7 +198,90 @@ def gnn_readouts(
 def classical_run(
     algo: object, heard: Heard, starts: Sequence[float], history: bool = False
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """The classical estimator (agent/classical.py PowerIteration.run_graph) under ``heard``."""
+    """The classical estimator (agent/classical.py PowerIteration.run_graph) under ``heard``;
+    a moving team's degree bound starts from the union (as agent/moving.py's does), and a
+    neighbour not heard counts with its last state only in a round that links it."""
     dead_at = {heard.ids.index(r): t for r, t in heard.killed.items()}
     run = algo.run_graph  # type: ignore[attr-defined]
-    return run(heard.adjacency, starts, history=history, heard=heard.mask, dead_at=dead_at)
+    links_at = None if heard.rounds is None else heard.links
+    return run(
+        heard.adjacency, starts, history=history, heard=heard.mask, dead_at=dead_at,
+        links_at=links_at,
+    )  # fmt: skip
+
+
+# long: the windows, each with h(0), the rounds' messages and the hop model's ball
+def gnn_moving(
+    model: object, heard: Heard, rounds: int, rand: np.ndarray | None = None,
+    size: int | None = None,
+) -> np.ndarray:  # fmt: skip
+    """[rounds, n] every robot's round estimate (the readout of h after round t) of a learned
+    model run in windows of its T rounds on a moving team (module docstring; agent/moving.py
+    `Windowed`): estimates at t % T < T - 1 are partial, each window's last is its answer.
+    No kills (a moving run takes no faults); drops and late robots through the masks."""
+    from agent.hops import hop_features
+
+    m = model  # NumpyGNN
+    steps = int(m.config.steps)  # type: ignore[attr-defined]
+    if rounds % steps:
+        raise ValueError(f"{rounds} rounds are not whole windows of T = {steps}")
+    if heard.killed:
+        raise ValueError("a moving team's batch form takes no kills")
+    n_ids = len(heard.ids)
+    n = size if size is not None else n_ids
+    mean = m.config.aggregation == "mean"  # type: ignore[attr-defined]
+    out = np.empty((rounds, n_ids))
+    for start in range(0, rounds, steps):
+        a0 = heard.links(start) > 0  # my neighbours at the window's first round
+        deg = a0.sum(axis=1).astype(np.float64)
+        h = m.initial_state(deg, rand, size=n)  # type: ignore[attr-defined]
+        ball = np.eye(n_ids, dtype=bool)
+        last = np.zeros((n_ids, n_ids, n_ids), dtype=bool)  # last[i, j]: the ball i holds of j
+        ii, jj = np.nonzero(a0)
+        last[ii, jj, jj] = True
+        sizes: list[np.ndarray] = []
+        for k in range(steps):
+            mask = heard.mask(start + k)
+            op = mask / np.maximum(mask.sum(axis=1, keepdims=True), 1.0) if mean else mask
+            h = m.update(op @ m.message(h), h)  # type: ignore[attr-defined]
+            hops = None
+            if m.uses_hops:  # type: ignore[attr-defined]
+                ri, si = np.nonzero((mask > 0) & a0)  # Ball.hear: only the window's first
+                last[ri, si] = ball[si]
+                ball = ball | last.any(axis=1)
+                sizes.append(ball.sum(axis=1))
+                known = np.stack(sizes, axis=-1)
+                pad = np.repeat(known[:, -1:], steps - len(sizes), axis=1)
+                hops = hop_features(np.concatenate([known, pad], axis=1), n, deg)
+            readout = m.readout_local(h, hops)  # type: ignore[attr-defined]
+            out[start + k] = np.asarray(m.to_estimate(readout), dtype=np.float64)  # type: ignore[attr-defined]
+    return out
+
+
+def flood_moving(heard: Heard, rounds: int) -> np.ndarray:
+    """[rounds, n] every robot's flood estimate after each round of a moving team (NaN where
+    it has none; module docstring): as tests/agent/test_moving.py's lockstep and
+    agent/moving.py run it, each robot hearing what ``heard.mask(t)`` lets through."""
+    from agent.flood import EXPIRE_ROUNDS, LinkState
+
+    if heard.rounds is None or heard.killed:
+        raise ValueError("flood_moving takes a moving team's Heard (Heard.moving), no kills")
+    ids = heard.ids
+    union = np.asarray(heard.adjacency) > 0
+    robots = {
+        r: LinkState(r, [ids[j] for j in np.nonzero(union[i])[0]], EXPIRE_ROUNDS, team=ids)
+        for i, r in enumerate(ids)
+    }
+    out = np.full((rounds, len(ids)), np.nan)
+    for t in range(rounds):
+        now = heard.links(t) > 0
+        for i, r in enumerate(ids):
+            robots[r].relink(t, [ids[j] for j in np.nonzero(now[i])[0]])
+        msgs = {r: robots[r].message("sim", t) for r in ids}
+        mask = heard.mask(t)
+        for i, r in enumerate(ids):
+            got = {ids[j]: msgs[ids[j]] for j in np.nonzero(mask[i] > 0)[0]}
+            robots[r].step(t, got)
+            est = robots[r].estimate
+            out[t, i] = np.nan if est is None else est
+    return out

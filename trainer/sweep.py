@@ -5,6 +5,7 @@
     python -m trainer sweep --axis drop                # against the drop probability
     python -m trainer sweep --axis kill                # against the fraction of robots killed
     python -m trainer sweep --axis stall               # against rounds a stalled robot misses
+    python -m trainer sweep --axis speed               # tracking error against robot speed
 
 Each cell (one axis value, one estimator) runs every estimator on ``--count`` fresh graphs
 (trainer/sizes.py `fresh_sets`: the general model's distribution, seeds no training set uses)
@@ -38,6 +39,26 @@ team's lambda_2, over the survivors. A stall makes ``--stall-fraction`` of the r
 of that many round timeouts does; a real stall is timed in ms, so only drops and kills are
 bit-reproducible).
 
+The speed axis is a moving team's tracking (agent/world.py, agent/motion.py): graph g's
+``--size`` robots start uniform in the unit square (drawn again until connected under
+``--radius``; the same starts at every speed) and move by random waypoint in the unit square
+at the cell's speed (``--pause-s`` at each waypoint; speed 0: they stay put), round r at t = r
+x ``--period-ms``, ``--moving-rounds`` rounds, the waypoints from run seed run_seed + g. The
+estimators run on the changing graph in the batch form of a moving run (agent/simulate.py
+`Heard.moving`: only round r's links deliver; checked against real processes by
+tests/orchestrator/test_orch_moving_batch.py): ``flood`` (relinked every round, never
+stopping), ``classical`` (``--moving-rounds`` rounds of power iteration), and the learned
+``general`` (weights/general.l2w, T = 16), ``general-T4`` and ``local-T8`` in windows of their
+T (h restarts from the window's first round, each window's last round is its answer). A robot
+holds its latest answer (orchestrator/results/tracking.py `held`); per round, the robots'
+median of what they hold is scored against that round's lambda_2: relatively on connected
+rounds, by the absolute error (the truth is 0) on disconnected ones; rounds before
+``--warmup`` are not scored (every estimator holds an answer from round 15 on). Per graph the
+median over its scored connected rounds (and, apart, over its disconnected ones); the rows
+give the median and 90th percentile over graphs (kind ``connected``: relative error;
+``disconnected``: absolute error, over graphs with such rounds), ``mae`` the median over
+graphs of the connected rounds' median absolute error, ``robots`` the rounds scored.
+
 Rows go to ``OUT/sweep-<axis>.csv`` as each cell finishes (``--out``, default
 runs/sweep); a rerun with the same options skips the cells already there (resumable), and
 ``OUT/sweep-<axis>.png`` plots median error (band to the 90th percentile) against the axis.
@@ -62,13 +83,19 @@ from trainer.cli import add_dataclass_args, arg, dataclass_from_args
 from trainer.sizes import SizeConfig, fresh_sets, rel_stats
 
 REPO = Path(__file__).resolve().parents[1]
-AXES = ("rounds", "size", "drop", "kill", "stall")
+AXES = ("rounds", "size", "drop", "kill", "stall", "speed")
 GRIDS = {
     "size": (4, 6, 8, 10, 15, 20, 30, 50, 75, 100),
     "drop": (0.0, 0.05, 0.1, 0.2, 0.3, 0.5),
     "kill": (0.0, 0.1, 0.2, 0.3),
     "stall": (0, 1, 2, 4, 8),
+    "speed": (0.0, 0.01, 0.02, 0.05, 0.1, 0.2),
 }
+#: the speed axis's estimators (a learned model by its file in weights/)
+SPEED_ESTIMATORS = ("flood", "classical", "general", "general-T4", "local-T8")
+#: options only the speed axis reads (left out of the other axes' options record, so their
+#: resumable sweeps still resume)
+SPEED_OPTIONS = ("period_ms", "moving_rounds", "radius", "pause_s", "warmup")
 #: the shipped general GRU read after 2, 4 and 8 rounds (`python -m trainer head --steps`)
 GENERAL_T = ("general-T2", "general-T4", "general-T8")
 ROUNDS_GRID = (4, 8, 16, 32, 64, 128, 256, 512, 1024)
@@ -83,7 +110,7 @@ FIELDS = (
 class SweepConfig:
     """Options of `python -m trainer sweep` (each is a --flag)."""
 
-    axis: str = arg("rounds", "rounds, size, drop, kill or stall")
+    axis: str = arg("rounds", "rounds, size, drop, kill, stall or speed")
     values: tuple[float, ...] = arg((), "the axis values (default: the axis's grid)")
     count: int = arg(50, "fresh graphs per cell")
     family: str = arg("rgg", "graph family of the teams")
@@ -93,6 +120,11 @@ class SweepConfig:
     classical_rounds: int = arg(200, "the classical estimator's rounds (not on the rounds axis)")
     rounds_grid: tuple[int, ...] = arg(ROUNDS_GRID, "the classical rounds on the rounds axis")
     stall_fraction: float = arg(0.2, "robots that stall, on the stall axis")
+    period_ms: float = arg(500.0, "speed axis: the round period, ms")
+    moving_rounds: int = arg(64, "speed axis: rounds per run (a multiple of 16)")
+    radius: float = arg(0.45, "speed axis: the radio range in the unit square")
+    pause_s: float = arg(0.0, "speed axis: the wait at each waypoint, s")
+    warmup: int = arg(16, "speed axis: rounds not scored at the start")
     weights: str = arg("weights/general.l2w", "the general model")
     paper: str = arg("weights/local-T8.l2w", "the paper's local-T8")
     constant: float = arg(0.0, "the constant predictor (0: the general training set's median)")
@@ -264,6 +296,8 @@ def plan_cells(cfg: SweepConfig) -> list[Cell]:
         for name in ("local-T2", "local-T4", "local-T8", *GENERAL_T, "general"):
             cells.append(Cell(0.0, name, 0, cfg.size))  # at their own T
         return cells
+    if cfg.axis == "speed":
+        return [Cell(float(v), name, 0, cfg.size) for v in values for name in SPEED_ESTIMATORS]
     for v in values:
         size = int(v) if cfg.axis == "size" else cfg.size
         for name in ("learned", "local-T8", "classical", "flood", "constant"):
@@ -273,6 +307,8 @@ def plan_cells(cfg: SweepConfig) -> list[Cell]:
 
 def run_cell(cfg: SweepConfig, cell: Cell, graphs, cache: dict) -> list[dict]:
     """The rows (local and agreed) of one cell."""
+    if cfg.axis == "speed":
+        return speed_cell(cfg, cell, cache)
     adjs, lam2 = graphs
     if cfg.axis == "rounds" and cell.estimator == "classical":
         fn, rounds = classical(cell.rounds), cell.rounds
@@ -335,7 +371,152 @@ def cell_faults(cfg, cell, adj, ids, seed, lam2) -> tuple[dict, float]:
     return {}, lam2
 
 
+def moving_starts(cfg: SweepConfig, g: int) -> np.ndarray:
+    """Graph g's start positions [n, 2]: uniform in the unit square, drawn again until the
+    team is connected under ``cfg.radius``."""
+    from agent.graphs import geometric_links
+
+    rng = np.random.default_rng([cfg.seed, g])
+    for _ in range(10_000):
+        pos = rng.uniform(0.0, 1.0, size=(cfg.size, 2))
+        if lambda2(geometric_links(pos, cfg.radius)) > 0.0:
+            return pos
+    raise ValueError(f"no connected team of {cfg.size} robots with range {cfg.radius}")
+
+
+def moving_team(cfg: SweepConfig, speed: float, g: int):
+    """Graph g's timeline at ``speed`` (agent/world.py `Timeline`) and its `Heard`."""
+    from agent.motion import Arena, waypoint_paths
+    from agent.simulate import Heard
+    from agent.world import timeline
+
+    ids = tuple(str(i) for i in range(cfg.size))
+    starts = moving_starts(cfg, g)
+    period_s = cfg.period_ms / 1000.0
+    if speed > 0:
+        box = Arena.of((0.0, 0.0, 1.0, 1.0))
+        paths = waypoint_paths(ids, starts, box, speed, cfg.pause_s, cfg.run_seed + g)
+        tl = timeline(paths, ids, cfg.radius, period_s, cfg.moving_rounds)
+    else:  # at rest: every round the start graph
+        from agent.world import graphs_of
+
+        pos = np.repeat(starts[None], cfg.moving_rounds, axis=0)
+        tl = graphs_of(ids, pos, cfg.radius, period_s)
+    per = [geometric_adjacency(tl.positions[r], cfg.radius) for r in range(tl.rounds)]
+    return tl, Heard.moving(ids, per, seed=cfg.run_seed + g)
+
+
+def geometric_adjacency(pos: np.ndarray, radius: float) -> np.ndarray:
+    from agent.graphs import geometric_links
+
+    return np.asarray(geometric_links(pos, radius), dtype=np.float64)
+
+
+def moving_estimates(cfg: SweepConfig, name: str, heard, seed: int, cache: dict) -> np.ndarray:
+    """[rounds, n] what each robot holds after each round (NaN: nothing yet): the batch form
+    of a moving run (agent/simulate.py) of estimator ``name``."""
+    from agent import simulate
+    from agent.classical import PowerIteration, start_value
+    from agent.inputs import random_inputs
+
+    rounds, ids = cfg.moving_rounds, heard.ids
+    if name == "flood":
+        return held_values(simulate.flood_moving(heard, rounds), None)
+    if name == "classical":
+        algo = PowerIteration(rounds, len(ids))
+        starts = [start_value(seed, r) for r in ids]
+        _, rows = simulate.classical_run(algo, heard, starts, history=True)
+        return held_values(np.asarray(rows), None)
+    if name not in cache:
+        from agent.model import NumpyGNN
+        from agent.weights import load_weights
+
+        files = {"general": repo_path(cfg.weights), "local-T8": repo_path(cfg.paper)}
+        weights = load_weights(files.get(name, REPO / "weights" / f"{name}.l2w"))
+        cache[name] = (NumpyGNN(weights), weights.config)
+    model, config = cache[name]
+    k = config.random_inputs
+    rand = random_inputs(seed, ids, k) if k else None
+    est = simulate.gnn_moving(model, heard, rounds, rand, size=len(ids))
+    return held_values(est, config.steps)
+
+
+def held_values(estimates: np.ndarray, window: int | None) -> np.ndarray:
+    """[rounds, n] what each robot holds (orchestrator/results/tracking.py `held`): its latest
+    estimate that is an answer (a learned model's: each window's last round), NaN before."""
+    out = np.full(estimates.shape, np.nan)
+    cur = np.full(estimates.shape[1], np.nan)
+    for t in range(estimates.shape[0]):
+        if window is None or t % window == window - 1:
+            row = estimates[t]
+            cur = np.where(np.isfinite(row), row, cur)
+        out[t] = cur
+    return out
+
+
+def tracking_errors(held: np.ndarray, truth: np.ndarray, warmup: int):
+    """Per scored round (from ``warmup``) the robots' median's error: (relative errors of the
+    connected rounds, absolute errors of their absolute error, absolute errors of the
+    disconnected rounds); a round where no robot holds anything is not scored."""
+    rel, abs_on, dark = [], [], []
+    for t in range(warmup, held.shape[0]):
+        vals = held[t][np.isfinite(held[t])]
+        if not len(vals):
+            continue
+        med = float(np.median(vals))
+        if truth[t] > 0:
+            rel.append(abs(med - truth[t]) / truth[t])
+            abs_on.append(abs(med - truth[t]))
+        else:
+            dark.append(abs(med))
+    return rel, abs_on, dark
+
+
+def speed_cell(cfg: SweepConfig, cell: Cell, cache: dict) -> list[dict]:
+    """The rows (connected, disconnected) of one speed cell (module docstring)."""
+    if cfg.moving_rounds % 16 or cfg.moving_rounds <= cfg.warmup:
+        raise ValueError("--moving-rounds must be a multiple of 16 and above --warmup")
+    if cache.get("teams_of") != cell.value:  # the cells go speed by speed: one speed's teams
+        cache["teams_of"], cache["teams"] = cell.value, {}
+    teams = cache["teams"]
+    per_graph: dict[str, list[float]] = {"rel": [], "abs": [], "dark": []}
+    scored = {"on": 0, "off": 0}
+    for g in range(cfg.count):
+        if g not in teams:
+            teams[g] = moving_team(cfg, cell.value, g)
+        tl, heard = teams[g]
+        held = moving_estimates(cfg, cell.estimator, heard, cfg.run_seed + g, cache)
+        rel, abs_on, dark = tracking_errors(held, np.asarray(tl.lambda2), cfg.warmup)
+        if rel:
+            per_graph["rel"].append(float(np.median(rel)))
+            per_graph["abs"].append(float(np.median(abs_on)))
+        if dark:
+            per_graph["dark"].append(float(np.median(dark)))
+        scored["on"] += len(rel)
+        scored["off"] += len(dark)
+
+    def row(kind: str, values: list[float], mae: float, rounds_scored: int) -> dict:
+        med = float(np.median(values)) if values else float("nan")
+        p90 = float(np.percentile(values, 90)) if values else float("nan")
+        return {
+            "axis": "speed", "value": cell.value, "estimator": cell.estimator, "kind": kind,
+            "rounds": cfg.moving_rounds, "family": "rgg-waypoint", "size": cfg.size,
+            "median_rel": med, "p90_rel": p90, "mae": mae, "graphs": len(values),
+            "robots": rounds_scored,
+        }  # fmt: skip
+
+    mae = float(np.median(per_graph["abs"])) if per_graph["abs"] else float("nan")
+    dark = per_graph["dark"]
+    dark_mae = float(np.median(dark)) if dark else float("nan")
+    return [
+        row("connected", per_graph["rel"], mae, scored["on"]),
+        row("disconnected", dark, dark_mae, scored["off"]),
+    ]
+
+
 def fresh_graphs(cfg: SweepConfig, size: int, sets_cache: dict):
+    if cfg.axis == "speed":
+        return None
     if size not in sets_cache:
         spec = SizeConfig(
             sizes=(size,), family=(cfg.family,), count_per_size=cfg.count, seed=cfg.seed
@@ -347,7 +528,8 @@ def fresh_graphs(cfg: SweepConfig, size: int, sets_cache: dict):
 
 def _options(cfg: SweepConfig) -> dict:
     """The options a sweep's rows depend on (kept beside its CSV, checked on resume)."""
-    return {k: v for k, v in asdict(cfg).items() if k not in ("progress", "out")}
+    skip = {"progress", "out", *(SPEED_OPTIONS if cfg.axis != "speed" else ())}
+    return {k: v for k, v in asdict(cfg).items() if k not in skip}
 
 
 def _done(path: Path, meta_path: Path, cfg: SweepConfig) -> list[dict]:
@@ -398,8 +580,55 @@ def sweep(cfg: SweepConfig) -> list[dict]:
                     file=sys.stderr,
                     flush=True,
                 )
-    figure(rows, cfg.axis, out / f"sweep-{cfg.axis}.png")
+    if cfg.axis == "speed":
+        speed_figure(rows, cfg, out / "sweep-speed.png")
+    else:
+        figure(rows, cfg.axis, out / f"sweep-{cfg.axis}.png")
     return rows
+
+
+def speed_figure(rows: list[dict], cfg: SweepConfig, path: Path) -> None:
+    """The speed sweep: the tracking error against the robots' speed, per estimator (left:
+    connected rounds, relative; right: disconnected rounds, absolute)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    titles = {"connected": "connected rounds: |median - lambda_2| / lambda_2",
+              "disconnected": "disconnected rounds: |median| (lambda_2 = 0)"}  # fmt: skip
+    for ax, kind in zip(axes, ("connected", "disconnected"), strict=True):
+        for name in dict.fromkeys(r["estimator"] for r in rows):
+            rs = sorted(
+                (r for r in rows if r["estimator"] == name and r["kind"] == kind
+                 and np.isfinite(float(r["median_rel"]))),
+                key=lambda r: float(r["value"]),
+            )  # fmt: skip
+            if not rs:
+                continue
+            x = np.array([float(r["value"]) for r in rs])
+            med = np.maximum([float(r["median_rel"]) for r in rs], FLOOR)
+            p90 = np.maximum([float(r["p90_rel"]) for r in rs], FLOOR)
+            (line,) = ax.plot(x, med, "o-", label=name)
+            ax.fill_between(x, med, p90, color=line.get_color(), alpha=0.12)
+        ax.set_yscale("log")
+        ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xlabel("robot speed (units/s; random waypoint in the unit square)")
+        ax.set_title(titles[kind], fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("per graph median over rounds; median over graphs, band to p90")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(
+        f"speed sweep: {cfg.size} robots, range {cfg.radius:g}, {cfg.moving_rounds} rounds of "
+        f"{cfg.period_ms:g} ms (scored from round {cfg.warmup}), {cfg.count} graphs "
+        f"(values below {FLOOR:g} drawn at {FLOOR:g})",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
 
 
 def figure(rows: list[dict], axis: str, path: Path) -> None:
@@ -439,7 +668,8 @@ def figure(rows: list[dict], axis: str, path: Path) -> None:
             ax.set_xscale("log")
         ax.set_xlabel({"rounds": "communication rounds (model rounds)", "size": "robots",
                        "drop": "drop probability", "kill": "fraction of robots killed",
-                       "stall": "rounds a stalled robot misses"}[axis])  # fmt: skip
+                       "stall": "rounds a stalled robot misses",
+                       "speed": "robot speed"}[axis])  # fmt: skip
         ax.set_title(f"{kind} estimate")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("relative error (median; band or bar to p90)")
@@ -456,12 +686,12 @@ def figure(rows: list[dict], axis: str, path: Path) -> None:
 
 def format_rows(rows: list[dict]) -> str:
     lines = [
-        f"{'value':>8} {'estimator':>10} {'kind':>7} {'rounds':>6} {'median':>8} "
+        f"{'value':>8} {'estimator':>10} {'kind':>12} {'rounds':>6} {'median':>8} "
         f"{'p90':>8} {'MAE':>8}"
     ]
     for r in rows:
         lines.append(
-            f"{float(r['value']):8g} {r['estimator']:>10} {r['kind']:>7} {int(r['rounds']):6d} "
+            f"{float(r['value']):8g} {r['estimator']:>10} {r['kind']:>12} {int(r['rounds']):6d} "
             f"{float(r['median_rel']):8.4f} {float(r['p90_rel']):8.4f} {float(r['mae']):8.4f}"
         )
     return "\n".join(lines)

@@ -108,3 +108,52 @@ def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(
         cfg = _cfg(tmp_path / axis, axis=axis, values=(value,), classical_rounds=30)
         worst, compared = bench.check_real(cfg, 1, runs_dir=tmp_path / "runs")
         assert compared >= 10 and worst <= 1e-9, (axis, compared, worst)
+
+
+def test_the_speed_axis_scores_tracking_per_round_and_resumes(tmp_path: Path) -> None:
+    """Random waypoint teams at rest and at 0.2 units/s: at rest every estimator sees one
+    graph (the flood exact, the classical one close after 64 rounds); moving, the flood still
+    tracks within a few percent while the others fall behind; two kinds of row per cell."""
+    from trainer.sweep import SPEED_ESTIMATORS
+
+    cfg = _cfg(tmp_path, axis="speed", values=(0.0, 0.2), count=4, size=8)
+    rows = sweep(cfg)
+    assert len(rows) == 2 * len(SPEED_ESTIMATORS) * 2
+    assert (tmp_path / "sweep-speed.png").stat().st_size > 10_000
+    err = {(float(r["value"]), r["estimator"], r["kind"]): float(r["median_rel"]) for r in rows}
+    rounds = {(float(r["value"]), r["kind"]): int(r["robots"]) for r in rows}
+    assert rounds[(0.0, "connected")] == 4 * (64 - 16) and rounds[(0.0, "disconnected")] == 0
+    assert err[(0.0, "flood", "connected")] == 0.0 and err[(0.0, "classical", "connected")] < 0.05
+    assert 0.0 < err[(0.2, "flood", "connected")] < 0.2  # it lags its D + 1 rounds
+    for name in ("classical", "general", "general-T4", "local-T8"):
+        assert err[(0.2, name, "connected")] > err[(0.2, "flood", "connected")], name
+    mtime = (tmp_path / "sweep-speed.csv").stat().st_mtime_ns
+    assert len(sweep(cfg)) == len(rows)  # resumed
+    assert (tmp_path / "sweep-speed.csv").stat().st_mtime_ns == mtime
+
+
+def test_held_values_and_tracking_errors_follow_the_summarys_rules() -> None:
+    import numpy as np
+
+    from trainer.sweep import held_values, tracking_errors
+
+    est = np.array([[1.0, np.nan], [2.0, 5.0], [3.0, 6.0], [4.0, 7.0]])
+    # a window of 2: only rounds 1 and 3 are answers, held through the next window
+    held = held_values(est, 2)
+    assert np.isnan(held[0]).all() and held[1].tolist() == held[2].tolist() == [2.0, 5.0]
+    assert held_values(est, None)[0, 1] != held_values(est, None)[0, 1]  # NaN: nothing yet
+    assert held_values(est, None)[1].tolist() == [2.0, 5.0]
+    rel, abs_on, dark = tracking_errors(held, np.array([1.0, 7.0, 0.0, 5.5]), warmup=1)
+    assert rel == [0.5, 0.0] and abs_on == [3.5, 0.0] and dark == [3.5]
+
+
+def test_the_other_axes_options_record_is_unchanged_by_the_speed_options() -> None:
+    """A sweep resumes only with the options it was made with (its JSON beside the CSV):
+    the speed axis's own options are left out of every other axis's record."""
+    import json
+
+    from trainer.sweep import _options
+
+    made = json.loads((ROOT / "docs" / "sweeps" / "rgg10" / "sweep-drop.json").read_text())
+    cfg = SweepConfig(axis="drop", count=100)
+    assert json.loads(json.dumps(_options(cfg))) == made
