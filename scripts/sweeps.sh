@@ -17,6 +17,9 @@ for axis in drop kill stall; do
 done
 $PY -m trainer sweep --axis drop --size 50 --count "$COUNT" --out docs/sweeps/rgg50 \
   --classical-rounds 1000 "$@"
+# tracking a moving team (random waypoint, 10 robots, range 0.45, 64 rounds of 500 ms):
+# error against the robots' speed, the batch form of a moving run
+$PY -m trainer sweep --axis speed --count "$COUNT" --out docs/sweeps/speed "$@"
 # bytes per robot beside the errors (the rounds axis, the fault axes), and who wins where per
 # graph on the formations at 10, 50 and 100 robots (bytes_rounds and who_wins keep what they
 # have measured; bytes_faults measures again, the rgg50 drops about 20 min)

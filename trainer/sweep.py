@@ -614,10 +614,11 @@ def speed_figure(rows: list[dict], cfg: SweepConfig, path: Path) -> None:
             ax.fill_between(x, med, p90, color=line.get_color(), alpha=0.12)
         ax.set_yscale("log")
         ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xlim(left=0.0)
         ax.set_xlabel("robot speed (units/s; random waypoint in the unit square)")
         ax.set_title(titles[kind], fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("per graph median over rounds; median over graphs, band to p90")
+    axes[0].set_ylabel("error (per graph: median over rounds)\nmedian over graphs, band to p90")
     axes[0].legend(fontsize=8)
     fig.suptitle(
         f"speed sweep: {cfg.size} robots, range {cfg.radius:g}, {cfg.moving_rounds} rounds of "

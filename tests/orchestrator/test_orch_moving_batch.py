@@ -83,7 +83,6 @@ def test_the_batch_form_of_a_moving_team_is_what_real_robots_estimate(
             batch = flood_moving(heard, ROUNDS)
             assert (batch[tl.lambda2 == 0.0] == 0.0).any()  # a split round's 0, once known
             np.testing.assert_allclose(real, batch, rtol=0, atol=1e-9, err_msg=name)
-            print(name, float(np.nanmax(np.abs(real - batch))))
             continue
         if name == "classical":
             algo = PowerIteration(ROUNDS, len(tl.ids))
@@ -94,4 +93,3 @@ def test_the_batch_form_of_a_moving_team_is_what_real_robots_estimate(
             rand = random_inputs(0, tl.ids, k) if k else None
             batch = gnn_moving(NumpyGNN(weights), heard, ROUNDS, rand, size=len(tl.ids))
         np.testing.assert_allclose(real, batch, rtol=1e-9, atol=1e-9, err_msg=name)
-        print(name, float(np.nanmax(np.abs(real - batch))), np.isfinite(real).sum())
