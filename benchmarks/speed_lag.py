@@ -8,7 +8,11 @@ teams (trainer/sweep.py ``--axis speed``), each model three ways.
   its window's answer (through the next window): the error of a perfect estimator with the
   same lag;
 * ``frozen``: the model re-run for T rounds on round r's graph alone, every scored round r:
-  its error without the lag or graphs changing inside a window.
+  its error without the lag or graphs changing inside a window;
+* ``carried``: the model never restarted: h(0) from round 0's degree, then every round's
+  step on that round's links, and from round T - 1 on every round's readout an answer (the
+  issue's "continuously with its state carried over"; a model that reads hop profiles has
+  no such form: its ball would cover the team and never shrink, so it is not run).
 
 Per graph the median over its connected rounds from round ``--warmup`` (the sweep's
 scoring), then the median and 90th percentile over graphs.
@@ -26,7 +30,27 @@ from agent.simulate import Heard, gnn_readouts
 from agent.weights import load_weights
 from trainer.sweep import REPO, SweepConfig, moving_estimates, moving_team, tracking_errors
 
-MODELS = {"local-T8": "weights/local-T8.l2w", "general": "weights/general.l2w"}
+MODELS = {
+    "local-T8": "weights/local-T8.l2w",
+    "local-T4": "weights/local-T4.l2w",
+    "general": "weights/general.l2w",
+}
+
+
+def carried(model: NumpyGNN, heard: Heard, rounds: int, rand: np.ndarray | None) -> np.ndarray:
+    """[rounds, n] the ``carried`` way (module docstring); NaN before round T - 1."""
+    steps = int(model.config.steps)
+    deg = (heard.links(0) > 0).sum(axis=1).astype(np.float64)
+    h = model.initial_state(deg, rand, size=len(heard.ids))
+    mean = model.config.aggregation == "mean"
+    out = np.full((rounds, len(heard.ids)), np.nan)
+    for t in range(rounds):
+        mask = heard.mask(t)
+        op = mask / np.maximum(mask.sum(axis=1, keepdims=True), 1.0) if mean else mask
+        h = model.update(op @ model.message(h), h)
+        if t >= steps - 1:
+            out[t] = np.asarray(model.to_estimate(model.readout_local(h)), dtype=np.float64)
+    return out
 
 
 def lagged(truth: np.ndarray, window: int) -> np.ndarray:
@@ -51,6 +75,8 @@ def main() -> int:
             weights = load_weights(REPO / path)
             model, steps, k = NumpyGNN(weights), weights.config.steps, weights.config.random_inputs
             ways: dict[str, list[float]] = {"moving": [], "lagged truth": [], "frozen": []}
+            if not model.uses_hops:
+                ways["carried"] = []
             for g, (tl, heard) in enumerate(teams):
                 seed = cfg.run_seed + g
                 truth = np.asarray(tl.lambda2)
@@ -65,6 +91,8 @@ def main() -> int:
                     "lagged truth": lagged(truth, steps),
                     "frozen": frozen,
                 }
+                if "carried" in ways:
+                    held["carried"] = carried(model, heard, tl.rounds, rand)
                 for way, values in held.items():
                     rel, _, _ = tracking_errors(values, truth, cfg.warmup)
                     if rel:
