@@ -78,7 +78,9 @@ def _same_estimates(got: dict, want: dict) -> None:
     assert sum(r["missing"] for r in want["robots"].values()) == 0
     for rid, r in want["robots"].items():
         assert abs(got["robots"][rid]["estimate"] - r["estimate"]) <= 1e-12, rid
-        assert abs(got["robots"][rid]["agreed"] - r["agreed"]) <= 1e-12, rid
+        g = got["robots"][rid]
+        why = {k: (g[k], r[k]) for k in ("agreed_over", "missing", "late", "dropped")}
+        assert abs(g["agreed"] - r["agreed"]) <= 1e-12, (rid, why)  # (two hosts, one host)
 
 
 def _nothing_left(runs: Path, run_id: str, folders: Path) -> None:
