@@ -222,9 +222,8 @@ class FloodAlgorithm(_Algorithm):
         self.links: flood.LinkState | None = None
         #: the neighbours whose ``done`` token is up (the runtime's set, kept current)
         self.finished: set[str] = set()
-        #: a moving team (agent/moving.py): never quiet, the graph may change again
-        self.moving = False
-        #: a moving team's robots: a closed component short of them estimates 0
+        #: a moving team's robots (agent/moving.py), None for a static one: never quiet (the
+        #: graph may change again), and a closed component short of them estimates 0
         self.team: frozenset[str] | None = None
 
     def start(self, cfg: AgentConfig) -> np.ndarray:
@@ -251,7 +250,7 @@ class FloodAlgorithm(_Algorithm):
         return db.state()
 
     def quiet(self) -> bool:
-        return not self.moving and self._db().quiet()
+        return self.team is None and self._db().quiet()
 
     def relink(self, t: int, neighbors: frozenset[str], gone: frozenset[str]) -> None:
         """A moving team's neighbours of round t, those dead among them not linked

@@ -105,9 +105,8 @@ class MovingRobot(Robot):
         super().__init__(cfg, weights, log, zconf)
         self.schedule = schedule
         self.inbox.gate = schedule.at
-        if hasattr(self.algo, "moving"):
-            self.algo.moving = True  # the flood: no early stop
-            self.algo.team = frozenset(schedule.robots)  # and 0 when the team is split
+        if self.algo.name == "flood":  # no early stop, and 0 when the team is split
+            self.algo.team = frozenset(schedule.robots)
         #: nobody stops early, so a ``done`` token only says a neighbour's last round is
         #: over: its last state may still be on the way, and is waited for
         self._done_ends = False

@@ -161,6 +161,14 @@ class Timeline:
         """The rounds whose graph is disconnected (lambda_2 = 0)."""
         return int(np.count_nonzero(self.lambda2 == 0.0))
 
+    def adjacency(self, r: int) -> np.ndarray:
+        """[n, n] float: round r's links as an adjacency matrix (robots in ``ids`` order)."""
+        index = {rid: k for k, rid in enumerate(self.ids)}
+        adj = np.zeros((len(self.ids), len(self.ids)))
+        for a, b in self.links[r]:
+            adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
+        return adj
+
 
 def round_links(ids: Sequence[str], adj: np.ndarray) -> tuple[Link, ...]:
     """The links of adjacency ``adj`` [n, n], ``(a, b)`` with a before b in ``ids``, in robot

@@ -52,7 +52,7 @@ sys.path.insert(0, str(REPO))
 from agent.world import Timeline  # noqa: E402
 from orchestrator.generate import random_geometric  # noqa: E402
 from orchestrator.options import AUTO  # noqa: E402
-from orchestrator.results.tracking import adjacency, diameter  # noqa: E402
+from orchestrator.results.tracking import diameter  # noqa: E402
 from orchestrator.team import Team  # noqa: E402
 
 GOAL_RANGE, GOAL_SPEED, GOAL_PAUSE_S, GOAL_PERIOD_MS = 0.3, 0.003, 2.0, 500.0
@@ -123,7 +123,7 @@ def flood_exact(tl: Timeline, summary: Any, logs: dict[str, list[dict]]) -> dict
     lags = []  # (rounds to exact, D + 1) for each change the graph then kept for D + 1 rounds
     for k, c in enumerate(changes):
         nxt = changes[k + 1] if k + 1 < len(changes) else tl.rounds
-        d = diameter(adjacency(tl, c))
+        d = diameter(tl.adjacency(c))
         if nxt - c < d + 1:
             continue
         first = next((r for r in range(c, nxt) if exact(r)), None)
@@ -150,7 +150,7 @@ def static_floor(tl: Timeline, weights_file: str, seed: int) -> tuple[float, flo
     for r in range(tl.rounds):
         key = tl.links[r]
         if key not in seen:
-            heard = Heard(tl.ids, adjacency(tl, r), seed=seed)
+            heard = Heard(tl.ids, tl.adjacency(r), seed=seed)
             local, agree = gnn_readouts(model, heard, w.config.steps, rand)
             team = float(model.to_estimate(float(np.mean(agree))))
             seen[key] = (float(np.median(np.asarray(model.to_estimate(local)))), team)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 from agent import wire
@@ -23,9 +24,10 @@ from orchestrator.netns import network as netns
 from orchestrator.netns.network import Network
 from orchestrator.plan import Plan
 from orchestrator.progress import Progress
-from orchestrator.results import report, tracking
-from orchestrator.results.assemble import RunRecord, build_summary
+from orchestrator.results import tracking
+from orchestrator.results.assemble import RunRecord, build_summary, read_stats
 from orchestrator.results.plot import draw, draw_snapshots, draw_tracking
+from orchestrator.results.report import LogStats
 from orchestrator.results.summary import Summary, write_summary
 from orchestrator.rundir import RunDir
 from orchestrator.supervisor import Supervisor
@@ -116,13 +118,14 @@ class Ending:
     def write(self, record: RunRecord, picture: bool) -> Summary:
         """The summary of ``record``; topology.png first (``picture``), then summary.json
         (once, naming the picture)."""
-        summary = build_summary(self.plan, record)
+        stats = read_stats(self.plan, record)
+        summary = build_summary(self.plan, record, stats)
         if picture:
-            summary = self._draw_picture(summary)
+            summary = self._draw_picture(summary, stats)
         write_summary(self.dir.summary, summary)
         return summary
 
-    def _draw_picture(self, s: Summary) -> Summary:
+    def _draw_picture(self, s: Summary, stats: Mapping[str, LogStats]) -> Summary:
         """Write topology.png (if matplotlib imports); the summary that records it."""
         topology = self.plan.topology
         title = f"{topology.name}: true lambda_2 = {s.true_lambda2:.3f}"
@@ -131,19 +134,16 @@ class Ending:
         path = draw(topology, s.estimates, s.statuses(), title, self.dir.picture)
         if path is None:
             return s
-        return self._draw_moving(dataclasses.replace(s, picture=str(path)))
+        return self._draw_moving(dataclasses.replace(s, picture=str(path)), stats)
 
-    def _draw_moving(self, s: Summary) -> Summary:
-        """A moving run's tracking.png (each robot's held estimate from its log:
-        results/tracking.py `held`) and snapshots.png; the summary that records them."""
+    def _draw_moving(self, s: Summary, stats: Mapping[str, LogStats]) -> Summary:
+        """A moving run's tracking.png (each robot's held estimate, from the logs the summary
+        read: results/tracking.py `held`) and snapshots.png; the summary that records them."""
         tl, rows = self.plan.timeline, s.timeline
         if tl is None or rows is None:
             return s
         n = len(rows.round)
-        held = {
-            rid: tracking.held(report.log_stats(report.read_log(self.dir.robot_log(rid))), n)
-            for rid in tl.ids
-        }
+        held = {rid: tracking.held(stats[rid], n) for rid in tl.ids}
         name, motion = self.plan.topology.name, s.motion.motion if s.motion else "moving"
         track = draw_tracking(
             rows, held, f"{name} ({motion}, {s.estimator.name}): the estimates against the "

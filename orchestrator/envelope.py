@@ -71,17 +71,25 @@ def resolve_weights(weights: str | Path) -> Path:
     )
 
 
-def resolve(weights: Path, topology: Topology) -> tuple[Path, str | None, Weights | None]:
+def resolve(
+    weights: Path, topology: Topology, moving: bool = False
+) -> tuple[Path, str | None, Weights | None]:
     """``(file, why, loaded)``: the file ``weights`` names (`resolve_weights`; why and loaded
-    None), or for ``auto`` the
-    paper's local-T8 or the general model, as agent/weights.py `choose_auto` decides (the
-    paper model only inside its envelope, then the narrower calibrated error bar).
-    ``loaded`` is the chosen file's weights (so a plan reads each file once)."""
+    None), or for ``auto`` on a ``moving`` team `MOVING_WEIGHTS`, else the paper's local-T8
+    or the general model, as agent/weights.py `choose_auto` decides (the paper model only
+    inside its envelope, then the narrower calibrated error bar). ``loaded`` is the chosen
+    file's weights (so a plan reads each file once)."""
     from agent.weights import choose_auto, load_weights
-    from orchestrator.options import AUTO, GENERAL_WEIGHTS, PAPER_WEIGHTS
+    from orchestrator.options import AUTO, GENERAL_WEIGHTS, MOVING_WEIGHTS, PAPER_WEIGHTS
 
     if Path(weights) != AUTO:
         return resolve_weights(weights), None, None
+    if moving:
+        why = (
+            f"a moving team: {MOVING_WEIGHTS.name}, whose windows of 4 rounds tracked "
+            'lambda_2 best of the general models (docs/orchestrator.md, "Moving runs")'
+        )
+        return MOVING_WEIGHTS, why, load_weights(MOVING_WEIGHTS)
     paper, general = load_weights(PAPER_WEIGHTS), load_weights(GENERAL_WEIGHTS)
     names = (PAPER_WEIGHTS.name, GENERAL_WEIGHTS.name)
     which, why = choose_auto(paper, general, topology.adjacency(), names)

@@ -73,25 +73,14 @@ def union_topology(topology: Topology, tl: Timeline) -> Topology:
     return replace(topology, links=tuple(sorted(ever, key=lambda x: (index[x[0]], index[x[1]]))))
 
 
-def union_neighbors(tl: Timeline) -> dict[str, tuple[str, ...]]:
-    """Every robot's neighbours in some round, in team order (one pass over the rounds)."""
-    linked: dict[str, set[str]] = {rid: set() for rid in tl.ids}
-    for a, b in {lk for links in tl.links for lk in links}:
-        linked[a].add(b)
-        linked[b].add(a)
-    return {rid: tuple(r for r in tl.ids if r in linked[rid]) for rid in tl.ids}
-
-
 def moving_agents(
-    agents: dict[str, AgentConfig], tl: Timeline, links_file: str, rounds: int | None
+    agents: dict[str, AgentConfig], links_file: str, rounds: int | None
 ) -> dict[str, AgentConfig]:
-    """Every robot's configuration for the moving run: its neighbours are every robot it is
-    ever linked to, it reads its rounds' links from ``links_file``, and it runs ``rounds``
-    (a GNN: in windows of T; None: its T)."""
-    union = union_neighbors(tl)
+    """Every robot's configuration for the moving run (``agents``: made from the union
+    topology, so its neighbours are every robot it is ever linked to): it reads its rounds'
+    links from ``links_file`` and runs ``rounds`` (a GNN: in windows of T; None: its T)."""
     return {
-        rid: replace(cfg, neighbors=union[rid], links=links_file, rounds=rounds).validate()
-        for rid, cfg in agents.items()
+        rid: replace(cfg, links=links_file, rounds=rounds).validate() for rid, cfg in agents.items()
     }
 
 

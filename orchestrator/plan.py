@@ -35,7 +35,7 @@ from orchestrator.hostsfile import load as load_hosts
 from orchestrator.inject import FaultSchedule
 from orchestrator.netns import network as netns
 from orchestrator.netns.network import Layout
-from orchestrator.options import AUTO, MOVING_WEIGHTS, RunOptions
+from orchestrator.options import RunOptions
 from orchestrator.rundir import RunDir, new_run_id
 from orchestrator.topology import Topology, TopologyError
 
@@ -401,7 +401,7 @@ def make_plan(
     agents = _agents(linked, options, weights, schedule, run_id)
     if tl is not None:
         links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
-        agents = moving.moving_agents(agents, tl, str(links), options.rounds)
+        agents = moving.moving_agents(agents, str(links), options.rounds)
         topology = moving.final_topology(topology, tl)
     return Plan(
         topology=topology,
@@ -456,17 +456,12 @@ def _weights(
     topology: Topology, options: RunOptions, moves: bool = False
 ) -> tuple[RunOptions, Weights | None, str | None]:
     """--estimator gnn: the options with ``weights`` resolved to a file (``auto`` chooses by
-    the team; a moving team's is `MOVING_WEIGHTS`), the weights loaded once, and why
-    ``auto`` chose them (None: given). Other estimators: the options, None, None."""
+    the team and whether it ``moves``: orchestrator/envelope.py `resolve`), the weights
+    loaded once, and why ``auto`` chose them (None: given). Other estimators: the options,
+    None, None."""
     if options.estimator != "gnn":
         return options, None, None
-    if moves and Path(options.weights) == AUTO:
-        note = (
-            f"a moving team: {MOVING_WEIGHTS.name}, whose windows of 4 rounds tracked "
-            'lambda_2 best of the general models (docs/orchestrator.md, "Moving runs")'
-        )
-        return replace(options, weights=MOVING_WEIGHTS), load_weights(MOVING_WEIGHTS), note
-    chosen, why, loaded = envelope.resolve(options.weights, topology)
+    chosen, why, loaded = envelope.resolve(options.weights, topology, moves)
     options = replace(options, weights=Path(chosen).resolve())
     return options, loaded if loaded is not None else load_weights(options.weights), why
 

@@ -402,14 +402,8 @@ def moving_team(cfg: SweepConfig, speed: float, g: int):
 
         pos = np.repeat(starts[None], cfg.moving_rounds, axis=0)
         tl = graphs_of(ids, pos, cfg.radius, period_s)
-    per = [geometric_adjacency(tl.positions[r], cfg.radius) for r in range(tl.rounds)]
+    per = [tl.adjacency(r) for r in range(tl.rounds)]
     return tl, Heard.moving(ids, per, seed=cfg.run_seed + g)
-
-
-def geometric_adjacency(pos: np.ndarray, radius: float) -> np.ndarray:
-    from agent.graphs import geometric_links
-
-    return np.asarray(geometric_links(pos, radius), dtype=np.float64)
 
 
 def moving_estimates(cfg: SweepConfig, name: str, heard, seed: int, cache: dict) -> np.ndarray:

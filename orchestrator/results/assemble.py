@@ -74,14 +74,26 @@ def _rel(t: Any, origin: float | None) -> float | None:
     return round(float(t) - origin, 6)
 
 
-def _robots(plan: Plan, run: RunRecord) -> tuple[dict[str, Any], dict[str, Any]]:
+#: every robot's log stats, by robot id
+Stats = dict[str, report.LogStats]
+
+
+def read_stats(plan: Plan, run: RunRecord) -> Stats:
+    """What every robot's log says (orchestrator/results/report.py `log_stats`), read once:
+    `build_summary` and a moving run's pictures take the same."""
+    return {
+        rid: report.log_stats(report.read_log(run.run_dir.robot_log(rid)))
+        for rid in plan.topology.ids
+    }
+
+
+def _robots(plan: Plan, run: RunRecord, stats: Stats) -> tuple[dict[str, Any], dict[str, Any]]:
     """Per-robot entries (without estimates) and the per-robot log stats."""
     doomed = plan.schedule.doomed()
     stopped = run.stopped
     robots: dict[str, Any] = {}
-    stats: dict[str, report.LogStats] = {}
     for rid in plan.topology.ids:
-        st = stats[rid] = report.log_stats(report.read_log(run.run_dir.robot_log(rid)))
+        st = stats[rid]
         child = run.processes.get(rid)
         res = run.results.get(rid)
         final = st.final or {}
@@ -478,11 +490,11 @@ def _host_warnings(run: RunRecord) -> tuple[sm.RunWarning, ...]:
     return tuple(sm.RunWarning("host", line, robots) for line, robots in run.hosts.values())
 
 
-def build_summary(plan: Plan, run: RunRecord) -> sm.RunSummary:
+def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.RunSummary:
     """The whole run record (summary.py; ``picture`` null: the runner draws it, then records
-    it): the robots' entries filled step by step, then each field in file order."""
+    it) from the robots' logs (``stats``: `read_stats`, read here when not given)."""
     topo = plan.topology
-    robots, stats = _robots(plan, run)
+    robots, stats = _robots(plan, run, read_stats(plan, run) if stats is None else stats)
     team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)
@@ -551,14 +563,10 @@ def _moving(
     gone = {rid: stats[rid].rounds_completed for rid, r in robots.items() if r["status"] != "done"}
     rows = tracking.timeline(plan.timeline, stats, gone, _interval(interval))
     return {
-        "motion": sm.MotionInfo(**_motion_json(plan.motion)),
+        "motion": sm.MotionInfo(**sm.to_json(plan.motion)),
         "timeline": rows,
         "tracking": tracking.tracking(plan.timeline, rows),
     }
-
-
-def _motion_json(motion: Any) -> dict[str, Any]:
-    return {f.name: sm.to_json(getattr(motion, f.name)) for f in dataclasses.fields(motion)}
 
 
 def _surviving(topo: Topology, lost: list[str], robots: dict[str, Any]) -> sm.Surviving:

@@ -27,8 +27,8 @@ import statistics
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.sparse.csgraph import shortest_path
 
+from agent.bounds import hop_distances
 from agent.graphs import lambda2
 from agent.world import Timeline
 from orchestrator.results import summary as sm
@@ -54,21 +54,9 @@ def held(stats: LogStats, rounds: int) -> list[float | None]:
     return out
 
 
-def adjacency(tl: Timeline, r: int) -> np.ndarray:
-    index = {rid: k for k, rid in enumerate(tl.ids)}
-    adj = np.zeros((len(tl.ids), len(tl.ids)))
-    for a, b in tl.links[r]:
-        adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
-    return adj
-
-
 def diameter(adj: np.ndarray) -> int:
     """The largest hop distance between two robots of one component (0 for no link)."""
-    if not adj.any():
-        return 0
-    dist = shortest_path(adj, unweighted=True, directed=False)
-    finite = dist[np.isfinite(dist)]
-    return int(finite.max())
+    return int(hop_distances(adj).max())
 
 
 def truths(tl: Timeline, gone_from: Mapping[str, int]) -> np.ndarray:
@@ -78,7 +66,7 @@ def truths(tl: Timeline, gone_from: Mapping[str, int]) -> np.ndarray:
     out = np.empty(tl.rounds)
     for r in range(tl.rounds):
         keep = [k for k, rid in enumerate(tl.ids) if gone_from.get(rid, tl.rounds) > r]
-        adj = adjacency(tl, r)[np.ix_(keep, keep)]
+        adj = tl.adjacency(r)[np.ix_(keep, keep)]
         out[r] = lambda2(adj) if len(keep) > 1 else 0.0
     return out
 
@@ -88,7 +76,7 @@ def settled(tl: Timeline) -> list[bool]:
     out, since, d = [], 0, 0
     for r in range(tl.rounds):
         if r == 0 or tl.gained[r] or tl.lost[r]:
-            since, d = r, diameter(adjacency(tl, r))
+            since, d = r, diameter(tl.adjacency(r))
         out.append(r - since + 1 >= d + 1)
     return out
 
