@@ -9,6 +9,10 @@ one random-geometric link rule (the trainer's batches and ``orchestrator random`
 it): a link where the squared distance is below r squared, never a self-link.
 ``laplacian_lambda2(ids, links)`` is lambda_2 of a graph given as robot ids and links (the
 flood estimator's solve, agent/flood.py, and the orchestrator's per-group truth).
+``fiedler(weights)`` is lambda_2 and a unit Fiedler vector of a weighted graph ([n, n]
+symmetric, zero diagonal; its Laplacian L = diag(W 1) - W: agent/radio.py `link_weight`),
+``numpy.linalg.eigh``, with a fixed sign so that every robot solving the same matrix holds
+the same vector.
 """
 
 from __future__ import annotations
@@ -65,3 +69,22 @@ def laplacian_lambda2(ids: Sequence[str], links: Iterable[tuple[str, str]]) -> f
         lap[i, j] = lap[j, i] = -1.0
     lap[np.diag_indices(n)] = -lap.sum(axis=1)
     return float(max(0.0, np.linalg.eigvalsh(lap)[1]))
+
+
+def fiedler(weights: np.ndarray) -> tuple[float, np.ndarray]:
+    """(lambda_2, v) of the weighted graph ``weights`` [n, n]: L = diag(W 1) - W, v a unit
+    eigenvector of lambda_2 (summing to 0), its sign such that its largest-magnitude entry
+    (the first such, in robot order) is positive. lambda_2 is 0.0 below ``CONNECTED_TOL``
+    (disconnected) and for fewer than two robots (v is then zeros)."""
+    w = np.asarray(weights, dtype=np.float64)
+    n = w.shape[0]
+    if n < 2:
+        return 0.0, np.zeros(n)
+    lap = np.diag(w.sum(axis=1)) - w
+    values, vectors = np.linalg.eigh(lap)
+    v = vectors[:, 1]
+    k = int(np.argmax(np.abs(v)))
+    if v[k] < 0:
+        v = -v
+    value = float(values[1])
+    return (value if value > CONNECTED_TOL else 0.0), v

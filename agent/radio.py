@@ -13,6 +13,17 @@ no link. With ``max`` = 1 a link's delivery probability 1 - p(d) falls smoothly 
 the range: the shape of the link weights Sabattini, Secchi, Chopra and Fantuzzi use for
 connectivity control on moving robots (IEEE T-RO 29(5), 2013), so the same curve can weight
 links later. ``smoothstep`` is the one model; ``start`` defaults to 0.5 and ``max`` to 1.
+
+**Link weights** (`link_weight`, `link_weight_slope`: robots that act, agent/control.py): the
+weight of a link of length d under range R is the delivery probability of that curve with
+``max`` = 1,
+
+    w(d) = 1 - s(x)   for d < R,   0 for d >= R,
+
+1 up to ``start`` x R, falling smoothly to 0 at R (w'(d) = -6 x (1 - x) / ((1 - start) R),
+0 at both ends of the fall). The weighted Laplacian has L_ij = -w(d_ij) off the diagonal and
+the row sums on it; a team is connected under the weights exactly when it is under the unit
+disk (every link has w > 0). ``start`` is ``WEIGHT_START`` = 0.5 unless given.
 """
 
 from __future__ import annotations
@@ -24,6 +35,8 @@ from typing import Any
 import numpy as np
 
 MODELS = ("smoothstep",)
+#: where a link's weight begins to fall, as a fraction of the range (module docstring)
+WEIGHT_START = 0.5
 _KEYS = ("model", "start", "max")
 
 
@@ -81,3 +94,25 @@ def link_lengths(pos: np.ndarray) -> np.ndarray:
     """Pairwise distances [..., n, n] of robots at ``pos`` [..., n, d]."""
     p = np.asarray(pos, dtype=np.float64)
     return np.sqrt(((p[..., :, None, :] - p[..., None, :, :]) ** 2).sum(-1))
+
+
+def _fall(distance: np.ndarray | float, radius: float, start: float) -> np.ndarray:
+    return np.clip((np.asarray(distance, dtype=np.float64) / radius - start) / (1.0 - start), 0, 1)
+
+
+def link_weight(
+    distance: np.ndarray | float, radius: float, start: float = WEIGHT_START
+) -> np.ndarray:
+    """w(d): 1 up to ``start`` x R, smoothstep down to 0 at R, 0 beyond (module docstring)."""
+    x = _fall(distance, radius, start)
+    inside = np.asarray(distance, dtype=np.float64) < radius
+    return np.where(inside, 1.0 - x * x * (3.0 - 2.0 * x), 0.0)
+
+
+def link_weight_slope(
+    distance: np.ndarray | float, radius: float, start: float = WEIGHT_START
+) -> np.ndarray:
+    """dw/dd (<= 0): 0 up to ``start`` x R and from R on, -6 x (1 - x) / ((1 - start) R) between."""
+    x = _fall(distance, radius, start)
+    inside = np.asarray(distance, dtype=np.float64) < radius
+    return np.where(inside, -6.0 * x * (1.0 - x) / ((1.0 - start) * radius), 0.0)
