@@ -18,6 +18,13 @@ Every message is one msgpack map (``use_bin_type``) with exactly these keys, in 
                "rounds": int, "estimate": float | nil, "readout": "local" | "global",
                "h": bin, "agreed": float | nil, "agreed_over": int}
 
+A robot that acts (agent/acting.py: it moves itself) appends two keys to its ``state`` and
+``flood`` messages, after all of the above: ``"pos": [float, ...]`` (its position in that
+round: 2 or 3 finite numbers) and ``"fiedler": float | nil`` (its component of the unit
+Fiedler vector of the weighted Laplacian, agent/radio.py `link_weight`; nil: none yet); and
+the records of its flood carry the origin's position as a fourth element, ``[origin, seq,
+[links...], [x, y]]``. A message has both keys or neither; a record three elements or four.
+
 ``v`` is ``WIRE_VERSION`` (3; version 2 had no ``flood`` message and no ``degrees`` in
 ``agree``, version 1 no ``agree`` message and no ``agreed``, ``agreed_over`` in ``result``);
 ``run`` and ``from`` are ids (keys.ID_PATTERN); ``round``
@@ -112,6 +119,8 @@ _FIELDS = {
         "agreed", "agreed_over",
     ),
 }  # fmt: skip
+#: the two keys a robot that acts appends to its state and flood messages
+_ACT = ("pos", "fiedler")
 
 
 class WireError(ValueError):
@@ -132,6 +141,9 @@ class State:
     h: np.ndarray
     #: the sender's ball (agent/hops.py), sorted; None in a run whose model reads no hops
     ids: tuple[str, ...] | None = None
+    #: a robot that acts: its position in this round, and its Fiedler component (or None)
+    pos: tuple[float, ...] | None = None
+    fiedler: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,10 +167,13 @@ class Record:
     origin: str
     seq: int
     neighbors: frozenset[str]
+    #: a robot that acts: the origin's position when it made the record
+    pos: tuple[float, ...] | None = None
 
     def size(self) -> int:
         """About its msgpack size in bytes (for the message budget)."""
-        return 8 + len(self.origin) + sum(len(n) + 1 for n in self.neighbors)
+        extra = 0 if self.pos is None else 2 + 9 * len(self.pos)
+        return 8 + len(self.origin) + sum(len(n) + 1 for n in self.neighbors) + extra
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,6 +189,8 @@ class Flood:
     end: int
     acks: Mapping[str, int] = field(default_factory=dict)
     final: bool = False
+    pos: tuple[float, ...] | None = None  # a robot that acts (as in `State`)
+    fiedler: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -234,6 +251,7 @@ def encode(msg: Message) -> bytes:
         body["h"] = _vector_bytes(msg.h)
         if msg.ids is not None:
             body["ids"] = _ids_out(msg.ids)
+        _act_out(body, msg)
     elif isinstance(msg, Agree):
         ids = _ids_out(msg.values)
         body["round"] = int(msg.round)
@@ -255,6 +273,7 @@ def encode(msg: Message) -> bytes:
         acks = _ids_out(msg.acks) if msg.acks else []
         body["acks"] = [[n, int(msg.acks[n])] for n in acks]
         body["final"] = bool(msg.final)
+        _act_out(body, msg)
     elif isinstance(msg, Progress):
         body["round"] = int(msg.round)
     else:
@@ -277,6 +296,47 @@ def encode(msg: Message) -> bytes:
     return data
 
 
+def _pos_out(pos: Any) -> list[float]:
+    out = [float(x) for x in pos]
+    if len(out) not in (2, 3) or not all(np.isfinite(out)):
+        raise WireError("malformed", "a position must be 2 or 3 finite numbers")
+    return out
+
+
+def _act_out(body: dict[str, Any], msg: State | Flood) -> None:
+    """A robot that acts: its position and Fiedler component, as the last two keys."""
+    if msg.pos is None:
+        if msg.fiedler is not None:
+            raise WireError("malformed", "a Fiedler component without a position")
+        return
+    body["pos"] = _pos_out(msg.pos)
+    if msg.fiedler is not None and not np.isfinite(msg.fiedler):
+        raise WireError("nonfinite", "fiedler is NaN or inf")
+    body["fiedler"] = None if msg.fiedler is None else float(msg.fiedler)
+
+
+def _pos_in(raw: object) -> tuple[float, ...]:
+    if not isinstance(raw, list) or len(raw) not in (2, 3):
+        raise WireError("malformed", "a position must be a list of 2 or 3 numbers")
+    if any(isinstance(x, bool) or not isinstance(x, int | float) for x in raw):
+        raise WireError("malformed", "a position must be a list of 2 or 3 numbers")
+    if not all(np.isfinite(raw)):
+        raise WireError("nonfinite", "a position holds NaN or inf")
+    return tuple(float(x) for x in raw)
+
+
+def _act_in(body: dict[str, Any]) -> tuple[tuple[float, ...] | None, float | None]:
+    """(pos, fiedler) of a message of a robot that acts; (None, None) otherwise."""
+    if "pos" not in body:
+        return None, None
+    f = body["fiedler"]
+    if f is not None and (isinstance(f, bool) or not isinstance(f, int | float)):
+        raise WireError("malformed", "fiedler must be a number or nil")
+    if f is not None and not np.isfinite(f):
+        raise WireError("nonfinite", "fiedler is NaN or inf")
+    return _pos_in(body["pos"]), None if f is None else float(f)
+
+
 def _ids_out(ids: Any) -> list[str]:
     out = sorted(ids)
     if len(out) > MAX_AGREE_IDS:
@@ -291,13 +351,17 @@ def _record_out(rec: Record) -> list[Any]:
     keys.check_id(rec.origin)
     if rec.origin in rec.neighbors:
         raise WireError("malformed", f"record of {rec.origin!r} lists itself")
-    return [rec.origin, int(rec.seq), _ids_out(rec.neighbors)]
+    out = [rec.origin, int(rec.seq), _ids_out(rec.neighbors)]
+    if rec.pos is not None:
+        out.append(_pos_out(rec.pos))
+    return out
 
 
 def _record_in(raw: object) -> Record:
-    if not (isinstance(raw, list) and len(raw) == 3):
-        raise WireError("malformed", "a record must be [origin, seq, [ids]]")
-    origin, seq, ids = raw
+    if not (isinstance(raw, list) and len(raw) in (3, 4)):
+        raise WireError("malformed", "a record must be [origin, seq, [ids]] or [.., [x, y]]")
+    origin, seq, ids = raw[:3]
+    pos = _pos_in(raw[3]) if len(raw) == 4 else None
     if not isinstance(origin, str) or not keys.is_id(origin):
         raise WireError("malformed", f"bad record origin {origin!r}")
     if not is_int(seq) or seq < 0:
@@ -307,7 +371,7 @@ def _record_in(raw: object) -> Record:
     links = frozenset(ids)
     if len(links) != len(ids) or origin in links:
         raise WireError("malformed", f"record of {origin!r} lists a robot twice or itself")
-    return Record(origin, seq, links)
+    return Record(origin, seq, links, pos)
 
 
 def _flood(run: str, sender: str, body: dict[str, Any]) -> Flood:
@@ -327,7 +391,8 @@ def _flood(run: str, sender: str, body: dict[str, Any]) -> Flood:
         acks[n] = k
     if not isinstance(body["final"], bool):
         raise WireError("malformed", "final must be a boolean")
-    return Flood(run, sender, round_, records, start, end, acks, body["final"])
+    pos, fiedler = _act_in(body)
+    return Flood(run, sender, round_, records, start, end, acks, body["final"], pos, fiedler)
 
 
 def _ids_in(raw: object, sender: str) -> list[str]:
@@ -373,7 +438,7 @@ def decode(
     if kind == "state":
         round_ = _round(body)
         ids = tuple(_ids_in(body["ids"], sender)) if "ids" in body else None
-        return State(run, sender, round_, h, ids)
+        return State(run, sender, round_, h, ids, *_act_in(body))
     return _result(run, sender, body, h)
 
 
@@ -402,6 +467,8 @@ def _kind_and_sender(body: dict[Any, Any], run: str, key: str | None) -> tuple[s
     """The message's type and sender, once its fields, run, sender id and key are checked."""
     kind = body.get("type")
     fields = tuple(body)
+    if kind in ("state", "flood") and fields[-2:] == _ACT:  # a robot that acts
+        fields = fields[:-2]
     if kind not in _FIELDS or (
         fields != _FIELDS[kind] and not (kind == "state" and fields == _FIELDS["state+ids"])
     ):
@@ -487,6 +554,8 @@ class Inbox:
         #: states carry the sender's ball (agent/hops.py): required, and kept by round
         self.hops = hops
         self._balls: dict[int, dict[str, tuple[str, ...]]] = {}
+        #: robots that act: round -> sender -> (position, Fiedler component) of its message
+        self._acts: dict[int, dict[str, tuple[tuple[float, ...], float | None]]] = {}
         self.dead: set[str] = set()
         #: a moving team (agent/moving.py): round -> the neighbours linked in that round;
         #: a message from another neighbour is dropped (``off_link``)
@@ -566,6 +635,8 @@ class Inbox:
         slot[msg.sender] = msg.h if isinstance(msg, State) else msg
         if isinstance(msg, State) and msg.ids is not None:
             self._balls.setdefault(msg.round, {})[msg.sender] = msg.ids
+        if isinstance(msg, State | Flood) and msg.pos is not None:
+            self._acts.setdefault(msg.round, {})[msg.sender] = (msg.pos, msg.fiedler)
         if isinstance(msg, Agree | Flood) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
@@ -607,6 +678,11 @@ class Inbox:
         """The balls that came with the states of ``round_`` so far, by sender (hop runs)."""
         return self._balls.get(round_, {})
 
+    def acts(self, round_: int) -> dict[str, tuple[tuple[float, ...], float | None]]:
+        """Robots that act: the (position, Fiedler component) of each message of ``round_``
+        so far, by sender."""
+        return self._acts.get(round_, {})
+
     def mark_dead(self, sender: str) -> None:
         """From now on drop ``sender``'s states (those already buffered stay: sent before)."""
         self.dead.add(sender)
@@ -625,3 +701,5 @@ class Inbox:
             del self._discarded[r]
         for r in [r for r in self._balls if r < round_]:
             del self._balls[r]
+        for r in [r for r in self._acts if r < round_]:
+            del self._acts[r]
