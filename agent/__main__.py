@@ -130,6 +130,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, WeightsError, LogError) as exc:
         print(f"gnn-agent: error: {exc}", file=sys.stderr)
         return 2
+    if cfg.acts:  # a robot that acts (agent/acting.py)
+        from agent.acting import ActingRobot
+
+        return ActingRobot(cfg, weights, log, zconf).run()
     if schedule is not None:
         from agent.moving import MovingRobot
 

@@ -68,6 +68,16 @@ class _Algorithm:
     ) -> tuple[float, float] | None:
         return None
 
+    # -- a robot that acts (agent/acting.py) ---------------------------------------------
+
+    def fiedler_of(self, h: np.ndarray) -> Mapping[str, float] | None:
+        """The Fiedler components I hold, by robot (mine among them), or None."""
+        return None
+
+    def others(self) -> np.ndarray | None:
+        """The last known centroid of the robots out of my reach (a split team), or None."""
+        return None
+
     def interval_agreed(
         self, agreed: float, degrees: Mapping[str, int]
     ) -> tuple[float, float] | None:
@@ -225,10 +235,29 @@ class FloodAlgorithm(_Algorithm):
         #: a moving team's robots (agent/moving.py), None for a static one: never quiet (the
         #: graph may change again), and a closed component short of them estimates 0
         self.team: frozenset[str] | None = None
+        #: a robot that acts (agent/acting.py): (range, start position): records carry
+        #: positions and the solve is weighted (agent/flood.py)
+        self.acting: tuple[float, tuple[float, ...]] | None = None
 
     def start(self, cfg: AgentConfig) -> np.ndarray:
-        self.links = flood.LinkState(cfg.id, cfg.neighbors, team=self.team)
+        if self.acting is None:
+            self.links = flood.LinkState(cfg.id, cfg.neighbors, team=self.team)
+        else:
+            radius, position = self.acting
+            self.links = flood.LinkState(
+                cfg.id, cfg.neighbors, team=self.team, radius=radius, position=position
+            )
         return self.links.state()
+
+    def move(self, position: tuple[float, ...]) -> None:
+        """A robot that acts: where I am this round (my record carries it)."""
+        self._db().move(position)
+
+    def fiedler_of(self, h: np.ndarray) -> Mapping[str, float] | None:
+        return self._db().fiedler or None
+
+    def others(self) -> np.ndarray | None:
+        return self._db().others_centroid()
 
     def _db(self) -> flood.LinkState:
         assert self.links is not None, "start() first"

@@ -100,6 +100,23 @@ DROPS = Kind("drops", _drop, (list,), repeat=True)
 PATH = Kind("path", Path)
 
 
+def _vector(text: str) -> tuple[float, ...]:
+    """``0.05,0`` -> (0.05, 0.0); argparse shows the error of anything else."""
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not comma-separated numbers (such as 0.05,0)"
+        ) from None
+
+
+#: comma-separated numbers (a position, a velocity, a box)
+VECTOR = Kind("vector", _vector, (list,), text=lambda v: ",".join(repr(x) for x in v))
+#: what a robot that acts may run (agent/acting.py): an estimator with a Fiedler vector
+CONTROLLERS = ("goal", "connectivity")
+ACTING_ESTIMATORS = ("flood", "classical")
+
+
 def opt(
     default: Any,
     help: str,
@@ -290,6 +307,29 @@ class AgentConfig:
         "and round r waits for and hears only round r's",
         group="rounds", metavar="FILE",
     )  # fmt: skip
+    controller: str | None = opt(
+        None,
+        "a robot that acts (agent/acting.py): it moves itself from --start, each round at "
+        "the velocity this controller gives: goal (straight to --goal) or connectivity "
+        "(to --goal while keeping the team's lambda_2 up, agent/control.py); needs "
+        "--start, --goal, --range, --speed-max, --period-ms and --rounds; my --neighbors "
+        "are then the whole team, and round r links me to those within --range of me",
+        group="acting", choices=CONTROLLERS,
+    )  # fmt: skip
+    start: tuple[float, ...] | None = opt(
+        None, "a robot that acts: where I start (X,Y)", VECTOR, group="acting", metavar="X,Y"
+    )
+    goal: tuple[float, ...] | None = opt(
+        None, "a robot that acts: where I go (X,Y)", VECTOR, group="acting", metavar="X,Y"
+    )
+    range: float | None = opt(
+        None, "a robot that acts: the radio range (links shorter than it)", FLOAT,
+        group="acting", metavar="R",
+    )  # fmt: skip
+    speed_max: float | None = opt(
+        None, "a robot that acts: my speed limit, position units per second", FLOAT,
+        group="acting", metavar="V",
+    )  # fmt: skip
     exit_at_round: int | None = opt(
         None, "fault: log, then SIGKILL itself at the start of round R", INT,
         group="fault hooks", metavar="R",
@@ -351,7 +391,48 @@ class AgentConfig:
         for rule in self.drop:
             if rule.sender not in self.neighbors:
                 raise ConfigError(f"--drop names {rule.sender!r}, which is not a neighbour")
+        self._check_acting()
         return self
+
+    @property
+    def acts(self) -> bool:
+        """A robot that acts (``--controller``, agent/acting.py)."""
+        return self.controller is not None
+
+    def _check_acting(self) -> None:
+        """A robot that acts has a start, a goal, a range, a speed limit, a period and
+        rounds, runs an estimator with a Fiedler vector, and reads no links file."""
+        given = [n for n in ("start", "goal", "range", "speed_max") if getattr(self, n) is not None]
+        if not self.acts:
+            if given:
+                raise ConfigError(
+                    f"--{given[0].replace('_', '-')} is for a robot that acts: give --controller"
+                )
+            return
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(f"--controller must be one of {CONTROLLERS}, not {self.controller!r}")
+        for name in ("start", "goal", "range", "speed_max"):
+            if getattr(self, name) is None:
+                raise ConfigError(f"--controller needs --{name.replace('_', '-')}")
+        assert self.start is not None and self.goal is not None
+        for name, p in (("start", self.start), ("goal", self.goal)):
+            if len(p) not in (2, 3) or not all(map(math.isfinite, p)):
+                raise ConfigError(f"--{name} must be 2 or 3 finite numbers, not {p}")
+        if len(self.start) != len(self.goal):
+            raise ConfigError("--start and --goal must have as many coordinates")
+        for name in ("range", "speed_max"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number > 0")
+        if self.estimator not in ACTING_ESTIMATORS:
+            raise ConfigError(
+                f"a robot that acts runs --estimator {' or '.join(ACTING_ESTIMATORS)} (the "
+                f"controller needs a Fiedler vector), not {self.estimator}"
+            )
+        if self.links is not None:
+            raise ConfigError("--controller and --links are two kinds of moving team: give one")
+        if not self.period_ms > 0 or self.rounds is None:
+            raise ConfigError("--controller needs --period-ms P > 0 and --rounds N (its clock)")
 
     @property
     def secure(self) -> bool:

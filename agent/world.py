@@ -13,7 +13,6 @@ they are).
 
 from __future__ import annotations
 
-import argparse
 import math
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, fields
@@ -21,28 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.config import DURATION, FLOAT, PATH, Kind, check_duration, opt
+from agent.config import DURATION, FLOAT, PATH, VECTOR, check_duration, opt
 from agent.graphs import geometric_links, lambda2
 from agent.motion import Arena, MotionError, positions, rigid_paths, waypoint_paths
 from agent.motion import Path as RobotPath
-from agent.radio import LossCurve, link_lengths
+from agent.radio import LossCurve, link_lengths, link_weight
 from agent.trajectory import read_trajectory
 
 MODELS = ("waypoint", "rigid", "trajectory")
 Link = tuple[str, str]
-
-
-def _vector(text: str) -> tuple[float, ...]:
-    """``0.05,0`` -> (0.05, 0.0); argparse shows the error of anything else."""
-    try:
-        return tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not comma-separated numbers (such as 0.05,0)"
-        ) from None
-
-
-VECTOR = Kind("vector", _vector, (list,), text=lambda v: ",".join(repr(x) for x in v))
 
 
 @dataclass(frozen=True)
@@ -143,6 +129,10 @@ class Timeline:
     lost: tuple[tuple[Link, ...], ...]  # per round: links of the round before gone
     lambda2: np.ndarray  # [rounds]: the true lambda_2, 0 when disconnected
     drop: np.ndarray | None = None  # [rounds]: the mean drop probability of the links
+    #: a team that acts (agent/acting.py): the links weighted by agent/radio.py
+    #: `link_weight` under this range (``lambda2`` and `adjacency` are then the weighted
+    #: graph's: what its robots estimate); None: unweighted
+    weighted_range: float | None = None
 
     @property
     def rounds(self) -> int:
@@ -162,12 +152,23 @@ class Timeline:
         return int(np.count_nonzero(self.lambda2 == 0.0))
 
     def adjacency(self, r: int) -> np.ndarray:
-        """[n, n] float: round r's links as an adjacency matrix (robots in ``ids`` order)."""
+        """[n, n] float: round r's links as an adjacency matrix (robots in ``ids`` order),
+        weighted when the team acts (``weighted_range``)."""
+        if self.weighted_range is not None:
+            return weighted_adjacency(self.positions[r], self.weighted_range)
         index = {rid: k for k, rid in enumerate(self.ids)}
         adj = np.zeros((len(self.ids), len(self.ids)))
         for a, b in self.links[r]:
             adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
         return adj
+
+
+def weighted_adjacency(pos: np.ndarray, radius: float) -> np.ndarray:
+    """[n, n]: w(d_ij) of robots at ``pos`` [n, d] (agent/radio.py `link_weight`), 0 on the
+    diagonal and beyond the range."""
+    w = link_weight(link_lengths(pos), radius)
+    np.fill_diagonal(w, 0.0)
+    return np.asarray(w)
 
 
 def round_links(ids: Sequence[str], adj: np.ndarray) -> tuple[Link, ...]:
@@ -193,11 +194,12 @@ def timeline(
 
 def graphs_of(
     ids: Sequence[str], pos: np.ndarray, radius: float, period_s: float,
-    loss: LossCurve | None = None,
+    loss: LossCurve | None = None, weighted: bool = False,
 ) -> Timeline:  # fmt: skip
     """The timeline of positions [rounds, n, d] however they came (a motion model, or the
     positions robots report): each round's links under ``radius``, their changes and the
-    true lambda_2 (agent/graphs.py), and with ``loss`` the links' mean drop probability."""
+    true lambda_2 (agent/graphs.py; ``weighted``: of the weighted graph, a team that acts),
+    and with ``loss`` the links' mean drop probability."""
     index = {rid: k for k, rid in enumerate(ids)}
     links, gained, lost, lam, drop = [], [], [], [], []
     before: set[Link] = set()
@@ -209,7 +211,7 @@ def graphs_of(
         lost.append(tuple(sorted(before - here, key=lambda lk: (index[lk[0]], index[lk[1]]))))
         links.append(now)
         before = here
-        lam.append(lambda2(adj))
+        lam.append(lambda2(weighted_adjacency(pos[r], radius) if weighted else adj))
         if loss is not None:
             lengths = link_lengths(pos[r])
             ps = [float(loss.drop(lengths[index[a], index[b]], radius)) for a, b in now]
@@ -218,4 +220,5 @@ def graphs_of(
         ids=tuple(ids), period_s=period_s, positions=np.asarray(pos), links=tuple(links),
         gained=tuple(gained), lost=tuple(lost), lambda2=np.array(lam),
         drop=np.array(drop) if loss is not None else None,
+        weighted_range=radius if weighted else None,
     )  # fmt: skip

@@ -25,7 +25,7 @@ from orchestrator.netns.network import Network
 from orchestrator.plan import Plan
 from orchestrator.progress import Progress
 from orchestrator.results import tracking
-from orchestrator.results.assemble import RunRecord, build_summary, read_stats
+from orchestrator.results.assemble import RunRecord, build_summary, read_stats, world
 from orchestrator.results.plot import draw, draw_snapshots, draw_tracking
 from orchestrator.results.report import LogStats
 from orchestrator.results.summary import Summary, write_summary
@@ -139,12 +139,13 @@ class Ending:
     def _draw_moving(self, s: Summary, stats: Mapping[str, LogStats]) -> Summary:
         """A moving run's tracking.png (each robot's held estimate, from the logs the summary
         read: results/tracking.py `held`) and snapshots.png; the summary that records them."""
-        tl, rows = self.plan.timeline, s.timeline
+        tl, rows = world(self.plan, stats), s.timeline
         if tl is None or rows is None:
             return s
         n = len(rows.round)
         held = {rid: tracking.held(stats[rid], n) for rid in tl.ids}
-        name, motion = self.plan.topology.name, s.motion.motion if s.motion else "moving"
+        name = self.plan.topology.name
+        motion = s.motion.motion if s.motion else f"{s.mission.controller} controller" if s.mission else "moving"
         track = draw_tracking(
             rows, held, f"{name} ({motion}, {s.estimator.name}): the estimates against the "
             "true lambda_2 per round", self.dir.tracking_picture,

@@ -17,6 +17,7 @@ from typing import Any
 from agent.config import (
     AGREE_ROUNDS,
     CLASSICAL_ROUNDS,
+    CONTROLLERS,
     DURATION,
     ESTIMATORS,
     FLOOD_ROUNDS,
@@ -101,9 +102,18 @@ class RunOptions:
     )  # fmt: skip
     duration_s: float | None = opt(
         None,
-        "with --motion, instead of --rounds: run S seconds of the world's time, S / "
+        "with --motion or --controller, instead of --rounds: run S seconds of the world's time, S / "
         "--period-ms rounds rounded up (a GNN's up to a multiple of its T, in windows of T)",
         TIMEOUT, metavar="S",
+    )  # fmt: skip
+    controller: str | None = opt(
+        None,
+        "a team that acts (TEAM is a mission file: orchestrator mission; orchestrator/"
+        "acting.py): every robot moves itself toward its goal: goal (straight) or "
+        "connectivity (keeping lambda_2 up with its own estimates, agent/control.py); "
+        "needs --period-ms and --rounds or --duration-s; --estimator flood (the default "
+        "for it) or classical",
+        choices=CONTROLLERS, metavar="KIND",
     )  # fmt: skip
     runs_dir: Path = opt(Path("runs"), "where runs/<run-id>/ goes", PATH, metavar="DIR")
     run_id: str | None = opt(None, "run id (default: generated)")

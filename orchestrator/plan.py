@@ -25,9 +25,10 @@ from typing import Any
 
 from agent import keys
 from agent.config import CLASSICAL_ROUNDS, FLOOD_ROUNDS, MAX_DURATION_S, AgentConfig
+from agent.mission import Mission
 from agent.weights import Weights, load_weights
 from agent.world import MotionOptions, Timeline
-from orchestrator import bundle, describe, envelope, moving
+from orchestrator import acting, bundle, describe, envelope, moving
 from orchestrator.credentials import RunCredentials
 from orchestrator.faults import Fault
 from orchestrator.hostsfile import HostsError, HostsFile
@@ -119,6 +120,9 @@ class Plan:
     #: then the last round's
     timeline: Timeline | None = None
     motion: MotionOptions | None = None  # --motion: how the team moves
+    #: --controller: a team that acts (orchestrator/acting.py): its mission; ``topology``
+    #: is then the team at its starts, and the world is scored from the robots' logs
+    mission: Mission | None = None
 
     @property
     def estimator(self) -> str:
@@ -363,16 +367,21 @@ def make_plan(
     faults: Sequence[Fault] = (),
     options: RunOptions | None = None,
     motion: MotionOptions | None = None,
+    mission: Mission | None = None,
 ) -> Plan:
     """Check every input and freeze the run's plan (nothing is spawned or written).
 
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file)."""
     moves = motion is not None and motion.motion is not None
-    given = moving.validated(options or RunOptions(), moves)
+    given = acting.options(options or RunOptions(), mission)
+    acts = given.controller is not None
+    if acts and moves:
+        raise ValueError("--controller and --motion: a team acts or is moved, not both")
+    given = moving.validated(given, moves or acts)
     if moves:
         moving.check(topology, given)
-    else:
+    elif not acts:
         check_static(topology)
     options = given.scaled(len(topology))
     remote = remote_robots(topology, options)
@@ -386,7 +395,11 @@ def make_plan(
         steps = weights.config.steps
     else:
         steps = options.rounds or default_rounds(options.estimator)
+    if acts:
+        options, steps = moving.rounds_of(options, None, default_rounds(options.estimator))
     tl, linked = None, topology  # a moving team: faults and the network on every link ever
+    if acts:  # every robot hears every robot
+        linked = acting.complete(topology)
     if moves:
         assert motion is not None
         rounds = steps + (options.agree_rounds if options.estimator != "flood" else 0)
@@ -403,6 +416,9 @@ def make_plan(
         links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
         agents = moving.moving_agents(agents, str(links), options.rounds)
         topology = moving.final_topology(topology, tl)
+    if acts:
+        assert mission is not None and options.controller is not None
+        agents = acting.agents(agents, mission, options.controller, steps)
     return Plan(
         topology=topology,
         options=options,
@@ -417,6 +433,7 @@ def make_plan(
         placement=MappingProxyType(placement),
         timeline=tl,
         motion=motion if moves else None,
+        mission=mission if acts else None,
     )
 
 

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agent.mission import Mission
 from agent.world import MotionOptions
 from orchestrator import faults
 from orchestrator.faults import Fault, Scenario, load_scenario
@@ -29,7 +30,7 @@ from orchestrator.options import RunOptions
 from orchestrator.plan import Plan, make_plan
 from orchestrator.results.summary import Summary
 from orchestrator.runner import TeamRun
-from orchestrator.topology import Topology
+from orchestrator.topology import Topology, TopologyError
 
 
 class Team:
@@ -40,6 +41,7 @@ class Team:
         self.options = RunOptions(**options)
         self.faults: list[Fault] = []
         self.motion: MotionOptions | None = None  # a moving team (orchestrator/moving.py)
+        self.mission: Mission | None = None  # a team that acts (orchestrator/acting.py)
         self.runs: list[TeamRun] = []  # every run started, for the pytest fixture
 
     @classmethod
@@ -47,6 +49,18 @@ class Team:
         """Load (and validate) a topology file; raises TopologyError naming the file.
         ``max_robots`` raises the robot limit (orchestrator/formats.py MAX_ROBOTS)."""
         limit = {} if max_robots is None else {"max_robots": max_robots}
+        from agent.mission import MissionError, is_mission, load
+
+        if is_mission(path):  # a team that acts (orchestrator/acting.py)
+            from orchestrator import acting
+
+            try:
+                mission = load(path)
+            except MissionError as exc:
+                raise TopologyError(str(exc)) from None
+            team = cls(acting.topology(mission, str(path)), **options)
+            team.mission = mission
+            return team
         return cls(load_topology(path, **limit), **options)
 
     # -- options --------------------------------------------------------------------------
@@ -110,7 +124,7 @@ class Team:
         """Check everything and freeze what would happen (orchestrator/plan.py): the loaded
         weights, the fault schedule (`plan.lines`: one line per fault, with its mechanism)
         and every agent's configuration. Raises a one-line error; spawns nothing."""
-        return make_plan(self.topology, self.faults, self.options, self.motion)
+        return make_plan(self.topology, self.faults, self.options, self.motion, self.mission)
 
     def start(self) -> TeamRun:
         """A live run, launched (agents spawning); use it as a context manager."""

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.graphs import geometric_links, lambda2  # one place for the graph math
+from agent.graphs import geometric_links, lambda2, laplacian_lambda2  # the graph math
 from agent.keys import is_id  # one id rule
 from agent.radio import LossCurve
 
@@ -81,6 +81,10 @@ class Topology:
     meta: Mapping[str, Any] = field(default_factory=dict, compare=False)
     range: float | None = None
     loss: LossCurve | None = None
+    #: a team that acts (orchestrator/acting.py): its links are weighted by their length
+    #: (agent/radio.py `link_weight` under ``range``): `adjacency` and `lambda2` are the
+    #: weighted graph's, what its robots estimate
+    weighted: bool = False
 
     @classmethod
     def build(
@@ -147,11 +151,17 @@ class Topology:
         return (a, b) in self.links or (b, a) in self.links
 
     def adjacency(self) -> np.ndarray:
-        """Symmetric 0/1 adjacency matrix in the order of ``ids`` (float64)."""
+        """Symmetric 0/1 adjacency matrix in the order of ``ids`` (float64); a weighted
+        team's link weights instead of 1."""
         index = {rid: k for k, rid in enumerate(self.ids)}
         adj = np.zeros((len(self.robots), len(self.robots)))
         for a, b in self.links:
             adj[index[a], index[b]] = adj[index[b], index[a]] = 1.0
+        if self.weighted and self.range is not None and len(self.robots):
+            from agent.world import weighted_adjacency
+
+            pos = np.array([r.pos for r in self.robots], dtype=np.float64)
+            return adj * weighted_adjacency(pos, self.range)
         return adj
 
     def lambda2(self) -> float:
@@ -176,7 +186,15 @@ class Topology:
             meta=dict(self.meta),
             range=self.range,
             loss=self.loss,
+            weighted=self.weighted,
         )
+
+    def group_lambda2(self, ids: Sequence[str], links: Sequence[tuple[str, str]]) -> float:
+        """lambda_2 of the sub-team ``ids`` with these links (weighted for a weighted team)."""
+        if not self.weighted:
+            return laplacian_lambda2(ids, links)
+        sub = self.without([r for r in self.ids if r not in set(ids)])
+        return float(max(0.0, sub.lambda2())) if len(sub) > 1 else 0.0
 
     # -- writing ---------------------------------------------------------------------------
     def to_dict(self, listed: bool = False) -> dict[str, Any]:

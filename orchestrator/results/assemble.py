@@ -19,6 +19,8 @@ import numpy as np
 
 from agent import wire
 from agent.model import NumpyGNN
+from agent.world import Timeline
+from orchestrator import acting
 from orchestrator.faults import count, fault_to_dict
 from orchestrator.plan import Plan
 from orchestrator.results import report, tracking, trust
@@ -493,8 +495,11 @@ def _host_warnings(run: RunRecord) -> tuple[sm.RunWarning, ...]:
 def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.RunSummary:
     """The whole run record (summary.py; ``picture`` null: the runner draws it, then records
     it) from the robots' logs (``stats``: `read_stats`, read here when not given)."""
+    stats = read_stats(plan, run) if stats is None else stats
+    if plan.mission is not None:  # a team that acts: scored where it ended, weighted
+        plan = dataclasses.replace(plan, topology=acting.final_topology(plan, stats))
     topo = plan.topology
-    robots, stats = _robots(plan, run, read_stats(plan, run) if stats is None else stats)
+    robots, stats = _robots(plan, run, stats)
     team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)
@@ -552,21 +557,37 @@ def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.
     )
 
 
+def world(plan: Plan, stats: Mapping[str, Any]) -> Timeline | None:
+    """The run's graph of every round: the planned one of a moving team, the one its robots'
+    logged positions make for a team that acts (orchestrator/acting.py), None otherwise."""
+    if plan.mission is None:
+        return plan.timeline
+    rows = {rid: [st.positions.get(r) for r in range(st.rounds_completed)]
+            for rid, st in stats.items()}  # fmt: skip
+    rounds = plan.steps
+    if not any(p is not None for seq in rows.values() for p in seq):
+        return None
+    pos = acting.positions(plan.topology.ids, rows, rounds)
+    return acting.world(plan.mission, pos, plan.options.period_ms / 1e3)
+
+
 def _moving(
     plan: Plan, robots: dict[str, Any], stats: dict[str, Any], interval: Any
 ) -> dict[str, Any]:
     """A moving run's ``motion``, ``timeline`` and ``tracking`` (orchestrator/results/
-    tracking.py); nothing for a static run. A robot not done left the graph from the first
-    round it did not complete."""
-    if plan.timeline is None or plan.motion is None:
+    tracking.py), and a team that acts' ``mission``; nothing for a static run. A robot not
+    done left the graph from the first round it did not complete."""
+    tl = world(plan, stats)
+    if tl is None:
         return {}
     gone = {rid: stats[rid].rounds_completed for rid, r in robots.items() if r["status"] != "done"}
-    rows = tracking.timeline(plan.timeline, stats, gone, _interval(interval))
-    return {
-        "motion": sm.MotionInfo(**sm.to_json(plan.motion)),
-        "timeline": rows,
-        "tracking": tracking.tracking(plan.timeline, rows),
-    }
+    rows = tracking.timeline(tl, stats, gone, _interval(interval))
+    out: dict[str, Any] = {"timeline": rows, "tracking": tracking.tracking(tl, rows)}
+    if plan.motion is not None:
+        out["motion"] = sm.MotionInfo(**sm.to_json(plan.motion))
+    if plan.mission is not None:
+        out["mission"] = acting.mission_info(plan, tl, stats, gone)
+    return out
 
 
 def _surviving(topo: Topology, lost: list[str], robots: dict[str, Any]) -> sm.Surviving:

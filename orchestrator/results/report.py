@@ -6,6 +6,8 @@ human report of one (docs/orchestrator.md, "The report").
 
 from __future__ import annotations
 
+import math
+
 import json
 import statistics
 from collections import Counter
@@ -68,10 +70,18 @@ class LogStats:
     estimates: dict[int, float] = field(default_factory=dict)  # round -> the round's estimate
     partial: set[int] = field(default_factory=set)  # rounds whose estimate is ``partial``
     agreed: dict[int, float] = field(default_factory=dict)  # agreement round -> agreed so far
+    #: a robot that acts (agent/acting.py): round -> its position in that round, and its mode
+    positions: dict[int, list[float]] = field(default_factory=dict)
+    modes: dict[int, str] = field(default_factory=dict)
     final: dict[str, Any] | None = None
     last_time: float | None = None
 
 
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+# long: one branch per record type, read top to bottom
 def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
     """Counts from the records of one robot's log (docs/protocol.md, per-robot log)."""
     s = LogStats()
@@ -107,6 +117,11 @@ def log_stats(records: Iterable[Mapping[str, Any]]) -> LogStats:
                 s.estimates[int(rec.get("round", -1))] = float(est)
                 if rec.get("partial") is True:
                     s.partial.add(int(rec.get("round", -1)))
+            pos = rec.get("pos")
+            if kind == "round" and isinstance(pos, list) and all(_number(x) for x in pos):
+                s.positions[int(rec.get("round", -1))] = [float(x) for x in pos]
+                if isinstance(rec.get("mode"), str):
+                    s.modes[int(rec.get("round", -1))] = rec["mode"]
             agreed = rec.get("agreed")
             if kind == "agree" and isinstance(agreed, int | float) and not isinstance(agreed, bool):
                 s.agreed[int(rec.get("round", -1))] = float(agreed)

@@ -325,6 +325,36 @@ class TimelineInfo(_Record):
 
 
 @dataclass(frozen=True)
+class MissionInfo(_Record):
+    """A team that acts (orchestrator/acting.py): its mission and how it went, from the
+    positions its robots logged. ``connected``: the share of rounds whose graph (over the
+    robots still running) is connected, ``longest_disconnected`` the most rounds in a row it
+    was not; ``min_lambda2``: the least true lambda_2 over the
+    rounds, unweighted, and ``min_weighted_lambda2`` the weighted one (what the robots
+    estimate); ``goal_time_s``: when every running robot was within ``tolerance`` of its goal
+    (null: never); ``reached``: the share of running robots at their goal at the end;
+    ``path_mean`` and ``path_max``: the robots' path lengths; ``modes``: robot-rounds in each
+    controller mode (goal, connect, reconnect)."""
+
+    name: str
+    source: str
+    controller: str
+    robots: int
+    range: float
+    speed: float
+    tolerance: float
+    connected: float
+    longest_disconnected: int
+    min_lambda2: float
+    min_weighted_lambda2: float
+    goal_time_s: float | None
+    reached: float
+    path_mean: float
+    path_max: float
+    modes: dict[str, int]
+
+
+@dataclass(frozen=True)
 class Tracking(_Record):
     """How the robots' median estimate tracked the true lambda_2 over a moving run's rounds:
     the rounds, link changes and rounds disconnected; the relative error over the connected
@@ -465,6 +495,8 @@ class RunSummary(_Record):
     #: drawn (a static run, no matplotlib, ``picture`` off)
     tracking_picture: str | None = None
     snapshots_picture: str | None = None
+    #: a team that acts (--controller): its mission's outcome; null otherwise
+    mission: MissionInfo | None = None
 
     # -- the Python API's accessors ----------------------------------------------------------
     @property

@@ -129,7 +129,8 @@ def groups(
     for comp in _components(ids, links):
         members = set(comp)
         sub = [lk for lk in links if lk[0] in members]
-        out.append(Group(tuple(comp), laplacian_lambda2(comp, sub), upper_bound(comp, sub)))
+        value = topology.group_lambda2(comp, sub)
+        out.append(Group(tuple(comp), value, upper_bound(comp, sub)))
     why = []
     if gone:
         why.append(f"robot(s) {', '.join(sorted(gone))} lost")
