@@ -57,8 +57,29 @@ to 1,000 robots and is exact), redone only when the component's links change; be
 closure only for components of at most ``PARTIAL_SOLVE_MAX`` robots (the estimate is then
 None), so a 1,000-robot team does not solve a growing graph every round.
 
+**Robots that act** (weighted mode: ``radius`` R given, agent/acting.py). Such a robot's
+records carry its position as it was when it made the record (`Record.pos`); `move` takes
+its position of the round, before the round's message, and, when it changed, originates its
+record anew (sequence + 1, the same links, the new position): on a moving team every robot
+re-originates every round. The solve is then weighted: the component's Laplacian
+L = diag(W 1) - W in robot-id order, W_uv = w(|p_u - p_v|) (agent/radio.py `link_weight`,
+range R) for every confirmed link u-v, p_u and p_v the positions of u's and v's records
+held, and 0 between robots not linked; `graphs.fiedler` gives lambda_2 and the unit Fiedler
+vector with its sign fixed, so every robot holding the same records holds the same vector
+(`fiedler`: member -> its entry). A link where either record lacks a position weighs 1. A
+confirmed link whose records' positions are R or more apart weighs 0 (records of different
+rounds, or an end that counted the other by a stale position): it still joins the
+component (it is confirmed), but adds nothing to L, so a component held together only by
+such links has weighted lambda_2 0. The weighted solve is redone when the component, its
+links or a member's record position change. The moving team's 0 when split stays
+(`_team_estimate`; `fiedler` is then still the component's vector), and `others_centroid`
+is where the rest of the team was last known to be (the controller goes there to
+reconnect). Without a radius nothing of this happens: the solve is unweighted and records
+carry no position (unless one is given).
+
 `simulate` is the batch form: every robot's `LinkState` in lockstep, fed by the same masks
-as agent/simulate.py (drops, kills, late robots), the reference real runs are checked against.
+as agent/simulate.py (drops, kills, late robots), the reference real runs are checked against;
+agent/flood_acting.py is the batch form for robots that act (positions round by round).
 """
 
 from __future__ import annotations
@@ -68,8 +89,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.graphs import laplacian_lambda2
+from agent.graphs import fiedler, laplacian_lambda2
+from agent.radio import link_weight
 from agent.wire import Flood, Record, encode
+
+Point = tuple[float, ...]
 
 #: a linked neighbour not heard for this many rounds in a row is cut (a partition, a stall):
 #: at 20 % drops a link flaps once in 1 / 0.2^4 = 625 link-rounds
@@ -85,7 +109,8 @@ DIM = len(STATE_FIELDS)
 
 
 class LinkState:
-    """One robot's link-state database, its forwarding log and its estimate."""
+    """One robot's link-state database, its forwarding log and its estimate; with a
+    ``radius``, a robot that acts (weighted mode, module docstring), at ``position``."""
 
     def __init__(
         self,
@@ -93,8 +118,15 @@ class LinkState:
         neighbors: Iterable[str],
         expire_rounds: int = EXPIRE_ROUNDS,
         team: Iterable[str] | None = None,
+        radius: float | None = None,
+        position: Sequence[float] | np.ndarray | None = None,
     ) -> None:
         self.me = me
+        #: weighted mode: the range R of the link weights (agent/radio.py), else None
+        self.radius = None if radius is None else float(radius)
+        #: my position, carried by my records (`move`); None: records without one
+        self.position = None if position is None else _point(position)
+        self._moved = False  # `move` made my record anew since the last step
         #: a moving team's robots (agent/moving.py), else None: see `_team_estimate`
         self.team = None if team is None else frozenset(team)
         self.neighbors = frozenset(neighbors)
@@ -113,13 +145,17 @@ class LinkState:
         self.learnt = False  # the last step accepted a record (or made mine anew)
         self.seq = -1
         self.estimate: float | None = None
+        #: weighted mode: my component's unit Fiedler vector, by member ({}: no estimate;
+        #: always {} when not weighted)
+        self.fiedler: dict[str, float] = {}
         self.component: tuple[str, ...] = ()
         self.closed = False
         self.exact_round: int | None = None
         self.links_held = 0  # confirmed links in my component
         self.rewinds = 0
         self._rewound: dict[str, tuple[int, int]] = {}  # neighbour -> (ack, round) gone back to
-        self._solved: tuple[tuple[str, ...], tuple[tuple[str, str], ...]] | None = None
+        self._solved: tuple[object, ...] | None = None  # what the estimate was solved for
+        self._lambda2 = 0.0  # weighted mode: lambda_2 of what was solved
         self._originate()
         self._update(-1)
 
@@ -127,7 +163,7 @@ class LinkState:
 
     def _originate(self) -> None:
         self.seq += 1
-        rec = Record(self.me, self.seq, frozenset(self.linked))
+        rec = Record(self.me, self.seq, frozenset(self.linked), self.position)
         self.db[self.me] = rec
         self.log.append(rec)
 
@@ -178,7 +214,7 @@ class LinkState:
         vanished; ``finished``: those whose ``done`` token is up (their final message may
         have been lost: a token is not). A finished neighbour is never cut."""
         self.finished.update(finished)
-        learnt = False
+        learnt, self._moved = self._moved, False
         for sender in sorted(heard):
             msg = heard[sender]
             if msg.start <= self.got[sender]:
@@ -221,7 +257,8 @@ class LinkState:
             self._update(t)
 
     def _update(self, t: int) -> None:
-        """Component, closure and (when its links changed) the estimate."""
+        """Component, closure and (when its links changed; weighted: or a position) the
+        estimate."""
         db = self.db
 
         def confirmed(u: str, v: str) -> bool:
@@ -241,7 +278,9 @@ class LinkState:
             sorted((u, v) for u in comp for v in db[u].neighbors if u < v and confirmed(u, v))
         )
         cut_off = self._team_estimate(comp, closed)
-        if cut_off is not None:
+        if self.radius is not None:
+            self._solve_weighted(comp, links, closed, cut_off)
+        elif cut_off is not None:
             self.estimate, self._solved = cut_off, None
         elif closed or len(comp) <= PARTIAL_SOLVE_MAX:
             if self._solved != (comp, links):
@@ -255,6 +294,55 @@ class LinkState:
             self.exact_round = None
         self.component, self.closed = comp, closed
         self.links_held = len(links)
+
+    def _solve_weighted(
+        self,
+        comp: tuple[str, ...],
+        links: tuple[tuple[str, str], ...],
+        closed: bool,
+        cut_off: float | None,
+    ) -> None:
+        """Weighted mode: lambda_2 and the Fiedler vector of my component's weighted
+        Laplacian (module docstring), solved again when the component, its links or a
+        member's position changed; the estimate is ``cut_off`` when there is one (split)."""
+        if closed or len(comp) <= PARTIAL_SOLVE_MAX:
+            where = tuple(self.db[u].pos for u in comp)
+            if self._solved != (comp, links, where):
+                assert self.radius is not None
+                w = link_weights(comp, links, where, self.radius)
+                self._lambda2, vector = fiedler(w)
+                self.fiedler = {u: float(x) for u, x in zip(comp, vector, strict=True)}
+                self._solved = (comp, links, where)
+            self.estimate = self._lambda2 if cut_off is None else cut_off
+        elif self._solved is None or self._solved[0] != comp:
+            self.estimate, self.fiedler = None, {}
+
+    def move(self, position: Sequence[float] | np.ndarray) -> bool:
+        """My position in this round (before its message): when it differs from my
+        record's, my record is made anew (sequence + 1, the same links, this position).
+        True when it did."""
+        p = _point(position)
+        if p == self.position:
+            return False
+        self.position = p
+        self._originate()
+        self.learnt = self._moved = True
+        return True
+
+    def others_centroid(self) -> np.ndarray | None:
+        """The mean of the positions in the records of the robots I hold a record of (of
+        the team, when I know it) that are not in my component and not buried (an empty
+        record: `_bury`); None when there is none (or none has a position)."""
+        mine = set(self.component)
+        far = [
+            rec.pos
+            for r, rec in self.db.items()
+            if r not in mine
+            and rec.neighbors
+            and rec.pos is not None
+            and (self.team is None or r in self.team)
+        ]
+        return np.mean(np.array(far, dtype=np.float64), axis=0) if far else None
 
     def _bury(self, gone: Iterable[str]) -> bool:
         """A moving team: originate a tombstone (no links, the dead robot's sequence + 1) for
@@ -313,6 +401,35 @@ class LinkState:
         """The state vector of STATE_FIELDS (estimate -1 when there is none)."""
         est = -1.0 if self.estimate is None else self.estimate
         return np.array([est, len(self.component), float(self.closed), len(self.db)])
+
+
+def _point(position: Sequence[float] | np.ndarray) -> Point:
+    """A position as a tuple of floats."""
+    return tuple(float(x) for x in np.asarray(position, dtype=np.float64).ravel())
+
+
+def link_weights(
+    comp: Sequence[str],
+    links: Iterable[tuple[str, str]],
+    where: Sequence[Point | None],
+    radius: float,
+) -> np.ndarray:
+    """W [n, n] of the robots ``comp`` (in this order) at ``where`` (their records'
+    positions): W_uv = w(|p_u - p_v|, radius) (agent/radio.py `link_weight`, the distance
+    as agent/radio.py `link_lengths` computes it) for each link u-v, 1 when either position
+    is missing (or has fewer coordinates than the others), else 0."""
+    index = {r: k for k, r in enumerate(comp)}
+    pairs = np.array([(index[u], index[v]) for u, v in links], dtype=np.int64).reshape(-1, 2)
+    i, j = pairs[:, 0], pairs[:, 1]
+    dims = {len(x) for x in where if x is not None}
+    dim = max(dims, default=0)
+    pos = np.array([x if x is not None and len(x) == dim else (np.nan,) * dim for x in where])
+    pos = pos.reshape(len(comp), dim)
+    d = np.sqrt(((pos[i] - pos[j]) ** 2).sum(-1))
+    weight = np.where(np.isnan(d), 1.0, link_weight(np.nan_to_num(d, nan=0.0), radius))
+    w = np.zeros((len(comp), len(comp)))
+    w[i, j] = w[j, i] = weight
+    return w
 
 
 @dataclass
