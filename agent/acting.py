@@ -22,13 +22,16 @@ is the round clock: round t happens at t x ``--period-ms`` (dt = the period). Ro
 5. the controller computes my velocity u(t) from my position, my goal, my estimate of the
    weighted lambda_2, my Fiedler component and my neighbours' (their positions from their
    messages), and, once my team is split (estimate 0), the last known centroid of the
-   robots out of my reach (the flood's records hold their positions); then
+   robots out of my reach (the flood's records hold their positions), or, when every robot
+   I know is in my component and its lambda_2 is still 0 (it hangs on links at the range,
+   whose weight is 0), the centroid of my neighbours; then
    p(t + 1) = p(t) + dt u(t), |u| <= ``--speed-max``.
 
 Each round record adds ``neighbors`` (N(t)), ``pos`` (p(t)), ``vel`` (u(t)), ``fiedler`` and
 ``mode`` (`mode_of`: ``goal``, ``connect``: the connectivity term is on, ``reconnect``:
-split, going to the others, ``wait``: no estimate yet); the final record adds ``pos`` (where I ended) and ``goal``. No agreement rounds
-(the team moves on: there is no one graph to agree on), no early stop.
+split, going to the others, ``wait``: no estimate yet); the final record adds ``pos`` (where
+I ended) and ``goal``. No agreement rounds (the team moves on: there is no one graph to agree
+on), no early stop.
 """
 
 from __future__ import annotations
@@ -50,16 +53,16 @@ from agent.runtime import Robot
 Point = tuple[float, ...]
 
 
-def mode_of(controller: Controller, estimate: float | None) -> str:
+def mode_of(controller: Controller, estimate: float | None, others: np.ndarray | None) -> str:
     """What the controller does this round: ``goal`` (the goal alone), ``connect`` (the
     connectivity term on), ``reconnect`` (split: toward the others) or ``wait`` (no estimate
-    yet: a connectivity controller holds still)."""
+    yet, or split with no other robot known: a connectivity controller holds still)."""
     if controller.kind == "goal":
         return "goal"
     if estimate is None:
         return "wait"
     if estimate <= 0.0:
-        return "reconnect"
+        return "wait" if others is None else "reconnect"
     return "connect" if estimate < controller.params.threshold else "goal"
 
 
@@ -96,7 +99,7 @@ class Body:
     def weights(self, around: frozenset[str]) -> dict[str, float]:
         """w(d_ij) of my links (agent/radio.py `link_weight`)."""
         return {
-            j: float(link_weight(np.linalg.norm(self.known[j][0] - self.p), self.radius))
+            j: float(link_weight(float(np.linalg.norm(self.known[j][0] - self.p)), self.radius))
             for j in sorted(around)
         }
 
@@ -112,7 +115,7 @@ class Body:
         neighbours = {j: (self.known[j][0], held.get(j, self.known[j][1])) for j in sorted(around)}
         sense = Sense(self.p.copy(), self.goal, estimate, self.fiedler, neighbours, others)
         self.u = self.controller.velocity(sense)
-        self.mode = mode_of(self.controller, estimate)
+        self.mode = mode_of(self.controller, estimate, others)
         self.p = integrate(self.p, self.u, self.dt)
 
 
@@ -122,7 +125,7 @@ class ActingRounds(ModelRounds):
     def __init__(self, algo: Any, cfg: AgentConfig, body: Body) -> None:
         super().__init__(algo, replace(cfg, neighbors=()))  # h(0): no link before round 0
         self.body = body
-        self.gone: frozenset[str] = frozenset()  # neighbours of last round now dead
+        self.gone: frozenset[str] = frozenset()  # robots of the team now dead
         self._sent: list[float] = body.p.tolist()
 
     def message(self, t: int, final: bool = False) -> Any:
@@ -130,7 +133,7 @@ class ActingRounds(ModelRounds):
         move = getattr(self.algo, "move", None)
         if move is not None:  # the flood: my record carries where I am
             move(tuple(self._sent))
-        msg = super().message(t, final)
+        msg: Any = super().message(t, final)
         return replace(msg, pos=tuple(self._sent), fiedler=self.body.fiedler)
 
     def step(
@@ -142,6 +145,10 @@ class ActingRounds(ModelRounds):
         estimate = self.algo.round_estimate(t, self.h)
         fiedler = self.algo.fiedler_of(self.h)
         others = self.algo.others() if estimate == 0.0 else None
+        if estimate == 0.0 and others is None and self.neighbors:
+            # everyone I know is in my component, yet its lambda_2 is 0: it hangs on links
+            # at the range (weight 0, agent/radio.py): close in on my neighbours
+            others = np.mean([self.body.known[j][0] for j in sorted(self.neighbors)], axis=0)
         self.body.act(estimate, fiedler, self.neighbors, others)
 
     def fields(self, t: int) -> dict[str, Any]:
@@ -165,7 +172,7 @@ class ActingRobot(Robot):
         if self.algo.name == "flood":
             self.algo.team = self.team
             self.algo.acting = (self.body.radius, tuple(self.body.p.tolist()))
-        self.model = ActingRounds(self.algo, cfg, self.body)
+        self.model: ActingRounds = ActingRounds(self.algo, cfg, self.body)
         self.records.neighbors = frozenset()
 
     def _exchange(self, t: int, payload: bytes) -> tuple[dict[str, Any], float]:
@@ -175,7 +182,9 @@ class ActingRobot(Robot):
         body = self.body
         body.hear(self.inbox.acts(t))
         around = body.in_range(set(self.alive))
-        gone = frozenset(n for n in self.model.neighbors if n not in self.alive)
+        # every robot of the team whose token vanished: buried by all who see it go (a
+        # group split off learns of a kill in the other, and leaves it out of its centroid)
+        gone = frozenset(self.team - {self.cfg.id} - set(self.alive))
         self.model.gone = gone
         self.records.neighbors = self.model.neighbors = around
         setter = getattr(self.algo, "link_weights", None)

@@ -479,7 +479,8 @@ class AgentConfig:
                 for item in value:
                     argv += [flag, kind.text(item)]
             else:
-                argv += [flag, kind.text(value)]
+                text = kind.text(value)  # "--start=-1.5,2": a value argparse reads as a value
+                argv += [f"{flag}={text}"] if text.startswith("-") else [flag, text]
         return argv
 
     def check_model(self, config: Any, steps: int | None = None) -> None:

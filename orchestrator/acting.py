@@ -14,14 +14,17 @@ here, one line.
 
 from __future__ import annotations
 
+import json
 import warnings
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agent import mission as mission_file
 from agent.closed_loop import mission_metrics
 from agent.config import ACTING_ESTIMATORS, AgentConfig
 from agent.control import ControlParams
@@ -34,6 +37,19 @@ from orchestrator.topology import Robot, Topology, TopologyWarning
 GOAL_TOLERANCE = ControlParams().goal_tolerance
 #: the most robots of a team that acts: every robot dials every other (a full mesh)
 MAX_ACTING_ROBOTS = 100
+
+
+def is_mission(path: str | Path) -> bool:
+    """Whether ``path`` is a mission file (a JSON object whose ``format`` is a mission's),
+    not a topology file; anything unreadable is left to the topology reader's errors."""
+    p = Path(path)
+    try:
+        if not p.is_file() or p.stat().st_size > mission_file.MAX_BYTES:
+            return False
+        data = json.loads(p.read_text(encoding="utf-8-sig"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("format") == mission_file.FORMAT
 
 
 def topology(mission: Mission, source: str = "<memory>") -> Topology:

@@ -49,11 +49,10 @@ class Team:
         """Load (and validate) a topology file; raises TopologyError naming the file.
         ``max_robots`` raises the robot limit (orchestrator/formats.py MAX_ROBOTS)."""
         limit = {} if max_robots is None else {"max_robots": max_robots}
-        from agent.mission import MissionError, is_mission, load
+        from agent.mission import MissionError, load
+        from orchestrator import acting
 
-        if is_mission(path):  # a team that acts (orchestrator/acting.py)
-            from orchestrator import acting
-
+        if acting.is_mission(path):  # a team that acts (orchestrator/acting.py)
             try:
                 mission = load(path)
             except MissionError as exc:

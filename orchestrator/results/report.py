@@ -6,9 +6,8 @@ human report of one (docs/orchestrator.md, "The report").
 
 from __future__ import annotations
 
-import math
-
 import json
+import math
 import statistics
 from collections import Counter
 from collections.abc import Iterable, Mapping

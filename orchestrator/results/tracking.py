@@ -170,14 +170,31 @@ def tracking(tl: Timeline, rows: sm.TimelineInfo) -> sm.Tracking:
     )
 
 
+def mission_lines(mi: sm.MissionInfo | None) -> list[str]:
+    """A team that acts: its mission's outcome (orchestrator/acting.py)."""
+    if mi is None:
+        return []
+    goal = "never" if mi.goal_time_s is None else f"at {mi.goal_time_s:g} s"
+    modes = ", ".join(f"{k} {v}" for k, v in mi.modes.items())
+    return [
+        f"mission {mi.name} ({mi.robots} robots, range {mi.range:g}, speed {mi.speed:g}), "
+        f"controller {mi.controller}: connected {100 * mi.connected:.0f} % of the rounds "
+        f"(longest split {mi.longest_disconnected} rounds), min lambda_2 {mi.min_lambda2:.4f} "
+        f"(weighted {mi.min_weighted_lambda2:.4f}); all at their goals {goal}, "
+        f"{100 * mi.reached:.0f} % reached; paths mean {mi.path_mean:.3g}, max "
+        f"{mi.path_max:.3g}; robot-rounds by mode: {modes}"
+    ]
+
+
 def report_lines(summary: sm.RunSummary) -> list[str]:
     """The report's lines on a moving run: the motion, then how the estimate tracked."""
     m, tr, rows = summary.motion, summary.tracking, summary.timeline
-    if m is None or tr is None or rows is None:
+    if (m is None and summary.mission is None) or tr is None or rows is None:
         return []
     period = rows.t_s[1] - rows.t_s[0] if len(rows.t_s) > 1 else 0.0
-    lines = [
-        f"moving ({m.motion}): {tr.rounds} rounds of {1e3 * period:g} ms, {tr.changes} link "
+    how = m.motion if m is not None else "acting"
+    lines = mission_lines(summary.mission) + [
+        f"moving ({how}): {tr.rounds} rounds of {1e3 * period:g} ms, {tr.changes} link "
         f"changes, {tr.disconnected_rounds} rounds disconnected"
         + (" (true lambda_2 0 in them)" if tr.disconnected_rounds else "")
     ]

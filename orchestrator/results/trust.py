@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from agent.bounds import cut, team_bound
-from agent.graphs import laplacian_lambda2
 from agent.interval import relative_width
 from orchestrator.faults import Drop, Fault
 from orchestrator.topology import Topology, _components

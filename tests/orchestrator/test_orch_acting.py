@@ -1,9 +1,9 @@
 """A team that acts, over real processes (orchestrator/acting.py, agent/acting.py): every
-robot moves itself from its start toward its goal, each round at its controller's velocity;
-its neighbours of each round are the robots within range of its logged position (at both
-ends, in the same round); the flood estimates the weighted lambda_2 of the positions, and
-the summary scores the world the robots' logs make. The connectivity controller keeps a
-team together that the goal controller splits, and a team split by a kill comes back."""
+robot moves itself from its start toward its goal at its controller's velocity; its
+neighbours of each round are the robots within range of the positions logged (at both ends,
+in the same round); the flood estimates the weighted lambda_2 of the positions; the summary
+scores the world the logs make. The connectivity controller keeps together a team that the
+goal controller splits, and the survivors of a killed cut vertex find each other again."""
 
 from __future__ import annotations
 
@@ -13,26 +13,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.graphs import fiedler
+from agent.graphs import fiedler, lambda2
 from agent.world import weighted_adjacency
+from orchestrator.options import AUTO
+from orchestrator.results.report import format_report
 from orchestrator.testing import TeamFactory
 
-PERIOD_MS = 100.0
+PERIOD_MS, DT = 100.0, 0.1
 
 
-def mission(path: Path, starts: list[list[float]], goals: list[list[float]], speed: float,
-            radius: float = 1.0) -> Path:  # fmt: skip
-    body = {
-        "format": "gnn-lambda2-mission", "version": 1, "name": path.stem, "range": radius,
-        "speed": speed,
-        "robots": [{"id": f"r{k}", "start": s, "goal": g}
-                   for k, (s, g) in enumerate(zip(starts, goals, strict=True))],
-    }  # fmt: skip
+def mission(path: Path, starts: list, goals: list, speed: float) -> Path:
+    robots = [{"id": f"r{k}", "start": s, "goal": g} for k, (s, g) in enumerate(zip(starts, goals))]
+    body = {"format": "gnn-lambda2-mission", "version": 1, "name": path.stem, "range": 1.0,
+            "speed": speed, "robots": robots}  # fmt: skip
     path.write_text(json.dumps(body))
     return path
 
 
-def logs(summary: dict) -> dict[str, list[dict]]:
+def walk(tmp_path: Path) -> Path:
+    """A line of 4 robots 0.6 apart (range 1); r3's goal is far off to the right."""
+    starts = [[0.0, 0.0], [0.6, 0.0], [1.2, 0.0], [1.82, 0.0]]
+    return mission(tmp_path / "walk.json", starts, [*starts[:3], [4.0, 0.0]], speed=0.5)
+
+
+def round_logs(summary: dict) -> dict[str, list[dict]]:
     out = {}
     for rid, r in summary["robots"].items():
         recs = [json.loads(ln) for ln in Path(r["log"]).read_text().splitlines()]
@@ -40,36 +44,118 @@ def logs(summary: dict) -> dict[str, list[dict]]:
     return out
 
 
-def test_robots_move_at_their_controllers_velocity_and_link_by_their_positions(
+def positions(logs: dict[str, list[dict]]) -> np.ndarray:
+    ids = sorted(logs)
+    return np.array([[logs[i][r]["pos"] for i in ids] for r in range(len(logs[ids[0]]))])
+
+
+def test_robots_move_at_their_velocity_and_link_by_their_positions(
     team: TeamFactory, tmp_path: Path
 ) -> None:
-    # a line of 4 robots 0.6 apart; r3 walks away at 0.5 units/s: its link to r2 goes
-    starts = [[0.0, 0.0], [0.6, 0.0], [1.2, 0.0], [1.8, 0.0]]
-    goals = [[0.0, 0.0], [0.6, 0.0], [1.2, 0.0], [4.0, 0.0]]
-    path = mission(tmp_path / "walk.json", starts, goals, speed=0.5)
     rounds = 16
-    summary = team(path, controller="goal", period_ms=PERIOD_MS, rounds=rounds).run()
-    got = summary.to_dict()
-    runs = logs(got)
-    ids = sorted(runs)
-    pos = np.array([[runs[rid][r]["pos"] for rid in ids] for r in range(rounds)])
+    s = team(
+        walk(tmp_path),
+        estimator="flood",
+        weights=AUTO,
+        controller="goal",
+        period_ms=PERIOD_MS,
+        rounds=rounds,
+    ).run()
+    got = s.to_dict()
+    logs = round_logs(got)
+    ids, pos = sorted(logs), positions(logs)
+    assert pos.shape == (rounds, 4, 2)
     step = np.linalg.norm(np.diff(pos, axis=0), axis=2)
-    assert np.all(step <= 0.5 * PERIOD_MS / 1e3 + 1e-12)  # the speed limit
-    assert step[:, 3] == pytest.approx(0.05) and np.all(step[:, :3] == 0)
+    assert step[:, 3] == pytest.approx(0.5 * DT) and np.all(step[:, :3] == 0)  # the limit
     for r in range(rounds):
-        w = weighted_adjacency(pos[r], 1.0)
         for k, rid in enumerate(ids):
-            rec = runs[rid][r]
-            want = sorted(ids[j] for j in range(4) if j != k and np.linalg.norm(pos[r, j] - pos[r, k]) < 1.0)
-            assert rec["neighbors"] == want == rec["heard"], (rid, r)
-            assert rec["vel"] == pytest.approx((pos[min(r + 1, rounds - 1), k] - pos[r, k]) / 0.1 if r + 1 < rounds else rec["vel"])
-    lost = next(r for r in range(rounds) if "r3" not in runs["r2"][r]["neighbors"])
-    assert 0 < lost < rounds - 4
-    # once the line stands still again (r3 gone), the flood is exact on the weighted graph
-    keep = [0, 1, 2]
-    truth, vec = fiedler(weighted_adjacency(pos[-1][keep], 1.0))
-    for k, rid in enumerate(ids[:3]):
-        assert runs[rid][-1]["estimate"] == 0.0  # r3 is out of reach: the team is split
-    assert got["mission"]["connected"] < 1.0 and got["mission"]["controller"] == "goal"
-    assert got["timeline"] is not None and len(got["timeline"]["round"]) == rounds
-    del truth, vec
+            rec = logs[rid][r]
+            near = [ids[j] for j in range(4) if j != k and np.hypot(*(pos[r, j] - pos[r, k])) < 1]
+            assert rec["neighbors"] == near, (rid, r)  # at both ends, in the same round
+            assert sorted(rec["heard"] + rec["late"]) == near, (rid, r)  # late: a loaded host
+            if r + 1 < rounds:
+                assert rec["vel"] == pytest.approx((pos[r + 1, k] - pos[r, k]) / DT)
+    lost = [r for r in range(rounds) if "r3" not in logs["r2"][r]["neighbors"]]
+    assert lost == list(range(8, rounds))  # |r3 - r2| = 0.62 + 0.05 r reaches the range at r = 8
+    for rid in ids[:3]:  # r3 is out of reach: the team is split, its lambda_2 is 0
+        assert logs[rid][-1]["estimate"] == 0.0 and logs[rid][-1]["mode"] == "goal"
+    mi = s.mission
+    assert mi is not None and mi.controller == "goal" and mi.connected == 0.5
+    assert mi.longest_disconnected == 8 and mi.min_lambda2 == 0.0 and mi.reached == 0.75
+    assert s.timeline is not None and s.timeline.connected == (True,) * 8 + (False,) * 8
+    assert "controller goal: connected 50 % of the rounds" in format_report(s)
+
+
+def test_the_flood_is_exact_on_the_weighted_graph_of_a_team_standing_still(
+    team: TeamFactory, tmp_path: Path
+) -> None:
+    starts = [[0.0, 0.0], [0.7, 0.0], [0.35, 0.5], [1.3, 0.3]]
+    path = mission(tmp_path / "still.json", starts, starts, speed=0.5)
+    s = team(
+        path, estimator="flood", weights=AUTO, controller="goal", period_ms=PERIOD_MS, rounds=8
+    ).run()
+    truth, vec = fiedler(weighted_adjacency(np.array(starts), 1.0))
+    assert truth != pytest.approx(lambda2(weighted_adjacency(np.array(starts), 1.0) > 0))
+    logs = round_logs(s.to_dict())
+    for k, rid in enumerate(sorted(logs)):
+        last = logs[rid][-1]
+        assert last["estimate"] == pytest.approx(truth, abs=1e-12)
+        assert last["fiedler"] == pytest.approx(vec[k], abs=1e-12)  # one vector, one sign
+    assert s.true_lambda2 == pytest.approx(truth, abs=1e-12) and s.status == "ok"
+
+
+def test_the_connectivity_controller_keeps_the_team_the_goal_controller_splits(
+    team: TeamFactory, tmp_path: Path
+) -> None:
+    rounds = 30
+    s = team(
+        walk(tmp_path),
+        estimator="flood",
+        weights=AUTO,
+        controller="connectivity",
+        period_ms=PERIOD_MS,
+        rounds=rounds,
+    ).run()
+    mi, logs = s.mission, round_logs(s.to_dict())
+    assert mi is not None and mi.connected == 1.0 and mi.min_lambda2 > 0
+    assert mi.modes.get("connect", 0) > 0
+    pos = positions(logs)
+    assert pos[-1, 3, 0] - pos[0, 3, 0] > 0.01  # r3 went toward its goal, and stopped short
+    assert all("r3" in logs["r2"][r]["neighbors"] for r in range(rounds))
+
+
+def test_the_survivors_of_a_killed_cut_vertex_reconnect(team: TeamFactory, tmp_path: Path) -> None:
+    # r0 - r1 - r2, 0.8 apart: r1 is the cut vertex; killed, it leaves r0 and r2 1.6 apart
+    starts = [[0.0, 0.0], [0.8, 0.0], [1.6, 0.0]]
+    path = mission(tmp_path / "cut.json", starts, starts, speed=0.5)
+    rounds = 30
+    s = (team(path, estimator="flood", weights=AUTO, controller="connectivity", period_ms=PERIOD_MS, rounds=rounds)
+         .kill("r1", at_round=5).run())  # fmt: skip
+    logs = round_logs(s.to_dict())
+    assert s.robot("r1")["status"] == "killed"
+    modes = [rec["mode"] for rec in logs["r0"]]
+    assert "reconnect" in modes
+    back = next(r for r, rec in enumerate(logs["r0"]) if r > 5 and "r2" in rec["neighbors"])
+    assert back < rounds - 5
+    for rid in ("r0", "r2"):  # together again, and they stay so
+        assert all(("r2" if rid == "r0" else "r0") in rec["neighbors"] for rec in logs[rid][back:])
+    gap = np.linalg.norm(np.array(logs["r0"][-1]["pos"]) - np.array(logs["r2"][-1]["pos"]))
+    assert gap < 1.0
+    assert s.mission is not None and s.mission.longest_disconnected >= 1
+    assert s.timeline is not None and s.timeline.connected[-1]
+
+
+def test_a_mission_needs_a_controller_and_a_team_that_acts_refuses_a_learned_model(
+    team: TeamFactory, tmp_path: Path
+) -> None:
+    path = walk(tmp_path)
+    with pytest.raises(ValueError, match="give --controller"):
+        team(path, estimator="flood", weights=AUTO, period_ms=PERIOD_MS, rounds=4).plan()
+    with pytest.raises(ValueError, match="needs --period-ms"):
+        team(path, estimator="flood", weights=AUTO, controller="goal", rounds=4).plan()
+    with pytest.raises(ValueError, match="drop --weights"):
+        team(path, controller="goal", period_ms=PERIOD_MS, rounds=4).plan()  # test weights
+    plan = team(path, controller="goal", period_ms=PERIOD_MS, duration_s=1.0,
+                weights=AUTO).plan()  # fmt: skip
+    assert plan.estimator == "flood" and plan.steps == 10
+    assert all(len(c.neighbors) == 3 and c.controller == "goal" for c in plan.agents.values())
