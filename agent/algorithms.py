@@ -203,6 +203,20 @@ class Classical(_StateAlgorithm, PowerIteration):
 
     state_step = PowerIteration.step
 
+    def step(
+        self,
+        h: np.ndarray,
+        heard: Mapping[str, np.ndarray],
+        absent: Iterable[str] = (),
+        gone: Iterable[str] = (),
+        t: int = 0,
+        *,
+        weights: Mapping[str, float] | None = None,
+    ) -> np.ndarray:
+        """The runtime's step (``gone``, ``t`` unused); link weights as `PowerIteration.step`
+        takes them (default: the attribute ``weights``)."""
+        return PowerIteration.step(self, h, heard, absent, weights=weights)
+
 
 class FloodAlgorithm(_Algorithm):
     """The exact estimator (agent/flood.py) as a robot's algorithm: no state vector on the

@@ -18,20 +18,49 @@ is read from ``g = L x``, and L annihilates 1, so a mean component of x (the sta
 dropped message or a dead robot leaves behind) never reaches the estimate. That keeps the
 estimator exact without inner consensus rounds, and robust to one-off faults.
 
-Robot i keeps ``h_i = [x_i, g_i(t-1), g_i(t-2), m_i, e_i, r_i]`` and sends it in every round
-t (the ``state`` message's h, dimension ``DIM`` = 6). Round t, having heard the set H_i(t) of its
-neighbours, with U_i(t) = H plus the live neighbours not heard this round (late, or their state
-dropped) that it has heard before, whose x_j and m_j are the last ones heard from them (a dead
-neighbour is left out: the team is then the survivors)::
+Robot i keeps ``h_i = [x_i, g_i(t-1), g_i(t-2), m_i, e_i, r_i, z_i]`` and sends it in every
+round t (the ``state`` message's h, dimension ``DIM`` = 7). Round t, having heard the set H_i(t)
+of its neighbours, with U_i(t) = H plus the live neighbours not heard this round (late, or their
+state dropped) that it has heard before, whose x_j, m_j and z_j are the last ones heard from
+them (a dead neighbour is left out: the team is then the survivors), and w_ij in [0, 1] the
+round's link weights (``weights``, agent/radio.py `link_weight`; none given: every w_ij = 1,
+the unweighted Laplacian, bit for bit)::
 
-    g_i(t)   = sum_{j in U} (x_i(t) - x_j)                          # (L x(t))_i
+    g_i(t)   = sum_{j in U} w_ij (x_i(t) - x_j)                     # (L_w x(t))_i
     eps_ij   = 1 / min(n, 2 max(m_i, m_j))                          # symmetric step per link
-    x_i(t+1) = x_i(t) - sum_{j in U} eps_ij (x_i(t) - x_j)          # x(t+1) = W x(t)
+    x_i(t+1) = x_i(t) - sum_{j in U} eps_ij w_ij (x_i(t) - x_j)     # x(t+1) = W x(t)
+    mu_i     = 1 - e_i / min(n, 2 m_i)  (1 before an estimate)     # g's expected decay
+    z_i      = mu_i^2 (z_i - sum_U eps_ij w_ij (z_i - z_j)) + g_i(t)^2 - mu_i^2 g_i(t-1)^2
     m_i      = max(m_i, max_{j in H} m_j)                           # max-consensus on degree
     N        = H u {i};  a_j = g_j(t-2), b_j = g_j(t-1)            # from the messages
     r_i      = (1 - sum_N a_j b_j / sum_N a_j^2) / eps_i,  eps_i = 1 / min(n, 2 m_i)
     e_i      = (1 - SMOOTH) e_i + SMOOTH r_i     (SMOOTH = 0.3), but e_i = r_i the first
                time and when |r_i - r_i(previous)| <= STABLE r_i (STABLE = 1e-4)
+    v_i      = g_i(t) / sqrt(n z_i)                                 # `fiedler`
+
+The weights are in [0, 1], so lambda_max(L_w) <= 2 max weighted degree <= 2 max degree: the
+unweighted step bound still holds. **The Fiedler component** v_i (robots that act need it:
+the gradient of lambda_2 in robot i's position is sum_j w'(d_ij) (v_i - v_j)^2 (p_i - p_j) /
+d_ij, so the v's of neighbours must come from one vector, of unit norm): the direction is
+``g = L_w x``, already deflated (L_w annihilates 1, so sum_i g_i = 0 whatever mean x keeps)
+and one vector for all robots (sign included), tending to lambda_2 c v (c: x's Fiedler part).
+Its norm ||g||^2 = n avg(g^2) is a team-wide quantity; z_i tracks avg(g^2) by dynamic average
+consensus (Zhu and Martinez 2010; Yang et al. 2010 track avg(x) and avg(x^2) the same way)
+with forgetting factor mu^2: g decays like mu_2^t, so a plain tracker of g^2 would have its
+error grow against its signal; with mu_i = 1 - eps lambda_2 the innovation g(t)^2 - mu^2
+g(t-1)^2 vanishes once g is on the Fiedler vector, and sum z - sum g^2 contracts by mu^2 a
+round. `fiedler(h)` is None before the robot has an estimate e_i (round 2), without the team
+size, and while z_i <= 0.
+
+What this does not do (benchmarks/classical_fiedler.py, docs/classical.md): the iterate x is
+not deflated itself; it keeps its mean, so after about 37 / (eps lambda_2) rounds (float64's
+1e-16 against that mean) g is rounding noise, e_i stays as it was (the FLOOR rule below) and v
+is noise. Deflating x by consensus was tried and measured worse: an average-consensus
+estimate of mean(x) mixes at the rate the iterate decays (both 1 - eps lambda_2), so its
+error is of the size of what it should remove; Yang et al.'s coupled deflation and
+normalisation (x fed back with y ~ avg(x), z ~ avg(x^2)) left the mean at 0.2-1 of the norm
+after 1,000 rounds on the weighted teams of the benchmark, whose lambda_2 is often 1e-3 to
+1e-5 (a link near the range has a weight near 0).
 
 Why the last x of a missing neighbour, not nothing, and why the average: leaving a term out
 makes that round's W asymmetric and injects a perturbation into every mode. Measured on
@@ -71,13 +100,14 @@ distributed run is tested against.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from agent.config import CLASSICAL_MIN_ROUNDS, CLASSICAL_ROUNDS
 from agent.inputs import uniform
 
-DIM = 6
+DIM = 7
 START_TAG = "l2gnn-power-start"
 #: the rounds `--estimator classical` runs by default (declared in agent/config.py): every
 #: robot's estimate on the shipped rgg10, ring10 and grid3x3 is then within 1 % of lambda_2
@@ -94,7 +124,8 @@ SMOOTH = 0.3
 #: ... unless it agrees with the previous round's ratio to this (converged, no fault in the
 #: way): then it is the estimate, so the average's memory of early rounds does not linger
 STABLE = 1e-4
-X, G1, G2, M, E, R = range(DIM)
+X, G1, G2, M, E, R, Z = range(DIM)
+Weights = Mapping[str, float]  # neighbour id -> w_ij in [0, 1] for this round
 
 
 def _smooth(e: float, previous: float, raw: float) -> float:
@@ -102,6 +133,30 @@ def _smooth(e: float, previous: float, raw: float) -> float:
     if e < 0 or abs(raw - previous) <= STABLE * raw:
         return raw
     return (1.0 - SMOOTH) * e + SMOOTH * raw
+
+
+def _weight(weights: Weights, robot: str) -> float:
+    """w_ij of neighbour ``robot``, which must be in ``weights`` and in [0, 1]."""
+    if robot not in weights:
+        raise ValueError(f"no link weight for neighbour {robot!r}")
+    w = float(weights[robot])
+    if not 0.0 <= w <= 1.0:
+        raise ValueError(f"link weight of {robot!r} is {w}, not in [0, 1]")
+    return w
+
+
+def _decay(e: np.ndarray | float, bound: np.ndarray | float) -> np.ndarray | float:
+    """mu = 1 - e / bound: the expected per-round decay of g (1 before an estimate)."""
+    e = np.asarray(e, dtype=np.float64)
+    return np.where(e < 0, 1.0, np.clip(1.0 - e / np.asarray(bound), 0.0, 1.0))
+
+
+def _track(zmix: Any, g: Any, g_prev: Any, e: Any, bound: Any) -> Any:
+    """z(t+1) = mu^2 (W z)_i + g(t)^2 - mu^2 g(t-1)^2: the dynamic average consensus of g^2
+    with forgetting factor mu^2, the decay g is expected to have (module docstring)."""
+    mu2 = _decay(e, bound) ** 2
+    out = mu2 * zmix + g * g - mu2 * g_prev * g_prev
+    return float(out) if np.ndim(out) == 0 else out
 
 
 def start_value(seed: int, robot: str) -> float:
@@ -123,7 +178,10 @@ class PowerIteration:
             raise ValueError(f"the classical estimator needs at least {MIN_ROUNDS} rounds")
         self.steps = int(rounds)
         self.team_size = team_size
-        self._last: dict[str, tuple[float, float]] = {}  # neighbour -> last (x, m) heard
+        self._last: dict[str, tuple[float, float, float]] = {}  # neighbour -> last (x, m, z)
+        #: this round's link weights (neighbour -> w_ij), used by `step` when it is given
+        #: none; None: every link weight 1 (the unweighted Laplacian)
+        self.weights: Weights | None = None
 
     def _bound(self, m: np.ndarray | float) -> np.ndarray | float:
         bound = 2.0 * np.asarray(m, dtype=np.float64)
@@ -137,24 +195,35 @@ class PowerIteration:
         return h
 
     def step(
-        self, h: np.ndarray, heard: Mapping[str, np.ndarray], absent: Iterable[str] = ()
+        self,
+        h: np.ndarray,
+        heard: Mapping[str, np.ndarray],
+        absent: Iterable[str] = (),
+        *,
+        weights: Weights | None = None,
     ) -> np.ndarray:
         """One round for one robot: h(t+1) from h(t), the neighbours' h(t) heard, and the
         live neighbours not heard (``absent``: late, or their state dropped), which count
-        with the last x and m heard from them (module docstring)."""
+        with the last x, m and z heard from them. ``weights`` (default: the attribute
+        ``self.weights``; None: every link 1): this round's w_ij of every neighbour used
+        (module docstring)."""
+        w_of = self.weights if weights is None else weights
         out = h.copy()
         x = h[X]
         for n in heard:
-            self._last[n] = (float(heard[n][X]), float(heard[n][M]))
+            self._last[n] = (float(heard[n][X]), float(heard[n][M]), float(heard[n][Z]))
         used = sorted(set(heard) | {n for n in absent if n in self._last})
         xs = [self._last[n] for n in used]
-        diffs = [x - xj for xj, _ in xs]
+        ws = [1.0] * len(used) if w_of is None else [_weight(w_of, n) for n in used]
+        diffs = [w * (x - xj) for w, (xj, _, _) in zip(ws, xs, strict=True)]
         g = float(sum(diffs)) if diffs else 0.0
-        eps = [1.0 / self._bound(max(h[M], mj)) for _, mj in xs]
+        eps = [1.0 / self._bound(max(h[M], mj)) for _, mj, _ in xs]
         out[X] = x - float(sum(e * d for e, d in zip(eps, diffs, strict=True)))
         others = [heard[n] for n in sorted(heard)]
         out[M] = max([h[M], *(o[M] for o in others)])
         out[G1], out[G2] = g, h[G1]
+        zmix = h[Z] - sum(e * w * (h[Z] - zj) for e, w, (_, _, zj) in zip(eps, ws, xs, strict=True))
+        out[Z] = _track(zmix, g, h[G1], h[E], float(self._bound(h[M])))
         num = h[G2] * h[G1] + sum(o[G2] * o[G1] for o in others)
         den = h[G2] * h[G2] + sum(o[G2] * o[G2] for o in others)
         size = x * x + sum(o[X] * o[X] for o in others)
@@ -167,6 +236,14 @@ class PowerIteration:
     def round_estimate(self, t: int, h: np.ndarray) -> float | None:
         """The robot's estimate after round t (None until it has one)."""
         return None if h[E] < 0 else float(h[E])
+
+    def fiedler(self, h: np.ndarray) -> float | None:
+        """My component v_i of the unit Fiedler vector after the rounds so far: g_i / sqrt(n
+        z_i) (module docstring), None before the robot has a lambda_2 estimate, without the
+        team size, or while z_i is not positive. The sign is the shared iterate's."""
+        if h[E] < 0 or not self.team_size or not h[Z] > TINY:
+            return None
+        return float(h[G1] / np.sqrt(self.team_size * h[Z]))
 
     def estimate_local(self, h: np.ndarray) -> float:
         """The robot's final estimate (0 for a robot that never had a signal: alone)."""
@@ -187,68 +264,86 @@ class PowerIteration:
         heard: Callable[[int], np.ndarray] | None = None,
         dead_at: Mapping[int, int] | None = None,
         links_at: Callable[[int], np.ndarray] | None = None,
-    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        fiedler: bool = False,
+    ) -> Any:
         """All robots of one graph at once: the final per-robot estimates [n], and with
-        ``history`` also every round's [T, n] (NaN before a robot has one).
+        ``history`` also every round's [T, n] (NaN before a robot has one); with ``fiedler``
+        also the final `fiedler` components [n] (NaN where None) last.
 
-        ``starts``: x(0) in row order (`start_value` of each robot's id). ``heard(t)``: the
-        [n, n] 0/1 matrix of who hears whom in round t (rows: receivers; default: every
-        link); ``dead_at``: row -> the round a robot dies at (its state stays as it was; its
-        estimate is NaN). ``links_at(t)``: a moving team's links of round t [n, n] (a live
-        neighbour not heard counts with its last x and m only while linked; default: every
-        round ``adjacency``'s, whose degrees are the degree bound's start in any case).
-        agent/simulate.py builds them from a fault description."""
+        ``adjacency``: the links, 0/1 or weighted (w_ij in [0, 1], 0: no link; a link's
+        weight is its value). ``starts``: x(0) in row order (`start_value` of each robot's
+        id). ``heard(t)``: the [n, n] 0/1 matrix of who hears whom in round t (rows:
+        receivers; default: every link); ``dead_at``: row -> the round a robot dies at (its
+        state stays as it was; its estimate is NaN). ``links_at(t)``: a moving team's links
+        of round t [n, n], 0/1 or weighted (a live neighbour not heard counts with its last
+        x, m and z only while linked; default: every round ``adjacency``'s, whose degrees are
+        the degree bound's start in any case). agent/simulate.py builds them from a fault
+        description."""
         a = np.asarray(adjacency, dtype=np.float64)
         n = a.shape[0]
-        deg = (a > 0).sum(axis=1).astype(np.float64)
         x = np.asarray(starts, dtype=np.float64).copy()
-        m = deg.copy()
-        g1, g2 = np.zeros(n), np.zeros(n)
+        m = (a > 0).sum(axis=1).astype(np.float64)
+        g1, g2, z = np.zeros(n), np.zeros(n), np.zeros(n)
         e, r_prev = np.full(n, -1.0), np.full(n, -1.0)
         dead_at = dict(dead_at or {})
         rows = []
-        links = (a > 0).astype(np.float64)
-        last_x, last_m = np.zeros((n, n)), np.zeros((n, n))  # [receiver, sender]
+        last = np.zeros((3, n, n))  # the last x, m, z heard [., receiver, sender]
         known = np.zeros((n, n), dtype=bool)  # the receiver has heard the sender before
         for t in range(self.steps):
-            mask = links if heard is None else heard(t)
+            now = a if links_at is None else np.asarray(links_at(t), dtype=np.float64)
+            mask = (a > 0).astype(np.float64) if heard is None else heard(t)
             live = np.array([dead_at.get(k, self.steps) > t for k in range(n)])
             got = mask > 0
-            last_x = np.where(got, x[None, :], last_x)
-            last_m = np.where(got, m[None, :], last_m)
+            last = np.where(got[None], np.stack([x, m, z])[:, None, :], last)
             known |= got
-            # a live neighbour not heard counts with its last x and m (never a dead one)
-            now = links if links_at is None else links_at(t)
+            # a live neighbour not heard counts with its last state (never a dead one)
             use = got | (known & (now > 0) & live[None, :])
-            g, new_x = self._power_step(x, m, last_x, last_m, use)
+            weight = np.where(use, np.where(now > 0, now, 1.0), 0.0)
+            g, new_x, new_z = self._power_step(x, m, z, g1, e, last, weight)
             heard_m = np.where(got, m[None, :], -np.inf).max(axis=1, initial=-np.inf)
             new_m = np.maximum(m, heard_m)
             new_e, r_prev = self._estimate_step(mask + np.eye(n), x, g1, g2, new_m, e, r_prev, live)
-            x = np.where(live, new_x, x)
+            x, z = np.where(live, new_x, x), np.where(live, new_z, z)
             m = np.where(live, new_m, m)
             g1, g2 = np.where(live, g, g1), np.where(live, g1, g2)
             e = new_e
             if history:
                 rows.append(np.where((e < 0) | ~live, np.nan, e))
         final = np.maximum(e, 0.0)
-        for k in dead_at:
-            final[k] = np.nan
-        return (final, np.array(rows)) if history else final
+        final[list(dead_at)] = np.nan
+        out: tuple[np.ndarray, ...] = (final,) + ((np.array(rows),) if history else ())
+        if fiedler:
+            out += (self._fiedler_batch(g1, z, e, dead_at),)
+        return out if len(out) > 1 else final
+
+    def _fiedler_batch(
+        self, g: np.ndarray, z: np.ndarray, e: np.ndarray, dead_at: Mapping[int, int]
+    ) -> np.ndarray:
+        """`fiedler` of every robot (NaN where it is None, and for the dead)."""
+        ok = (e >= 0) & (z > TINY) & bool(self.team_size)
+        v = np.where(ok, g / np.sqrt(float(self.team_size or 1) * np.where(ok, z, 1.0)), np.nan)
+        v[list(dead_at)] = np.nan
+        return v
 
     def _power_step(
         self,
         x: np.ndarray,
         m: np.ndarray,
-        last_x: np.ndarray,
-        last_m: np.ndarray,
-        use: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """`run_graph`'s g = L x and x(t+1) = W x(t) of every robot, over the [receiver,
-        sender] links ``use`` with the senders' last x and m."""
-        w = use.astype(np.float64)
-        diff = np.where(use, x[:, None] - last_x, 0.0)
-        bound = self._bound(np.maximum(m[:, None], last_m))
-        return diff.sum(axis=1), x - (w / bound * diff).sum(axis=1)
+        z: np.ndarray,
+        g_prev: np.ndarray,
+        e: np.ndarray,
+        last: np.ndarray,
+        weight: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`run_graph`'s g = L_w x, x(t+1) = W x(t) and z(t+1) of every robot, over the
+        [receiver, sender] link weights ``weight`` (0: not used) with the senders' last x,
+        m and z (``last``)."""
+        used = weight > 0
+        diff = np.where(used, weight * (x[:, None] - last[0]), 0.0)
+        eps = 1.0 / self._bound(np.maximum(m[:, None], last[1]))
+        zmix = z - np.where(used, eps * weight * (z[:, None] - last[2]), 0.0).sum(axis=1)
+        g = diff.sum(axis=1)
+        return g, x - (eps * diff).sum(axis=1), _track(zmix, g, g_prev, e, self._bound(m))
 
     def _estimate_step(
         self,
