@@ -123,7 +123,9 @@ class ActingRounds(ModelRounds):
     """`ModelRounds` whose messages carry my position, and whose step ends with a move."""
 
     def __init__(self, algo: Any, cfg: AgentConfig, body: Body) -> None:
-        super().__init__(algo, replace(cfg, neighbors=()))  # h(0): no link before round 0
+        # h(0): the flood has no link before round 0; the classical estimator's degree bound
+        # starts from the whole team (an upper bound: anyone may come in range)
+        super().__init__(algo, cfg if algo.name == "classical" else replace(cfg, neighbors=()))
         self.body = body
         self.gone: frozenset[str] = frozenset()  # robots of the team now dead
         self._sent: list[float] = body.p.tolist()
@@ -187,9 +189,8 @@ class ActingRobot(Robot):
         gone = frozenset(self.team - {self.cfg.id} - set(self.alive))
         self.model.gone = gone
         self.records.neighbors = self.model.neighbors = around
-        setter = getattr(self.algo, "link_weights", None)
-        if setter is not None:
-            setter(body.weights(around))
+        if self.algo.name == "classical":  # this round's link weights (agent/classical.py)
+            self.algo.weights = body.weights(around)
         relink = getattr(self.algo, "relink", None)
         if relink is not None:
             relink(t, around, gone)

@@ -209,9 +209,16 @@ class Classical(_StateAlgorithm, PowerIteration):
     ball = None
 
     def start(self, cfg: AgentConfig) -> np.ndarray:
+        self.me = cfg.id
         return self.initial_state(float(len(cfg.neighbors)), cfg.seed, cfg.id)
 
     state_step = PowerIteration.step
+
+    def fiedler_of(self, h: np.ndarray) -> Mapping[str, float] | None:
+        """My component alone (deflated and normalised, agent/classical.py `fiedler`); my
+        neighbours' come in their messages."""
+        v = self.fiedler(h)
+        return None if v is None else {self.me: v}
 
     def step(
         self,

@@ -366,7 +366,8 @@ class AgentConfig:
                 keys.check_id(n, "neighbour id")
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
-        check_estimator(self.estimator, bool(self.weights), self.rounds, self.links is not None)
+        moving = self.links is not None or self.acts
+        check_estimator(self.estimator, bool(self.weights), self.rounds, moving)
         if self.estimator == "gnn" and not self.weights:
             raise ConfigError("--weights is required")
         if self.id in self.neighbors:
@@ -391,48 +392,13 @@ class AgentConfig:
         for rule in self.drop:
             if rule.sender not in self.neighbors:
                 raise ConfigError(f"--drop names {rule.sender!r}, which is not a neighbour")
-        self._check_acting()
+        check_acting(self)
         return self
 
     @property
     def acts(self) -> bool:
         """A robot that acts (``--controller``, agent/acting.py)."""
         return self.controller is not None
-
-    def _check_acting(self) -> None:
-        """A robot that acts has a start, a goal, a range, a speed limit, a period and
-        rounds, runs an estimator with a Fiedler vector, and reads no links file."""
-        given = [n for n in ("start", "goal", "range", "speed_max") if getattr(self, n) is not None]
-        if not self.acts:
-            if given:
-                raise ConfigError(
-                    f"--{given[0].replace('_', '-')} is for a robot that acts: give --controller"
-                )
-            return
-        if self.controller not in CONTROLLERS:
-            raise ConfigError(f"--controller must be one of {CONTROLLERS}, not {self.controller!r}")
-        for name in ("start", "goal", "range", "speed_max"):
-            if getattr(self, name) is None:
-                raise ConfigError(f"--controller needs --{name.replace('_', '-')}")
-        assert self.start is not None and self.goal is not None
-        for name, p in (("start", self.start), ("goal", self.goal)):
-            if len(p) not in (2, 3) or not all(map(math.isfinite, p)):
-                raise ConfigError(f"--{name} must be 2 or 3 finite numbers, not {p}")
-        if len(self.start) != len(self.goal):
-            raise ConfigError("--start and --goal must have as many coordinates")
-        for name in ("range", "speed_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"--{name.replace('_', '-')} must be a finite number > 0")
-        if self.estimator not in ACTING_ESTIMATORS:
-            raise ConfigError(
-                f"a robot that acts runs --estimator {' or '.join(ACTING_ESTIMATORS)} (the "
-                f"controller needs a Fiedler vector), not {self.estimator}"
-            )
-        if self.links is not None:
-            raise ConfigError("--controller and --links are two kinds of moving team: give one")
-        if not self.period_ms > 0 or self.rounds is None:
-            raise ConfigError("--controller needs --period-ms P > 0 and --rounds N (its clock)")
 
     @property
     def secure(self) -> bool:
@@ -510,6 +476,42 @@ class AgentConfig:
 
 #: written by `to_argv` even at their default (a robot's identity and model)
 _ALWAYS = ("id", "neighbors", "weights", "run_id")
+
+
+def check_acting(cfg: AgentConfig) -> None:
+    """A robot that acts has a start, a goal, a range, a speed limit, a period and
+    rounds, runs an estimator with a Fiedler vector, and reads no links file."""
+    given = [n for n in ("start", "goal", "range", "speed_max") if getattr(cfg, n) is not None]
+    if not cfg.acts:
+        if given:
+            raise ConfigError(
+                f"--{given[0].replace('_', '-')} is for a robot that acts: give --controller"
+            )
+        return
+    if cfg.controller not in CONTROLLERS:
+        raise ConfigError(f"--controller must be one of {CONTROLLERS}, not {cfg.controller!r}")
+    for name in ("start", "goal", "range", "speed_max"):
+        if getattr(cfg, name) is None:
+            raise ConfigError(f"--controller needs --{name.replace('_', '-')}")
+    assert cfg.start is not None and cfg.goal is not None
+    for name, p in (("start", cfg.start), ("goal", cfg.goal)):
+        if len(p) not in (2, 3) or not all(map(math.isfinite, p)):
+            raise ConfigError(f"--{name} must be 2 or 3 finite numbers, not {p}")
+    if len(cfg.start) != len(cfg.goal):
+        raise ConfigError("--start and --goal must have as many coordinates")
+    for name in ("range", "speed_max"):
+        value = getattr(cfg, name)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"--{name.replace('_', '-')} must be a finite number > 0")
+    if cfg.estimator not in ACTING_ESTIMATORS:
+        raise ConfigError(
+            f"a robot that acts runs --estimator {' or '.join(ACTING_ESTIMATORS)} (the "
+            f"controller needs a Fiedler vector), not {cfg.estimator}"
+        )
+    if cfg.links is not None:
+        raise ConfigError("--controller and --links are two kinds of moving team: give one")
+    if not cfg.period_ms > 0 or cfg.rounds is None:
+        raise ConfigError("--controller needs --period-ms P > 0 and --rounds N (its clock)")
 
 
 class _Parser(StrictParser):

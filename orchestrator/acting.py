@@ -67,7 +67,7 @@ def complete(topo: Topology) -> Topology:
     return replace(topo, links=pairs)
 
 
-def options(given: RunOptions, mission: Mission | None) -> RunOptions:
+def options(given: RunOptions, mission: Mission | None, moves: bool = False) -> RunOptions:
     """The run options of a team that acts, checked (one-line ValueError): the estimator
     defaults to the flood (a GNN is refused: no Fiedler vector), a period and rounds or a
     duration are needed, and --motion, --hosts, --netns and --by-hand are not taken."""
@@ -77,6 +77,8 @@ def options(given: RunOptions, mission: Mission | None) -> RunOptions:
         return given
     if mission is None:
         raise ValueError("--controller needs a mission file as TEAM (orchestrator mission)")
+    if moves:
+        raise ValueError("--controller and --motion: a team acts or is moved, not both")
     if len(mission.ids) > MAX_ACTING_ROBOTS:
         raise ValueError(
             f"{mission.name}: a team that acts is at most {MAX_ACTING_ROBOTS} robots (each dials every other), "

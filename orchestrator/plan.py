@@ -374,32 +374,19 @@ def make_plan(
     Raises a one-line ValueError (an option, memory, the run id), FaultError (a fault that
     does not fit the team) or WeightsError (a weights file)."""
     moves = motion is not None and motion.motion is not None
-    given = acting.options(options or RunOptions(), mission)
+    given = acting.options(options or RunOptions(), mission, moves)
     acts = given.controller is not None
-    if acts and moves:
-        raise ValueError("--controller and --motion: a team acts or is moved, not both")
     given = moving.validated(given, moves or acts)
-    if moves:
-        moving.check(topology, given)
-    elif not acts:
-        check_static(topology)
+    _check_team(topology, given, moves, acts)
     options = given.scaled(len(topology))
     remote = remote_robots(topology, options)
     options, hostsfile, placement = _hosts(topology, options)
     per_robot = FORKED_PSS_MB if options.forks else AGENT_PSS_MB
     check_memory(len(topology) - len(remote) - len(placement), per_robot)
     options, weights, why = _weights(topology, options, moves)
-    if moves:  # a GNN's --rounds: windows of T; --duration-s: its rounds
-        options, steps = moving.rounds_of(options, weights, default_rounds(options.estimator))
-    elif weights is not None:
-        steps = weights.config.steps
-    else:
-        steps = options.rounds or default_rounds(options.estimator)
-    if acts:
-        options, steps = moving.rounds_of(options, None, default_rounds(options.estimator))
-    tl, linked = None, topology  # a moving team: faults and the network on every link ever
-    if acts:  # every robot hears every robot
-        linked = acting.complete(topology)
+    options, steps = _steps(options, weights, moves or acts)
+    # moving: faults and the network on every link ever; acting: everyone hears everyone
+    tl, linked = None, acting.complete(topology) if acts else topology
     if moves:
         assert motion is not None
         rounds = steps + (options.agree_rounds if options.estimator != "flood" else 0)
@@ -416,8 +403,7 @@ def make_plan(
         links = RunDir(Path(options.runs_dir) / run_id).links.resolve()
         agents = moving.moving_agents(agents, str(links), options.rounds)
         topology = moving.final_topology(topology, tl)
-    if acts:
-        assert mission is not None and options.controller is not None
+    if acts and mission is not None and options.controller is not None:
         agents = acting.agents(agents, mission, options.controller, steps)
     return Plan(
         topology=topology,
@@ -435,6 +421,28 @@ def make_plan(
         motion=motion if moves else None,
         mission=mission if acts else None,
     )
+
+
+def _check_team(topology: Topology, options: RunOptions, moves: bool, acts: bool) -> None:
+    """What a moving team needs (orchestrator/moving.py `check`), or a static one
+    (`check_static`); a team that acts was checked with its mission (orchestrator/acting.py)."""
+    if moves:
+        moving.check(topology, options)
+    elif not acts:
+        check_static(topology)
+
+
+def _steps(
+    options: RunOptions, weights: Weights | None, moves: bool
+) -> tuple[RunOptions, int]:
+    """The model rounds (and the options with --duration-s resolved): a moving team's or a
+    team that acts' (orchestrator/moving.py `rounds_of`: a GNN's windows of T), a GNN's T,
+    or the classical or flood estimator's rounds."""
+    if moves:
+        return moving.rounds_of(options, weights, default_rounds(options.estimator))
+    if weights is not None:
+        return options, weights.config.steps
+    return options, options.rounds or default_rounds(options.estimator)
 
 
 def _hosts(

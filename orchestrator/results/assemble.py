@@ -492,14 +492,19 @@ def _host_warnings(run: RunRecord) -> tuple[sm.RunWarning, ...]:
     return tuple(sm.RunWarning("host", line, robots) for line, robots in run.hosts.values())
 
 
+def _scored(plan: Plan, stats: Stats) -> tuple[Plan, Stats]:
+    """The plan whose topology the robots are scored against: a team that acts' is where it
+    ended, weighted (orchestrator/acting.py `final_topology`); any other's is as planned."""
+    if plan.mission is None:
+        return plan, stats
+    return dataclasses.replace(plan, topology=acting.final_topology(plan, stats)), stats
+
+
 def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.RunSummary:
     """The whole run record (summary.py; ``picture`` null: the runner draws it, then records
     it) from the robots' logs (``stats``: `read_stats`, read here when not given)."""
-    stats = read_stats(plan, run) if stats is None else stats
-    if plan.mission is not None:  # a team that acts: scored where it ended, weighted
-        plan = dataclasses.replace(plan, topology=acting.final_topology(plan, stats))
-    topo = plan.topology
-    robots, stats = _robots(plan, run, stats)
+    plan, stats = _scored(plan, read_stats(plan, run) if stats is None else stats)
+    topo, (robots, stats) = plan.topology, _robots(plan, run, stats)
     team_estimate = _estimates(plan, run, robots, stats)
     truth = topo.lambda2()
     agreement = _agreed(plan, run, robots, stats, truth)

@@ -246,16 +246,22 @@ def test_every_option_round_trips_through_to_argv() -> None:
         tls_key="a.key",
         links="links.json",
     )
+    # ... and a robot that acts (a start and a goal below zero: written --flag=VALUE)
+    acting = replace(
+        classical, links=None, tls_ca=None, tls_cert=None, tls_key=None, listen=(),
+        connect=(), controller="connectivity", start=(-0.5, 1.25), goal=(2.0, -3.0),
+        range=0.75, speed_max=0.125, period_ms=100.0,
+    )  # fmt: skip
     default = AgentConfig()
     changed = [
         f.name
         for f in fields(cfg)
-        if getattr(cfg, f.name) == getattr(default, f.name)
-        and getattr(classical, f.name) == getattr(default, f.name)
+        if all(getattr(c, f.name) == getattr(default, f.name) for c in (cfg, classical, acting))
     ]
     assert changed == [], f"set every option in this test: {changed}"
     assert parse_args(cfg.to_argv()) == cfg
     assert parse_args(classical.to_argv()) == classical
+    assert parse_args(acting.to_argv()) == acting
     assert "--weights" not in classical.to_argv()
     minimal = AgentConfig(id="a", neighbors=(), weights="w.l2w", run_id="r1")
     assert parse_args(minimal.to_argv()) == minimal
