@@ -62,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_motion_parser,
         _add_logs_parser,
         _add_bundle_parser,
+        _add_mission_parser,
     ):
         add(sub)
     return p
@@ -225,6 +226,49 @@ def cmd_bundle(args: argparse.Namespace) -> int:
         return _error(str(exc))
     print(f"wrote {out}: copy it to robot {args.robot}'s host, then run in it:", file=sys.stderr)
     print((out / COMMAND).read_text().strip())
+    return 0
+
+
+def _add_mission_parser(sub: argparse._SubParsersAction) -> None:
+    """``orchestrator mission OUT --kind K --robots N --seed S`` (agent/mission.py)."""
+    from agent.mission import KINDS, RANGE, SPEED
+
+    mi = sub.add_parser(
+        "mission",
+        help="write a mission: robots' starts and goals, a range and a speed (docs/mission.md)",
+        description="Draw a mission (agent/mission.py: a start cluster and goals of a kind) "
+        "and write it to OUT; one line says what it wrote and whether going straight to the "
+        "goals disconnects the team.",
+    )
+    mi.add_argument("out", type=Path, help="the mission file to write (JSON)")
+    mi.add_argument(
+        "--kind", choices=KINDS, required=True,
+        help="spread (goals too far apart to stay connected), split (two halves sent to "
+        "opposite sides) or march (the formation moves and stays connected going straight)",
+    )  # fmt: skip
+    mi.add_argument("--robots", type=int, required=True, help="number of robots (>= 2)")
+    mi.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    mi.add_argument("--range", type=float, default=RANGE, help=f"radio range (default {RANGE})")
+    mi.add_argument(
+        "--speed", type=float, default=SPEED,
+        help=f"the speed limit, position units per second (default {SPEED})",
+    )  # fmt: skip
+
+
+def cmd_mission(args: argparse.Namespace) -> int:
+    """Generate, write, and say what was written."""
+    from agent.mission import MissionError, generate, write
+
+    try:
+        mission = generate(args.kind, args.robots, args.seed, args.range, args.speed)
+        write(args.out, mission)
+    except MissionError as exc:
+        return _error(str(exc))
+    except OSError as exc:
+        return _error(f"{args.out}: cannot write ({exc.strerror or exc})")
+    cut = "disconnects the team" if mission.meta["straight_disconnects"] else "keeps it connected"
+    print(f"wrote {args.out}: {mission.name}, {len(mission)} robots, range {mission.radius:g}, "
+          f"speed {mission.speed:g}; going straight {cut}")  # fmt: skip
     return 0
 
 
@@ -484,6 +528,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "cleanup": cmd_cleanup,
         "logs": cmd_logs,
         "bundle": cmd_bundle,
+        "mission": cmd_mission,
     }[args.command]
     try:
         with warnings.catch_warnings():  # a TopologyWarning is one line on stderr
