@@ -66,10 +66,11 @@ stretching is bounded,
 Then L(t + h) >= e^(-a h) L(t) in the Loewner order (every weight is at least e^(-a h) times
 what it was, new links only add), hence lambda_2(t + h) >= e^(-a h) lambda_2(t) whatever the
 Fiedler vector: the bound needs no v, only the robot's own links, so staleness cannot break
-it. lambda_2 then never reaches 0 (it can only decay exponentially, and not at all at
-estimates at or below the floor, where a = 0). u is changed least toward the half-planes (a
-few projections on the most violated one) and, if one is still violated, scaled down (0 meets
-them all); the speed saturation keeps them.
+it. Once engaged, lambda_2 only decays, at most exponentially, and not at all while the
+estimate is at or below the floor (a = 0); in rounds of period T the bound holds to first
+order in T. u is changed least toward the half-planes (a few projections on the most
+violated one) and, if one is still violated, scaled down (0 meets them all); the speed
+saturation keeps them.
 
 A robot with no estimate yet (``None``) holds still under connectivity control: moving
 before the team's lambda_2 is known could break a link unseen.
@@ -82,8 +83,9 @@ speed) before the guard and the ascent engage. The rule:
 
     lambda* >= eps + rho (D + 2) T
 
-leaves the team above the floor when they do; below lambda* the guard keeps it above 0 even
-where the margin was short. By Weyl's inequality |lambda_2(L + dL) - lambda_2(L)| <= |dL|_2
+leaves the team above the floor when they engage; with the guard, lambda* >= rho (D + 2) T
+is enough not to disconnect (lambda_2 is still > 0 when the guard engages, and from then on
+it only decays exponentially). By Weyl's inequality |lambda_2(L + dL) - lambda_2(L)| <= |dL|_2
 <= 2 max_i sum_j |dw_ij|, and |dw/dt| <= max|w'| 2V = 6 V / R (max|w'| = 3 / R, at 3R/4), so
 rho <= 12 Delta V / R for Delta the most falling links at one robot: a worst case far above
 what teams do (the first-order fall, sum over the falling links of |w'| (v_i - v_j)^2 |d_ij'|,

@@ -17,14 +17,15 @@ and speed), size and seed, both controllers run with ``info="oracle"`` and the f
 - ``drop``: each message lost with probability 5 %.
 
 Per row (over the seeds): the missions that stayed connected throughout, the mean fraction
-of rounds connected, the least true lambda_2 (unit disk), the missions whose robots all
-reached their goals and their mean time, the mean and worst ratio of that time to the goal
-controller's fault-free time (only where the goal controller stays connected, march), the
-mean path length and, for ``kill``, how many kills cut the team and the most rounds it then
-took to reconnect (``never``: not by the end). ``rho``: the fastest fall of the weighted
-lambda_2 per second under the goal controller while connected (agent/control.py, the margin
-rule). ``--figures`` writes mission_lambda2.png and mission_paths.png (the first spread
-mission of the middle size, seed 1).
+of rounds connected, the least true lambda_2 (unit disk) and the least weighted one, the
+missions whose robots all reached their goals and their mean time, the mean and worst ratio
+of that time to the goal controller's fault-free time (only where the goal controller stays
+connected, march), the mean path length and, for ``kill``, how many victims were cut
+vertices, how many kills cut the team and the most rounds it then took to reconnect
+(``never``: not by the end). ``rho``: the fastest fall of the weighted lambda_2 per second
+under the goal controller while connected (agent/control.py, the margin rule). ``--figures``
+writes mission_lambda2.png and mission_paths.png (the spread mission of the middle size,
+seed 1).
 """
 
 from __future__ import annotations
@@ -98,6 +99,7 @@ def measure(run: ClosedLoop, m: Mission, period_s: float, kill_round: int | None
     mm = mission_metrics(run.positions, m.goals, m.radius, period_s, params.goal_tolerance,
                          run.alive)  # fmt: skip
     row: dict[str, Any] = {"connected": mm.connected_fraction, "min_l2": mm.min_lambda2,
+                           "min_w": float(run.weighted.min()),
                            "time": mm.goal_time, "path": mm.mean_path}  # fmt: skip
     if kill_round is not None:
         down = run.lambda2[kill_round:] == 0.0
@@ -166,7 +168,8 @@ def table_row(rows: list[dict]) -> str:
     return (
         f"| {r0['kind']} | {r0['n']} | {r0['cond']} | {r0['ctl']} | {stayed}/{len(rows)} | "
         f"{statistics.mean(r['connected'] for r in rows):.3f} | "
-        f"{min(r['min_l2'] for r in rows):.3f} | {cell} | {ratio} | "
+        f"{min(r['min_l2'] for r in rows):.3f} | {min(r['min_w'] for r in rows):.4f} | "
+        f"{cell} | {ratio} | "
         f"{statistics.mean(r['path'] for r in rows):.1f} | {recon} |"
     )
 
@@ -225,10 +228,11 @@ def main() -> None:
     print(f"defaults: {ControlParams()}; lag D + 1; period {args.period} s; drop {DROP:.0%}")
     print(
         "| kind | n | faults | controller | stayed connected | connected | min lambda_2 | "
+        "min weighted | "
         "reached, mean time (s) | time / goal's (mean/max) | path | "
         "cut vertex killed, team cut, most rounds to reconnect |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for k in args.kinds:
         for n in args.sizes:
             mine = [row for res in results if res["key"][:2] == (k, n) for row in res["rows"]]

@@ -101,12 +101,15 @@ def test_the_guard_bounds_the_stretch_of_each_falling_link() -> None:
     ctrl = Controller("connectivity", R, V, params)
     d = float(np.linalg.norm(POS[4] - POS[3]))
     e = (POS[4] - POS[3]) / d
-    for estimate in (0.3, 0.2, params.floor):
+    for estimate in (0.45, 0.3, 0.2, params.floor):
         s = sense_of(POS, 4, goal=POS[4] + 10 * e, estimate=estimate)
         u = ctrl.velocity(s)
         share = min(1.0, max(0.0, (estimate - params.floor) / (params.threshold - params.floor)))
         room = params.fall_rate * share * link_weight(d, R) / (2 * -link_weight_slope(d, R))
         assert float(e @ u) <= room + 1e-12
+        # a pull straight away from 3, alone, is cut to the room exactly
+        held = ctrl.guard(V * e, POS[4], POS[3:4], estimate)
+        assert float(e @ held) == pytest.approx(room) and room < V
     assert float(e @ u) <= 1e-12  # at the floor: not away from 3 at all
     assert float(e @ u) < 0  # and toward it: the ascent
 
@@ -128,8 +131,9 @@ def spread(n: int = 6, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_connectivity_keeps_a_small_spread_connected_where_goal_disconnects_it() -> None:
+    """At the missions' speed (0.1 R/s) and with the flood's lag of a few rounds."""
     starts, goals = spread()
-    runs = {c: closed_loop(starts, goals, 2.5, 0.5, c, 150, lag=3) for c in KINDS}
+    runs = {c: closed_loop(starts, goals, 2.5, 0.25, c, 200, lag=3) for c in KINDS}
     assert (runs["goal"].lambda2 == 0).any()  # going straight breaks the team
     assert (runs["connectivity"].lambda2 > 0).all()
     m = mission_metrics(runs["connectivity"].positions, goals, 2.5, 0.2, 0.05)
