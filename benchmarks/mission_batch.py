@@ -193,7 +193,8 @@ def figures(m: Mission, goal: ClosedLoop, conn: ClosedLoop, folder: Path) -> lis
     ax.axhline(p.threshold, color="grey", lw=0.8, ls="--", label="threshold lambda*")
     ax.axhline(p.floor, color="red", lw=0.8, ls="--", label="floor eps")
     ax.set(xlabel="t (s)", ylabel="lambda_2 (symlog)", title=f"{m.name}: true lambda_2")
-    ax.set_yscale("symlog", linthresh=0.05)
+    ax.set_yscale("symlog", linthresh=0.01)
+    ax.set_ylim(bottom=0.0)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     paths = [folder / "mission_lambda2.png", folder / "mission_paths.png"]
