@@ -19,8 +19,9 @@ is the round clock: round t happens at t x ``--period-ms`` (dt = the period). Ro
 4. the estimator steps on round t's graph: the flood relinks to N(t) and takes their
    records (weighted: agent/flood.py), the classical estimator steps with the link weights
    w(d_ij) of agent/radio.py `link_weight`;
-5. the controller computes my velocity u(t) from my position, my goal, my estimate of the
-   weighted lambda_2, my Fiedler component and my neighbours' (their positions from their
+5. the controller computes my velocity u(t) (in round 0, which only tells who is in range,
+   with no estimate: a connectivity controller holds still) from my position, my goal, my
+   estimate of the weighted lambda_2, my Fiedler component and my neighbours' (their positions from their
    messages), and, once my team is split (estimate 0), the last known centroid of the
    robots out of my reach (the flood's records hold their positions), or, when every robot
    I know is in my component and its lambda_2 is still 0 (it hangs on links at the range,
@@ -144,7 +145,8 @@ class ActingRounds(ModelRounds):
         """h(t+1) on round t's graph (``neighbors``: N(t)), then the move."""
         absent = [n for n in self.neighbors - set(got) if n in alive]
         self.h = self.algo.step(self.h, got, absent, sorted(self.gone), t)
-        estimate = self.algo.round_estimate(t, self.h)
+        # round 0 only tells who is in range (no record lists a link yet): no estimate
+        estimate = self.algo.round_estimate(t, self.h) if t else None
         fiedler = self.algo.fiedler_of(self.h)
         others = self.algo.others() if estimate == 0.0 else None
         if estimate == 0.0 and others is None and self.neighbors:

@@ -9,6 +9,8 @@
     orchestrator make grid 3x4 -o grid3x4.json     # line N, ring N, star N, platoon 2xK, ...
     orchestrator make grid 3x4 --range 1.2 -o g.json   # positions and a range, no link list
     orchestrator motion g.json --motion rigid --velocity 0.1,0 --turn-rate 0.05 --out prev/
+    orchestrator mission m.json --kind spread --robots 20 --seed 1   # split, march
+    orchestrator run m.json --controller connectivity --period-ms 200 --duration-s 60
 
 Exit status of ``run``: 0 ok, 1 a robot failed, 2 bad topology / faults / weights (nothing
 spawned), 3 the team never became ready, 4 timeout, 5 degraded (robots missed states no fault
@@ -377,10 +379,18 @@ def _print_summary(summary: Summary, as_json: bool, quiet: bool) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from orchestrator import acting
     from orchestrator.formats import load_topology
 
     status = 0
     for path in args.files:  # every file, one line each: ok on stdout, the problem on stderr
+        if acting.is_mission(path):  # a mission file (docs/mission.md): a team that acts
+            line = acting.validate_line(path)
+            if line.startswith("ok "):
+                print(line, flush=True)
+            else:
+                status = _error(line)
+            continue
         try:
             topo = load_topology(path, max_robots=args.max_robots)
         except TopologyError as exc:

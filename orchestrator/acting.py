@@ -52,9 +52,36 @@ def is_mission(path: str | Path) -> bool:
     return isinstance(data, dict) and data.get("format") == mission_file.FORMAT
 
 
+def validate_line(path: str | Path) -> str:
+    """``orchestrator validate``'s line for a mission file: ``ok ...`` or the problem."""
+    try:
+        m = mission_file.load(path)
+    except mission_file.MissionError as exc:
+        return str(exc)
+    return (
+        f"ok {path}: mission {m.name}, {len(m)} robots, range {m.radius:g}, speed {m.speed:g}; "
+        f"lambda_2 at the start {topology(m, str(path)).lambda2():.4f}"
+    )
+
+
+def describe(plan: Any) -> list[str]:
+    """The ``--dry-run`` line of a team that acts (none for any other)."""
+    if plan.mission is None:
+        return []
+    m = plan.mission
+    return [
+        f"acting ({plan.options.controller} controller): {plan.steps} rounds of "
+        f"{plan.options.period_ms:g} ms, {len(m)} robots from their starts to their goals "
+        f"(range {m.radius:g}, speed limit {m.speed:g}); each robot dials the whole team; the "
+        "topology above is the team at its starts"
+    ]
+
+
 def topology(mission: Mission, source: str = "<memory>") -> Topology:
     """The team at its starts under the mission's range."""
-    robots = [Robot(rid, tuple(map(float, p))) for rid, p in zip(mission.ids, mission.starts)]
+    robots = [
+        Robot(rid, tuple(map(float, p))) for rid, p in zip(mission.ids, mission.starts, strict=True)
+    ]
     with warnings.catch_warnings():  # a mission file checks its own start (agent/mission.py)
         warnings.simplefilter("ignore", TopologyWarning)
         return Topology.from_range(robots, mission.radius, name=mission.name, source=source)
@@ -73,7 +100,10 @@ def options(given: RunOptions, mission: Mission | None, moves: bool = False) -> 
     duration are needed, and --motion, --hosts, --netns and --by-hand are not taken."""
     if given.controller is None:
         if mission is not None:
-            raise ValueError(f"{mission.name}: a mission file: give --controller goal|connectivity")
+            raise ValueError(
+                f"mission {mission.name} is a team that acts: give --controller goal or "
+                "connectivity (docs/acting.md)"
+            )
         return given
     if mission is None:
         raise ValueError("--controller needs a mission file as TEAM (orchestrator mission)")
@@ -81,8 +111,8 @@ def options(given: RunOptions, mission: Mission | None, moves: bool = False) -> 
         raise ValueError("--controller and --motion: a team acts or is moved, not both")
     if len(mission.ids) > MAX_ACTING_ROBOTS:
         raise ValueError(
-            f"{mission.name}: a team that acts is at most {MAX_ACTING_ROBOTS} robots (each dials every other), "
-            f"not {len(mission.ids)}"
+            f"{mission.name}: a team that acts is at most {MAX_ACTING_ROBOTS} robots (each "
+            f"dials every other), not {len(mission.ids)}"
         )
     out = given
     if given.estimator == "gnn":

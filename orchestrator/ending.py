@@ -145,7 +145,13 @@ class Ending:
         n = len(rows.round)
         held = {rid: tracking.held(stats[rid], n) for rid in tl.ids}
         name = self.plan.topology.name
-        motion = s.motion.motion if s.motion else f"{s.mission.controller} controller" if s.mission else "moving"
+        motion = (
+            s.motion.motion
+            if s.motion
+            else f"{s.mission.controller} controller"
+            if s.mission
+            else "moving"
+        )
         track = draw_tracking(
             rows, held, f"{name} ({motion}, {s.estimator.name}): the estimates against the "
             "true lambda_2 per round", self.dir.tracking_picture,

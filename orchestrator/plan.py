@@ -284,6 +284,7 @@ class Plan:
             f"{self.model_text}; period {o.period_ms:g} ms, round timeout "
             f"{o.round_timeout_ms:g} ms",
             *moving.describe(self.timeline, self.motion),
+            *acting.describe(self),
             "options: " + json.dumps(o.record()),
             self.security_text(),
             f"faults: {len(self.faults)}" + ("" if self.faults else " (fault-free run)"),
@@ -432,9 +433,7 @@ def _check_team(topology: Topology, options: RunOptions, moves: bool, acts: bool
         check_static(topology)
 
 
-def _steps(
-    options: RunOptions, weights: Weights | None, moves: bool
-) -> tuple[RunOptions, int]:
+def _steps(options: RunOptions, weights: Weights | None, moves: bool) -> tuple[RunOptions, int]:
     """The model rounds (and the options with --duration-s resolved): a moving team's or a
     team that acts' (orchestrator/moving.py `rounds_of`: a GNN's windows of T), a GNN's T,
     or the classical or flood estimator's rounds."""
