@@ -21,11 +21,11 @@ is the round clock: round t happens at t x ``--period-ms`` (dt = the period). Ro
    w(d_ij) of agent/radio.py `link_weight`;
 5. the controller computes my velocity u(t) (in round 0, which only tells who is in range,
    with no estimate: a connectivity controller holds still) from my position, my goal, my
-   estimate of the weighted lambda_2, my Fiedler component and my neighbours' (their positions from their
-   messages), and, once my team is split (estimate 0), the last known centroid of the
-   robots out of my reach (the flood's records hold their positions), or, when every robot
-   I know is in my component and its lambda_2 is still 0 (it hangs on links at the range,
-   whose weight is 0), the centroid of my neighbours; then
+   estimate of the weighted lambda_2, my Fiedler component and my neighbours' (their
+   positions from their messages), and, once my team is split (estimate 0), the last
+   known centroid of the robots out of my reach (the flood's records hold their
+   positions), or, when every robot I know is in my component and its lambda_2 is still 0
+   (it hangs on links at the range, whose weight is 0), the centroid of my neighbours; then
    p(t + 1) = p(t) + dt u(t), |u| <= ``--speed-max``.
 
 Each round record adds ``neighbors`` (N(t)), ``pos`` (p(t)), ``vel`` (u(t)), ``fiedler`` and

@@ -14,8 +14,8 @@ run; ``drop``: 5 % of every robot's states dropped (``--drop p=0.05``). Per run,
 summary's ``mission``: the share of rounds connected, the longest split, the least true
 lambda_2, the time until every running robot was at its goal (and its ratio to ``goal``'s on
 the same mission where ``goal`` stayed connected), the share at their goals, the mean path;
-and the summary's warnings (``period``: rounds longer than the period). One JSON line per run goes to
-``--out`` when given.
+and the summary's warnings (``period``: rounds longer than the period). One JSON line per
+run goes to ``--out`` when given.
 """
 
 from __future__ import annotations

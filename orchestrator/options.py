@@ -102,8 +102,9 @@ class RunOptions:
     )  # fmt: skip
     duration_s: float | None = opt(
         None,
-        "with --motion or --controller, instead of --rounds: run S seconds of the world's time, S / "
-        "--period-ms rounds rounded up (a GNN's up to a multiple of its T, in windows of T)",
+        "with --motion or --controller, instead of --rounds: run S seconds of the world's "
+        "time, S / --period-ms rounds rounded up (a GNN's up to a multiple of its T, in "
+        "windows of T)",
         TIMEOUT, metavar="S",
     )  # fmt: skip
     controller: str | None = opt(

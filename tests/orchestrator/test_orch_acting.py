@@ -23,7 +23,8 @@ PERIOD_MS, DT = 100.0, 0.1
 
 
 def mission(path: Path, starts: list, goals: list, speed: float) -> Path:
-    robots = [{"id": f"r{k}", "start": s, "goal": g} for k, (s, g) in enumerate(zip(starts, goals))]
+    pairs = enumerate(zip(starts, goals, strict=True))
+    robots = [{"id": f"r{k}", "start": s, "goal": g} for k, (s, g) in pairs]
     body = {"format": "gnn-lambda2-mission", "version": 1, "name": path.stem, "range": 1.0,
             "speed": speed, "robots": robots}  # fmt: skip
     path.write_text(json.dumps(body))
@@ -129,8 +130,8 @@ def test_the_survivors_of_a_killed_cut_vertex_reconnect(team: TeamFactory, tmp_p
     starts = [[0.0, 0.0], [0.8, 0.0], [1.6, 0.0]]
     path = mission(tmp_path / "cut.json", starts, starts, speed=0.5)
     rounds = 30
-    s = (team(path, estimator="flood", weights=AUTO, controller="connectivity", period_ms=PERIOD_MS, rounds=rounds)
-         .kill("r1", at_round=5).run())  # fmt: skip
+    opts = {"controller": "connectivity", "period_ms": PERIOD_MS, "rounds": rounds}
+    s = team(path, estimator="flood", weights=AUTO, **opts).kill("r1", at_round=5).run()
     logs = round_logs(s.to_dict())
     assert s.robot("r1")["status"] == "killed"
     modes = [rec["mode"] for rec in logs["r0"]]
