@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 from agent import wire
+from agent.world import Timeline
 from orchestrator import credentials
 from orchestrator.control import Control
 from orchestrator.hosts import HostRun
@@ -26,7 +27,7 @@ from orchestrator.plan import Plan
 from orchestrator.progress import Progress
 from orchestrator.results import tracking
 from orchestrator.results.assemble import RunRecord, build_summary, read_stats, world
-from orchestrator.results.plot import draw, draw_snapshots, draw_tracking
+from orchestrator.results.plot import draw, draw_paths, draw_snapshots, draw_tracking
 from orchestrator.results.report import LogStats
 from orchestrator.results.summary import Summary, write_summary
 from orchestrator.rundir import RunDir
@@ -145,13 +146,10 @@ class Ending:
         n = len(rows.round)
         held = {rid: tracking.held(stats[rid], n) for rid in tl.ids}
         name = self.plan.topology.name
-        motion = (
-            s.motion.motion
-            if s.motion
-            else f"{s.mission.controller} controller"
-            if s.mission
-            else "moving"
-        )
+        motion = s.motion.motion if s.motion else "moving"
+        if s.mission is not None:
+            motion = f"{s.mission.controller} controller"
+            s = self._draw_paths(s, tl, f"{name}: {motion}")
         track = draw_tracking(
             rows, held, f"{name} ({motion}, {s.estimator.name}): the estimates against the "
             "true lambda_2 per round", self.dir.tracking_picture,
@@ -162,3 +160,10 @@ class Ending:
             tracking_picture=None if track is None else str(track),
             snapshots_picture=None if strip is None else str(strip),
         )
+
+    def _draw_paths(self, s: Summary, tl: Timeline, title: str) -> Summary:
+        """A team that acts: paths.png (results/plot.py `draw_paths`); the summary naming it."""
+        assert self.plan.mission is not None
+        killed = [rid for rid, r in s.robots.items() if r.status != "done"]
+        drawn = draw_paths(tl, self.plan.mission.goals, title, self.dir.paths_picture, killed)
+        return dataclasses.replace(s, paths_picture=None if drawn is None else str(drawn))

@@ -92,6 +92,11 @@ class RunDir:
         """A moving run's positions and links at a few rounds (results/plot.py)."""
         return self.root / "snapshots.png"
 
+    @property
+    def paths_picture(self) -> Path:
+        """A team that acts: every robot's path, start and goal (results/plot.py)."""
+        return self.root / "paths.png"
+
     def robot_log(self, robot: str) -> Path:
         return self.root / "robots" / f"{robot}.jsonl"
 

@@ -303,3 +303,41 @@ def _save(plt: Any, fig: Any, path: Path, dpi: int) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)
     return path
+
+
+def paths_figure(tl: Timeline, goals: np.ndarray, title: str, killed: Sequence[str] = ()) -> Any:
+    """A team that acts: every robot's path (its logged positions), its start (circle), its
+    goal (cross) and the links of the last round; a killed robot's path ends in a red x."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 6))
+    pos = tl.positions
+    index = {rid: k for k, rid in enumerate(tl.ids)}
+    for a, b in tl.links[-1]:
+        if a in killed or b in killed:
+            continue
+        p, q = pos[-1, index[a]], pos[-1, index[b]]
+        ax.plot([p[0], q[0]], [p[1], q[1]], color="0.8", lw=0.8, zorder=1)
+    for k, rid in enumerate(tl.ids):
+        line = ax.plot(pos[:, k, 0], pos[:, k, 1], lw=1.2, zorder=2)[0]
+        colour = line.get_color()
+        ax.plot(*pos[0, k, :2], "o", color=colour, ms=5, zorder=3)
+        ax.plot(*goals[k, :2], "x", color=colour, ms=7, zorder=3)
+        if rid in killed:
+            ax.plot(*pos[-1, k, :2], "x", color="red", ms=10, mew=2, zorder=4)
+    ax.set_aspect("equal")
+    ax.set_title(title + "\n(o start, x goal, grey: the last round's links)", fontsize=9)
+    return fig
+
+
+def draw_paths(
+    tl: Timeline, goals: np.ndarray, title: str, path: Path, killed: Sequence[str] = ()
+) -> Path | None:
+    """Write `paths_figure` to ``path``; None when matplotlib is not installed."""
+    plt = _pyplot()
+    if plt is None:
+        return None
+    fig = paths_figure(tl, goals, title, killed)
+    try:
+        return _save(plt, fig, path, 100)
+    finally:
+        plt.close(fig)

@@ -495,8 +495,10 @@ class RunSummary(_Record):
     #: drawn (a static run, no matplotlib, ``picture`` off)
     tracking_picture: str | None = None
     snapshots_picture: str | None = None
-    #: a team that acts (--controller): its mission's outcome; null otherwise
+    #: a team that acts (--controller): its mission's outcome, and paths.png (every
+    #: robot's path, start and goal); null otherwise
     mission: MissionInfo | None = None
+    paths_picture: str | None = None
 
     # -- the Python API's accessors ----------------------------------------------------------
     @property

@@ -130,3 +130,24 @@ def test_the_pictures_stay_readable_at_100_robots(tmp_path: Path) -> None:
         import matplotlib.pyplot as plt
 
         plt.close(fig)
+
+
+def test_the_paths_picture_has_a_path_a_start_and_a_goal_per_robot(tmp_path: Path) -> None:
+    """A team that acts' paths.png: one line per robot, its start and goal markers, the last
+    round's links but those of a killed robot, and the killed robot's end in red."""
+    import matplotlib.pyplot as plt
+
+    tl = synthetic()  # d is split off in round 4 only: c-d is a link of the last round
+    goals = tl.positions[-1] + 0.5
+    fig = plot.paths_figure(tl, goals, "paths", killed=("d",))
+    try:
+        lines = fig.axes[0].get_lines()
+        links = [ln for ln in lines if ln.get_color() == "0.8"]
+        assert len(links) == len(tl.links[-1]) - 1  # c-d is the killed robot's: left out
+        paths = [ln for ln in lines if len(ln.get_xdata()) == tl.rounds]
+        assert len(paths) == len(IDS)
+        assert sum(ln.get_marker() == "x" and ln.get_color() == "red" for ln in lines) == 1
+    finally:
+        plt.close(fig)
+    out = plot.draw_paths(tl, goals, "paths", tmp_path / "paths.png")
+    assert out is not None and out.read_bytes()[:8] == PNG
