@@ -8,14 +8,15 @@
 For each size, kind and seed a mission is drawn (agent/mission.py `generate`, the default
 range, ``--speed``), and each controller runs it with the flood (real robots on loopback,
 ``orchestrator run MISSION --controller KIND``) for as long as the farthest goal takes at
-the speed limit, plus 50 % and 10 s. ``--faults``: ``none``; ``kill``: the robot that is a
-cut vertex of the start graph (else the one with the most links) killed at a quarter of the
-run; ``drop``: 5 % of every robot's states dropped (``--drop p=0.05``). Per run, from the
-summary's ``mission``: the share of rounds connected, the longest split, the least true
-lambda_2, the time until every running robot was at its goal (and its ratio to ``goal``'s on
-the same mission where ``goal`` stayed connected), the share at their goals, the mean path;
-and the summary's warnings (``period``: rounds longer than the period). One JSON line per
-run goes to ``--out`` when given.
+the speed limit, plus 50 % and 10 s. ``--faults``: ``none``; ``kill``: at half the run, the
+robot that the batch form (agent/closed_loop.py, the connectivity controller) predicts to
+be the cut vertex with the most balanced split then (else the most linked robot);
+``drop``: 5 % of every robot's states dropped (``--drop robot=*,p=0.05``). Per run, from
+the summary's ``mission``: the share of rounds connected, the longest split, the least true
+lambda_2, the time until every running robot was at its goal (and its ratio to ``goal``'s
+on the same mission where ``goal`` stayed connected), the share at their goals, the mean
+path; and the summary's warnings (``period``: rounds longer than the period). One JSON
+line per run goes to ``--out`` when given.
 """
 
 from __future__ import annotations
@@ -33,29 +34,38 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent import mission as missions  # noqa: E402
+from agent.closed_loop import closed_loop  # noqa: E402
 from agent.graphs import geometric_links  # noqa: E402
 from orchestrator.options import AUTO  # noqa: E402
 from orchestrator.team import Team  # noqa: E402
 
 
-def victim(m: missions.Mission) -> str:
-    """A cut vertex of the start graph (the first in id order), else the most linked robot."""
-    adj = geometric_links(m.starts, m.radius)
-    n = len(adj)
-
-    def connected_without(k: int) -> bool:
+def cut_vertices(adj: np.ndarray) -> list[tuple[int, int]]:
+    """(the smaller side's size, k) for each robot k whose removal disconnects ``adj``."""
+    n, out = len(adj), []
+    for k in range(n):
         keep = [i for i in range(n) if i != k]
         seen, todo = {keep[0]}, [keep[0]]
         while todo:
             u = todo.pop()
             for v in np.flatnonzero(adj[u]):
-                if v != k and v not in seen:
+                if v != k and int(v) not in seen:
                     seen.add(int(v))
                     todo.append(int(v))
-        return len(seen) == n - 1
+        if len(seen) < n - 1:
+            out.append((min(len(seen), n - 1 - len(seen)), k))
+    return out
 
-    cuts = [k for k in range(n) if not connected_without(k)]
-    k = cuts[0] if cuts else int(np.argmax(adj.sum(axis=1)))
+
+def victim(m: missions.Mission, at_round: int, period_s: float) -> str:
+    """The robot to kill at ``at_round``: the cut vertex with the most balanced split of
+    the graph the batch form (agent/closed_loop.py, the connectivity controller, lag D + 1)
+    predicts for that round, else the most linked robot of that graph."""
+    run = closed_loop(m.starts, m.goals, m.radius, m.speed, "connectivity", at_round + 1,
+                      period_s, lag="diameter")  # fmt: skip
+    adj = geometric_links(run.positions[at_round], m.radius)
+    cuts = cut_vertices(adj)
+    k = max(cuts)[1] if cuts else int(np.argmax(adj.sum(axis=1)))
     return m.ids[k]
 
 
@@ -73,7 +83,8 @@ def run_one(path: Path, m: missions.Mission, controller: str, fault: str, args: 
     )  # fmt: skip
     rounds = math.ceil(d * 1e3 / args.period_ms)
     if fault == "kill":
-        team = team.kill(victim(m), at_round=rounds // 4)
+        at = rounds // 2
+        team = team.kill(victim(m, at, args.period_ms / 1e3), at_round=at)
     elif fault == "drop":
         team = team.fault("drop", robot="*", p=0.05)
     s = team.run(picture=args.pictures)
