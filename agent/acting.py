@@ -54,7 +54,7 @@ from agent.runtime import Robot
 Point = tuple[float, ...]
 
 
-def mode_of(controller: Controller, estimate: float | None, others: np.ndarray | None) -> str:
+def mode_of(controller: Any, estimate: float | None, others: np.ndarray | None) -> str:
     """What the controller does this round: ``goal`` (the goal alone), ``connect`` (the
     connectivity term on), ``reconnect`` (split: toward the others) or ``wait`` (no estimate
     yet, or split with no other robot known: a connectivity controller holds still)."""
@@ -78,7 +78,14 @@ class Body:
         self.goal = np.array(cfg.goal, dtype=np.float64)
         self.dt = cfg.period_ms / 1e3
         self.u = np.zeros_like(self.p)
-        self.controller = Controller(cfg.controller, self.radius, float(cfg.speed_max))
+        self.controller: Any
+        if cfg.controller == "learned":  # agent/policy.py: the same velocity(sense)
+            from agent.policy import LearnedController
+
+            assert cfg.policy is not None
+            self.controller = LearnedController(cfg.policy, self.radius, float(cfg.speed_max))
+        else:
+            self.controller = Controller(cfg.controller, self.radius, float(cfg.speed_max))
         #: the last position (and Fiedler component) heard from each robot
         self.known: dict[str, tuple[np.ndarray, float | None]] = {}
         self.fiedler: float | None = None

@@ -113,7 +113,7 @@ def _vector(text: str) -> tuple[float, ...]:
 #: comma-separated numbers (a position, a velocity, a box)
 VECTOR = Kind("vector", _vector, (list,), text=lambda v: ",".join(repr(x) for x in v))
 #: what a robot that acts may run (agent/acting.py): an estimator with a Fiedler vector
-CONTROLLERS = ("goal", "connectivity")
+CONTROLLERS = ("goal", "connectivity", "learned")
 ACTING_ESTIMATORS = ("flood", "classical")
 
 
@@ -311,10 +311,15 @@ class AgentConfig:
         None,
         "a robot that acts (agent/acting.py): it moves itself from --start, each round at "
         "the velocity this controller gives: goal (straight to --goal) or connectivity "
-        "(to --goal while keeping the team's lambda_2 up, agent/control.py); needs "
+        "(to --goal while keeping the team's lambda_2 up, agent/control.py) or learned (a "
+        "GNN policy that imitates connectivity, --policy FILE, agent/policy.py); needs "
         "--start, --goal, --range, --speed-max, --period-ms and --rounds; my --neighbors "
         "are then the whole team, and round r links me to those within --range of me",
         group="acting", choices=CONTROLLERS,
+    )  # fmt: skip
+    policy: str | None = opt(
+        None, "--controller learned: the policy file (docs/policy.md)", group="acting",
+        metavar="FILE",
     )  # fmt: skip
     start: tuple[float, ...] | None = opt(
         None, "a robot that acts: where I start (X,Y)", VECTOR, group="acting", metavar="X,Y"
@@ -421,7 +426,7 @@ class AgentConfig:
     def check_files(self) -> None:
         """The credential files and the links file exist (checked when the robot starts, not
         when an orchestrator plans it: it makes them when the run starts)."""
-        for name in ("tls_ca", "tls_cert", "tls_key", "links"):
+        for name in ("tls_ca", "tls_cert", "tls_key", "links", "policy"):
             path = getattr(self, name)
             if path is not None and not os.path.isfile(path):
                 raise ConfigError(f"--{name.replace('_', '-')} {path}: no such file")
@@ -481,7 +486,9 @@ _ALWAYS = ("id", "neighbors", "weights", "run_id")
 def check_acting(cfg: AgentConfig) -> None:
     """A robot that acts has a start, a goal, a range, a speed limit, a period and
     rounds, runs an estimator with a Fiedler vector, and reads no links file."""
-    given = [n for n in ("start", "goal", "range", "speed_max") if getattr(cfg, n) is not None]
+    given = [
+        n for n in ("start", "goal", "range", "speed_max", "policy") if getattr(cfg, n) is not None
+    ]
     if not cfg.acts:
         if given:
             raise ConfigError(
@@ -508,6 +515,8 @@ def check_acting(cfg: AgentConfig) -> None:
             f"a robot that acts runs --estimator {' or '.join(ACTING_ESTIMATORS)} (the "
             f"controller needs a Fiedler vector), not {cfg.estimator}"
         )
+    if (cfg.controller == "learned") != (cfg.policy is not None):
+        raise ConfigError("--policy FILE is for --controller learned, and it needs one")
     if cfg.links is not None:
         raise ConfigError("--controller and --links are two kinds of moving team: give one")
     if not cfg.period_ms > 0 or cfg.rounds is None:

@@ -124,6 +124,14 @@ def options(given: RunOptions, mission: Mission | None, moves: bool = False) -> 
         out = replace(given, estimator="flood")
     if not out.period_ms > 0:
         raise ValueError("--controller needs --period-ms P > 0: round r happens at t = r x P")
+    if out.controller == "learned":  # the policy file, checked once (agent/policy.py)
+        from agent.policy import load_policy
+        from agent.weights import WeightsError
+
+        try:
+            load_policy(out.policy)
+        except (WeightsError, OSError, ValueError) as exc:
+            raise ValueError(f"--policy: {exc}") from None
     if out.rounds is None and out.duration_s is None:
         raise ValueError("--controller needs --rounds N or --duration-s S")
     refused = {"--hosts": out.hosts is not None, "--netns": out.netns,
@@ -135,7 +143,11 @@ def options(given: RunOptions, mission: Mission | None, moves: bool = False) -> 
 
 
 def agents(
-    configs: dict[str, AgentConfig], mission: Mission, controller: str, rounds: int
+    configs: dict[str, AgentConfig],
+    mission: Mission,
+    controller: str,
+    rounds: int,
+    policy: Path | None = None,
 ) -> dict[str, AgentConfig]:
     """Every robot's configuration: its start, goal, the range, the speed limit, the
     controller and the rounds (its --neighbors are the whole team: `complete`)."""
@@ -145,6 +157,7 @@ def agents(
             configs[rid], controller=controller, rounds=rounds, agree_rounds=0,
             start=tuple(map(float, mission.starts[k])), goal=tuple(map(float, mission.goals[k])),
             range=float(mission.radius), speed_max=float(mission.speed),
+            policy=str(Path(policy).resolve()) if controller == "learned" and policy else None,
         ).validate()  # fmt: skip
     return out
 

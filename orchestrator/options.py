@@ -51,6 +51,8 @@ PAPER_WEIGHTS = WEIGHTS_DIR / "local-T8.l2w"
 #: what ``--weights auto`` runs a moving team with: the general model whose windows tracked
 #: lambda_2 best (benchmarks/moving_goals.py, docs/orchestrator.md "Moving runs")
 MOVING_WEIGHTS = WEIGHTS_DIR / "general-T4.l2w"
+#: ``--controller learned``: the shipped policy (docs/policy.md)
+POLICY = WEIGHTS_DIR / "policy-connectivity.l2w"
 #: ``--weights auto`` (the default): the paper's local-T8 inside its training envelope (where
 #: it measured best), the general model everywhere else (orchestrator/envelope.py resolve;
 #: weights/README.md, `scripts/general_table.py` measures it)
@@ -111,10 +113,15 @@ class RunOptions:
         None,
         "a team that acts (TEAM is a mission file: orchestrator mission; orchestrator/"
         "acting.py): every robot moves itself toward its goal: goal (straight) or "
-        "connectivity (keeping lambda_2 up with its own estimates, agent/control.py); "
+        "connectivity (keeping lambda_2 up with its own estimates, agent/control.py) or "
+        "learned (a policy that imitates connectivity: --policy); "
         "needs --period-ms and --rounds or --duration-s; --estimator flood (the default "
         "for it) or classical",
         choices=CONTROLLERS, metavar="KIND",
+    )  # fmt: skip
+    policy: Path = opt(
+        POLICY, "--controller learned: the policy file (docs/policy.md)", PATH,
+        metavar="FILE", shown="weights/policy-connectivity.l2w",
     )  # fmt: skip
     runs_dir: Path = opt(Path("runs"), "where runs/<run-id>/ goes", PATH, metavar="DIR")
     run_id: str | None = opt(None, "run id (default: generated)")

@@ -405,7 +405,7 @@ def make_plan(
         agents = moving.moving_agents(agents, str(links), options.rounds)
         topology = moving.final_topology(topology, tl)
     if acts and mission is not None and options.controller is not None:
-        agents = acting.agents(agents, mission, options.controller, steps)
+        agents = acting.agents(agents, mission, options.controller, steps, options.policy)
     return Plan(
         topology=topology,
         options=options,

@@ -37,6 +37,8 @@ def test_a_robot_that_acts_round_trips_through_its_command_line() -> None:
         ({"rounds": None}, "--rounds N"),
         ({"links": "links.json"}, "two kinds of moving team"),
         ({"controller": None}, "--start is for a robot that acts"),
+        ({"policy": "p.l2w"}, "--policy FILE is for --controller learned"),
+        ({"controller": "learned"}, "--policy FILE is for --controller learned"),
     ],
 )
 def test_a_robot_that_acts_refuses_what_it_cannot_run(change: dict, message: str) -> None:

@@ -249,7 +249,7 @@ def test_every_option_round_trips_through_to_argv() -> None:
     # ... and a robot that acts (a start and a goal below zero: written --flag=VALUE)
     acting = replace(
         classical, links=None, tls_ca=None, tls_cert=None, tls_key=None, listen=(),
-        connect=(), controller="connectivity", start=(-0.5, 1.25), goal=(2.0, -3.0),
+        connect=(), controller="learned", policy="p.l2w", start=(-0.5, 1.25), goal=(2.0, -3.0),
         range=0.75, speed_max=0.125, period_ms=100.0,
     )  # fmt: skip
     default = AgentConfig()
