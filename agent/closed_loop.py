@@ -15,7 +15,9 @@ Round r happens at t = r T (T = ``period_s``). In it, from the positions p(r):
    and, when the estimate is 0, ``others``: the centroid of the last known positions (the
    last lagged graph that had them in its component) of the live robots outside its
    component;
-3. each robot's velocity u_i (agent/control.py `Controller`), and p(r + 1) = p(r) + T u.
+3. each robot's velocity u_i (agent/control.py `Controller` of ``kind``, or any object with
+   a ``velocity(sense)`` method given as ``kind``: a `VelocityLaw`, such as agent/policy.py's
+   `LearnedController` or a recorder that labels what it sees), and p(r + 1) = p(r) + T u.
 
 Faults: ``kill={robot: round}`` stops a robot and removes it from the team from that round
 on (its position stays where it died); ``drop`` is the probability (seeded by ``seed``) that
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -44,6 +47,12 @@ from agent.graphs import fiedler, geometric_links, lambda2
 from agent.radio import link_lengths, link_weight
 
 INFOS = ("oracle",)
+
+
+class VelocityLaw(Protocol):
+    """What `closed_loop` runs each robot with: a velocity from a `Sense`."""
+
+    def velocity(self, sense: Sense) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -148,13 +157,15 @@ class _Loop:
 
 
 def closed_loop(
-    starts: np.ndarray, goals: np.ndarray, radius: float, speed: float, kind: str,
-    rounds: int, period_s: float = 0.2, params: ControlParams | None = None,
+    starts: np.ndarray, goals: np.ndarray, radius: float, speed: float,
+    kind: str | VelocityLaw, rounds: int, period_s: float = 0.2,
+    params: ControlParams | None = None,
     info: str = "oracle", lag: int | str = 0, kill: Mapping[int, int] | None = None,
     drop: float = 0.0, seed: int = 0,
 ) -> ClosedLoop:  # fmt: skip
     """Rounds 0..``rounds`` - 1 of the team from ``starts`` [n, 2] to ``goals`` under the
-    ``kind`` controller (module docstring)."""
+    ``kind`` controller, a name of agent/control.py or a `VelocityLaw` (module docstring;
+    ``params`` then unused)."""
     if info not in INFOS:
         raise ValueError(f"info must be one of {INFOS}, not {info!r}")
     if lag != "diameter" and not (isinstance(lag, int) and lag >= 0):
@@ -166,7 +177,11 @@ def closed_loop(
     n = len(pos)
     ids = [str(i) for i in range(n)]
     dies = np.array([(kill or {}).get(i, rounds + 1) for i in range(n)])
-    ctrl = Controller(kind, radius, speed, params or ControlParams())
+    ctrl: VelocityLaw = (
+        Controller(kind, radius, speed, params or ControlParams())
+        if isinstance(kind, str)
+        else kind
+    )
     state = _Loop(n, radius, drop, seed)
     out_p, out_v = np.zeros((rounds, n, 2)), np.zeros((rounds, n, 2))
     out_a = np.arange(rounds)[:, None] < dies[None, :]

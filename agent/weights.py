@@ -23,6 +23,15 @@ The header holds::
      "payload_nbytes": int,
      "payload_sha256": str}
 
+``kind`` (optional, any version): what the file holds. Absent (every estimator file, so
+their bytes are unchanged) or ``"estimator"``: the lambda_2 GNN below, read by
+`load_weights`. ``"policy"``: a learned controller (agent/policy.py, docs/policy.md), read by
+agent/policy.py `load_policy` through the same container reader (`read_container`,
+`read_tensors`); its ``config`` is agent/policy.py's `PolicyConfig` (feature names, layer
+sizes, the control constants it was trained under), ``envelope`` and ``interval`` are null.
+Each reader refuses the other kind in one line; any other kind is refused. The rest of this
+docstring is about estimator files.
+
 ``config`` has the keys of `ModelConfig.to_dict`: ``hidden_size``, ``steps``, ``readout``,
 ``readout_hidden``, ``features``, ``gate_order``, ``global_pool``, ``aggregation``, ``output``
 and, only when not empty, ``readout_inputs`` (``["hops"]``: the readout MLP reads h(T)
@@ -63,7 +72,7 @@ import struct
 from collections.abc import Callable, Container, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -98,8 +107,23 @@ AGGREGATIONS = ("sum", "mean")
 OUTPUTS = ("linear", "log")
 
 
+#: what a file may hold (the header's optional ``kind``; absent: "estimator")
+KINDS = ("estimator", "policy")
+
+
 class WeightsError(ValueError):
     """A weights file that cannot be used; the message is one line."""
+
+
+class TensorConfig(Protocol):
+    """A config `write_weights` writes beside ModelConfig: its kind, header dict and tensors."""
+
+    @property
+    def kind(self) -> str: ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+    def tensor_shapes(self) -> dict[str, tuple[int, ...]]: ...
 
 
 #: how a global readout pools the robots' final states (both invariant to robot order):
@@ -409,13 +433,14 @@ class Weights:
 
 def write_weights(
     path: str | Path,
-    config: ModelConfig,
+    config: ModelConfig | TensorConfig,
     tensors: Mapping[str, np.ndarray],
     provenance: Mapping[str, Any] | None = None,
     envelope: Mapping[str, Any] | None = None,
     interval: Calibration | None = None,
 ) -> Path:
-    """Write a weights file; the tensors must match `config.tensor_shapes()` exactly."""
+    """Write a weights file; the tensors must match `config.tensor_shapes()` exactly. A
+    config with a ``kind`` other than "estimator" (agent/policy.py) writes that kind."""
     path = Path(path)
     shapes = config.tensor_shapes()
     if set(tensors) != set(shapes):
@@ -430,7 +455,11 @@ def write_weights(
         blobs.append(blob)
         offset += len(blob)
     payload = b"".join(blobs)
+    kind = getattr(config, "kind", "estimator")
+    if kind not in KINDS:
+        raise WeightsError(f"cannot write: kind {kind!r} is not one of {KINDS}")
     header = {
+        **({"kind": kind} if kind != "estimator" else {}),
         "config": config.to_dict(),
         "provenance": dict(provenance or {}),
         "envelope": None if envelope is None else _checked_envelope(envelope),
@@ -477,6 +506,27 @@ def load_weights(path: str | Path) -> Weights:
     if kept is not None and kept[0] == _identity(path):
         return kept[1]
 
+    version, header, payload, fail = read_container(path, "estimator")
+    config, envelope, interval = _header_records(header, version, fail)
+    tensors = read_tensors(header["tensors"], config.tensor_shapes(), payload, fail)
+    prov = header["provenance"] if isinstance(header["provenance"], dict) else {}
+    return Weights(config, tensors, prov, version, envelope, interval)
+
+
+#: how `load_weights`'s steps raise: a WeightsError naming the file and the problem
+_Fail = Callable[[str], WeightsError]
+
+_READERS = {"estimator": "agent.weights.load_weights", "policy": "agent.policy.load_policy"}
+
+
+def read_container(
+    path: str | Path, kind: str
+) -> tuple[int, dict[str, Any], bytes, Callable[[str], WeightsError]]:
+    """The checked container of a ``kind`` file (module docstring): its version, header (an
+    object with the required keys, its ``kind`` checked), payload (size and checksums
+    checked) and the ``fail`` that names the file; a one-line `WeightsError` otherwise."""
+    path = Path(path)
+
     def fail(problem: str) -> WeightsError:
         return WeightsError(f"{path}: {problem}")
 
@@ -486,14 +536,12 @@ def load_weights(path: str | Path) -> Weights:
         raise fail(f"cannot read weights file ({exc.strerror or exc})") from None
     version, hlen, data = _checked_body(data, fail)
     header, payload = _header_and_payload(data, hlen, fail)
-    config, envelope, interval = _header_records(header, version, fail)
-    tensors = _tensors(header["tensors"], config.tensor_shapes(), payload, fail)
-    prov = header["provenance"] if isinstance(header["provenance"], dict) else {}
-    return Weights(config, tensors, prov, version, envelope, interval)
-
-
-#: how `load_weights`'s steps raise: a WeightsError naming the file and the problem
-_Fail = Callable[[str], WeightsError]
+    found = header.get("kind", "estimator")
+    if found not in KINDS:
+        raise fail(f"unknown kind {found!r} (this reader knows {list(KINDS)})")
+    if found != kind:
+        raise fail(f"holds a {found}, not a {kind}: load it with {_READERS[found]}")
+    return version, header, payload, fail
 
 
 def _checked_body(data: bytes, fail: _Fail) -> tuple[int, int, bytes]:
@@ -568,11 +616,11 @@ def _header_records(
     return config, envelope, interval
 
 
-def _tensors(
+def read_tensors(
     entries: Any, shapes: Mapping[str, tuple[int, ...]], payload: bytes, fail: _Fail
 ) -> dict[str, np.ndarray]:
-    """The header's tensor entries read from the payload: each of ``shapes`` once, finite,
-    the entries tiling the payload."""
+    """The header's tensor entries read from the payload (float64): each of ``shapes`` once,
+    finite, the entries tiling the payload; ``fail``'s WeightsError otherwise."""
     if not isinstance(entries, list):
         raise fail("corrupt header (tensors must be a list)")
     tensors: dict[str, np.ndarray] = {}

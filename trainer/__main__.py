@@ -4,6 +4,7 @@ python -m trainer --help
 python -m trainer train --readout local --steps 8
 python -m trainer evaluate weights/local-T8.l2w --sizes 4 20
 python -m trainer figures
+python -m trainer policy --out weights/policy-connectivity.l2w
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "trainer.evaluate",
         "trainer.figures",
         "trainer.head",
+        "trainer.policy",
         "trainer.sizes",
         "trainer.sweep",
     ):
