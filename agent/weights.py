@@ -540,7 +540,7 @@ def read_container(
     if found not in KINDS:
         raise fail(f"unknown kind {found!r} (this reader knows {list(KINDS)})")
     if found != kind:
-        raise fail(f"holds a {found}, not a {kind}: load it with {_READERS[found]}")
+        raise fail(f"holds {found} weights, not {kind} weights: load it with {_READERS[found]}")
     return version, header, payload, fail
 
 

@@ -31,10 +31,12 @@ def test_the_shipped_file_loads_and_says_what_it_is() -> None:
 
 
 def test_each_reader_refuses_the_other_kind_in_one_line() -> None:
-    with pytest.raises(WeightsError, match="holds a estimator, not a policy") as e:
+    with pytest.raises(WeightsError, match="holds estimator weights, not policy weights") as e:
         load_policy(ESTIMATOR)
     assert "\n" not in str(e.value)
-    with pytest.raises(WeightsError, match="holds a policy, not a estimator.*load_policy"):
+    with pytest.raises(
+        WeightsError, match="holds policy weights, not estimator weights.*load_policy"
+    ):
         load_weights(SHIPPED)
 
 

@@ -160,3 +160,19 @@ def test_a_mission_needs_a_controller_and_a_team_that_acts_refuses_a_learned_mod
                 weights=AUTO).plan()  # fmt: skip
     assert plan.estimator == "flood" and plan.steps == 10
     assert all(len(c.neighbors) == 3 and c.controller == "goal" for c in plan.agents.values())
+
+
+def test_the_learned_controller_runs_on_real_robots_and_keeps_the_walk_together(
+    team: TeamFactory, tmp_path: Path
+) -> None:
+    """--controller learned (agent/policy.py, the shipped policy): the same walk as above,
+    which the goal controller splits at round 8, stays connected, within the speed limit."""
+    rounds = 20
+    opts = {"controller": "learned", "period_ms": PERIOD_MS, "rounds": rounds}
+    s = team(walk(tmp_path), estimator="flood", weights=AUTO, **opts).run()
+    logs = round_logs(s.to_dict())
+    step = np.linalg.norm(np.diff(positions(logs), axis=0), axis=2)
+    assert np.all(step <= 0.5 * DT + 1e-12)
+    assert s.mission is not None and s.mission.controller == "learned"
+    assert s.mission.connected == 1.0 and s.mission.min_lambda2 > 0
+    assert float(step[:, 3].sum()) > 0.0  # r3 moved toward its goal
