@@ -47,7 +47,7 @@ def is_mission(path: str | Path) -> bool:
         if not p.is_file() or p.stat().st_size > mission_file.MAX_BYTES:
             return False
         data = json.loads(p.read_text(encoding="utf-8-sig"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):  # too deep: the topology reader says so
         return False
     return isinstance(data, dict) and data.get("format") == mission_file.FORMAT
 
