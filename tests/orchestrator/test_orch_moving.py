@@ -121,7 +121,7 @@ def test_a_moving_team_hears_the_worlds_neighbours_each_round(
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .run()
     )
-    assert summary.status == "ok", summary.to_dict()
+    assert summary.status == "ok", [w.message for w in summary.warnings]
     logs = rounds_of(summary.to_dict())
     for rid, records in logs.items():
         assert [r["round"] for r in records] == list(range(rounds)), rid
@@ -223,7 +223,7 @@ def test_a_learned_model_runs_in_windows_of_t_restarted_on_the_graph_of_the_day(
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .run()
     )
-    assert summary.status == "ok", summary.to_dict()
+    assert summary.status == "ok", [w.message for w in summary.warnings]
     for rid, records in rounds_of(summary.to_dict()).items():
         assert [r["round"] for r in records] == list(range(ROUNDS)), rid
         assert [r["window"] for r in records] == [t // 4 for t in range(ROUNDS)]
@@ -308,7 +308,7 @@ def test_a_moving_run_draws_its_tracking_and_snapshots_and_the_summary_names_the
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .run()
     )
-    assert summary.status == "ok", summary.to_dict()
+    assert summary.status == "ok", [w.message for w in summary.warnings]
     run_dir = Path(summary.run_dir)
     on_disk = json.loads((run_dir / "summary.json").read_text())
     for field, name in [("picture", "topology.png"), ("tracking_picture", "tracking.png"),
