@@ -120,13 +120,16 @@ class Ending:
         """The summary of ``record``; topology.png first (``picture``), then summary.json
         (once, naming the picture)."""
         stats = read_stats(self.plan, record)
-        summary = build_summary(self.plan, record, stats)
+        tl = world(self.plan, stats)  # once: for the summary and the moving pictures
+        summary = build_summary(self.plan, record, stats, tl)
         if picture:
-            summary = self._draw_picture(summary, stats)
+            summary = self._draw_picture(summary, stats, tl)
         write_summary(self.dir.summary, summary)
         return summary
 
-    def _draw_picture(self, s: Summary, stats: Mapping[str, LogStats]) -> Summary:
+    def _draw_picture(
+        self, s: Summary, stats: Mapping[str, LogStats], tl: Timeline | None
+    ) -> Summary:
         """Write topology.png (if matplotlib imports); the summary that records it."""
         topology = self.plan.topology
         title = f"{topology.name}: true lambda_2 = {s.true_lambda2:.3f}"
@@ -135,12 +138,14 @@ class Ending:
         path = draw(topology, s.estimates, s.statuses(), title, self.dir.picture)
         if path is None:
             return s
-        return self._draw_moving(dataclasses.replace(s, picture=str(path)), stats)
+        return self._draw_moving(dataclasses.replace(s, picture=str(path)), stats, tl)
 
-    def _draw_moving(self, s: Summary, stats: Mapping[str, LogStats]) -> Summary:
+    def _draw_moving(
+        self, s: Summary, stats: Mapping[str, LogStats], tl: Timeline | None
+    ) -> Summary:
         """A moving run's tracking.png (each robot's held estimate, from the logs the summary
         read: results/tracking.py `held`) and snapshots.png; the summary that records them."""
-        tl, rows = world(self.plan, stats), s.timeline
+        rows = s.timeline
         if tl is None or rows is None:
             return s
         n = len(rows.round)

@@ -500,14 +500,15 @@ def _scored(plan: Plan, stats: Stats) -> tuple[Plan, Stats]:
     return dataclasses.replace(plan, topology=acting.final_topology(plan, stats)), stats
 
 
-def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.RunSummary:
-    """The whole run record (summary.py; ``picture`` null: the runner draws it, then records
-    it) from the robots' logs (``stats``: `read_stats`, read here when not given)."""
+def build_summary(
+    plan: Plan, run: RunRecord, stats: Stats | None = None, tl: Timeline | None = None
+) -> sm.RunSummary:
+    """The run record (summary.py; ``picture`` null: the runner draws it) from the logs
+    (``stats``: `read_stats`; ``tl``: the run's `world`; each made here when not given)."""
     plan, stats = _scored(plan, read_stats(plan, run) if stats is None else stats)
     topo, (robots, stats) = plan.topology, _robots(plan, run, stats)
     team_estimate = _estimates(plan, run, robots, stats)
-    truth = topo.lambda2()
-    agreement = _agreed(plan, run, robots, stats, truth)
+    agreement = _agreed(plan, run, robots, stats, truth := topo.lambda2())
     lost = [rid for rid, r in robots.items() if r["status"] != "done"]
     surviving = _surviving(topo, lost, robots)
     scored, why = trust.groups(topo, lost, plan.faults)
@@ -517,9 +518,8 @@ def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.
     bound = scored[0].upper_bound if len(scored) == 1 else None
     intervals = trust.intervals(robots, finals, None if plan.estimator == "flood" else bound)
     missed = trust.missed(stats, plan.faults)
-    warnings = _host_warnings(run) + _warnings(
-        plan, robots, stats, finals, intervals, missed, scored
-    )
+    warned = _warnings(plan, robots, stats, finals, intervals, missed, scored)
+    warnings = _host_warnings(run) + warned
     status = _status(plan, run, robots, missed)
     if plan.estimator == "flood":
         _closure(robots, finals)
@@ -558,7 +558,7 @@ def build_summary(plan: Plan, run: RunRecord, stats: Stats | None = None) -> sm.
         leftover_pids=tuple(run.leftover),
         picture=None,
         robots={rid: _robot_record(r) for rid, r in robots.items()},
-        **_moving(plan, robots, stats, intervals["agreed"]),
+        **_moving(plan, robots, stats, intervals["agreed"], tl or world(plan, stats)),
     )
 
 
@@ -577,12 +577,12 @@ def world(plan: Plan, stats: Mapping[str, Any]) -> Timeline | None:
 
 
 def _moving(
-    plan: Plan, robots: dict[str, Any], stats: dict[str, Any], interval: Any
-) -> dict[str, Any]:
+    plan: Plan, robots: dict[str, Any], stats: dict[str, Any], interval: Any,
+    tl: Timeline | None,
+) -> dict[str, Any]:  # fmt: skip
     """A moving run's ``motion``, ``timeline`` and ``tracking`` (orchestrator/results/
     tracking.py), and a team that acts' ``mission``; nothing for a static run. A robot not
     done left the graph from the first round it did not complete."""
-    tl = world(plan, stats)
     if tl is None:
         return {}
     gone = {rid: stats[rid].rounds_completed for rid, r in robots.items() if r["status"] != "done"}
