@@ -73,7 +73,7 @@ class Body:
     def __init__(self, cfg: AgentConfig) -> None:
         assert cfg.start is not None and cfg.goal is not None and cfg.range is not None
         assert cfg.speed_max is not None and cfg.controller is not None
-        self.me, self.radius = cfg.id, float(cfg.range)
+        self.me, self.radius, self.speed = cfg.id, float(cfg.range), float(cfg.speed_max)
         self.p = np.array(cfg.start, dtype=np.float64)
         self.goal = np.array(cfg.goal, dtype=np.float64)
         self.dt = cfg.period_ms / 1e3
@@ -85,15 +85,37 @@ class Body:
             assert cfg.policy is not None
             self.controller = LearnedController(cfg.policy, self.radius, float(cfg.speed_max))
         else:
-            self.controller = Controller(cfg.controller, self.radius, float(cfg.speed_max))
-        #: the last position (and Fiedler component) heard from each robot
+            self.controller = Controller(
+                cfg.controller, self.radius, float(cfg.speed_max), period=self.dt
+            )
+        #: the last position (and Fiedler component) heard from each robot, and its round
         self.known: dict[str, tuple[np.ndarray, float | None]] = {}
+        self.heard_in: dict[str, int] = {}
         self.fiedler: float | None = None
         self.mode = "goal"
 
-    def hear(self, acts: Mapping[str, tuple[Point, float | None]]) -> None:
+    def hear(self, t: int, acts: Mapping[str, tuple[Point, float | None]]) -> None:
+        """The positions (and Fiedler components) that round t's messages carried."""
         for j, (pos, f) in acts.items():
             self.known[j] = (np.asarray(pos, dtype=np.float64), f)
+            self.heard_in[j] = t
+
+    def reach(self, t: int, live: set[str]) -> frozenset[str]:
+        """The live robots that can be in range of me in round t: every robot moves at most
+        V dt a round (V = ``--speed-max``, the mission's one speed limit; `act` keeps mine
+        to it), so one last heard in round r at q is out of range when |q - p(t)| - V dt (t -
+        r) >= R; those never heard are in reach."""
+        out = set()
+        step = self.speed * self.dt
+        for j in live - {self.me}:
+            known = self.known.get(j)
+            if known is None:
+                out.add(j)
+                continue
+            gap = float(np.linalg.norm(known[0] - self.p)) - step * (t - self.heard_in[j])
+            if gap < self.radius * (1 + 1e-9):  # a rounding's slack
+                out.add(j)
+        return frozenset(out)
 
     def in_range(self, live: set[str]) -> frozenset[str]:
         """N(t): the live robots whose position (this round's, else the last heard) is
@@ -122,7 +144,9 @@ class Body:
         self.fiedler = held.get(self.me)
         neighbours = {j: (self.known[j][0], held.get(j, self.known[j][1])) for j in sorted(around)}
         sense = Sense(self.p.copy(), self.goal, estimate, self.fiedler, neighbours, others)
-        self.u = self.controller.velocity(sense)
+        u = np.asarray(self.controller.velocity(sense), dtype=np.float64)
+        norm = float(np.linalg.norm(u))  # the speed limit, whatever the controller says
+        self.u = u * (self.speed / norm) if norm > self.speed else u
         self.mode = mode_of(self.controller, estimate, others)
         self.p = integrate(self.p, self.u, self.dt)
 
@@ -185,13 +209,29 @@ class ActingRobot(Robot):
             self.algo.acting = (self.body.radius, tuple(self.body.p.tolist()))
         self.model: ActingRounds = ActingRounds(self.algo, cfg, self.body)
         self.records.neighbors = frozenset()
+        #: round -> the robots that could be in range then (`Body.reach`): those waited
+        #: for; what the others send is read for its position only (wire.Inbox.far)
+        self.reach_of: dict[int, frozenset[str]] = {}
+        self.reach: frozenset[str] = frozenset(self.team - {cfg.id})
+        self.inbox.far = self._far
+
+    def _far(self, sender: str, t: int) -> bool:
+        reach = self.reach_of.get(t)
+        return reach is not None and sender not in reach
+
+    def _waits_for(self) -> frozenset[str]:
+        return self.reach
 
     def _exchange(self, t: int, payload: bytes) -> tuple[dict[str, Any], float]:
-        """Round t with every live robot of the team; what it returns is what N(t) (the
-        robots in range) sent."""
-        got, begin = super()._exchange(t, payload)
+        """Round t with the live robots in reach (`Body.reach`, from the positions heard up
+        to now); what it returns is what N(t) (the robots in range) sent."""
         body = self.body
-        body.hear(self.inbox.acts(t))
+        body.hear(t, self.inbox.acts(t))  # round t's messages already in (sent ahead of me)
+        self.reach = self.reach_of[t] = body.reach(t, set(self.alive))
+        for r in [r for r in self.reach_of if r < t - 8]:
+            del self.reach_of[r]
+        got, begin = super()._exchange(t, payload)
+        body.hear(t, self.inbox.acts(t))
         around = body.in_range(set(self.alive))
         # every robot of the team whose token vanished: buried by all who see it go (a
         # group split off learns of a kill in the other, and leaves it out of its centroid)
@@ -208,10 +248,12 @@ class ActingRobot(Robot):
     def _round_record(self, kind: str, t: int, got: dict[str, Any], begin: float) -> dict:
         record = super()._round_record(kind, t, got, begin)
         record["neighbors"] = sorted(self.model.neighbors)
+        record["reach"] = len(self.reach)
         return record
 
     def _fields(self) -> dict[str, Any]:
         fields = super()._fields()
         fields["pos"] = self.body.p.tolist()
         fields["goal"] = self.body.goal.tolist()
+        fields["far"] = self.inbox.far_count
         return fields

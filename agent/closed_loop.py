@@ -178,7 +178,7 @@ def closed_loop(
     ids = [str(i) for i in range(n)]
     dies = np.array([(kill or {}).get(i, rounds + 1) for i in range(n)])
     ctrl: VelocityLaw = (
-        Controller(kind, radius, speed, params or ControlParams())
+        Controller(kind, radius, speed, params or ControlParams(), period=period_s)
         if isinstance(kind, str)
         else kind
     )

@@ -201,8 +201,14 @@ class Controller:
     """One robot's controller: ``kind`` goal or connectivity (module docstring)."""
 
     def __init__(
-        self, kind: str, radius: float, speed_max: float, params: ControlParams = ControlParams()
-    ) -> None:
+        self, kind: str, radius: float, speed_max: float, params: ControlParams = ControlParams(),
+        period: float | None = None,
+    ) -> None:  # fmt: skip
+        """``period``: the round's T (s), when known: no step then overshoots its target
+        (the goal gain is at most 1 / T, and a target nearer than V T is reached in one
+        round), which at k T >= 2 would leave a robot swinging about its goal for ever."""
+        if period is not None and not (math.isfinite(period) and period > 0):
+            raise ValueError(f"the period must be a finite number > 0 s, not {period!r}")
         if kind not in KINDS:
             raise ValueError(f"controller kind must be one of {KINDS}, not {kind!r}")
         if not (math.isfinite(radius) and radius > 0):
@@ -210,19 +216,24 @@ class Controller:
         if not (math.isfinite(speed_max) and speed_max > 0):
             raise ValueError(f"the speed limit must be a finite number > 0, not {speed_max!r}")
         self.kind, self.radius, self.speed_max, self.params = kind, radius, speed_max, params
+        self.period = period
+        #: k, and at most 1 / T: the step T k (g - p) never passes the goal
+        self.goal_gain = params.goal_gain if period is None else min(params.goal_gain, 1 / period)
 
     def goal_velocity(self, sense: Sense) -> np.ndarray:
-        """u_goal = sat(k (g - p))."""
+        """u_goal = sat(k (g - p)) (k at most 1 / T when the period T is known)."""
         error = np.asarray(sense.goal, dtype=np.float64) - np.asarray(sense.position, float)
-        return saturate(self.params.goal_gain * error, self.speed_max)
+        return saturate(self.goal_gain * error, self.speed_max)
 
     def toward(self, position: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """Full speed toward ``target``; zero within the tolerance of it."""
+        """Full speed toward ``target`` (no faster than reaches it in a round, when the
+        period is known); zero within the tolerance of it."""
         gap = np.asarray(target, dtype=np.float64) - np.asarray(position, dtype=np.float64)
         norm = float(np.linalg.norm(gap))
         if norm <= self.params.goal_tolerance:
             return np.zeros_like(gap)
-        return gap * (self.speed_max / norm)
+        speed = self.speed_max if self.period is None else min(self.speed_max, norm / self.period)
+        return gap * (speed / norm)
 
     def velocity(self, sense: Sense) -> np.ndarray:
         """This round's velocity [d], norm <= ``speed_max``."""

@@ -322,11 +322,16 @@ class Robot:
             lambda: all(n in self.done or n not in self.alive for n in self.neighbors), deadline
         )
 
+    def _waits_for(self) -> frozenset[str]:
+        """The neighbours this round waits for: all of them (a robot that acts: those in
+        reach, agent/acting.py)."""
+        return self.neighbors
+
     def _heard_all(self, got: dict[str, Any]) -> Callable[[], bool]:
         """This round's wait condition (agent/rounds.py `heard_all`)."""
         t = self.inbox.round
-        dropped = self.inbox.discarded(t)
-        return lambda: heard_all(t, self.neighbors, got, dropped, self.alive, self._finished)
+        dropped, waited = self.inbox.discarded(t), self._waits_for()
+        return lambda: heard_all(t, waited, got, dropped, self.alive, self._finished)
 
     def _fault_hooks(self, t: int) -> None:
         cfg = self.cfg
@@ -335,9 +340,9 @@ class Robot:
             # so my state of round t - 1 counted wherever it could: a SIGKILL right after a
             # put can lose it in zenoh's send queue, which no rerun would repeat (bounded by
             # the round timeout)
-            moved = self.inbox.states(t)
+            moved, waited = self.inbox.states(t), self._waits_for()
             self._wait(
-                lambda: all(n in moved or n not in self.alive for n in self.neighbors),
+                lambda: all(n in moved or n not in self.alive for n in waited),
                 time.monotonic() + cfg.round_timeout_ms / 1e3,
             )
             self.log.write({"type": "fault", "round": t, "fault": "exit"})

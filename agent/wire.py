@@ -67,6 +67,7 @@ round is not dropped: its readouts are kept for the next merge (`take_late`). It
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -316,13 +317,16 @@ def _act_out(body: dict[str, Any], msg: State | Flood) -> None:
 
 
 def _pos_in(raw: object) -> tuple[float, ...]:
-    if not isinstance(raw, list) or len(raw) not in (2, 3):
+    # plain loops, no numpy: a moving team's flood message carries a position per record,
+    # and np.isfinite on a list was most of its decoding (benchmarks/wire_decode.py)
+    if type(raw) is not list or len(raw) not in (2, 3):
         raise WireError("malformed", "a position must be a list of 2 or 3 numbers")
-    if any(isinstance(x, bool) or not isinstance(x, int | float) for x in raw):
+    if not all(type(x) is float or type(x) is int for x in raw):  # a bool is no number
         raise WireError("malformed", "a position must be a list of 2 or 3 numbers")
-    if not all(np.isfinite(raw)):
+    out = tuple(map(float, raw))
+    if not all(map(math.isfinite, out)):
         raise WireError("nonfinite", "a position holds NaN or inf")
-    return tuple(float(x) for x in raw)
+    return out
 
 
 def _act_in(body: dict[str, Any]) -> tuple[tuple[float, ...] | None, float | None]:
@@ -357,16 +361,54 @@ def _record_out(rec: Record) -> list[Any]:
     return out
 
 
+#: records already decoded, by their exact content: on a moving team every neighbour relays
+#: the same new records each round, and validating them again was most of a robot's decoding
+#: (benchmarks/wire_decode.py). Only content whose types are exact (str, int, a list of
+#: floats) is looked up, so a hit is the Record that the checks would have made of it.
+_RECORDS: dict[tuple[Any, ...], Record] = {}
+RECORD_CACHE_MAX = 1 << 14
+
+
+def clear_record_cache() -> None:
+    """Forget the records decoded so far (benchmarks, tests)."""
+    _RECORDS.clear()
+
+
 def _record_in(raw: object) -> Record:
-    if not (isinstance(raw, list) and len(raw) in (3, 4)):
+    key = None
+    if type(raw) is list and len(raw) in (3, 4):
+        pos = raw[3] if len(raw) == 4 else None
+        if (
+            type(raw[0]) is str
+            and type(raw[1]) is int
+            and type(raw[2]) is list
+            and (pos is None or (type(pos) is list and all(type(x) is float for x in pos)))
+        ):
+            key = (raw[0], raw[1], tuple(raw[2]), None if pos is None else tuple(pos))
+            try:
+                hit = _RECORDS.get(key)
+            except TypeError:  # an unhashable link (a list): not a record, checked below
+                hit = key = None
+            if hit is not None:
+                return hit
+    rec = _record_checked(raw)
+    if key is not None:
+        if len(_RECORDS) >= RECORD_CACHE_MAX:
+            _RECORDS.clear()
+        _RECORDS[key] = rec
+    return rec
+
+
+def _record_checked(raw: object) -> Record:
+    if type(raw) is not list or len(raw) not in (3, 4):
         raise WireError("malformed", "a record must be [origin, seq, [ids]] or [.., [x, y]]")
-    origin, seq, ids = raw[:3]
+    origin, seq, ids = raw[0], raw[1], raw[2]
     pos = _pos_in(raw[3]) if len(raw) == 4 else None
-    if not isinstance(origin, str) or not keys.is_id(origin):
+    if type(origin) is not str or not keys.is_id(origin):
         raise WireError("malformed", f"bad record origin {origin!r}")
-    if not is_int(seq) or seq < 0:
+    if type(seq) is not int or seq < 0:  # msgpack gives exactly int (a bool is no seq)
         raise WireError("malformed", "a record's seq must be an int >= 0")
-    if not isinstance(ids, list) or not keys.all_ids(ids):
+    if type(ids) is not list or not keys.all_ids(ids):
         raise WireError("malformed", "a record's links must be a list of robot ids")
     links = frozenset(ids)
     if len(links) != len(ids) or origin in links:
@@ -426,7 +468,27 @@ def decode(
     hidden_size: int | None = None,
 ) -> Message:
     """Parse and validate one message of ``run`` (put on ``key``, if given), or raise WireError."""
-    body = _unpack(payload)
+    return _decode_map(_unpack(payload), run, key, hidden_size)
+
+
+def _skim(
+    body: dict[Any, Any], run: str, key: str | None
+) -> tuple[str, int, tuple[float, ...], float | None] | None:
+    """(sender, round, pos, fiedler) of a robot that acts' ``state`` or ``flood`` message,
+    its envelope (type, fields, run, sender, key), round, position and Fiedler component
+    checked and nothing else read; None for any other message (raises WireError on a bad
+    envelope or position). What a robot out of reach sent is read no further (`Inbox.far`)."""
+    kind, sender = _kind_and_sender(body, run, key)
+    if kind not in ("state", "flood") or "pos" not in body:
+        return None
+    pos, fiedler = _act_in(body)
+    assert pos is not None
+    return sender, _round(body), pos, fiedler
+
+
+def _decode_map(
+    body: dict[Any, Any], run: str, key: str | None, hidden_size: int | None
+) -> Message:
     kind, sender = _kind_and_sender(body, run, key)
     if kind == "progress":
         return Progress(run, sender, _round(body))
@@ -557,6 +619,11 @@ class Inbox:
         #: robots that act: round -> sender -> (position, Fiedler component) of its message
         self._acts: dict[int, dict[str, tuple[tuple[float, ...], float | None]]] = {}
         self.dead: set[str] = set()
+        #: robots that act (agent/acting.py): (sender, round) -> True when the sender cannot
+        #: be in range of me in that round; its message is then read for its position only
+        #: (`_skimmed`), and ``far_count`` counts those
+        self.far: Callable[[str, int], bool] | None = None
+        self.far_count = 0
         #: a moving team (agent/moving.py): round -> the neighbours linked in that round;
         #: a message from another neighbour is dropped (``off_link``)
         self.gate: Callable[[int], frozenset[str]] | None = None
@@ -591,7 +658,10 @@ class Inbox:
         if self.closed:
             return None
         try:
-            msg = decode(payload, run=self.run, key=key, hidden_size=self.hidden_size)
+            body = _unpack(payload)
+            if self.far is not None and self._skimmed(body, key):
+                return None
+            msg = _decode_map(body, self.run, key, self.hidden_size)
             if not isinstance(msg, State | Agree | Flood):
                 raise WireError("malformed", f"a {type(msg).__name__} on a state key")
             if isinstance(msg, State | Flood) and isinstance(msg, Flood) != self.flood:
@@ -640,6 +710,23 @@ class Inbox:
         if isinstance(msg, Agree | Flood) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
+
+    def _skimmed(self, body: dict[Any, Any], key: str) -> bool:
+        """A robot that acts: True when ``body`` is a message of a round in which its sender
+        cannot be in range (``far``): its position (and Fiedler component) is kept for that
+        round (`acts`, if not past) and the rest is not read (counted in ``far_count``)."""
+        assert self.far is not None
+        head = _skim(body, self.run, key)
+        if head is None:
+            return False
+        sender, round_, pos, fiedler = head
+        if not self.far(sender, round_):
+            return False
+        self._check_sender(sender, round_)
+        if self.round <= round_ < self.round + MAX_AHEAD:
+            self._acts.setdefault(round_, {})[sender] = (pos, fiedler)
+        self.far_count += 1
+        return True
 
     def _check_sender(self, sender: str, round_: int) -> None:
         """A neighbour, not declared dead, and (a moving team) linked in ``round_``."""

@@ -188,3 +188,18 @@ def test_mission_metrics_on_a_hand_made_run() -> None:
     alive[2:, 1] = False  # robot 1 dies at round 2: the team is robot 0 alone from then on
     m = mission_metrics(pos, goals, 0.25, 0.5, 0.01, alive)
     assert m.reached_fraction == 1.0 and m.goal_time == 1.5
+
+
+def test_a_long_round_does_not_swing_a_robot_about_its_goal() -> None:
+    # k T = 2: without the period p(t+1) - g = -(p(t) - g), a swing for ever
+    sense = Sense(np.array([0.0, 0.0]), np.array([0.1, 0.0]), 1.0, None)
+    swing = Controller("goal", 1.0, 0.5, ControlParams(goal_gain=1.0))
+    assert integrate(sense.position, swing.velocity(sense), 2.0) == pytest.approx([0.2, 0.0])
+    ctrl = Controller("goal", 1.0, 0.5, ControlParams(goal_gain=1.0), period=2.0)
+    assert integrate(sense.position, ctrl.velocity(sense), 2.0) == pytest.approx([0.1, 0.0])
+    # the reconnection's full speed stops at its target too
+    far = Controller("connectivity", 1.0, 0.5, period=2.0)
+    split = Sense(np.zeros(2), np.array([5.0, 0.0]), 0.0, None, {}, np.array([0.3, 0.4]))
+    assert integrate(split.position, far.velocity(split), 2.0) == pytest.approx([0.3, 0.4])
+    with pytest.raises(ValueError, match="period"):
+        Controller("goal", 1.0, 0.5, period=0.0)
