@@ -6,8 +6,10 @@ is the round clock: round t happens at t x ``--period-ms`` (dt = the period). Ro
 
 1. my message carries my position p(t) (and my Fiedler component, wire ``pos`` and
    ``fiedler``); a flood robot's own record carries p(t) too (`LinkState.move`);
-2. I wait for every live robot of the team (my ``--neighbors`` are the whole team: who is
-   in range is known only from the positions in this round's messages);
+2. I wait for every live robot of the team that can be in range (my ``--neighbors`` are the
+   whole team; who is in range is known only from the positions in this round's messages):
+   `Body.reach`, those whose last heard position is within R + V dt x the rounds since of
+   mine. What a robot out of reach sends is read for its position only (wire.Inbox.far);
 3. my neighbours of round t are those within ``--range`` of me: N(t) = {j : |p_i(t) -
    p_j(t)| < R} (agent/radio.py, the unit disk), from the positions their round-t messages
    carry; a live robot whose message did not come (dropped, late) counts by its last

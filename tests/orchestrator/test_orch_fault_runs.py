@@ -87,7 +87,7 @@ def test_delay_holds_one_robots_states_and_changes_no_estimate(
 
 
 def test_drop_20_percent_completes_and_counts_the_drops(team: TeamFactory) -> None:
-    summary = team(ring(8), picture=False, round_timeout_ms=400, seed=5).drop(0.2).run()
+    summary = team(ring(8), picture=False, seed=5).drop(0.2).run()
     assert summary.ok and summary.lost == []
     assert all(r["rounds_completed"] == 4 for r in summary.robots.values())
     injected = summary["dropped"]["injected"]
@@ -98,7 +98,7 @@ def test_drop_20_percent_completes_and_counts_the_drops(team: TeamFactory) -> No
 def test_partition_into_two_halves_both_finish(team: TeamFactory) -> None:
     topo = ring(8)  # halves 0..3 and 4..7: the cut is links 3-4 and 7-0
     summary = (
-        team(topo, picture=False, round_timeout_ms=400)
+        team(topo, picture=False)
         .partition([[0, 1, 2, 3], [4, 5, 6, 7]], from_round=1)
         .run()
     )

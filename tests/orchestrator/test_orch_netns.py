@@ -251,9 +251,9 @@ def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_loss
     team: TeamFactory,
 ) -> None:
     topo = ring(6)
-    clean = team(topo, picture=False, period_ms=400, round_timeout_ms=300, seed=1).run()
+    clean = team(topo, picture=False, period_ms=400, seed=1).run()
     s = (
-        team(topo, picture=False, netns=True, period_ms=400, round_timeout_ms=300, seed=1)
+        team(topo, picture=False, netns=True, period_ms=400, seed=1)
         .add(parse_flag("link-delay", "link=2:3,ms=10,jitter=2"))
         .add(parse_flag("link-loss", "link=4:5,p=20%"))
         .add(parse_flag("link-delay", "link=4:5,ms=5"))  # on the lossy link too
