@@ -97,11 +97,7 @@ def test_drop_20_percent_completes_and_counts_the_drops(team: TeamFactory) -> No
 
 def test_partition_into_two_halves_both_finish(team: TeamFactory) -> None:
     topo = ring(8)  # halves 0..3 and 4..7: the cut is links 3-4 and 7-0
-    summary = (
-        team(topo, picture=False)
-        .partition([[0, 1, 2, 3], [4, 5, 6, 7]], from_round=1)
-        .run()
-    )
+    summary = team(topo, picture=False).partition([[0, 1, 2, 3], [4, 5, 6, 7]], from_round=1).run()
     assert summary.ok and all(r["rounds_completed"] == 4 for r in summary.robots.values())
     for a, b in (("3", "4"), ("4", "3"), ("0", "7"), ("7", "0")):
         recs = rounds(summary.robot(a)["log"])

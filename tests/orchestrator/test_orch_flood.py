@@ -91,9 +91,7 @@ def test_after_a_kill_each_group_is_exact_and_scored_against_itself(team: TeamFa
 def test_under_drops_every_robot_is_still_exact(team: TeamFactory) -> None:
     topo = random_geometric(12, 0.45, seed=8)
     summary = (
-        team(topo, picture=False, seed=3, **FLOOD)
-        .add(parse_flag("drop", "robot=*,p=0.25"))
-        .run()
+        team(topo, picture=False, seed=3, **FLOOD).add(parse_flag("drop", "robot=*,p=0.25")).run()
     )
     assert summary.ok, summary["status"]
     assert summary["dropped"].get("injected", 0) > 0
