@@ -323,8 +323,7 @@ class Robot:
         )
 
     def _waits_for(self) -> frozenset[str]:
-        """The neighbours this round waits for: all of them (a robot that acts: those in
-        reach, agent/acting.py)."""
+        """Who a round waits for: every neighbour (a robot that acts: those in reach)."""
         return self.neighbors
 
     def _heard_all(self, got: dict[str, Any]) -> Callable[[], bool]:
@@ -351,13 +350,9 @@ class Robot:
             self.log.write({"type": "fault", "round": t, "fault": "stop"})
             stopped = time.monotonic()
             faults.stop_self()
+            stalled_ms = 1e3 * (time.monotonic() - stopped)
             self.log.write(
-                {
-                    "type": "fault",
-                    "round": t,
-                    "fault": "resume",
-                    "stalled_ms": 1e3 * (time.monotonic() - stopped),
-                }
+                {"type": "fault", "round": t, "fault": "resume", "stalled_ms": stalled_ms}
             )
 
     def _send(self, t: int, payload: bytes) -> None:

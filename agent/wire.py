@@ -658,10 +658,9 @@ class Inbox:
         if self.closed:
             return None
         try:
-            body = _unpack(payload)
-            if self.far is not None and self._skimmed(body, key):
+            msg = self._read(key, payload)
+            if msg is None:  # a robot out of reach: its position taken, the rest not read
                 return None
-            msg = _decode_map(body, self.run, key, self.hidden_size)
             if not isinstance(msg, State | Agree | Flood):
                 raise WireError("malformed", f"a {type(msg).__name__} on a state key")
             if isinstance(msg, State | Flood) and isinstance(msg, Flood) != self.flood:
@@ -710,6 +709,13 @@ class Inbox:
         if isinstance(msg, Agree | Flood) and msg.final:
             self.finished[msg.sender] = msg.round
         return msg
+
+    def _read(self, key: str, payload: bytes) -> Message | None:
+        """The decoded message, or None when it was skimmed (`_skimmed`)."""
+        body = _unpack(payload)
+        if self.far is not None and self._skimmed(body, key):
+            return None
+        return _decode_map(body, self.run, key, self.hidden_size)
 
     def _skimmed(self, body: dict[Any, Any], key: str) -> bool:
         """A robot that acts: True when ``body`` is a message of a round in which its sender
