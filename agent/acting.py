@@ -47,7 +47,7 @@ import numpy as np
 import zenoh
 
 from agent.config import AgentConfig
-from agent.control import Controller, Sense, integrate
+from agent.control import Controller, Sense, integrate, saturate
 from agent.log import JsonLog
 from agent.radio import link_weight
 from agent.rounds import ModelRounds
@@ -146,9 +146,8 @@ class Body:
         self.fiedler = held.get(self.me)
         neighbours = {j: (self.known[j][0], held.get(j, self.known[j][1])) for j in sorted(around)}
         sense = Sense(self.p.copy(), self.goal, estimate, self.fiedler, neighbours, others)
-        u = np.asarray(self.controller.velocity(sense), dtype=np.float64)
-        norm = float(np.linalg.norm(u))  # the speed limit, whatever the controller says
-        self.u = u * (self.speed / norm) if norm > self.speed else u
+        # the speed limit, whatever the controller says (`reach` counts on it)
+        self.u = saturate(np.asarray(self.controller.velocity(sense), np.float64), self.speed)
         self.mode = mode_of(self.controller, estimate, others)
         self.p = integrate(self.p, self.u, self.dt)
 

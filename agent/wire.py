@@ -471,25 +471,16 @@ def decode(
     return _decode_map(_unpack(payload), run, key, hidden_size)
 
 
-def _skim(
-    body: dict[Any, Any], run: str, key: str | None
-) -> tuple[str, int, tuple[float, ...], float | None] | None:
-    """(sender, round, pos, fiedler) of a robot that acts' ``state`` or ``flood`` message,
-    its envelope (type, fields, run, sender, key), round, position and Fiedler component
-    checked and nothing else read; None for any other message (raises WireError on a bad
-    envelope or position). What a robot out of reach sent is read no further (`Inbox.far`)."""
-    kind, sender = _kind_and_sender(body, run, key)
-    if kind not in ("state", "flood") or "pos" not in body:
-        return None
-    pos, fiedler = _act_in(body)
-    assert pos is not None
-    return sender, _round(body), pos, fiedler
-
-
 def _decode_map(
     body: dict[Any, Any], run: str, key: str | None, hidden_size: int | None
 ) -> Message:
-    kind, sender = _kind_and_sender(body, run, key)
+    return _decode_kind(body, run, *_kind_and_sender(body, run, key), hidden_size)
+
+
+def _decode_kind(
+    body: dict[Any, Any], run: str, kind: str, sender: str, hidden_size: int | None
+) -> Message:
+    """The message of a map whose envelope (`_kind_and_sender`) is checked."""
     if kind == "progress":
         return Progress(run, sender, _round(body))
     if kind == "agree":
@@ -713,21 +704,24 @@ class Inbox:
     def _read(self, key: str, payload: bytes) -> Message | None:
         """The decoded message, or None when it was skimmed (`_skimmed`)."""
         body = _unpack(payload)
-        if self.far is not None and self._skimmed(body, key):
+        kind, sender = _kind_and_sender(body, self.run, key)
+        if self.far is not None and self._skimmed(body, kind, sender):
             return None
-        return _decode_map(body, self.run, key, self.hidden_size)
+        return _decode_kind(body, self.run, kind, sender, self.hidden_size)
 
-    def _skimmed(self, body: dict[Any, Any], key: str) -> bool:
-        """A robot that acts: True when ``body`` is a message of a round in which its sender
-        cannot be in range (``far``): its position (and Fiedler component) is kept for that
-        round (`acts`, if not past) and the rest is not read (counted in ``far_count``)."""
+    def _skimmed(self, body: dict[Any, Any], kind: str, sender: str) -> bool:
+        """A robot that acts: True when ``body`` (its envelope checked) is a ``state`` or
+        ``flood`` message of a round in which its sender cannot be in range (``far``): its
+        round, position and Fiedler component are checked and the position kept for that
+        round (`acts`, if not past); the rest is not read (counted in ``far_count``)."""
         assert self.far is not None
-        head = _skim(body, self.run, key)
-        if head is None:
+        if kind not in ("state", "flood") or "pos" not in body:
             return False
-        sender, round_, pos, fiedler = head
+        round_ = _round(body)
         if not self.far(sender, round_):
             return False
+        pos, fiedler = _act_in(body)
+        assert pos is not None
         self._check_sender(sender, round_)
         if self.round <= round_ < self.round + MAX_AHEAD:
             self._acts.setdefault(round_, {})[sender] = (pos, fiedler)
