@@ -15,6 +15,7 @@ import queue
 import sys
 import threading
 import time
+from collections import deque
 from typing import Any
 
 import zenoh
@@ -35,6 +36,9 @@ MAX_QUEUED_BYTES = 512 << 10
 #: waiting there keeps its whole receive batch (up to 64 KiB) alive; zenoh's default channel
 #: for a Python callback holds 256, and a flood filled it (+10-25 % RSS)
 STATE_CHANNEL = 16
+#: the states last put, kept to put again when a neighbour comes back (`resend`): one
+#: round's and the one before, since the neighbour may still be a round behind me
+RESEND = 2
 
 
 class Link:
@@ -50,6 +54,7 @@ class Link:
         self._bytes_in = 0  # bytes of states queued, ever: written by the reader thread only
         self.oversized = 0  # payloads over wire.MAX_MESSAGE_BYTES, dropped on arrival
         self.outbox: list[tuple[float, int, bytes]] = []  # heap of (due, round, state)
+        self.recent: deque[bytes] = deque(maxlen=RESEND)  # the states last put, oldest first
         self._delay = faults.delay_function(cfg.delay_ms, cfg.delay_jitter_ms, cfg.seed, cfg.id)
         self.session: zenoh.Session | None = None
         self._state_pub: zenoh.Publisher | None = None
@@ -127,15 +132,30 @@ class Link:
         hold = self._delay(t)
         if hold > 0:
             heapq.heappush(self.outbox, (time.monotonic() + hold, t, payload))
-        elif self._state_pub is not None:
-            self._state_pub.put(payload)
+        else:
+            self._put_state(payload)
 
     def flush(self) -> float | None:
         """Put the delayed messages now due; when the next one is (None: none held)."""
         now = time.monotonic()
         while self.outbox and self.outbox[0][0] <= now and self._state_pub is not None:
-            self._state_pub.put(heapq.heappop(self.outbox)[2])
+            self._put_state(heapq.heappop(self.outbox)[2])
         return self.outbox[0][0] if self.outbox else None
+
+    def resend(self) -> int:
+        """Put the states last put once more (a neighbour is back: what I put while its link
+        was down is lost, and it may be waiting for it); how many were put."""
+        if self._state_pub is None:
+            return 0
+        for payload in self.recent:
+            self._state_pub.put(payload)
+            self.traffic.sent(len(payload))
+        return len(self.recent)
+
+    def _put_state(self, payload: bytes) -> None:
+        if self._state_pub is not None:
+            self._state_pub.put(payload)
+            self.recent.append(payload)
 
     def put(self, key: str, msg: wire.Message) -> None:
         """Put ``msg`` on ``key`` (a progress or result message), if the session is open."""

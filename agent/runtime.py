@@ -31,7 +31,8 @@ Phases (docs/protocol.md):
 A neighbour whose alive token disappears once the rounds have begun is dead: it is not waited
 for and its states are dropped (``dead``) until its token comes back (``revived``: a link that
 was down, or so lossy that zenoh's lease expired on it, or a stall longer than the lease; a
-killed robot never comes back). One that is alive but not heard by the deadline contributes a
+killed robot never comes back): it gets my last two states again (`Link.resend`), since what
+I put while it was cut off is lost. One that is alive but not heard by the deadline contributes a
 zero message for that round and is logged as ``late``.
 """
 
@@ -212,7 +213,8 @@ class Robot:
             self.inbox.offer(key, data)
             return
         record = self.tokens.seen(key, bool(data))
-        if record is not None:
+        if record is not None:  # a neighbour revived: what I put while it was cut off is lost
+            record["resent"] = self.link.resend()
             self.log.write(record)
 
     def _wait(self, done: Callable[[], bool], deadline: float) -> bool:

@@ -68,7 +68,7 @@ round is not dropped: its readouts are kept for the next merge (`take_late`). It
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -86,6 +86,9 @@ MAX_DEGREE = 65535  # a degree in an agree message is a uint16
 #: a state or agree message for a round this far (or further) ahead of the robot's is dropped
 #: (``ahead``): a neighbour's buffered future is bounded (MAX_AHEAD messages per neighbour)
 MAX_AHEAD = 256
+#: the last states of a neighbour declared dead that its inbox holds, to offer again if its
+#: token comes back: a state put over a new link can be read before that link's token
+HELD_FROM_DEAD = 4
 READOUTS = ("local", "global")
 
 #: why a message was dropped, as counted in the robot's log
@@ -610,6 +613,8 @@ class Inbox:
         #: robots that act: round -> sender -> (position, Fiedler component) of its message
         self._acts: dict[int, dict[str, tuple[tuple[float, ...], float | None]]] = {}
         self.dead: set[str] = set()
+        #: the last states of each dead neighbour, dropped as ``dead`` (`_refused`, `revive`)
+        self._held: dict[str, deque[tuple[str, bytes]]] = {}
         #: robots that act (agent/acting.py): (sender, round) -> True when the sender cannot
         #: be in range of me in that round; its message is then read for its position only
         #: (`_skimmed`), and ``far_count`` counts those
@@ -687,7 +692,7 @@ class Inbox:
                 self._discarded.setdefault(msg.round, set()).add(msg.sender)
                 raise WireError("injected", f"dropped by a fault hook ({msg.sender!r})")
         except WireError as exc:
-            self.dropped[exc.reason] += 1
+            self._refused(exc.reason, key, payload)
             return None
         except Exception:  # a decoder bug must not take the robot down
             self.dropped["malformed"] += 1
@@ -776,8 +781,20 @@ class Inbox:
 
     def revive(self, sender: str) -> None:
         """``sender``'s token is back: accept its states again (rounds already past stay
-        stale)."""
+        stale), the ones held since it was declared dead first."""
         self.dead.discard(sender)
+        for key, payload in self._held.pop(sender, ()):
+            self.dropped -= Counter(dead=1)  # (in place) counted again, as what it is now
+            self.offer(key, payload)
+
+    def _refused(self, reason: str, key: str, payload: bytes) -> None:
+        """Count a dropped state; hold the last few of a dead sender, whose token may be
+        back a moment after them (`revive`)."""
+        self.dropped[reason] += 1
+        parsed = keys.parse(self.run, key) if reason == "dead" else None
+        if parsed is not None and parsed[1] is not None:
+            held = self._held.setdefault(parsed[1], deque(maxlen=HELD_FROM_DEAD))
+            held.append((key, payload))
 
     def advance(self, round_: int) -> None:
         """Move to ``round_``: older states are forgotten and later arrivals are stale."""

@@ -111,7 +111,13 @@ class Robot:
         try:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            pytest.fail(f"robot {self.id} did not exit within {timeout:.0f} s")
+            pytest.fail(f"robot {self.id} did not exit within {timeout:.0f} s; {self.tail()}")
+
+    def tail(self, n: int = 4) -> str:
+        """The last records of its log and the end of its stderr, for a failure's message."""
+        lines = self.log.read_text().splitlines()[-n:] if self.log.exists() else []
+        err = self.stderr.read_text()[-400:] if self.stderr.exists() else ""
+        return f"last records: {lines}; stderr: {err!r}"
 
 
 @dataclass
@@ -163,10 +169,16 @@ class AgentHarness:
 
     def wait_all(self, timeout: float = WAIT_S) -> dict[str, int]:
         deadline = time.monotonic() + timeout
-        return {
-            rid: r.wait_exit(max(1.0, deadline - time.monotonic()))
-            for rid, r in self.robots.items()
-        }
+        codes: dict[str, int] = {}
+        for rid, r in self.robots.items():
+            try:
+                codes[rid] = r.proc.wait(max(1.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                stuck = [
+                    f"{q.id}: {q.tail()}" for q in self.robots.values() if q.proc.poll() is None
+                ]
+                pytest.fail(f"robots did not exit within {timeout:.0f} s: " + " | ".join(stuck))
+        return codes
 
     def kill_all(self) -> None:
         for r in self.robots.values():

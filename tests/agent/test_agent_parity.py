@@ -16,7 +16,9 @@ from agent.weights import load_weights
 
 pytestmark = pytest.mark.slow
 N = 10
-COMMON = ["--round-timeout-ms", "60000", "--ready-timeout-s", "120"]
+#: a fault-free run: a 10 s lease, so that a loaded machine starving zenoh's keep-alives for a
+#: second cannot expire a link and make a neighbour dead for a round (the numbers would differ)
+COMMON = ["--round-timeout-ms", "60000", "--ready-timeout-s", "120", "--lease-ms", "10000"]
 
 
 def test_numpy_model_matches_torch_in_process(make_weights) -> None:

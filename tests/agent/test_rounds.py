@@ -278,3 +278,25 @@ def test_the_classical_max_consensus_reaches_the_max_degree_on_every_robot() -> 
     step_model_rounds(team)
     m = [team[r].model.h[3] for r in ids]  # h = [x, g(t-1), g(t-2), m, e, r]
     assert m == [float(adj.sum(axis=1).max())] * len(ids)
+
+
+def test_a_state_read_before_its_senders_token_is_back_counts_once_the_token_is() -> None:
+    """Over a new link a state can be read before the token that revives its sender: the
+    inbox holds a dead sender's last states and offers them again when its token is back."""
+    inbox = wire.Inbox(run=RUN, neighbors=frozenset("bc"), hidden_size=6, steps=4)
+    tokens = Tokens(RUN, frozenset("bc"), inbox)
+    for n in "bc":
+        tokens.seen(keys.alive(RUN, n), True)
+    tokens.go()
+    tokens.seen(keys.alive(RUN, "b"), False)
+    inbox.advance(2)
+    for t in (1, 2, 3):  # a past round's, this round's, the next one's
+        inbox.offer(keys.state(RUN, "b"), wire.encode(wire.State(RUN, "b", t, np.full(6, t))))
+    assert dict(inbox.dropped) == {"dead": 3} and "b" not in inbox.states(2)
+    tokens.seen(keys.alive(RUN, "b"), True)
+    assert dict(inbox.dropped) == {"stale": 1}  # each counted once, as what it is
+    np.testing.assert_array_equal(inbox.states(2)["b"], np.full(6, 2.0))
+    np.testing.assert_array_equal(inbox.states(3)["b"], np.full(6, 3.0))
+    tokens.seen(keys.alive(RUN, "c"), False)  # c dies for good: its states stay dropped
+    inbox.offer(keys.state(RUN, "c"), wire.encode(wire.State(RUN, "c", 2, np.zeros(6))))
+    assert inbox.dropped["dead"] == 1 and "c" not in inbox.states(2)

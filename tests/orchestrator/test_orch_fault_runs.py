@@ -171,7 +171,11 @@ def test_junk_and_forged_messages_during_a_run_leave_estimates_unchanged(
             run.start()
             batch = junk_messages(run.run_id, hidden)
             deadline = time.monotonic() + WAIT_S
-            while min(run.control.snapshot().progress.values(), default=-1) < 3:  # the last round
+            # until the last round is reported, or every robot has exited (a lost progress
+            # put must not keep the flood going after the run)
+            while (
+                run.sup.running() and min(run.control.snapshot().progress.values(), default=-1) < 3
+            ):
                 for key, payload in batch:
                     run.control.session.put(key, payload)
                     attacker.put(key, payload)
