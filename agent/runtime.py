@@ -212,9 +212,8 @@ class Robot:
             self.traffic.received(len(data))
             self.inbox.offer(key, data)
             return
-        record = self.tokens.seen(key, bool(data))
-        if record is not None:  # a neighbour revived: what I put while it was cut off is lost
-            record["resent"] = self.link.resend()
+        if (record := self.tokens.seen(key, bool(data))) is not None:  # a neighbour revived:
+            record["resent"] = self.link.resend()  # what I put while it was cut off is lost
             self.log.write(record)
 
     def _wait(self, done: Callable[[], bool], deadline: float) -> bool:

@@ -24,8 +24,11 @@ from orchestrator.results.report import format_report as summary_report
 from orchestrator.testing import TeamFactory
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
-TEAM, TRAJECTORY = FIXTURES / "pass5.json", FIXTURES / "pass5.csv"
-PERIOD_MS, ROUNDS = 200.0, 20
+#: pass5-slow.csv is pass5.csv at half the speed: at 400 ms a round each round's graph is
+#: pass5.csv's at 200 ms, and a round has room for a loaded machine (at 200 ms, 5 robots on 2
+#: busy cores missed states)
+TEAM, TRAJECTORY = FIXTURES / "pass5.json", FIXTURES / "pass5-slow.csv"
+PERIOD_MS, ROUNDS = 400.0, 20
 
 
 def world(rounds: int) -> Timeline:
@@ -197,12 +200,12 @@ def test_what_a_moving_run_does_not_take_is_one_line(
 
 
 def test_the_cli_runs_a_moving_team_dry() -> None:
-    args = ["run", str(TEAM), "--estimator", "flood", "--rounds", "20", "--period-ms", "200",
+    args = ["run", str(TEAM), "--estimator", "flood", "--rounds", "20", "--period-ms", "400",
             "--motion", "trajectory", "--trajectory", str(TRAJECTORY), "--dry-run"]  # fmt: skip
     done = cli(*args)
     assert done.returncode == 0, done.stderr
     assert (
-        "moving (trajectory): 20 rounds of 200 ms, 9 link changes (5 gained, 4 lost)" in done.stdout
+        "moving (trajectory): 20 rounds of 400 ms, 9 link changes (5 gained, 4 lost)" in done.stdout
     )
     assert "links.json" in done.stdout and "--links" in done.stdout
     wrong = cli(*args[:-1], "--speed", "0.1")
@@ -246,12 +249,12 @@ def test_a_learned_models_rounds_must_be_whole_windows(team: TeamFactory) -> Non
 
 @pytest.mark.parametrize(
     ("estimator", "duration_s", "rounds"),
-    [("flood", 3.9, 20), ("flood", 4.0, 20), ("flood", 4.01, 21), ("gnn", 3.0, 16)],
+    [("flood", 7.8, 20), ("flood", 8.0, 20), ("flood", 8.01, 21), ("gnn", 6.0, 16)],
 )
 def test_duration_s_is_the_worlds_time_in_rounds(
     team: TeamFactory, estimator: str, duration_s: float, rounds: int
 ) -> None:
-    """S / period rounds rounded up (4.0 s of 200 ms rounds: 20); a GNN's (the test weights'
+    """S / period rounds rounded up (8.0 s of 400 ms rounds: 20); a GNN's (the test weights'
     T = 4) up to whole windows; the world plans every one of them."""
     given = {"weights": AUTO} if estimator == "flood" else {"agree_rounds": 0}
     plan = (
@@ -286,7 +289,7 @@ def test_auto_runs_a_moving_team_with_the_general_model_of_short_windows(
     team: TeamFactory,
 ) -> None:
     plan = (
-        team(TEAM, weights=AUTO, period_ms=PERIOD_MS, duration_s=4.0, agree_rounds=0)
+        team(TEAM, weights=AUTO, period_ms=PERIOD_MS, duration_s=8.0, agree_rounds=0)
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .plan()
     )

@@ -24,8 +24,10 @@ from orchestrator.generate import random_geometric
 from orchestrator.options import AUTO
 from orchestrator.testing import TeamFactory
 
-ROUNDS, PERIOD_MS = 16, 200.0
-MOTION = {"motion": "waypoint", "speed": 0.25, "pause_s": 0.0, "arena": (0.0, 0.0, 1.0, 1.0)}
+#: 400 ms rounds leave room for a loaded machine (at 200 ms, 6 robots on 2 busy cores missed
+#: states); speed 0.125 moves a robot 0.05 a round
+ROUNDS, PERIOD_MS = 16, 400.0
+MOTION = {"motion": "waypoint", "speed": 0.125, "pause_s": 0.0, "arena": (0.0, 0.0, 1.0, 1.0)}
 
 
 def heard_of(tl: Timeline) -> Heard:
