@@ -269,6 +269,11 @@ class AgentConfig:
     period_ms: float = opt(
         0.0, "fixed round period; 0 = as fast as messages allow", DURATION, group="rounds"
     )
+    lockstep: bool = opt(
+        False, "with --period-ms P: a round begins when the last one ends, not on the clock; "
+        "P is the world's time step only (a moving team's, a robot's dt)", SWITCH,
+        group="rounds",
+    )  # fmt: skip
     ready_timeout_s: float = opt(
         30.0, "exit 3 if not ready this long after joining, or not started after ready",
         TIMEOUT, group="rounds",
@@ -382,6 +387,8 @@ class AgentConfig:
         if self.mode not in MODES:
             raise ConfigError(f"--mode must be one of {MODES}, not {self.mode!r}")
         check_durations(self)
+        if self.lockstep and not self.period_ms > 0:
+            raise ConfigError("--lockstep needs --period-ms P > 0 (the world's time step)")
         if not math.isfinite(self.delay_jitter_ms) or self.delay_jitter_ms < 0:
             raise ConfigError(f"--delay-jitter-ms must be >= 0, not {self.delay_jitter_ms}")
         check_int("lease_ms", self.lease_ms, MIN_LEASE_MS, MAX_LEASE_MS, LEASE_WHY)

@@ -238,7 +238,8 @@ class Robot:
         """One synchronous round: send ``payload``, wait for the neighbours' messages of
         round t (or the deadline); returns what arrived, by sender, and the round's start."""
         cfg = self.cfg
-        period, timeout = cfg.period_ms / 1e3, cfg.round_timeout_ms / 1e3
+        timeout = cfg.round_timeout_ms / 1e3
+        period = 0.0 if cfg.lockstep else cfg.period_ms / 1e3  # lockstep: P is dt, not a clock
         if period:
             self._wait(lambda: False, self._t_rounds + t * period)
         self._fault_hooks(t)

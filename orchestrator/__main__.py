@@ -355,7 +355,7 @@ def _warn(plan: Plan) -> None:
               file=sys.stderr, flush=True)  # fmt: skip
     for warning in (
         envelope.warning_line(plan.envelope),
-        period_check(plan.topology, plan.options.period_ms, plan.estimator),
+        period_check(plan.topology, plan.options.clock_ms, plan.estimator),
     ):
         if warning is not None:
             print(warning if warning.startswith("warning:") else f"warning: {warning}",

@@ -129,6 +129,12 @@ class RunOptions:
         0.0, "round period in ms" + _DAY + "; 0 = as fast as messages allow", DURATION,
         metavar="MS", shown="a scenario file's period_ms, else 0",
     )  # fmt: skip
+    lockstep: bool = opt(
+        False, "with --period-ms P (a moving team, a team that acts): a round begins when the "
+        "last one ends, not on the clock; P is the world's time step only, so a loaded machine "
+        "misses no state and a run does not depend on its timing",
+        SWITCH, shown="off",
+    )  # fmt: skip
     agree_rounds: int = opt(
         AGREE_ROUNDS,
         "most agreement rounds after the T model rounds (0: none); robots stop sooner once "
@@ -292,6 +298,11 @@ class RunOptions:
                     "(and a custom agent_command)"
                 )
         return self
+
+    @property
+    def clock_ms(self) -> float:
+        """The rounds' clock: the period, or 0 under --lockstep (rounds off the clock)."""
+        return 0.0 if self.lockstep else self.period_ms
 
     def scaled(self, robots: int) -> RunOptions:
         """These options with the lease, round timeout and progress interval a team of

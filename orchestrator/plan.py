@@ -281,8 +281,9 @@ class Plan:
         lines = [
             f"topology {topo.name} ({topo.source}): {len(topo)} robots, {len(topo.links)} "
             f"links, true lambda_2 {topo.lambda2():.4f}",
-            f"{self.model_text}; period {o.period_ms:g} ms, round timeout "
-            f"{o.round_timeout_ms:g} ms",
+            f"{self.model_text}; period {o.period_ms:g} ms"
+            + (" (lockstep: rounds off the clock)" if o.lockstep else "")
+            + f", round timeout {o.round_timeout_ms:g} ms",
             *moving.describe(self.timeline, self.motion),
             *acting.describe(self),
             "options: " + json.dumps(o.record()),
@@ -395,6 +396,7 @@ def make_plan(
         linked = moving.union_topology(topology, tl)
     schedule = FaultSchedule(tuple(faults), linked, steps)
     schedule.check_network(options.netns, options.period_ms)
+    _check_lockstep(options)
     if schedule.net and given.lease_ms is None:  # measured: docs/netns.md, the lease
         options = replace(options, lease_ms=max(options.lease_ms or 0, NETWORK_FAULT_LEASE_MS))
     layout = _layout(linked, options, schedule) if options.netns else None
@@ -526,6 +528,7 @@ def _agents(
             lease_ms=int(options.lease_ms or 0),
             round_timeout_ms=float(options.round_timeout_ms or 0.0),
             period_ms=float(options.period_ms),
+            lockstep=options.lockstep,
             ready_timeout_s=agent_ready_s,
             seed=options.seed if options.seed is not None else 0,
             agree_rounds=options.agree_rounds,
@@ -546,6 +549,15 @@ def _agents(
         else:
             agents[rid].check_steps(schedule.steps)
     return agents
+
+
+def _check_lockstep(options: RunOptions) -> None:
+    """--lockstep: rounds off the clock, so it needs the period it replaces, and no
+    --netns (the network's faults are timed by that clock)."""
+    if options.lockstep and not options.period_ms > 0:
+        raise ValueError("--lockstep needs --period-ms P > 0 (the world's time step)")
+    if options.lockstep and options.netns:
+        raise ValueError("--lockstep does not take --netns (its link faults run on the clock)")
 
 
 def _layout(topology: Topology, options: RunOptions, schedule: FaultSchedule) -> Layout:

@@ -480,8 +480,8 @@ def _warnings(
         steps=plan.steps,
         team_size=len(plan.topology),
         missed=missed,
-        period=trust.period_check(plan.topology, plan.options.period_ms, plan.estimator),
-        period_ms=plan.options.period_ms,
+        period=trust.period_check(plan.topology, plan.options.clock_ms, plan.estimator),
+        period_ms=plan.options.clock_ms,
         scored=scored,
     )
     return tuple(sm.RunWarning(w["kind"], w["message"], tuple(w["robots"])) for w in found)

@@ -117,7 +117,7 @@ def _json_type(tp: Any) -> Any:
 
 #: run options added within version 4 after its schema was published: a summary written
 #: before them lacks their key, and reads with the option's default (not required)
-OPTIONS_ADDED = ("hosts", "duration_s", "controller", "policy")
+OPTIONS_ADDED = ("hosts", "duration_s", "controller", "policy", "lockstep")
 
 
 def _options_record() -> type:

@@ -114,6 +114,7 @@ def test_robot_config_file_errors(tmp_path: Path, content: object, message: str)
         ([*BASE, "--drop", "b:1.5"], "0 <= P <= 1"),
         ([*BASE, "--drop", "b"], "SENDER:P"),
         ([*BASE, "--exit-at-round", "-2"], ">= 0"),
+        ([*BASE, "--lockstep"], "--lockstep needs --period-ms"),
         ([*BASE, "--bogus"], "unrecognized"),
     ],
 )
@@ -219,6 +220,7 @@ def test_every_option_round_trips_through_to_argv() -> None:
         reliability="best_effort",
         round_timeout_ms=123.456789,
         period_ms=0.1 + 0.2,  # a float whose shortest repr has 17 digits
+        lockstep=True,
         ready_timeout_s=7.5,
         autostart=True,
         parent_pid=4242,

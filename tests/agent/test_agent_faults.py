@@ -18,7 +18,6 @@ from agent.inputs import uniform
 from agent.model import NumpyGNN
 from agent.weights import load_weights
 
-pytestmark = pytest.mark.slow
 LINE = [(0, 1), (1, 2)]
 PAIR = [(0, 1)]
 SLOW_OK = ["--ready-timeout-s", "120"]
@@ -176,6 +175,7 @@ def test_a_late_robot_in_the_agreement_delays_it_without_splitting_it(
     assert over == 4 and abs(agreed - want) <= 1e-5
 
 
+@pytest.mark.slow
 def test_a_frozen_neighbour_does_not_hold_the_exit(
     team: AgentHarness, router: Router, make_weights
 ):
@@ -277,6 +277,7 @@ def test_signal_while_waiting_for_start_leaves_complete_log(
     assert [r["type"] for r in robot.records()] == ["start", "joined", "ready", "final"]
 
 
+@pytest.mark.slow
 def test_sigterm_mid_run_and_sigkill_mid_run(team: AgentHarness, make_weights) -> None:
     common = ["--autostart", "--period-ms", "400", *SLOW_OK]
     team.spawn_graph(3, LINE, make_weights(8), common)
@@ -304,6 +305,7 @@ def test_fixed_period_paces_rounds(team: AgentHarness, make_weights) -> None:
         assert r["time"] - go["time"] >= 0.3 * r["round"] - 0.005
 
 
+@pytest.mark.slow
 def test_junk_and_forged_messages_are_dropped_and_counted(
     team: AgentHarness, router: Router, make_weights
 ):
@@ -351,6 +353,7 @@ def test_junk_and_forged_messages_are_dropped_and_counted(
         assert abs(team.robots[f"r{i}"].final()["estimate"] - expected[i]) <= 1e-5
 
 
+@pytest.mark.slow
 def test_router_does_not_relay_between_unlinked_neighbours(
     team: AgentHarness, router: Router, make_weights
 ):

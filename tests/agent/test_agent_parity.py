@@ -14,7 +14,6 @@ from agent_harness import TEN_EDGES, WAIT_S, AgentHarness, Router, poll_for, tor
 from agent.model import NumpyGNN
 from agent.weights import load_weights
 
-pytestmark = pytest.mark.slow
 N = 10
 #: a fault-free run: a 10 s lease, so that a loaded machine starving zenoh's keep-alives for a
 #: second cannot expire a link and make a neighbour dead for a round (the numbers would differ)

@@ -7,10 +7,8 @@ import os
 import signal
 from pathlib import Path
 
-import pytest
 from agent_harness import AgentHarness, Router, endpoint, free_ports, poll_for, torch_estimates
 
-pytestmark = pytest.mark.slow
 PAIR = [(0, 1)]
 
 

@@ -50,6 +50,7 @@ def positions(logs: dict[str, list[dict]]) -> np.ndarray:
     return np.array([[logs[i][r]["pos"] for i in ids] for r in range(len(logs[ids[0]]))])
 
 
+@pytest.mark.slow
 def test_robots_move_at_their_velocity_and_link_by_their_positions(
     team: TeamFactory, tmp_path: Path
 ) -> None:
@@ -92,9 +93,11 @@ def test_the_flood_is_exact_on_the_weighted_graph_of_a_team_standing_still(
 ) -> None:
     starts = [[0.0, 0.0], [0.7, 0.0], [0.35, 0.5], [1.3, 0.3]]
     path = mission(tmp_path / "still.json", starts, starts, speed=0.5)
+    # lockstep: the run is asserted `ok`, no state missed, whatever the machine's load
     s = team(
-        path, estimator="flood", weights=AUTO, controller="goal", period_ms=PERIOD_MS, rounds=8
-    ).run()
+        path, estimator="flood", weights=AUTO, controller="goal", period_ms=PERIOD_MS, rounds=8,
+        lockstep=True,
+    ).run()  # fmt: skip
     truth, vec = fiedler(weighted_adjacency(np.array(starts), 1.0))
     assert truth != pytest.approx(lambda2(weighted_adjacency(np.array(starts), 1.0) > 0))
     logs = round_logs(s.to_dict())
@@ -114,6 +117,7 @@ def test_the_connectivity_controller_keeps_the_team_the_goal_controller_splits(
         estimator="flood",
         weights=AUTO,
         controller="connectivity",
+        lockstep=True,  # the same run whatever the machine's load
         period_ms=PERIOD_MS,
         rounds=rounds,
     ).run()
@@ -130,7 +134,12 @@ def test_the_survivors_of_a_killed_cut_vertex_reconnect(team: TeamFactory, tmp_p
     starts = [[0.0, 0.0], [0.8, 0.0], [1.6, 0.0]]
     path = mission(tmp_path / "cut.json", starts, starts, speed=0.5)
     rounds = 30
-    opts = {"controller": "connectivity", "period_ms": PERIOD_MS, "rounds": rounds}
+    opts = {
+        "controller": "connectivity",
+        "period_ms": PERIOD_MS,
+        "rounds": rounds,
+        "lockstep": True,
+    }
     s = team(path, estimator="flood", weights=AUTO, **opts).kill("r1", at_round=5).run()
     logs = round_logs(s.to_dict())
     assert s.robot("r1")["status"] == "killed"
@@ -168,7 +177,7 @@ def test_the_learned_controller_runs_on_real_robots_and_keeps_the_walk_together(
     """--controller learned (agent/policy.py, the shipped policy): the same walk as above,
     which the goal controller splits at round 8, stays connected, within the speed limit."""
     rounds = 20
-    opts = {"controller": "learned", "period_ms": PERIOD_MS, "rounds": rounds}
+    opts = {"controller": "learned", "period_ms": PERIOD_MS, "rounds": rounds, "lockstep": True}
     s = team(walk(tmp_path), estimator="flood", weights=AUTO, **opts).run()
     logs = round_logs(s.to_dict())
     step = np.linalg.norm(np.diff(positions(logs), axis=0), axis=2)

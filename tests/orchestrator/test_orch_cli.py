@@ -214,6 +214,7 @@ def test_ids_may_not_start_with_a_dash(tmp_path: Path) -> None:
     assert res.returncode == 2 and "'--help' is not valid" in res.stderr
 
 
+@pytest.mark.slow
 def test_files_that_are_not_plain_or_too_deep_or_too_big_are_refused(tmp_path: Path) -> None:
     import os
 

@@ -53,6 +53,7 @@ def test_kill_at_a_time_is_a_real_sigkill_from_the_orchestrator(team: TeamFactor
     assert summary.robot(4)["rounds_completed"] < 4
 
 
+@pytest.mark.slow
 def test_stall_longer_than_the_lease_the_others_do_not_wait(team: TeamFactory) -> None:
     stall_ms = 3000.0  # the lease is 1 s
     summary = (
@@ -210,11 +211,12 @@ def test_the_same_seed_drops_the_same_states_and_gives_the_same_estimates(
 ) -> None:
     """Drop coins are hashes of (seed, receiver, sender, round), not draws in arrival order.
 
-    Clocked rounds (--period-ms) make the run depend on the coins alone: without a period, a
-    dropped state makes its receiver wait out the deadline, which can make that robot's own
-    next state late at a neighbour, and then timing decides (docs/orchestrator.md)."""
+    A dropped state did arrive, so its receiver does not wait for it: with rounds off the
+    clock (no period) and a long round timeout, the run depends on the coins alone, however
+    loaded the machine (at a 600 ms period a stalled host made states late)."""
     runs = [
-        team(ring(6), picture=False, period_ms=600, seed=seed).drop(0.3).run() for seed in (3, 3, 4)
+        team(ring(6), picture=False, round_timeout_ms=10000, seed=seed).drop(0.3).run()
+        for seed in (3, 3, 4)
     ]
     first, again, other = runs
     assert first.ok and again.ok and other.ok

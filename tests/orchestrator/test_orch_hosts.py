@@ -356,6 +356,7 @@ def test_a_robot_on_another_host_joins_under_tls_from_its_bundle(
 
 
 @needs_netns
+@pytest.mark.slow
 def test_robots_that_never_join_are_reported_with_the_reason(tmp_path: Path, hosts: Hosts) -> None:
     # robot 5 starts on its host from another run's bundle (stale credentials: its TLS
     # handshake fails); robot 2's address answers nobody; their neighbours wait for them

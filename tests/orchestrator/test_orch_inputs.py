@@ -286,6 +286,7 @@ def test_a_deep_scenario_is_one_line(tmp_path: Path) -> None:
     one_error(res, str(deep), "nested deeper than 64 levels")
 
 
+@pytest.mark.slow
 def test_fifos_and_devices_are_refused_without_blocking(tmp_path: Path) -> None:
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
@@ -315,6 +316,7 @@ def _owned_by(pid_of: str, creds_root: Path, keep: bool = False) -> None:
     subprocess.run([sys.executable, "-c", code, str(creds_root)], check=True, timeout=WAIT_S)
 
 
+@pytest.mark.slow
 def test_sweep_removes_the_keys_of_runs_whose_orchestrator_is_gone(tmp_path: Path) -> None:
     runs = tmp_path / "runs"
     _owned_by("dead", runs / "dead" / "credentials")

@@ -113,6 +113,7 @@ def test_a_ctrl_c_before_the_run_exists_is_one_line(tmp_path: Path) -> None:
     assert not any(runs.glob("*/summary.json"))
 
 
+@pytest.mark.slow
 def test_a_second_ctrl_c_while_the_run_ends_loses_nothing(tmp_path: Path, weights4: Path) -> None:
     """The first Ctrl-C stops the run; a second one, sent while the orchestrator stops the
     team, draws the picture and writes summary.json (signals are ignored there: the ending is

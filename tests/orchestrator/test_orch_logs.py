@@ -8,9 +8,11 @@ import io
 import json
 from pathlib import Path
 
+import pytest
 from conftest import cli
 
 
+@pytest.mark.slow
 def test_a_real_run_exports_one_row_per_robot_per_round(tmp_path: Path, weights4: Path) -> None:
     runs = tmp_path / "runs"
     res = cli(

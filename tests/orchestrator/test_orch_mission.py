@@ -5,11 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from conftest import cli
 
 from agent.mission import load
 
 
+@pytest.mark.slow
 def test_mission_writes_a_file_and_refuses_bad_arguments(tmp_path: Path) -> None:
     out = tmp_path / "split.json"
     res = cli("mission", str(out), "--kind", "split", "--robots", "6", "--seed", "2")

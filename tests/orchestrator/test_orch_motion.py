@@ -95,6 +95,7 @@ def test_a_disconnected_range_file_warns_and_a_disconnected_list_is_an_error(
         load_topology(write(tmp_path / "ok.json", {**SPLIT, "range": 1.1}))
 
 
+@pytest.mark.slow
 def test_validate_prints_the_warning_and_run_refuses_it(tmp_path: Path) -> None:
     path = write(tmp_path / "split.json", SPLIT)
     res = cli("validate", str(path))
@@ -109,6 +110,7 @@ def test_validate_prints_the_warning_and_run_refuses_it(tmp_path: Path) -> None:
     assert make_plan(connected, options=RunOptions(estimator="flood")).topology == connected
 
 
+@pytest.mark.slow
 def test_generators_write_positions_and_a_range(tmp_path: Path) -> None:
     doc = json.loads(cli("random", "--robots", "15", "--range", "0.4", "--seed", "3").stdout)
     assert doc["range"] == 0.4 and "links" not in doc and len(doc["robots"]) == 15
@@ -126,6 +128,7 @@ def test_generators_write_positions_and_a_range(tmp_path: Path) -> None:
     assert res.returncode == 2 and "raise --range" in res.stderr and res.stdout == ""
 
 
+@pytest.mark.slow
 def test_the_preview_prints_the_changes_and_writes_its_files(tmp_path: Path) -> None:
     team = random_geometric(10, 0.4, seed=1).write(tmp_path / "team.json")
     args = ["motion", str(team), "--motion", "waypoint", "--speed", "0.1", "--pause-s", "0.5",

@@ -112,12 +112,15 @@ def test_the_fixture_gains_loses_and_regains_links_for_robot_a() -> None:
 
 
 @pytest.mark.parametrize("estimator", ["flood", "classical", "gnn"])
+@pytest.mark.slow
 def test_a_moving_team_hears_the_worlds_neighbours_each_round(
     team: TeamFactory, estimator: str
 ) -> None:
     # the gnn: the test weights' T = 4 rounds (a:c comes in round 3), no agreement
     rounds = 4 if estimator == "gnn" else ROUNDS
     options = {} if estimator == "gnn" else {"weights": AUTO, "rounds": rounds}
+    # the flood on the clock (a round begins at go + r x P), the others in lockstep
+    options["lockstep"] = estimator != "flood"
     tl = world(rounds)
     summary = (
         team(TEAM, estimator=estimator, period_ms=PERIOD_MS, **options)
@@ -222,7 +225,7 @@ def test_a_learned_model_runs_in_windows_of_t_restarted_on_the_graph_of_the_day(
     tl = world(ROUNDS)
     given = {} if weights is None else {"weights": REPO / weights}
     summary = (
-        team(TEAM, rounds=ROUNDS, period_ms=PERIOD_MS, **given)
+        team(TEAM, rounds=ROUNDS, period_ms=PERIOD_MS, lockstep=True, **given)
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .run()
     )
@@ -300,6 +303,7 @@ def test_auto_runs_a_moving_team_with_the_general_model_of_short_windows(
     assert Path(static.options.weights).name != "general-T4.l2w"
 
 
+@pytest.mark.slow
 def test_a_moving_run_draws_its_tracking_and_snapshots_and_the_summary_names_them(
     team: TeamFactory,
 ) -> None:
@@ -307,7 +311,7 @@ def test_a_moving_run_draws_its_tracking_and_snapshots_and_the_summary_names_the
     topology.png, named by summary.json; a static run draws neither."""
     pytest.importorskip("matplotlib")
     summary = (
-        team(TEAM, rounds=8, period_ms=PERIOD_MS)
+        team(TEAM, rounds=8, period_ms=PERIOD_MS, lockstep=True)
         .move(motion="trajectory", trajectory=TRAJECTORY)
         .run()
     )
@@ -322,3 +326,43 @@ def test_a_moving_run_draws_its_tracking_and_snapshots_and_the_summary_names_the
     assert static.picture is not None and Path(static.picture).exists()
     assert static.tracking_picture is None and static.snapshots_picture is None
     assert not (Path(static.run_dir) / "tracking.png").exists()
+
+
+def test_lockstep_rounds_run_off_the_clock_on_the_same_world(team: TeamFactory) -> None:
+    """--lockstep: round r still is t = r x P for the world (the same links every round), but
+    it begins when round r - 1 ends: 20 rounds of a 2 s period take far less than 40 s."""
+    slow = 2000.0  # the world at P = 2 s (robot a's path is over by round 2; then it stands)
+    topo = load_topology(TEAM)
+    assert topo.range is not None
+    paths = read_trajectory(TRAJECTORY, topo.ids)
+    tl = timeline(paths, topo.ids, topo.range, slow / 1e3, ROUNDS)
+    summary = (
+        team(TEAM, estimator="flood", weights=AUTO, rounds=ROUNDS, period_ms=slow, lockstep=True)
+        .move(motion="trajectory", trajectory=TRAJECTORY)
+        .run()
+    )
+    assert summary.status == "ok", [w.message for w in summary.warnings]
+    assert summary.timeline is not None
+    assert summary.timeline.links == tuple(len(links) for links in tl.links)
+    for rid, records in rounds_of(summary.to_dict()).items():
+        assert [r["neighbors"] for r in records] == [neighbours(tl, rid, r) for r in range(ROUNDS)]
+        span = records[-1]["time"] - records[0]["time"]
+        assert span < (ROUNDS - 1) * slow / 1e3 / 4, (rid, span)  # on the clock: >= 38 s
+    dry = team(TEAM, estimator="flood", weights=AUTO, rounds=4, period_ms=slow, lockstep=True)
+    text = dry.move(motion="trajectory", trajectory=TRAJECTORY).plan().dry_run_text()
+    assert "(lockstep: rounds off the clock)" in text
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"lockstep": True}, "--lockstep needs --period-ms P > 0"),
+        ({"lockstep": True, "period_ms": 400.0, "netns": True}, "--lockstep does not take --netns"),
+    ],
+)
+def test_lockstep_needs_a_period_and_no_netns(
+    team: TeamFactory, options: dict, message: str
+) -> None:
+    with pytest.raises(ValueError, match=message) as err:
+        team(TEAM, estimator="flood", weights=AUTO, rounds=4, **options).plan()
+    assert "\n" not in str(err.value)

@@ -57,6 +57,7 @@ def moving_team(tmp_path: Path) -> Path:
     return random_geometric(6, 0.45, seed=3).write(tmp_path / "team6.json")
 
 
+@pytest.mark.slow
 def test_the_batch_form_of_a_moving_team_is_what_real_robots_estimate(
     team: TeamFactory, moving_team: Path, weights4: Path
 ) -> None:
@@ -68,7 +69,8 @@ def test_the_batch_form_of_a_moving_team_is_what_real_robots_estimate(
     }
     tl: Timeline | None = None
     for name, options in runs.items():
-        moving = team(moving_team, period_ms=PERIOD_MS, **options).move(**MOTION)
+        # lockstep: every state in, whatever the machine's load (the batch form hears all)
+        moving = team(moving_team, period_ms=PERIOD_MS, lockstep=True, **options).move(**MOTION)
         plan = moving.plan()
         assert plan.timeline is not None
         if tl is None:

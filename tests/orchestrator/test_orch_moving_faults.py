@@ -67,6 +67,7 @@ def test_faults_are_planned_on_every_link_the_team_ever_has(team: TeamFactory) -
         moving(team, ("drop", "link=b:d,p=1")).plan()
 
 
+@pytest.mark.slow
 def test_a_killed_robot_is_not_waited_for_by_its_later_neighbours(team: TeamFactory) -> None:
     """e dies at round 2; d is its neighbour in every round, a in rounds 6-9 (after the
     kill): neither waits for it (its token is gone: ``dead``, never ``late``), and the
@@ -106,6 +107,7 @@ def test_a_killed_robot_is_not_waited_for_by_its_later_neighbours(team: TeamFact
     assert rows.settled[-1] and rows.agreed[-1] == pytest.approx(rows.lambda2[-1], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_a_stalled_robot_is_late_at_its_neighbours_of_those_rounds(team: TeamFactory) -> None:
     """c freezes at round 4 for 700 ms (its neighbours then: a, b, d): each of them misses
     it as ``late`` in round 4, and hears it again in every round it is linked to it from
@@ -125,6 +127,7 @@ def test_a_stalled_robot_is_late_at_its_neighbours_of_those_rounds(team: TeamFac
     assert all(s.robot(r)["estimate"] == pytest.approx(truth, abs=1e-9) for r in tl.ids)
 
 
+@pytest.mark.slow
 def test_a_delayed_robot_slows_the_rounds_of_its_neighbours_of_those_rounds(
     team: TeamFactory,
 ) -> None:
@@ -145,6 +148,7 @@ def test_a_delayed_robot_slows_the_rounds_of_its_neighbours_of_those_rounds(
     assert statistics.median(free) < 100, free
 
 
+@pytest.mark.slow
 def test_drops_and_a_cut_count_only_states_on_links_of_their_round(team: TeamFactory) -> None:
     """Link a-d dropped (p = 1) in rounds 4-9 and the team cut into a,b | c,d,e from round
     12: the faults drop exactly the states of their links in the rounds those links are in
@@ -186,6 +190,7 @@ def test_a_moving_runs_link_faults_need_netns_as_a_static_ones_do(team: TeamFact
         moving(team, ("link-down", "link=a:e,from=6,until=8")).plan()
 
 
+@pytest.mark.slow
 def test_a_learned_model_in_windows_takes_a_kill_past_its_t(team: TeamFactory) -> None:
     """The test weights' T = 4, run in two windows (--rounds 8): a kill at round 5 lies in
     the second window, and c, linked to b in every round, finds it dead from then on."""

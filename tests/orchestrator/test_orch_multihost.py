@@ -144,6 +144,7 @@ def test_robots_are_placed_round_robin_unless_the_file_names_their_host(tmp_path
     assert any(x.startswith("  1 (host h1): --id 1 ") and "--log robots/1.jsonl" in x for x in dry)
 
 
+@pytest.mark.slow
 def test_robots_on_two_hosts_of_this_machine_give_the_one_host_estimates(tmp_path: Path) -> None:
     runs, topo = tmp_path / "runs", tmp_path / "ring6.json"
     ring(6).write(topo)
@@ -270,6 +271,7 @@ def _stop_for_three_leases(pid: int) -> None:
         os.kill(pid, signal.SIGCONT)
 
 
+@pytest.mark.slow
 def test_a_worker_that_loses_its_router_link_for_a_while_loses_no_robot(tmp_path: Path) -> None:
     """Its worker stopped (SIGSTOP) for three leases: the router drops its link and its
     token goes, its robots run on; resumed, it dials the router again and reports anew.
@@ -285,6 +287,7 @@ def test_a_worker_that_loses_its_router_link_for_a_while_loses_no_robot(tmp_path
     _nothing_left(tmp_path / "runs", "cut", tmp_path / "hostdirs")
 
 
+@pytest.mark.slow
 def test_a_worker_killed_during_the_rounds_is_one_line_naming_its_robots(tmp_path: Path) -> None:
     """A SIGKILLed worker takes its robots along (its zygote's parent-death signal): they
     are counted killed, and one line says which host, when and why."""
@@ -357,6 +360,7 @@ def _over_the_lab(tmp_path: Path, lab: Lab, team: Topology) -> None:
 
 
 @needs_netns
+@pytest.mark.slow
 def test_eight_robots_over_four_namespace_hosts(tmp_path: Path, lab: Lab) -> None:
     _over_the_lab(tmp_path, lab, random_geometric(8, 0.6, seed=2))
 

@@ -189,6 +189,7 @@ def test_netns_without_root_is_one_line_and_exit_2(
 
 
 @needs_netns
+@pytest.mark.slow
 def test_a_netns_team_gives_the_loopback_estimates_and_leaves_nothing(team: TeamFactory) -> None:
     topo = random_geometric(8, 0.55, seed=4)
     common = {"picture": False, "seed": 2, "agree_rounds": 20, "round_timeout_ms": 10_000}
@@ -207,6 +208,7 @@ def test_a_netns_team_gives_the_loopback_estimates_and_leaves_nothing(team: Team
 
 
 @needs_netns
+@pytest.mark.slow
 def test_a_link_taken_down_by_round_is_not_heard_in_exactly_those_rounds(
     team: TeamFactory,
 ) -> None:
@@ -247,6 +249,7 @@ def test_a_link_taken_down_by_round_is_not_heard_in_exactly_those_rounds(
 
 
 @needs_relay
+@pytest.mark.slow
 def test_the_relay_carries_a_delayed_link_faithfully_and_loses_packets_on_a_lossy_one(
     team: TeamFactory,
 ) -> None:
@@ -354,6 +357,7 @@ def test_a_crash_inside_the_run_still_removes_the_network(team: TeamFactory) -> 
 
 
 @needs_netns
+@pytest.mark.slow
 def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates(
     tmp_path: Path,
 ) -> None:
@@ -410,6 +414,7 @@ def test_robots_started_by_hand_in_their_namespaces_give_the_all_local_estimates
 
 
 @needs_netns
+@pytest.mark.slow
 def test_a_link_down_longer_than_the_lease_looks_like_a_death_then_revives(
     team: TeamFactory,
 ) -> None:
@@ -465,6 +470,7 @@ def test_a_network_fault_run_gets_the_measured_lease_unless_one_is_given(tmp_pat
 
 
 @needs_netns
+@pytest.mark.slow
 def test_a_100_robot_netns_team_completes_past_the_kernels_neighbour_table_limit(
     team: TeamFactory,
 ) -> None:
@@ -590,6 +596,7 @@ def test_the_probe_names_the_step_that_fails_here(monkeypatch: pytest.MonkeyPatc
 
 
 @needs_netns
+@pytest.mark.slow
 def test_a_moving_team_runs_on_its_union_links_and_a_link_down_acts_where_it_is_linked(
     team: TeamFactory,
 ) -> None:

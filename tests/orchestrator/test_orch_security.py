@@ -190,6 +190,7 @@ def _attacked_run(
     return topo, summary, attacks, early, took
 
 
+@pytest.mark.slow
 def test_a_secure_team_shrugs_off_forged_states_tokens_and_eavesdroppers(
     team: TeamFactory, weights4: Path, tmp_path: Path
 ) -> None:

@@ -90,6 +90,7 @@ def test_ctrl_c_or_sigterm_stops_the_team_and_still_writes_the_summary(
 
 
 @pytest.mark.parametrize("spawn", ["fork", "exec"])
+@pytest.mark.slow
 def test_a_sigkilled_orchestrator_takes_its_agents_with_it(
     tmp_path: Path, weights4: Path, spawn: str
 ) -> None:
@@ -120,6 +121,7 @@ def test_agents_that_die_before_ready_end_the_run_at_once(team: TeamFactory) -> 
 
 
 @pytest.mark.parametrize(("ignore", "stopped_by"), [("", "SIGINT"), ("INT,TERM", "SIGKILL")])
+@pytest.mark.slow
 def test_agents_that_never_become_ready_are_stopped_after_the_deadline(
     team: TeamFactory, ignore: str, stopped_by: str
 ) -> None:

@@ -15,6 +15,7 @@ from orchestrator.procstate import is_alive
 from orchestrator.testing import TeamFactory, poll_for
 
 
+@pytest.mark.slow
 def test_forked_robots_give_the_exec_path_estimates_bit_for_bit(team: TeamFactory) -> None:
     topo = random_geometric(10, 0.5, seed=6)
     fork = team(topo, picture=False, spawn="fork", seed=3, agree_rounds=20).run()

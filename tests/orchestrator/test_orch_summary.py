@@ -196,6 +196,7 @@ def test_a_period_shorter_than_a_round_is_warned_and_ends_degraded(
     assert "status: degraded" in out.stdout
 
 
+@pytest.mark.slow
 def test_flood_classical_and_fault_runs_write_valid_records(team: TeamFactory) -> None:
     """Real summaries of the three estimators, one with every agent-side fault kind, each
     valid against the schema and read back to the same bytes (check_summary)."""

@@ -73,7 +73,8 @@ def test_global_readout_is_applied_to_the_gathered_states(
 
 
 def test_a_fault_at_round_r_lands_at_round_r_at_a_set_period(team: TeamFactory) -> None:
-    summary = team(ring(6), picture=False).period(40).kill(2, at_round=2).run()
+    # 200 ms rounds: room for a loaded host (the run must end `ok`, no state missed)
+    summary = team(ring(6), picture=False).period(200).kill(2, at_round=2).run()
     assert summary.ok and summary.lost == ["2"]
     killed = summary.robot(2)
     assert killed["status"] == "killed" and killed["rounds_completed"] == 2
@@ -82,6 +83,6 @@ def test_a_fault_at_round_r_lands_at_round_r_at_a_set_period(team: TeamFactory) 
     recs = read_log(Path(summary.robot(0)["log"]))
     go = next(r["time"] for r in recs if r["type"] == "go")
     ends = [r["time"] for r in recs if r["type"] == "round"]
-    assert len(ends) == 4 and ends[-1] - go >= 3 * 0.040  # round 3 starts 3 periods after go
+    assert len(ends) == 4 and ends[-1] - go >= 3 * 0.200  # round 3 starts 3 periods after go
     fired = summary["faults"][0]["fired"]
     assert [(e["robot"], e["round"]) for e in fired] == [("2", 2)]

@@ -17,6 +17,7 @@ from trainer.head import HeadConfig, train_head
 from trainer.train import TrainConfig, train
 
 
+@pytest.mark.slow
 def test_the_head_keeps_the_gru_learns_a_hop_readout_and_exports_a_runnable_file(
     tmp_path: Path,
 ) -> None:

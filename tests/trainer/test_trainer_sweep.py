@@ -96,6 +96,7 @@ def test_the_constant_comes_without_a_training_set_cache(
     assert f"({path.stat().st_size / 1e6:.1f} MB)" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -110,6 +111,7 @@ def test_real_teams_equal_the_batch_form_under_drops_and_a_kill(
         assert compared >= 10 and worst <= 1e-9, (axis, compared, worst)
 
 
+@pytest.mark.slow
 def test_the_speed_axis_scores_tracking_per_round_and_resumes(tmp_path: Path) -> None:
     """Random waypoint teams at rest and at 0.2 units/s: at rest every estimator sees one
     graph (the flood exact, the classical one close after 64 rounds); moving, the flood still
