@@ -237,8 +237,7 @@ class Robot:
     def _exchange(self, t: int, payload: bytes) -> tuple[dict[str, Any], float]:
         """One synchronous round: send ``payload``, wait for the neighbours' messages of
         round t (or the deadline); returns what arrived, by sender, and the round's start."""
-        cfg = self.cfg
-        timeout = cfg.round_timeout_ms / 1e3
+        cfg, timeout = self.cfg, self.cfg.round_timeout_ms / 1e3
         period = 0.0 if cfg.lockstep else cfg.period_ms / 1e3  # lockstep: P is dt, not a clock
         if period:
             self._wait(lambda: False, self._t_rounds + t * period)

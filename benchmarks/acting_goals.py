@@ -3,7 +3,7 @@
 
     .venv/bin/python benchmarks/acting_goals.py [--sizes 10 20 50] [--kinds spread split march]
         [--seeds 1 2] [--faults none kill drop] [--period-ms 200] [--speed 0.5]
-        [--controllers goal connectivity] [--out FILE.jsonl]
+        [--controllers goal connectivity] [--lockstep] [--out FILE.jsonl]
 
 For each size, kind and seed a mission is drawn (agent/mission.py `generate`, the default
 range, ``--speed``), and each controller runs it with the flood (real robots on loopback,
@@ -15,7 +15,9 @@ be the cut vertex with the most balanced split then (else the most linked robot)
 the summary's ``mission``: the share of rounds connected, the longest split, the least true
 lambda_2, the time until every running robot was at its goal (and its ratio to ``goal``'s
 on the same mission where ``goal`` stayed connected), the share at their goals, the mean
-path; and the summary's warnings (``period``: rounds longer than the period). One JSON
+path; and the summary's warnings (``period``: rounds longer than the period); the JSON
+lines add the run's wall-clock seconds (``wall_s``). ``--lockstep`` runs the rounds off the
+clock (each begins when the last ends; the period is the world's time step only). One JSON
 line per run goes to ``--out`` when given.
 """
 
@@ -26,6 +28,7 @@ import json
 import math
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +83,7 @@ def run_one(path: Path, m: missions.Mission, controller: str, fault: str, args: 
     team = Team.from_file(
         path, estimator="flood", weights=AUTO, controller=controller,
         period_ms=args.period_ms, duration_s=d, runs_dir=runs, insecure=True, quiet=True,
+        lockstep=args.lockstep,
     )  # fmt: skip
     rounds = math.ceil(d * 1e3 / args.period_ms)
     if fault == "kill":
@@ -87,7 +91,9 @@ def run_one(path: Path, m: missions.Mission, controller: str, fault: str, args: 
         team = team.kill(victim(m, at, args.period_ms / 1e3), at_round=at)
     elif fault == "drop":
         team = team.fault("drop", robot="*", p=0.05)
+    t0 = time.monotonic()
     s = team.run(picture=args.pictures)
+    wall = time.monotonic() - t0
     mi = s.mission
     assert mi is not None
     return {
@@ -96,8 +102,8 @@ def run_one(path: Path, m: missions.Mission, controller: str, fault: str, args: 
         "connected": mi.connected, "longest_split": mi.longest_disconnected,
         "min_lambda2": mi.min_lambda2, "goal_time_s": mi.goal_time_s, "reached": mi.reached,
         "path_mean": mi.path_mean, "modes": mi.modes, "status": s.status,
-        "warnings": [w.kind for w in s.warnings],
-        "run_dir": str(s.run_dir),
+        "warnings": [w.kind for w in s.warnings], "wall_s": round(wall, 1),
+        "lockstep": args.lockstep, "run_dir": str(s.run_dir),
     }  # fmt: skip
 
 
@@ -134,6 +140,7 @@ def main() -> None:
     ap.add_argument("--controllers", nargs="+", default=["goal", "connectivity"])
     ap.add_argument("--period-ms", type=float, default=200.0)
     ap.add_argument("--speed", type=float, default=0.5)
+    ap.add_argument("--lockstep", action="store_true", help="rounds off the clock")
     ap.add_argument("--pictures", action="store_true", help="draw each run's pictures")
     ap.add_argument("--out", type=Path, help="one JSON line per run")
     args = ap.parse_args()
