@@ -16,9 +16,9 @@ the summary's ``mission``: the share of rounds connected, the longest split, the
 lambda_2, the time until every running robot was at its goal (and its ratio to ``goal``'s
 on the same mission where ``goal`` stayed connected), the share at their goals, the mean
 path; and the summary's warnings (``period``: rounds longer than the period); the JSON
-lines add the run's wall-clock seconds (``wall_s``). ``--lockstep`` runs the rounds off the
-clock (each begins when the last ends; the period is the world's time step only). One JSON
-line per run goes to ``--out`` when given.
+lines add the run's wall-clock seconds (``wall_s``) and the ``missed`` warning's line.
+``--lockstep`` runs the rounds off the clock (each begins when the last ends; the period
+is the world's time step only). One JSON line per run goes to ``--out`` when given.
 """
 
 from __future__ import annotations
@@ -103,6 +103,7 @@ def run_one(path: Path, m: missions.Mission, controller: str, fault: str, args: 
         "min_lambda2": mi.min_lambda2, "goal_time_s": mi.goal_time_s, "reached": mi.reached,
         "path_mean": mi.path_mean, "modes": mi.modes, "status": s.status,
         "warnings": [w.kind for w in s.warnings], "wall_s": round(wall, 1),
+        "missed": next((w.message for w in s.warnings if w.kind == "missed"), None),
         "lockstep": args.lockstep, "run_dir": str(s.run_dir),
     }  # fmt: skip
 

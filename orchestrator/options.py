@@ -131,8 +131,8 @@ class RunOptions:
     )  # fmt: skip
     lockstep: bool = opt(
         False, "with --period-ms P (a moving team, a team that acts): a round begins when the "
-        "last one ends, not on the clock; P is the world's time step only, so a loaded machine "
-        "misses no state and a run does not depend on its timing",
+        "last one ends, not on the clock; P is the world's time step only, so a state is "
+        "missed only past the round timeout, however loaded the machine",
         SWITCH, shown="off",
     )  # fmt: skip
     agree_rounds: int = opt(
