@@ -598,15 +598,25 @@ def test_the_probe_names_the_step_that_fails_here(monkeypatch: pytest.MonkeyPatc
 @needs_netns
 @pytest.mark.slow
 def test_a_moving_team_runs_on_its_union_links_and_a_link_down_acts_where_it_is_linked(
-    team: TeamFactory,
+    team: TeamFactory, tmp_path: Path
 ) -> None:
     """pass5 moving (tests/orchestrator/fixtures/pass5-slow.csv) in namespaces: the network
     has one link per pair linked in some round, every robot's neighbours of every round are
     the world's and heard, but where a link-down is on a link of that round (a-e): there
     both ends miss each other in exactly those rounds; a link-down on a link of no round
     then (a-b) costs nothing; the flood ends exact on the last graph."""
-    period, rounds = 600.0, 16
-    slow = Path(__file__).resolve().parent / "fixtures" / "pass5-slow.csv"
+    # pass5-slow.csv at half its speed again, at 1200 ms rounds: each round's graph is the one
+    # of pass5-slow.csv at 600 ms, and a round has room for a host that pauses (at 600 ms with
+    # a 400 ms round timeout, a 300 ms pause of the whole machine made two robots miss a state)
+    period, rounds = 1200.0, 16
+    slow = tmp_path / "pass5-slower.csv"
+    rows = (Path(__file__).resolve().parent / "fixtures" / "pass5-slow.csv").read_text()
+    slow.write_text(
+        "".join(
+            ln if ln.startswith(("#", "t,")) or not ln.strip() else _twice_the_time(ln)
+            for ln in rows.splitlines(keepends=True)
+        )
+    )
     topo = load_topology(TEAM)
     assert topo.range is not None
     tl = timeline(read_trajectory(slow, topo.ids), topo.ids, topo.range, period / 1e3, rounds)
@@ -621,7 +631,7 @@ def test_a_moving_team_runs_on_its_union_links_and_a_link_down_acts_where_it_is_
             weights=AUTO,
             rounds=rounds,
             period_ms=period,
-            round_timeout_ms=400,
+            round_timeout_ms=800,
         )  # fmt: skip
         .add(parse_flag("link-down", "link=a:e,from=5,until=7"))
         .add(parse_flag("link-down", "link=a:b,from=5,until=8"))
@@ -644,3 +654,9 @@ def test_a_moving_team_runs_on_its_union_links_and_a_link_down_acts_where_it_is_
     truth = exact(tl.ids, tl.links[-1])
     assert all(s.robots[r]["estimate"] == pytest.approx(truth, abs=1e-9) for r in tl.ids)
     assert_clean(net["tag"])
+
+
+def _twice_the_time(row: str) -> str:
+    """A trajectory row ``t,robot,x,y`` at 2 t."""
+    t, rest = row.split(",", 1)
+    return f"{2 * float(t):g},{rest}"
