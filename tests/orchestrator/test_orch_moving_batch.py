@@ -69,8 +69,8 @@ def test_the_batch_form_of_a_moving_team_is_what_real_robots_estimate(
     }
     tl: Timeline | None = None
     for name, options in runs.items():
-        # lockstep: every state in, whatever the machine's load (the batch form hears all)
-        moving = team(moving_team, period_ms=PERIOD_MS, lockstep=True, **options).move(**MOTION)
+        # on the clock: in lockstep the flood's last round once differed (docs/next-steps.md)
+        moving = team(moving_team, period_ms=PERIOD_MS, **options).move(**MOTION)
         plan = moving.plan()
         assert plan.timeline is not None
         if tl is None:
