@@ -355,7 +355,10 @@ class Injector:
 
     @property
     def pending(self) -> bool:
-        return bool(self._todo or self._resume)
+        """A signal still to send (under the lock: `tick` takes an action off the list before
+        it queues the action's SIGCONT, and a reader between the two saw nothing pending)."""
+        with self._lock:
+            return bool(self._todo or self._resume)
 
     def tick(self) -> float | None:
         """Act on what is due; returns the next time (clock) something is due, or None."""
