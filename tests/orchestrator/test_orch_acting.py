@@ -60,6 +60,7 @@ def test_robots_move_at_their_velocity_and_link_by_their_positions(
         estimator="flood",
         weights=AUTO,
         controller="goal",
+        lockstep=True,  # every robot in reach heard each round, whatever the load
         period_ms=PERIOD_MS,
         rounds=rounds,
     ).run()
