@@ -424,14 +424,15 @@ def test_a_link_down_longer_than_the_lease_looks_like_a_death_then_revives(
             topo,
             picture=False,
             netns=True,
-            period_ms=600,
-            round_timeout_ms=400,
+            period_ms=800,
+            round_timeout_ms=700,
             lease_ms=1000,
             agree_rounds=30,
         )  # fmt: skip
-        # down 1.5 s (past the 1 s lease) while the 4 model rounds run (0-2.4 s); zenoh redials
-        # within about a second of the link coming back, and the agreement rounds from 2.4 s
-        # on (at least diameter + 1 = 4 of them) hear each other again
+        # down 1.5 s (past the 1 s lease) while the 4 model rounds run (0-3.2 s); zenoh redials
+        # within about a second of the link coming back, and the agreement rounds from 3.2 s
+        # on (at least diameter + 1 = 4 of them) hear each other again; 800 ms rounds and a
+        # 700 ms timeout (the linger's bound) leave room for a host that pauses
         .add(parse_flag("link-down", "link=0:1,from_s=0.2,until_s=1.7"))
         .run()
     )

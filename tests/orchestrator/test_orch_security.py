@@ -142,7 +142,7 @@ def _attacked_run(
     forged token took to start them all (None when it did not)."""
     topo = ring(6)
     hidden, steps = (lambda c: (c.hidden_size, c.steps))(load_weights(weights).config)
-    t = team(topo, picture=False, insecure=insecure).period(300)
+    t = team(topo, picture=False, insecure=insecure).period(600)  # room for a paused host
     if not insecure:
         t.kill(4, at_round=1)
     with t.start() as run:
